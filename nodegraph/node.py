@@ -1,0 +1,152 @@
+"""How a node type declares itself: ports, parameters, version, and its run function.
+
+A node type is a class deriving from :class:`Node`. It is *declarative* and *thin*: it names its
+ports and parameters and calls pure numeric functions (arrays in, arrays out) living elsewhere.
+
+    class Scale(Node):
+        type_id = "Scale"
+        version = 1
+        doc = "Multiply a float by a factor."
+        inputs = {"x": Input("float", doc="value to scale")}
+        outputs = {"y": Output("float", doc="scaled value")}
+        params = {"factor": Param("float", default=2.0, unit="1", doc="multiplier")}
+
+        def run(self, ctx, x, factor):
+            return {"y": x * factor}, {"factor": factor}
+
+``run`` receives the node's inputs and parameters as keyword arguments (inputs first, by port
+name; parameters by name) and returns ``(outputs, metrics)``: ``outputs`` maps every declared
+output port to its value; ``metrics`` is a small JSON-able dict (counts, residuals, masses) that
+goes into ``report.json``. Expected failures (bad input, a diverging solver) are raised as
+:class:`nodegraph.errors.NodeError`; the engine adds the node id and JSON pointer.
+
+Long nodes report progress with ``ctx.progress("iteration 3", residual=1e-4)`` and call
+``ctx.check_cancelled()`` between steps.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+__all__ = ["Input", "Output", "Param", "Node", "Context", "REQUIRED"]
+
+
+class _Required:
+    def __repr__(self) -> str:  # pragma: no cover - cosmetic
+        return "REQUIRED"
+
+
+REQUIRED: Any = _Required()
+
+PARAM_TYPES = ("float", "int", "bool", "str", "array", "json", "number_or_array")
+
+
+@dataclass(frozen=True)
+class Input:
+    """An input port. ``type`` is a port type name known to :mod:`nodegraph.types`."""
+
+    type: str
+    doc: str = ""
+    required: bool = True
+
+
+@dataclass(frozen=True)
+class Output:
+    """An output port. ``type`` is a port type name known to :mod:`nodegraph.types`."""
+
+    type: str
+    doc: str = ""
+
+
+@dataclass(frozen=True)
+class Param:
+    """A literal parameter of a node.
+
+    type: one of ``float, int, bool, str, array, json, number_or_array``.
+      ``array`` is a (nested) JSON list of numbers or strings; ``json`` any JSON value;
+      ``number_or_array`` a number or a list of numbers (e.g. one height or one per vertex).
+    default: the default value, or ``REQUIRED``; ``None`` means "optional, absent".
+    unit: SI unit of the value ("m", "N", "Pa", "kg", "N/m^2", "1" for dimensionless).
+    min, max: inclusive numeric bounds (checked for numbers and every number of an array).
+    choices: allowed values (for ``str``, or every string element of an ``array``).
+    """
+
+    type: str
+    default: Any = REQUIRED
+    unit: str = ""
+    doc: str = ""
+    min: float | None = None
+    max: float | None = None
+    choices: tuple | None = None
+
+    def __post_init__(self) -> None:
+        if self.type not in PARAM_TYPES:
+            raise TypeError(f"unknown parameter type {self.type!r}; use one of {PARAM_TYPES}")
+
+    @property
+    def required(self) -> bool:
+        return self.default is REQUIRED
+
+    def describe(self) -> dict:
+        d: dict[str, Any] = {"type": self.type, "unit": self.unit, "doc": self.doc}
+        d["default"] = None if self.required else self.default
+        d["required"] = self.required
+        if self.min is not None:
+            d["min"] = self.min
+        if self.max is not None:
+            d["max"] = self.max
+        if self.choices is not None:
+            d["choices"] = list(self.choices)
+        return d
+
+
+class Context:
+    """What a running node may use from the engine: progress, cancellation, its own id."""
+
+    def __init__(self, node_id: str = "<test>", on_progress=None, cancel_event=None):
+        self.node_id = node_id
+        self._on_progress = on_progress
+        self._cancel = cancel_event
+
+    def progress(self, message: str, **fields: Any) -> None:
+        if self._on_progress is not None:
+            self._on_progress(self.node_id, message, fields)
+
+    def check_cancelled(self) -> None:
+        if self._cancel is not None and self._cancel.is_set():
+            from .errors import Cancelled
+
+            raise Cancelled(f"node {self.node_id!r} was cancelled")
+
+
+class Node:
+    """Base class of node types. Subclasses set the class attributes and implement ``run``."""
+
+    type_id: ClassVar[str] = ""
+    version: ClassVar[int] = 1
+    doc: ClassVar[str] = ""
+    inputs: ClassVar[dict[str, Input]] = {}
+    outputs: ClassVar[dict[str, Output]] = {}
+    params: ClassVar[dict[str, Param]] = {}
+    #: pure nodes are cached; an impure node (reads a clock, a file by name...) always reruns
+    pure: ClassVar[bool] = True
+
+    def run(self, ctx: Context, **kwargs: Any) -> tuple[dict, dict]:  # pragma: no cover
+        raise NotImplementedError
+
+    @classmethod
+    def describe(cls) -> dict:
+        return {
+            "type": cls.type_id,
+            "version": cls.version,
+            "doc": (cls.doc or "").strip(),
+            "inputs": {k: {"type": p.type, "doc": p.doc, "required": p.required} for k, p in cls.inputs.items()},
+            "outputs": {k: {"type": p.type, "doc": p.doc} for k, p in cls.outputs.items()},
+            "params": {k: p.describe() for k, p in cls.params.items()},
+        }
+
+
+@dataclass
+class NodeResult:
+    outputs: dict
+    metrics: dict = field(default_factory=dict)

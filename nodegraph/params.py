@@ -1,0 +1,88 @@
+"""Checking node parameters against their specs (type, range, choices) and applying defaults."""
+from __future__ import annotations
+
+import difflib
+import math
+from typing import Any
+
+from .errors import GraphError, ValidationErrors
+from .node import Node, Param
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(float(v))
+
+
+def _flatten(v: Any):
+    if isinstance(v, (list, tuple)):
+        for x in v:
+            yield from _flatten(x)
+    else:
+        yield v
+
+
+def check_param(spec: Param, value: Any) -> str | None:
+    """Return an error message, or None if ``value`` satisfies ``spec``."""
+    t = spec.type
+    if value is None:
+        return None if spec.default is None else f"must be a {t}, got null"
+    if t == "float":
+        if not _is_number(value):
+            return f"must be a number, got {value!r}"
+    elif t == "int":
+        if not (isinstance(value, int) and not isinstance(value, bool)):
+            return f"must be an integer, got {value!r}"
+    elif t == "bool":
+        if not isinstance(value, bool):
+            return f"must be true or false, got {value!r}"
+    elif t == "str":
+        if not isinstance(value, str):
+            return f"must be a string, got {value!r}"
+    elif t == "array":
+        if not isinstance(value, list):
+            return f"must be a list, got {value!r}"
+        for x in _flatten(value):
+            if not (_is_number(x) or isinstance(x, str)):
+                return f"must contain only numbers or strings, got {x!r}"
+    elif t == "number_or_array":
+        if not (_is_number(value) or (isinstance(value, list) and all(_is_number(x) for x in _flatten(value)))):
+            return f"must be a number or a list of numbers, got {value!r}"
+    nums = [x for x in _flatten(value) if _is_number(x)] if t in ("float", "int", "array", "number_or_array") else []
+    for x in nums:
+        if spec.min is not None and x < spec.min:
+            return f"must be >= {spec.min}, got {x!r}"
+        if spec.max is not None and x > spec.max:
+            return f"must be <= {spec.max}, got {x!r}"
+    if spec.choices is not None:
+        items = [x for x in _flatten(value) if isinstance(x, str)] if t == "array" else [value]
+        for x in items:
+            if x not in spec.choices:
+                close = difflib.get_close_matches(str(x), [str(c) for c in spec.choices], n=1)
+                hint = f" (did you mean {close[0]!r}?)" if close else ""
+                return f"must be one of {list(spec.choices)}, got {x!r}{hint}"
+    return None
+
+
+def resolve_params(node_cls: type[Node], given: dict[str, Any], node_id: str, pointer_base: str | None = None) -> dict:
+    """Validate ``given`` against ``node_cls.params`` and fill defaults. Raises ValidationErrors."""
+    base = pointer_base if pointer_base is not None else f"/nodes/{node_id}/params"
+    errors: list[GraphError] = []
+    out: dict[str, Any] = {}
+    for name, value in given.items():
+        if name not in node_cls.params:
+            close = difflib.get_close_matches(name, list(node_cls.params), n=1)
+            errors.append(GraphError(f"unknown parameter {name!r} for node type {node_cls.type_id}", node=node_id,
+                                     pointer=f"{base}/{name}", hint=f"did you mean {close[0]!r}?" if close else None))
+    for name, spec in node_cls.params.items():
+        if name in given:
+            msg = check_param(spec, given[name])
+            if msg:
+                errors.append(GraphError(f"parameter {name!r} {msg}", node=node_id, pointer=f"{base}/{name}"))
+            out[name] = given[name]
+        elif spec.required:
+            errors.append(GraphError(f"missing required parameter {name!r} ({spec.doc})", node=node_id, pointer=f"{base}/{name}"))
+        else:
+            out[name] = spec.default
+    if errors:
+        raise ValidationErrors(errors)
+    return out

@@ -1,0 +1,202 @@
+"""Port types, with a codec (safe serialization: npz + JSON, never pickle) and a digest per type.
+
+Every value that flows along a link has a port type. A type knows how to
+
+* ``check`` a value (the node returned what it declared),
+* ``encode`` it into ``(arrays, meta)``: numpy arrays (no object dtype) and a JSON document,
+* ``decode`` it back, and
+* ``digest`` it: a SHA-256 over the type name, every array's name, dtype, shape and bytes, and
+  the canonical JSON of the rest. ``1`` and ``"1"``, ``float32`` and ``float64``, ``(2, 3)`` and
+  ``(3, 2)`` all digest differently.
+
+Kinds of types:
+
+* scalar JSON types: ``float``, ``int``, ``bool``, ``str``, ``json``;
+* ``array``: one numpy array;
+* record types: a ``dict`` of named fields, each a numpy array, a JSON scalar, or a small JSON
+  list/dict. Domain records (``Boundary``, ``TriMesh``, ``StressField``, ...) are declared with
+  :func:`register_record` by the node library, with a doc of their fields;
+* ``File``: a record ``{"name": str, "data": uint8 array, "media_type": str}`` that the engine
+  writes to the output folder as a file.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+__all__ = ["PortType", "get_type", "register_record", "is_compatible", "digest_value", "canonical_json", "TYPES"]
+
+
+def canonical_json(obj: Any) -> str:
+    """Deterministic JSON: sorted keys, no whitespace, floats by repr; NaN/inf refused."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False, default=_json_default)
+
+
+def _json_default(o: Any):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(f"value of type {type(o).__name__} is not JSON serializable")
+
+
+def _to_jsonable(v: Any) -> Any:
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, (list, tuple)):
+        return [_to_jsonable(x) for x in v]
+    if isinstance(v, dict):
+        return {str(k): _to_jsonable(x) for k, x in v.items()}
+    if isinstance(v, float) and not math.isfinite(v):
+        return {"__float__": repr(v)}
+    return v
+
+
+def _from_jsonable(v: Any) -> Any:
+    if isinstance(v, dict):
+        if set(v) == {"__float__"}:
+            return float(v["__float__"])
+        return {k: _from_jsonable(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_from_jsonable(x) for x in v]
+    return v
+
+
+def _check_array(name: str, a: np.ndarray) -> None:
+    if a.dtype.kind not in "biufcUSM" and a.dtype != np.bool_:
+        raise TypeError(f"field {name!r}: arrays of dtype {a.dtype} cannot be stored safely (no pickle)")
+
+
+@dataclass(frozen=True)
+class PortType:
+    name: str
+    kind: str  # "json", "array", "record"
+    doc: str = ""
+    fields: dict = field(default_factory=dict)  # record field name -> doc
+    python_types: tuple = ()
+
+    # -- checking ---------------------------------------------------------------------------
+    def check(self, value: Any) -> None:
+        if self.kind == "json":
+            if self.python_types and not isinstance(value, self.python_types):
+                raise TypeError(f"expected {self.name}, got {type(value).__name__}")
+            if isinstance(value, bool) and self.name in ("int", "float"):
+                raise TypeError(f"expected {self.name}, got bool")
+            canonical_json(_to_jsonable(value))
+        elif self.kind == "array":
+            if not isinstance(value, np.ndarray):
+                raise TypeError(f"expected a numpy array, got {type(value).__name__}")
+            _check_array("<array>", value)
+        else:
+            if not isinstance(value, dict):
+                raise TypeError(f"expected a {self.name} record (dict), got {type(value).__name__}")
+            for k, v in value.items():
+                if not isinstance(k, str):
+                    raise TypeError(f"{self.name}: field names must be strings, got {k!r}")
+                if isinstance(v, np.ndarray):
+                    _check_array(k, v)
+                else:
+                    try:
+                        canonical_json(_to_jsonable(v))
+                    except (TypeError, ValueError) as e:
+                        raise TypeError(f"{self.name} field {k!r}: {e}") from None
+
+    # -- codec ------------------------------------------------------------------------------
+    def encode(self, value: Any) -> tuple[dict[str, np.ndarray], Any]:
+        if self.kind == "json":
+            return {}, {"value": _to_jsonable(value)}
+        if self.kind == "array":
+            return {"value": np.ascontiguousarray(value)}, {"array": True}
+        arrays: dict[str, np.ndarray] = {}
+        meta: dict[str, Any] = {}
+        for k, v in value.items():
+            if isinstance(v, np.ndarray):
+                arrays[k] = np.ascontiguousarray(v)
+            else:
+                meta[k] = _to_jsonable(v)
+        return arrays, {"fields": meta, "arrays": sorted(arrays)}
+
+    def decode(self, arrays: dict[str, np.ndarray], meta: Any) -> Any:
+        if self.kind == "json":
+            return _from_jsonable(meta["value"])
+        if self.kind == "array":
+            return arrays["value"]
+        out = {k: _from_jsonable(v) for k, v in meta["fields"].items()}
+        for k in meta["arrays"]:
+            out[k] = arrays[k]
+        return out
+
+    def digest(self, value: Any) -> str:
+        arrays, meta = self.encode(value)
+        return digest_encoded(self.name, arrays, meta)
+
+
+def digest_encoded(type_name: str, arrays: dict[str, np.ndarray], meta: Any) -> str:
+    h = hashlib.sha256()
+    h.update(b"nodegraph-value-v1\0")
+    h.update(type_name.encode() + b"\0")
+    h.update(canonical_json(meta).encode() + b"\0")
+    for k in sorted(arrays):
+        a = np.ascontiguousarray(arrays[k])
+        h.update(f"{k}|{a.dtype.str}|{a.shape}\0".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+TYPES: dict[str, PortType] = {}
+
+
+def _register(t: PortType) -> PortType:
+    TYPES[t.name] = t
+    return t
+
+
+_register(PortType("float", "json", "a floating-point number", python_types=(float, int)))
+_register(PortType("int", "json", "an integer", python_types=(int,)))
+_register(PortType("bool", "json", "true or false", python_types=(bool,)))
+_register(PortType("str", "json", "a string", python_types=(str,)))
+_register(PortType("json", "json", "any JSON value (dict, list, number, string)"))
+_register(PortType("array", "array", "a numpy array"))
+_register(
+    PortType(
+        "File",
+        "record",
+        "a file the engine writes into the output folder",
+        fields={"name": "file name (no directories)", "data": "uint8 array of the file's bytes", "media_type": "MIME type"},
+    )
+)
+ANY = "any"
+
+
+def register_record(name: str, doc: str, fields: dict[str, str]) -> PortType:
+    """Declare a record port type (a dict of arrays and small JSON values) with its field docs."""
+    existing = TYPES.get(name)
+    if existing is not None and existing.kind != "record":
+        raise ValueError(f"type {name!r} already registered as {existing.kind}")
+    return _register(PortType(name, "record", doc, fields=dict(fields)))
+
+
+def get_type(name: str) -> PortType:
+    try:
+        return TYPES[name]
+    except KeyError:
+        raise KeyError(f"unknown port type {name!r}; known: {sorted(TYPES)}") from None
+
+
+def is_compatible(out_type: str, in_type: str) -> bool:
+    """May an output of ``out_type`` feed an input of ``in_type``?"""
+    if in_type == ANY or out_type == in_type:
+        return True
+    return out_type == "int" and in_type == "float"
+
+
+def digest_value(type_name: str, value: Any) -> str:
+    return get_type(type_name).digest(value)
+
+
+Coder = Callable[[Any], Any]

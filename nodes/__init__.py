@@ -1,0 +1,7 @@
+"""The node library: material-minimizing structures after Kilian, Pellis, Wallner, Pottmann (2017).
+
+``NODE_MODULES`` lists the modules whose :class:`nodegraph.node.Node` subclasses form the catalogue.
+"""
+NODE_MODULES = [
+    "nodes.boundary",
+]
