@@ -68,3 +68,22 @@ class CacheError(UserError):
 
 class Cancelled(UserError):
     exit_code = 130
+
+
+class InternalNodeError(Exception):
+    """A node raised something other than NodeError (a bug in the node). Exit code 1.
+
+    ``traceback_path`` is where the full traceback was written."""
+
+    exit_code = 1
+
+    def __init__(self, node: str, type_id: str, summary: str, traceback_path: str | None, traceback_text: str = ""):
+        super().__init__(f"internal error in node {node!r} ({type_id}): {summary}")
+        self.node = node
+        self.type_id = type_id
+        self.summary = summary
+        self.traceback_path = traceback_path
+        self.traceback_text = traceback_text
+
+    def as_dict(self) -> dict:
+        return {"message": str(self), "node": self.node, "internal": True, "traceback": self.traceback_path}

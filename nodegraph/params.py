@@ -54,7 +54,7 @@ def check_param(spec: Param, value: Any) -> str | None:
         if spec.max is not None and x > spec.max:
             return f"must be <= {spec.max}, got {x!r}"
     if spec.choices is not None:
-        items = [x for x in _flatten(value) if isinstance(x, str)] if t == "array" else [value]
+        items = [x for x in _flatten(value) if isinstance(x, str)] if t in ("array", "json") else [value]
         for x in items:
             if x not in spec.choices:
                 close = difflib.get_close_matches(str(x), [str(c) for c in spec.choices], n=1)

@@ -1,0 +1,81 @@
+"""Calling one node's ``run``: context, output checks, digests, and error translation.
+
+Used by every executor (in-process, process pool, Dask workers)."""
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+import traceback
+from typing import Any
+
+from .errors import Cancelled, InternalNodeError, NodeError, UserError
+from .node import Context, Node
+from .testing import check_outputs
+from .types import get_type
+
+
+def write_traceback(node: str, text: str) -> str | None:
+    try:
+        d = os.path.join(tempfile.gettempdir(), "nodegraph-tracebacks")
+        os.makedirs(d, exist_ok=True)
+        fd, path = tempfile.mkstemp(prefix=f"{time.strftime('%Y%m%d-%H%M%S')}-{node}-", suffix=".txt", dir=d)
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        return path
+    except OSError:
+        return None
+
+
+def invoke(cls: type[Node], node_id: str, params: dict, inputs: dict, on_progress=None,
+           cancel_event=None) -> tuple[dict, dict, float]:
+    """Run a node; returns (values, metrics, wall_s). NodeError/Cancelled get the node id and a JSON
+    pointer; any other exception becomes InternalNodeError with the traceback written to a file."""
+    ctx = Context(node_id, on_progress=on_progress, cancel_event=cancel_event)
+    t0 = time.perf_counter()
+    try:
+        ctx.check_cancelled()
+        result = cls().run(ctx, **inputs, **params)
+        if not (isinstance(result, tuple) and len(result) == 2 and isinstance(result[0], dict)):
+            raise RuntimeError(f"run() must return (outputs: dict, metrics: dict), got {type(result).__name__}")
+        outputs, metrics = result
+        if metrics is None:
+            metrics = {}
+        if not isinstance(metrics, dict):
+            raise RuntimeError(f"metrics must be a dict, got {type(metrics).__name__}")
+        check_outputs(cls, outputs, node_id)
+        outputs = {k: outputs[k] for k in cls.outputs}
+    except NodeError as e:
+        e.node = node_id
+        if e.pointer is None:
+            if e.param is not None:
+                e.pointer = f"/nodes/{node_id}/params/{e.param}"
+            elif e.input is not None:
+                e.pointer = f"/nodes/{node_id}/inputs/{e.input}"
+            else:
+                e.pointer = f"/nodes/{node_id}"
+        raise
+    except UserError as e:  # Cancelled and other user errors from inside a node
+        if e.node is None:
+            e.node = node_id
+        raise
+    except Exception as e:
+        text = traceback.format_exc()
+        path = write_traceback(node_id, text)
+        raise InternalNodeError(node_id, cls.type_id, f"{type(e).__name__}: {e}", path, text) from e
+    return outputs, metrics, time.perf_counter() - t0
+
+
+def digests_of(cls: type[Node], values: dict, node_id: str) -> tuple[dict, dict]:
+    """(types, digests) of a node's outputs. An output that cannot be digested is an internal error."""
+    types, digests = {}, {}
+    for port, spec in cls.outputs.items():
+        t = get_type(spec.type)
+        try:
+            digests[port] = t.digest(values[port])
+        except Exception as e:
+            text = traceback.format_exc()
+            raise InternalNodeError(node_id, cls.type_id, f"output {port!r} cannot be encoded: {e}",
+                                    write_traceback(node_id, text), text) from e
+        types[port] = t.name
+    return types, digests

@@ -1,0 +1,122 @@
+"""The catalogue of node types, discovered through the ``nodegraph.nodes`` entry-point group.
+
+A distribution declares ``[project.entry-points."nodegraph.nodes"] name = "package"``. The engine imports
+``package``; if it has a ``NODE_MODULES`` list, each module named there is imported too; every
+:class:`~nodegraph.node.Node` subclass with a non-empty ``type_id`` found in those modules is registered.
+The engine never imports a node library by name. Tests may ``register`` classes directly.
+"""
+from __future__ import annotations
+
+import difflib
+import hashlib
+import importlib
+import inspect
+import warnings
+from importlib.metadata import entry_points
+
+from .errors import UserError
+from .node import Node
+
+GROUP = "nodegraph.nodes"
+
+
+class Registry:
+    def __init__(self, discover: bool = True):
+        self._types: dict[str, type[Node]] = {}
+        self._discover = discover
+        self._discovered = False
+        self.modules: list[str] = []  # modules imported, so worker processes can re-import them
+        self.load_errors: list[str] = []
+
+    # -- discovery --------------------------------------------------------------------------
+    def _ensure(self) -> None:
+        if self._discover and not self._discovered:
+            self._discovered = True
+            for ep in entry_points(group=GROUP):
+                try:
+                    self.load_module(ep.value.split(":")[0])
+                except Exception as e:  # a broken plugin must not hide the others
+                    msg = f"node plugin {ep.name!r} ({ep.value}) failed to load: {type(e).__name__}: {e}"
+                    self.load_errors.append(msg)
+                    warnings.warn(msg, stacklevel=2)
+
+    def load_module(self, name: str) -> None:
+        """Import ``name`` and register its Node subclasses, then those of its ``NODE_MODULES``."""
+        mod = importlib.import_module(name)
+        self._register_from(mod)
+        if name not in self.modules:
+            self.modules.append(name)
+        for sub in getattr(mod, "NODE_MODULES", []) or []:
+            if sub == name:
+                continue
+            try:
+                self.load_module(sub)
+            except Exception as e:
+                msg = f"node module {sub!r} failed to import: {type(e).__name__}: {e}"
+                self.load_errors.append(msg)
+                warnings.warn(msg, stacklevel=2)
+
+    def _register_from(self, mod) -> None:
+        for obj in vars(mod).values():
+            if inspect.isclass(obj) and issubclass(obj, Node) and obj is not Node and obj.type_id \
+                    and obj.__module__ == mod.__name__:
+                self.register(obj)
+
+    # -- access -----------------------------------------------------------------------------
+    def register(self, cls: type[Node]) -> type[Node]:
+        if not (inspect.isclass(cls) and issubclass(cls, Node) and cls.type_id):
+            raise TypeError(f"{cls!r} is not a Node subclass with a type_id")
+        old = self._types.get(cls.type_id)
+        if old is not None and old is not cls and f"{old.__module__}.{old.__qualname__}" != f"{cls.__module__}.{cls.__qualname__}":
+            warnings.warn(f"node type {cls.type_id!r} registered twice ({old.__module__} and {cls.__module__}); "
+                          "the later one wins", stacklevel=2)
+        self._types[cls.type_id] = cls
+        return cls
+
+    def __contains__(self, type_id: str) -> bool:
+        self._ensure()
+        return type_id in self._types
+
+    def get(self, type_id: str) -> type[Node] | None:
+        self._ensure()
+        return self._types.get(type_id)
+
+    def require(self, type_id: str) -> type[Node]:
+        cls = self.get(type_id)
+        if cls is None:
+            raise UserError(f"unknown node type {type_id!r}", hint=self.suggest(type_id))
+        return cls
+
+    def suggest(self, type_id: str) -> str | None:
+        self._ensure()
+        close = difflib.get_close_matches(type_id, list(self._types), n=1, cutoff=0.5)
+        if close:
+            return f"did you mean {close[0]!r}?"
+        return "run `nodegraph nodes` to list the catalogue"
+
+    def types(self) -> dict[str, type[Node]]:
+        self._ensure()
+        return dict(sorted(self._types.items()))
+
+
+def source_hash(cls: type[Node]) -> str | None:
+    try:
+        src = inspect.getsource(cls)
+    except (OSError, TypeError):
+        return None
+    return hashlib.sha256(src.encode()).hexdigest()[:16]
+
+
+_default: Registry | None = None
+
+
+def default_registry() -> Registry:
+    global _default
+    if _default is None:
+        _default = Registry()
+    return _default
+
+
+def register(cls: type[Node]) -> type[Node]:
+    """Register a node class in the default registry (usable as a class decorator)."""
+    return default_registry().register(cls)

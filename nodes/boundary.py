@@ -1,0 +1,301 @@
+"""BoundaryInput: the planar boundary polygon, its heights, support kinds and loads, and a quality
+triangulation of the domain (paper section 4.1: "a triangle mesh" over the planform, x, y fixed).
+
+Pure functions:
+
+* :func:`make_boundary` checks and normalizes the user's polygon (counter-clockwise, no
+  self-intersection, lists of the right length, loads in equilibrium) into a ``Boundary`` record;
+* :func:`triangulate_domain` meshes it with libigl's bindings of Shewchuk's Triangle into a
+  ``TriMesh`` record with boundary markers.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from nodegraph.errors import NodeError
+from nodegraph.node import Node, Output, Param
+
+from .records import SUPPORT_KINDS
+
+__all__ = ["BoundaryError", "make_boundary", "triangulate_domain", "equilibrium_residual", "BoundaryInput"]
+
+
+class BoundaryError(ValueError):
+    """Invalid boundary input; ``field`` names the offending parameter."""
+
+    def __init__(self, message: str, field: str):
+        super().__init__(message)
+        self.field = field
+
+
+def signed_area(P: np.ndarray) -> float:
+    """Shoelace formula; positive for a counter-clockwise polygon (m^2)."""
+    x, y = P[:, 0], P[:, 1]
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def equilibrium_residual(P: np.ndarray, forces: np.ndarray) -> tuple[np.ndarray, float]:
+    """Net force (N, 2-vector) and net moment about the polygon's vertex centroid (N*m, +z is ccw)."""
+    net = forces.sum(axis=0)
+    r = P - P.mean(axis=0)
+    moment = float(np.sum(r[:, 0] * forces[:, 1] - r[:, 1] * forces[:, 0]))
+    return net, moment
+
+
+def _self_intersection(P: np.ndarray) -> tuple[int, int] | None:
+    """Return a pair of non-adjacent edges (i, j) that intersect, or None. Vectorized O(n^2)."""
+    n = len(P)
+    A, B = P, np.roll(P, -1, axis=0)
+    i, j = np.triu_indices(n, k=2)
+    keep = ~((i == 0) & (j == n - 1))  # edges 0 and n-1 share vertex 0
+    i, j = i[keep], j[keep]
+    if len(i) == 0:
+        return None
+
+    def orient(p, q, r):
+        return (q[:, 0] - p[:, 0]) * (r[:, 1] - p[:, 1]) - (q[:, 1] - p[:, 1]) * (r[:, 0] - p[:, 0])
+
+    a, b, c, d = A[i], B[i], A[j], B[j]
+    o1, o2, o3, o4 = orient(a, b, c), orient(a, b, d), orient(c, d, a), orient(c, d, b)
+    scale = max(float(np.ptp(P[:, 0])), float(np.ptp(P[:, 1])), 1e-300) ** 2
+    tol = 1e-12 * scale
+    proper = (o1 * o2 < -tol * tol) & (o3 * o4 < -tol * tol)
+
+    def on_seg(p, q, r, o):  # r collinear with p-q and within its box
+        return (np.abs(o) <= tol) & (np.minimum(p[:, 0], q[:, 0]) - 1e-12 <= r[:, 0]) & (r[:, 0] <= np.maximum(p[:, 0], q[:, 0]) + 1e-12) \
+            & (np.minimum(p[:, 1], q[:, 1]) - 1e-12 <= r[:, 1]) & (r[:, 1] <= np.maximum(p[:, 1], q[:, 1]) + 1e-12)
+
+    touch = on_seg(a, b, c, o1) | on_seg(a, b, d, o2) | on_seg(c, d, a, o3) | on_seg(c, d, b, o4)
+    hit = np.flatnonzero(proper | touch)
+    if len(hit) == 0:
+        return None
+    return int(i[hit[0]]), int(j[hit[0]])
+
+
+def _per_item(value, n: int, name: str, what: str, kind=float):
+    """Broadcast one value to n items, or check a list has n items."""
+    if isinstance(value, (list, tuple, np.ndarray)):
+        if len(value) != n:
+            raise BoundaryError(f"{name} has {len(value)} entries but the polygon has {n} {what}", name)
+        return list(value)
+    return [value] * n
+
+
+def make_boundary(polygon, z=0.0, support="fixed", forces=None, equilibrium_tol: float = 1e-6) -> dict:
+    """Check and normalize a boundary polygon into a ``Boundary`` record (see nodes/records.py).
+
+    polygon: [[x, y], ...] in m, at least 3 vertices, not self-intersecting; clockwise input is
+      reoriented (vertex 0 stays vertex 0; per-vertex and per-edge lists are remapped with it).
+    z: one height or one per vertex (m).
+    support: one kind or one per edge i = (v_i, v_{i+1}): "fixed", "free_z" or "none" (Fig. 10).
+    forces: optional [[fx, fy], ...] per vertex (N), must be in equilibrium: |net force| and
+      |net moment| / span within ``equilibrium_tol`` times the sum of |f_i|.
+    """
+    try:
+        P = np.asarray(polygon, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise BoundaryError("polygon must be a list of [x, y] pairs of numbers (m)", "polygon") from None
+    if P.ndim != 2 or P.shape[1] != 2:
+        raise BoundaryError(f"polygon must be a list of [x, y] pairs, got an array of shape {P.shape}", "polygon")
+    n = len(P)
+    if n < 3:
+        raise BoundaryError(f"polygon needs at least 3 vertices, got {n}", "polygon")
+    if not np.all(np.isfinite(P)):
+        raise BoundaryError("polygon has non-finite coordinates", "polygon")
+    span = float(np.hypot(*np.ptp(P, axis=0)))
+    elen = np.linalg.norm(np.roll(P, -1, axis=0) - P, axis=1)
+    if np.any(elen <= 1e-12 * span):
+        k = int(np.argmin(elen))
+        raise BoundaryError(f"polygon vertices {k} and {(k + 1) % n} coincide (zero-length edge {k})", "polygon")
+    hit = _self_intersection(P)
+    if hit is not None:
+        raise BoundaryError(f"polygon is self-intersecting: edge {hit[0]} ({hit[0]}-{(hit[0] + 1) % n}) crosses "
+                            f"edge {hit[1]} ({hit[1]}-{(hit[1] + 1) % n})", "polygon")
+    zs = np.asarray(_per_item(z, n, "z", "vertices"), dtype=np.float64)
+    supp = _per_item(support, n, "support", "edges")
+    bad = [s for s in supp if s not in SUPPORT_KINDS]
+    if bad:
+        raise BoundaryError(f"support kind {bad[0]!r} is not one of {list(SUPPORT_KINDS)}", "support")
+    codes = np.array([SUPPORT_KINDS.index(s) for s in supp], dtype=np.int8)
+    has_forces = forces is not None
+    if has_forces:
+        Fo = np.asarray(forces, dtype=np.float64)
+        if Fo.shape != (n, 2):
+            raise BoundaryError(f"forces must be one [fx, fy] per polygon vertex: expected shape ({n}, 2), got "
+                                f"{Fo.shape}", "forces")
+    else:
+        Fo = np.zeros((n, 2))
+    reoriented = signed_area(P) < 0
+    if reoriented:
+        vmap = (-np.arange(n)) % n          # new vertex k is old vertex -k
+        emap = (-np.arange(n) - 1) % n      # new edge k (v'_k, v'_{k+1}) is old edge -k-1
+        P, zs, Fo, codes = P[vmap], zs[vmap], Fo[vmap], codes[emap]
+    if has_forces:
+        net, moment = equilibrium_residual(P, Fo)
+        scale = float(np.linalg.norm(Fo, axis=1).sum())
+        if scale == 0.0:
+            raise BoundaryError("all forces are zero", "forces")
+        if np.linalg.norm(net) > equilibrium_tol * scale or abs(moment) > equilibrium_tol * scale * span:
+            raise BoundaryError(
+                f"forces are not in equilibrium: net force ({net[0]:.6g}, {net[1]:.6g}) N, net moment "
+                f"{moment:.6g} N*m about the vertex centroid (tolerance {equilibrium_tol:g} of the total "
+                f"{scale:.6g} N)", "forces")
+    return {
+        "polygon": P, "z": zs, "support": codes, "forces": Fo, "has_forces": bool(has_forces),
+        "reoriented": bool(reoriented), "span": span,
+    }
+
+
+def _subdivide_boundary(P: np.ndarray, h: float):
+    """Points along the polygon at spacing <= h; returns points, edge index, corner index."""
+    n = len(P)
+    pts, edge, corner = [], [], []
+    for i in range(n):  # loop over polygon edges (few), not mesh elements
+        a, b = P[i], P[(i + 1) % n]
+        k = max(1, int(math.ceil(np.linalg.norm(b - a) / h - 1e-9)))
+        t = np.arange(k) / k
+        pts.append(a + t[:, None] * (b - a))
+        edge.append(np.full(k, i))
+        corner.append(np.r_[i, np.full(k - 1, -1)])
+    return np.vstack(pts), np.concatenate(edge), np.concatenate(corner)
+
+
+def harmonic_extension(V2: np.ndarray, F: np.ndarray, fixed: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Solve the cotangent Laplace equation with Dirichlet values on ``fixed`` vertices."""
+    import igl
+
+    n = len(V2)
+    L = igl.cotmatrix(np.c_[V2, np.zeros(n)], F)
+    free = np.setdiff1d(np.arange(n), fixed)
+    out = np.zeros(n)
+    out[fixed] = values
+    if len(free):
+        Lff = sp.csc_matrix(L[free][:, free])
+        rhs = -L[free][:, fixed] @ values
+        out[free] = spla.splu(Lff).solve(rhs)
+    return out
+
+
+def triangulate_domain(boundary: dict, edge_length: float | None = None, target_vertices: int | None = None,
+                       min_angle_deg: float = 30.0) -> dict:
+    """Quality triangulation of the boundary polygon (``TriMesh`` record, nodes/records.py).
+
+    edge_length: target edge length (m); or target_vertices: approximate vertex count. The boundary is
+    split evenly per polygon edge and Triangle may not add boundary points ("Y"), so every boundary
+    vertex is known to lie on its polygon edge. Interior z is the harmonic extension of the boundary heights.
+    """
+    import igl.triangle
+
+    P = boundary["polygon"]
+    area = signed_area(P)
+    if edge_length is None:
+        if target_vertices is None:
+            target_vertices = 1000
+        # an equilateral mesh of edge h has about 2 A / (sqrt(3) h^2) vertices
+        edge_length = math.sqrt(2.0 * area / (math.sqrt(3.0) * max(int(target_vertices), 3)))
+    h = float(edge_length)
+    if not h > 0:
+        raise BoundaryError("edge_length must be positive", "edge_length")
+    if area / (math.sqrt(3) / 4 * h * h) > 2e6:
+        raise BoundaryError(f"edge_length {h:g} m would make more than 2 million triangles", "edge_length")
+    Pb, b_edge, b_corner = _subdivide_boundary(P, h)
+    nb = len(Pb)
+    E = np.c_[np.arange(nb), (np.arange(nb) + 1) % nb].astype(np.int64)
+    # Triangle keeps triangles well below the area bound; 1.6x calibrates the median edge to about h
+    max_area = 1.6 * math.sqrt(3) / 4 * h * h
+    flags = f"pq{min_angle_deg:g}a{max_area:.17g}YQ"
+    V2, F, _, _, _ = igl.triangle.triangulate(Pb, E, flags=flags)
+    V2 = np.ascontiguousarray(V2[:, :2], dtype=np.float64)
+    F = np.ascontiguousarray(F, dtype=np.int64)
+    if not np.allclose(V2[:nb], Pb):
+        raise RuntimeError("Triangle reordered the boundary vertices")  # guarded by flag Y; a bug if hit
+    # orient faces counter-clockwise
+    a, b, c = V2[F[:, 0]], V2[F[:, 1]], V2[F[:, 2]]
+    cw = ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])) < 0
+    F[cw] = F[cw][:, [0, 2, 1]]
+    nv = len(V2)
+    codes = boundary["support"]
+    n = len(P)
+    vertex_edge = np.full(nv, -1, dtype=np.int64)
+    vertex_edge[:nb] = b_edge
+    vertex_corner = np.full(nv, -1, dtype=np.int64)
+    vertex_corner[:nb] = b_corner
+    vertex_support = np.full(nv, -1, dtype=np.int8)
+    vertex_support[:nb] = codes[b_edge]
+    is_c = b_corner >= 0
+    vertex_support[:nb][is_c] = np.maximum(codes[b_corner[is_c]], codes[(b_corner[is_c] - 1) % n])
+    # boundary heights: linear along each polygon edge
+    zP = boundary["z"]
+    L_e = np.linalg.norm(np.roll(P, -1, axis=0) - P, axis=1)
+    t = np.linalg.norm(Pb - P[b_edge], axis=1) / L_e[b_edge]
+    zb = (1 - t) * zP[b_edge] + t * zP[(b_edge + 1) % n]
+    z = harmonic_extension(V2, F, np.arange(nb), zb)
+    boundary_vertex = np.zeros(nv, dtype=bool)
+    boundary_vertex[:nb] = True
+    return {
+        "V": np.c_[V2, z], "F": F, "boundary_loop": np.arange(nb, dtype=np.int64), "boundary_vertex": boundary_vertex,
+        "vertex_edge": vertex_edge, "vertex_corner": vertex_corner, "vertex_support": vertex_support,
+        "edge_length": h,
+    }
+
+
+def mesh_summary(mesh: dict) -> dict:
+    V, F = mesh["V"], mesh["F"]
+    e = np.r_[V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 1]], V[F[:, 0]] - V[F[:, 2]]][:, :2]
+    el = np.linalg.norm(e, axis=1)
+    a, b, c = V[F[:, 0], :2], V[F[:, 1], :2], V[F[:, 2], :2]
+    ab, ac, bc = b - a, c - a, c - b
+
+    def ang(u, v):
+        return np.degrees(np.arccos(np.clip(np.sum(u * v, 1) / np.linalg.norm(u, axis=1) / np.linalg.norm(v, axis=1), -1, 1)))
+
+    min_angle = np.minimum(np.minimum(ang(ab, ac), ang(-ab, bc)), ang(-ac, -bc))
+    return {
+        "vertices": int(len(V)), "faces": int(len(F)), "boundary_vertices": int(mesh["boundary_vertex"].sum()),
+        "median_edge_length_m": float(np.median(el)), "min_angle_deg": float(min_angle.min()),
+    }
+
+
+class BoundaryInput(Node):
+    type_id = "BoundaryInput"
+    version = 1
+    doc = """The boundary polygon with heights, support kinds (Fig. 10) and, for 2D trusses, boundary
+    forces; plus a quality triangulation of the domain with boundary markers (libigl / Triangle).
+    Clockwise polygons are reoriented counter-clockwise (vertex 0 stays first)."""
+    outputs = {
+        "boundary": Output("Boundary", "the checked boundary (counter-clockwise)"),
+        "mesh": Output("TriMesh", "quality triangulation of the planar domain with boundary markers"),
+    }
+    params = {
+        "polygon": Param("array", unit="m", doc="polygon vertices [[x, y], ...], at least 3, not self-intersecting"),
+        "z": Param("number_or_array", default=0.0, unit="m", doc="boundary height: one number or one per polygon vertex"),
+        "support": Param("json", default="fixed", choices=SUPPORT_KINDS,
+                         doc="support kind: one of fixed (supported, z fixed), free_z (supported, z free), none "
+                             "(unsupported, z free), or a list with one per polygon edge i = (v_i, v_i+1)"),
+        "forces": Param("array", default=None, unit="N",
+                        doc="2D trusses: force [fx, fy] per polygon vertex; must be in equilibrium"),
+        "edge_length": Param("float", default=None, unit="m", min=0.0,
+                             doc="target edge length of the triangulation; default from target_vertices"),
+        "target_vertices": Param("int", default=1000, min=10, max=2_000_000, unit="1",
+                                 doc="approximate vertex count when edge_length is not given"),
+        "min_angle_deg": Param("float", default=30.0, min=5.0, max=33.0, unit="deg",
+                               doc="minimum triangle angle (Triangle's quality bound)"),
+    }
+
+    def run(self, ctx, polygon, z, support, forces, edge_length, target_vertices, min_angle_deg):
+        try:
+            boundary = make_boundary(polygon, z=z, support=support, forces=forces)
+            if edge_length is not None and edge_length <= 0:
+                raise BoundaryError("edge_length must be positive", "edge_length")
+            mesh = triangulate_domain(boundary, edge_length=edge_length, target_vertices=target_vertices,
+                                      min_angle_deg=min_angle_deg)
+        except BoundaryError as e:
+            raise NodeError(str(e), param=e.field) from None
+        metrics = mesh_summary(mesh)
+        metrics.update({"polygon_vertices": int(len(boundary["polygon"])), "reoriented": boundary["reoriented"],
+                        "area_m2": signed_area(boundary["polygon"]), "span_m": boundary["span"]})
+        return {"boundary": boundary, "mesh": mesh}, metrics

@@ -1,0 +1,1 @@
+"""Mesh helpers and discrete derivative operators on planar triangulations."""

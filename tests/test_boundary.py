@@ -1,0 +1,130 @@
+"""BoundaryInput: checks, reorientation, and the quality of the triangulation."""
+import numpy as np
+import pytest
+
+from nodegraph.errors import NodeError
+from nodegraph.testing import run_node
+from nodes.boundary import BoundaryError, BoundaryInput, make_boundary, signed_area, triangulate_domain
+from nodes.records import SUPPORT_FIXED, SUPPORT_FREE_Z, SUPPORT_NONE
+
+RECT = [[0, 0], [10, 0], [10, 8], [0, 8]]
+
+
+def run(**params):
+    return run_node(BoundaryInput, params=params)
+
+
+@pytest.mark.parametrize(
+    "params, field, words",
+    [
+        (dict(polygon=[[0, 0], [1, 0]]), "polygon", "at least 3"),
+        (dict(polygon=[[0, 0], [1, 1], [1, 0], [0, 1]]), "polygon", "self-intersecting"),
+        (dict(polygon=[[0, 0], [1, 0], [1, 0], [0, 1]]), "polygon", "coincide"),
+        (dict(polygon=RECT, z=[0, 1]), "z", "2 entries but the polygon has 4 vertices"),
+        (dict(polygon=RECT, support=["fixed", "none"]), "support", "2 entries but the polygon has 4 edges"),
+        (dict(polygon=RECT, forces=[[1, 0]] * 3), "forces", "expected shape (4, 2)"),
+        (dict(polygon=RECT, forces=[[1, 0], [0, 0], [0, 0], [0, 0]]), "forces", "net force (1, 0) N"),
+    ],
+)
+def test_errors_name_the_parameter(params, field, words):
+    with pytest.raises(NodeError) as ei:
+        run(**params)
+    assert ei.value.param == field
+    assert words in str(ei.value)
+
+
+def test_unbalanced_moment_is_reported():
+    # a couple: zero net force, nonzero moment 1 N * 10 m
+    forces = [[0, -1], [0, 1], [0, 0], [0, 0]]
+    with pytest.raises(BoundaryError) as ei:
+        make_boundary(RECT, forces=forces)
+    assert "net force (0, 0) N" in str(ei.value)
+    assert "net moment 10 N*m" in str(ei.value)
+
+
+def test_balanced_loads_accepted():
+    # pure shear on a square: tension along one diagonal, compression along the other
+    b = make_boundary([[0, 0], [1, 0], [1, 1], [0, 1]], forces=[[-1, -1], [-1, 1], [1, 1], [1, -1]])
+    assert b["has_forces"] and np.allclose(b["forces"].sum(0), 0)
+
+
+def test_unknown_support_kind_suggests():
+    with pytest.raises(BoundaryError) as ei:
+        make_boundary(RECT, support="fixd")
+    assert ei.value.field == "support"
+
+
+def test_clockwise_is_reoriented_with_its_data():
+    cw = RECT[::-1]  # (0,8), (10,8), (10,0), (0,0): clockwise
+    z = [1.0, 2.0, 3.0, 4.0]
+    support = ["fixed", "none", "free_z", "none"]  # edge (0,8)-(10,8) is fixed, (10,0)-(0,0) is free_z
+    b = make_boundary(cw, z=z, support=support)
+    assert b["reoriented"]
+    P = b["polygon"]
+    assert signed_area(P) > 0
+    assert np.allclose(P[0], cw[0])  # vertex 0 stays vertex 0
+    # heights travel with their vertices
+    for p, zz in zip(cw, z):
+        k = int(np.flatnonzero(np.all(np.isclose(P, p), axis=1))[0])
+        assert b["z"][k] == zz
+    # supports travel with their (undirected) edges
+    n = len(P)
+    for i, s in enumerate(support):
+        e = {tuple(cw[i]), tuple(cw[(i + 1) % n])}
+        k = [j for j in range(n) if {tuple(P[j]), tuple(P[(j + 1) % n])} == e][0]
+        assert b["support"][k] == ["none", "free_z", "fixed"].index(s)
+
+
+def test_triangulation_quality_and_markers():
+    out, m = run(polygon=[[0, 0], [10, 0], [12, 5], [6, 9], [1, 6]], z=[0, 1, 2, 1, 0],
+                 support=["fixed", "free_z", "none", "fixed", "none"], edge_length=0.5)
+    mesh, b = out["mesh"], out["boundary"]
+    V, F = mesh["V"], mesh["F"]
+    # Euler characteristic of a disk
+    E = {tuple(sorted(e)) for e in np.r_[F[:, :2], F[:, 1:], F[:, [2, 0]]].tolist()}
+    assert len(V) - len(E) + len(F) == 1
+    # counter-clockwise faces, quality bound
+    a, bb, c = V[F[:, 0], :2], V[F[:, 1], :2], V[F[:, 2], :2]
+    cross = (bb[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (bb[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+    assert np.all(cross > 0)
+    assert m["min_angle_deg"] >= 29.9
+    assert abs(m["median_edge_length_m"] / 0.5 - 1) < 0.15
+    assert np.isclose(0.5 * cross.sum(), m["area_m2"])
+    # boundary vertices lie on their polygon edge, with the edge's support code and linear heights
+    P, n = b["polygon"], len(b["polygon"])
+    bl = mesh["boundary_loop"]
+    e = mesh["vertex_edge"][bl]
+    A, B = P[e], P[(e + 1) % n]
+    t = np.einsum("ij,ij->i", V[bl, :2] - A, B - A) / np.einsum("ij,ij->i", B - A, B - A)
+    assert np.allclose(A + t[:, None] * (B - A), V[bl, :2], atol=1e-9)
+    assert np.allclose(V[bl, 2], (1 - t) * b["z"][e] + t * b["z"][(e + 1) % n])
+    corner = mesh["vertex_corner"] >= 0
+    assert corner.sum() == n
+    edge_pts = mesh["boundary_vertex"] & ~corner
+    assert np.array_equal(mesh["vertex_support"][edge_pts], b["support"][mesh["vertex_edge"][edge_pts]])
+    # corner 1 joins edge 0 (fixed) and edge 1 (free_z): the stronger, fixed
+    c1 = int(np.flatnonzero(mesh["vertex_corner"] == 1)[0])
+    assert mesh["vertex_support"][c1] == SUPPORT_FIXED
+    c3 = int(np.flatnonzero(mesh["vertex_corner"] == 3)[0])  # edges 2 (none) and 3 (fixed)
+    assert mesh["vertex_support"][c3] == SUPPORT_FIXED
+    c0 = int(np.flatnonzero(mesh["vertex_corner"] == 0)[0])  # edges 4 (none) and 0 (fixed)
+    assert mesh["vertex_support"][c0] == SUPPORT_FIXED
+    c2 = int(np.flatnonzero(mesh["vertex_corner"] == 2)[0])  # edges 1 (free_z) and 2 (none)
+    assert mesh["vertex_support"][c2] == SUPPORT_FREE_Z
+    assert np.all(mesh["vertex_support"][~mesh["boundary_vertex"]] == -1)
+    assert SUPPORT_NONE in set(mesh["vertex_support"].tolist())
+    # harmonic extension: maximum principle
+    inner = ~mesh["boundary_vertex"]
+    assert V[inner, 2].min() >= b["z"].min() - 1e-9 and V[inner, 2].max() <= b["z"].max() + 1e-9
+
+
+def test_target_vertex_count():
+    out, m = run(polygon=RECT, target_vertices=1600)
+    assert 0.8 * 1600 < m["vertices"] < 1.25 * 1600
+
+
+def test_harmonic_extension_reproduces_linear_heights():
+    b = make_boundary(RECT, z=[0.0, 1.0, 1.8, 0.8])  # z = 0.1 x + 0.1 y on the corners
+    mesh = triangulate_domain(b, edge_length=1.0)
+    V = mesh["V"]
+    assert np.allclose(V[:, 2], 0.1 * V[:, 0] + 0.1 * V[:, 1], atol=1e-9)
