@@ -24,8 +24,9 @@ import shutil
 import tempfile
 import threading
 import time
+import zipfile
 from collections import OrderedDict
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -47,7 +48,23 @@ def default_cache_dir() -> Path:
 
 
 class CorruptEntry(Exception):
-    """A cache file failed its checksum or could not be parsed (internal; the engine recomputes)."""
+    """A cache file failed its checksum or could not be parsed (internal; the engine recomputes).
+    ``paths`` are the damaged files (removed by :meth:`Store.discard`)."""
+
+    def __init__(self, message: str, paths=()):
+        super().__init__(message)
+        self.paths = [Path(p) for p in paths]
+
+
+def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
+    """A deterministic .npz (fixed timestamps, sorted members, no pickle): equal arrays, equal bytes."""
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_STORED, allowZip64=True) as zf:
+        for k in sorted(arrays):
+            zi = zipfile.ZipInfo(f"{k}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            with zf.open(zi, "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.ascontiguousarray(arrays[k]), allow_pickle=False)
+    return buf.getvalue()
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
@@ -87,7 +104,7 @@ def _nbytes(value: Any) -> int:
 
 
 @dataclass
-class Entry:
+class Entry:  # noqa: D101 (documented below)
     """A cached node result. ``values`` may be None (not loaded yet); ``meta`` is the disk metadata."""
 
     key: str
@@ -98,6 +115,10 @@ class Entry:
     values: dict | None = None
     meta: dict | None = None  # disk entry document
     source: str = "memory"  # "memory" | "disk"
+
+    def without_values(self) -> "Entry":
+        """A metadata-only handle (the runner keeps these, so that released values can be freed)."""
+        return Entry(self.key, self.types, self.digests, self.metrics, self.wall_s, None, self.meta, self.source)
 
 
 class MemoryStore:
@@ -181,9 +202,9 @@ class DiskStore:
         except (ValueError, UnicodeDecodeError, AttributeError, TypeError):
             ok = False
         if not ok:
-            raise CorruptEntry(f"cache entry {path} is corrupted or truncated (checksum mismatch)")
+            raise CorruptEntry(f"cache entry {path} is corrupted or truncated (checksum mismatch)", [path])
         if doc.get("format") != ENTRY_FORMAT or doc.get("version") != ENTRY_VERSION or doc.get("key") != key:
-            raise CorruptEntry(f"cache entry {path} has an unexpected format")
+            raise CorruptEntry(f"cache entry {path} has an unexpected format", [path])
         for port, o in doc["outputs"].items():
             if o.get("blob"):
                 bp = self.blob_path(o["blob"])
@@ -192,7 +213,7 @@ class DiskStore:
                 except OSError:
                     raise CorruptEntry(f"cache blob {bp} of entry {key[:12]} is missing") from None
                 if size != o.get("blob_size"):
-                    raise CorruptEntry(f"cache blob {bp} is truncated ({size} of {o.get('blob_size')} bytes)")
+                    raise CorruptEntry(f"cache blob {bp} is truncated ({size} of {o.get('blob_size')} bytes)", [bp])
         return Entry(key, {p: o["type"] for p, o in doc["outputs"].items()},
                      {p: o["digest"] for p, o in doc["outputs"].items()}, doc.get("metrics", {}),
                      doc.get("wall_s", 0.0), None, doc, "disk")
@@ -209,12 +230,12 @@ class DiskStore:
                 except OSError:
                     raise CorruptEntry(f"cache blob {bp} is missing") from None
                 if hashlib.sha256(data).hexdigest() != o["blob"]:
-                    raise CorruptEntry(f"cache blob {bp} is corrupted (checksum mismatch)")
+                    raise CorruptEntry(f"cache blob {bp} is corrupted (checksum mismatch)", [bp])
                 try:
                     with np.load(io.BytesIO(data), allow_pickle=False) as z:
                         arrays = {k: z[k] for k in z.files}
                 except Exception as e:
-                    raise CorruptEntry(f"cache blob {bp} cannot be read: {e}") from None
+                    raise CorruptEntry(f"cache blob {bp} cannot be read: {e}", [bp]) from None
             try:
                 values[port] = get_type(o["type"]).decode(arrays, o["meta"])
             except Exception as e:
@@ -230,9 +251,7 @@ class DiskStore:
             arrays, meta = t.encode(value)
             o = {"type": t.name, "digest": digests[port], "meta": meta, "blob": None, "blob_size": 0}
             if arrays:
-                buf = io.BytesIO()
-                np.savez(buf, **arrays)
-                data = buf.getvalue()
+                data = npz_bytes(arrays)
                 sha = hashlib.sha256(data).hexdigest()
                 bp = self.blob_path(sha)
                 if not (bp.exists() and bp.stat().st_size == len(data)):
@@ -336,14 +355,19 @@ class Store:
         return None
 
     def load(self, entry: Entry) -> dict:
-        if entry.values is None:
-            if entry.meta is None or self.disk is None:
-                raise CorruptEntry(f"cache entry {entry.key[:12]} has no values")
-            entry.values = {k: _freeze(v) for k, v in self.disk.load_values(entry).items()}
-            if self.memory is not None:
-                self.memory.put(Entry(entry.key, entry.types, entry.digests, entry.metrics, entry.wall_s,
-                                      entry.values, entry.meta, "memory"))
-        return entry.values
+        if entry.values is None and self.memory is not None:
+            m = self.memory.get(entry.key)
+            if m is not None and m.values is not None:
+                return m.values
+        if entry.values is not None:
+            return entry.values
+        if entry.meta is None or self.disk is None:
+            raise CorruptEntry(f"cache entry {entry.key[:12]} has no values")
+        values = {k: _freeze(v) for k, v in self.disk.load_values(entry).items()}
+        if self.memory is not None:
+            self.memory.put(Entry(entry.key, entry.types, entry.digests, entry.metrics, entry.wall_s,
+                                  values, entry.meta, "memory"))
+        return values
 
     def put(self, entry: Entry, info: dict | None = None) -> None:
         if self.memory is not None:
@@ -352,9 +376,14 @@ class Store:
             entry.meta = self.disk.put(entry.key, entry.types, entry.values, entry.digests, entry.metrics,
                                        entry.wall_s, info)
 
-    def discard(self, key: str) -> None:
+    def discard(self, key: str, error: CorruptEntry | None = None) -> None:
         if self.disk is not None:
             self.disk.discard(key)
+            for p in (error.paths if error is not None else []):
+                try:
+                    os.unlink(p)
+                except OSError:
+                    pass
         if self.memory is not None:
             with self.memory._lock:
                 item = self.memory._d.pop(key, None)

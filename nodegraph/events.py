@@ -61,10 +61,10 @@ class TerminalPrinter:
         d = ev.data
         if ev.kind == "node_started":
             self._start[d["node"]] = time.monotonic()
-            w = len(str(d["n"]))
+            w = max(2, len(str(d["n"])))
             self._p(f"[{d['i']:>{w}}/{d['n']}] {d['node']}  {d['type']}  {d.get('status', 'miss')} ...")
         elif ev.kind == "node_finished":
-            w = len(str(d["n"]))
+            w = max(2, len(str(d["n"])))
             self._p(f"[{d['i']:>{w}}/{d['n']}] {d['node']}  {d['type']}  {d['status']}  {d['wall_s']:.2f} s")
         elif ev.kind == "node_progress":
             now = time.monotonic()

@@ -7,9 +7,8 @@ import os
 import tempfile
 import time
 import traceback
-from typing import Any
 
-from .errors import Cancelled, InternalNodeError, NodeError, UserError
+from .errors import InternalNodeError, NodeError, UserError
 from .node import Context, Node
 from .testing import check_outputs
 from .types import get_type

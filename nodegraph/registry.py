@@ -11,6 +11,7 @@ import difflib
 import hashlib
 import importlib
 import inspect
+import os
 import warnings
 from importlib.metadata import entry_points
 
@@ -18,6 +19,8 @@ from .errors import UserError
 from .node import Node
 
 GROUP = "nodegraph.nodes"
+#: extra node modules to load besides the entry points, comma-separated (development, tests)
+EXTRA_ENV = "NODEGRAPH_MODULES"
 
 
 class Registry:
@@ -37,6 +40,13 @@ class Registry:
                     self.load_module(ep.value.split(":")[0])
                 except Exception as e:  # a broken plugin must not hide the others
                     msg = f"node plugin {ep.name!r} ({ep.value}) failed to load: {type(e).__name__}: {e}"
+                    self.load_errors.append(msg)
+                    warnings.warn(msg, stacklevel=2)
+            for name in filter(None, (m.strip() for m in os.environ.get(EXTRA_ENV, "").split(","))):
+                try:
+                    self.load_module(name)
+                except Exception as e:
+                    msg = f"node module {name!r} (from ${EXTRA_ENV}) failed to import: {type(e).__name__}: {e}"
                     self.load_errors.append(msg)
                     warnings.warn(msg, stacklevel=2)
 
@@ -90,9 +100,10 @@ class Registry:
     def suggest(self, type_id: str) -> str | None:
         self._ensure()
         close = difflib.get_close_matches(type_id, list(self._types), n=1, cutoff=0.5)
-        if close:
-            return f"did you mean {close[0]!r}?"
-        return "run `nodegraph nodes` to list the catalogue"
+        hint = f"did you mean {close[0]!r}?" if close else "run `nodegraph nodes` to list the catalogue"
+        if self.load_errors:
+            hint += "; note: " + "; ".join(self.load_errors)
+        return hint
 
     def types(self) -> dict[str, type[Node]]:
         self._ensure()

@@ -10,8 +10,16 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
-    "dome_grid", "sample_structure", "sample_sizing", "sample_fem", "sample_stress_field",
-    "sample_cross_field", "sample_poly_mesh", "sample_boundary", "quad_planarity", "CHS_TABLE",
+    "CHS_TABLE",
+    "dome_grid",
+    "quad_planarity",
+    "sample_boundary",
+    "sample_cross_field",
+    "sample_fem",
+    "sample_poly_mesh",
+    "sample_sizing",
+    "sample_stress_field",
+    "sample_structure",
 ]
 
 #: a few circular hollow sections (EN 10219 sizes): name, outer diameter (m), wall thickness (m)

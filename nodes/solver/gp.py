@@ -48,7 +48,8 @@ import scipy.sparse as sp
 
 from .linalg import Backend, make_backend
 
-__all__ = ["Variables", "Constraint", "Energy", "GPResult", "solve", "check_jacobian", "coo_jacobian"]
+__all__ = ["Variables", "Constraint", "Energy", "NormalEquations", "GPResult", "solve", "check_jacobian",
+           "coo_jacobian"]
 
 
 class Variables:
@@ -127,11 +128,41 @@ class Constraint:
 @dataclass
 class Energy:
     """Linear rows ``K X = s``; ``fn(X, k) -> (K (p, N), s (p,))`` may rebuild them every iteration ``k``
-    (IRLS reweighting); ``weight`` multiplies ``|K X - s|²``."""
+    (IRLS reweighting); ``weight`` multiplies ``|K X - s|²``. ``fn`` may instead return a
+    :class:`NormalEquations` (KᵀK, Kᵀs) it assembled itself."""
 
     name: str
     fn: Callable[[np.ndarray, int], tuple[sp.spmatrix, np.ndarray]]
     weight: float | Callable[[int], float] = 1.0
+
+
+@dataclass
+class NormalEquations:
+    """What an :class:`Energy` ``fn`` may return instead of ``(K, s)`` when it can assemble its normal
+    equations faster itself: ``KtK`` = KᵀK (N, N), ``Kts`` = Kᵀs (N,), and, for the history,
+    ``sq`` = |K X - s|² at the X it was built from and ``rows`` = the number of rows of K."""
+
+    KtK: sp.spmatrix
+    Kts: np.ndarray
+    sq: float = 0.0
+    rows: int = 1
+
+
+def _energy_terms(e: "Energy", X: np.ndarray, k: int, N: int):
+    out = e.fn(X, k)
+    if isinstance(out, NormalEquations):
+        KtK = sp.csr_matrix(out.KtK)
+        if KtK.shape != (N, N):
+            raise ValueError(f"energy {e.name!r}: KtK shape {KtK.shape} != ({N}, {N})")
+        rms = float(np.sqrt(max(out.sq, 0.0) / max(out.rows, 1)))
+        return KtK, np.asarray(out.Kts, dtype=np.float64).ravel(), rms
+    K, s = out
+    K = sp.csr_matrix(K, dtype=np.float64)
+    s = np.asarray(s, dtype=np.float64).ravel()
+    if K.shape != (s.size, N):
+        raise ValueError(f"energy {e.name!r}: K shape {K.shape} != ({s.size}, {N})")
+    Kt = K.T.tocsr()
+    return (Kt @ K).tocsr(), Kt @ s, _rms(K @ X - s)
 
 
 @dataclass
@@ -181,11 +212,11 @@ def solve(variables: Variables, constraints: list[Constraint], energies=(), *, X
     evals = [_eval(c, X, N) for c in constraints]
     for c, (phi, _) in zip(constraints, evals):
         history[c.name].append(_rms(phi))
-    energy_rows = [None] * len(energies)
+    energy_terms = [None] * len(energies)
     for i, e in enumerate(energies):
-        K, s = e.fn(X, 0)
-        energy_rows[i] = (sp.csr_matrix(K), np.asarray(s, dtype=np.float64).ravel())
-        history[e.name].append(_rms(energy_rows[i][0] @ X - energy_rows[i][1]))
+        KtK, Kts, r = _energy_terms(e, X, 0, N)
+        energy_terms[i] = (KtK, Kts)
+        history[e.name].append(r)
 
     steps: list[float] = []
     reason, converged, k = "max_iter", False, 0
@@ -203,13 +234,12 @@ def solve(variables: Variables, constraints: list[Constraint], energies=(), *, X
             Jt = J.T.tocsr()
             A = A + w * (Jt @ J)
             b = b + w * (Jt @ r)
-        for e, (K, s) in zip(energies, energy_rows):
+        for e, (KtK, Kts) in zip(energies, energy_terms):
             w = _weight(e.weight, k - 1)
-            if w == 0.0 or s.size == 0:
+            if w == 0.0:
                 continue
-            Kt = K.T.tocsr()
-            A = A + w * (Kt @ K)
-            b = b + w * (Kt @ s)
+            A = A + w * KtK
+            b = b + w * Kts
         be.factorize(A)
         Xn = be.solve(b)
         if not np.all(np.isfinite(Xn)):
@@ -223,10 +253,10 @@ def solve(variables: Variables, constraints: list[Constraint], energies=(), *, X
             rms_now[c.name] = _rms(phi)
             history[c.name].append(rms_now[c.name])
         for i, e in enumerate(energies):
-            K, s = e.fn(X, k)
-            energy_rows[i] = (sp.csr_matrix(K), np.asarray(s, dtype=np.float64).ravel())
-            rms_now[e.name] = _rms(energy_rows[i][0] @ X - energy_rows[i][1])
-            history[e.name].append(rms_now[e.name])
+            KtK, Kts, r = _energy_terms(e, X, k, N)
+            energy_terms[i] = (KtK, Kts)
+            rms_now[e.name] = r
+            history[e.name].append(r)
         if progress is not None:
             progress(k, {"rms": rms_now, "step": step, "time_s": time.perf_counter() - t0})
         if (all(rms_now[c.name] < tol for c in constraints)

@@ -1,0 +1,128 @@
+"""Benchmark of Planarize (issue 6) against ``igl.planarize_quad_mesh`` (planarity only).
+
+Run from the repository root: ``/work/main/.venv/bin/python bench/planarize.py``.
+
+Cases (all perturbed so that they are neither planar nor in equilibrium):
+
+* ``barrel 45x45``: 2025 quads, barrel vault on a 10 m square supported on two edges, smooth 1 cm bump
+  (the ``time_s_2000`` case);
+* ``dome 30x30``: 900 quads, paraboloid dome fixed all round, 1 cm bump;
+* ``pipeline dome`` / ``pipeline saddle``: StressField presets of ``nodes.quad.synthetic`` (principal
+  curvature field of a dome / saddle over a 4 m square) -> CrossField -> QuadExtract (edge 0.09 m,
+  about 2000 faces incl. boundary triangles and pentagons) -> Planarize with the design surface. These
+  design surfaces are *not* funicular, so equilibrium needs a visible change of shape.
+
+Planarity (ours and igl's, same metric: distance between the diagonal lines / mean edge length, over
+the quads) is printed for both; igl gets only the quads (V compacted, as the guide warns), 100
+iterations, threshold 1e-6. The equilibrium residual is recomputed by ``nodes.planarize_check`` (sum of
+N_e u_e + load at each free vertex) and divided by the total load. Hausdorff distance (pymeshlab) to
+the design surface (grid cases: the unperturbed grid) over the span.
+"""
+from __future__ import annotations
+
+import json
+import os
+import time
+
+import igl
+import numpy as np
+
+from nodes import planarize_check as chk
+from nodes.planarize import planarize
+from nodes.planarize.synthetic import barrel_case, dome_case, grid_mesh
+from nodes.planarize.topology import fan_triangulate, poly_topology
+
+
+def igl_planarize(V, fv, fo):
+    deg = np.diff(fo)
+    q = np.flatnonzero(deg == 4)
+    Q = fv[fo[q][:, None] + np.arange(4)]
+    used = np.unique(Q)
+    remap = np.full(len(V), -1, np.int64)
+    remap[used] = np.arange(len(used))
+    Vc = np.ascontiguousarray(V[used], dtype=np.float64)
+    Qc = np.ascontiguousarray(remap[Q], dtype=np.int64)
+    t = time.perf_counter()
+    Vo = igl.planarize_quad_mesh(Vc, Qc, 100, 1e-6)
+    dt = time.perf_counter() - t
+    pl = chk.face_planarity(Vo, Qc.ravel(), np.arange(0, 4 * len(Qc) + 1, 4))
+    return pl, dt
+
+
+def grid_case(name, maker, nx, bump):
+    V, fv, fo, bnd, vs, B = maker(nx=nx, bump=bump)
+    kind = "barrel" if maker is barrel_case else "dome"
+    Vd = grid_mesh(nx, nx, kind=kind)[0]
+    top = poly_topology(fv, fo, len(V))
+    return dict(name=name, V=V, fv=fv, fo=fo, bnd=bnd, vs=vs, B=B, design=(Vd, fan_triangulate(top)), corner=None)
+
+
+def pipeline_case(name, height, edge_length=0.09, nv=6000):
+    from nodegraph.testing import run_node
+    from nodes.quad.node import CrossField, QuadExtract
+    from nodes.quad.synthetic import make_case
+
+    field, B, _ = make_case("curvature", height, target_vertices=nv, support="free_z")
+    cr, _ = run_node(CrossField, inputs={"field": field})
+    qm, _ = run_node(QuadExtract, inputs={"cross": cr["cross"], "boundary": B}, params={"edge_length": edge_length})
+    m = qm["mesh"]
+    return dict(name=name, V=m["V"], fv=m["face_vertices"], fo=m["face_offsets"], bnd=m["boundary_vertex"],
+                vs=m["vertex_support"], B=B, design=(field["V"], field["F"]), corner=m.get("polygon_corner"))
+
+
+def run(case):
+    V, fv, fo = case["V"], case["fv"], case["fo"]
+    B = case["B"]
+    deg = np.diff(fo)
+    quad = deg == 4
+    pl_in = chk.face_planarity(V, fv, fo)[quad]
+    pl_igl, t_igl = igl_planarize(V, fv, fo)
+    t = time.perf_counter()
+    out = planarize(V, fv, fo, boundary_vertex=case["bnd"], vertex_support=case["vs"], polygon=B["polygon"],
+                    polygon_z=B["z"], polygon_corner=case["corner"], design_V=case["design"][0],
+                    design_F=case["design"][1])
+    t_ours = time.perf_counter() - t
+    Vo = out["V"]
+    pl = chk.face_planarity(Vo, fv, fo)[quad]
+    P = chk.lumped_loads(Vo, fv, fo, out["edges"], 500.0, 165.0)
+    R = chk.equilibrium_residuals(Vo, out["edges"], out["axial_force"], P)
+    free = ~out["supported"]
+    res_rel = float(np.linalg.norm(R, axis=1)[free].max() / np.linalg.norm(P, axis=1).sum())
+    top = poly_topology(fv, fo, len(V))
+    span = float(B["span"])
+    haus = chk.hausdorff_distance(Vo, fan_triangulate(top), *case["design"]) / span
+    info = out["info"]
+    return dict(name=case["name"], nf=len(deg), nq=int(quad.sum()), nv=len(V), pl_in=(pl_in.max(), pl_in.mean()),
+                igl=(pl_igl.max(), pl_igl.mean(), t_igl), ours=(pl.max(), pl.mean(), t_ours), res=res_rel, haus=haus,
+                move=info["mean_movement_rel"], it=info["iterations"], nvar=info["n_variables"])
+
+
+def main():
+    cases = [grid_case("barrel 45x45", barrel_case, 45, 0.01), grid_case("dome 30x30", dome_case, 30, 0.01)]
+    if not os.environ.get("PLANARIZE_BENCH_GRID_ONLY"):
+        cases += [pipeline_case("pipeline dome", "dome"), pipeline_case("pipeline saddle", "saddle")]
+    rows = [run(c) for c in cases]
+    hdr = (f"{'case':16s} {'faces':>5s} {'quads':>5s} | {'input max/mean %':>17s} | {'igl max/mean %':>17s} "
+           f"{'t igl':>6s} | {'ours max/mean %':>17s} {'eq.res/total':>12s} {'Haus/span':>9s} {'move/L':>7s} "
+           f"{'iters':>5s} {'t ours':>6s}")
+    print(hdr)
+    print("-" * len(hdr))
+    for r in rows:
+        print(f"{r['name']:16s} {r['nf']:5d} {r['nq']:5d} | {100 * r['pl_in'][0]:8.4f} {100 * r['pl_in'][1]:8.4f} | "
+              f"{100 * r['igl'][0]:8.4f} {100 * r['igl'][1]:8.4f} {r['igl'][2]:6.2f} | "
+              f"{100 * r['ours'][0]:8.5f} {100 * r['ours'][1]:8.5f} {r['res']:12.2e} {r['haus']:9.2e} "
+              f"{r['move']:7.4f} {r['it']:5d} {r['ours'][2]:6.2f}")
+    print(f"load: {os.getloadavg()[0]:.2f} (1-min average, 2 cores); planarity in %; eq.res = max over free "
+          f"vertices of |sum N u + P| / sum |P|")
+    t2000 = next(r["ours"][2] for r in rows if r["name"].startswith("barrel 45"))
+    print(json.dumps({
+        "bench": "planarize",
+        "planarity_max": float(max(r["ours"][0] for r in rows)),
+        "planarity_mean": float(max(r["ours"][1] for r in rows)),
+        "equilibrium_residual_rel_max": float(max(r["res"] for r in rows)),
+        "time_s_2000": float(t2000),
+    }))
+
+
+if __name__ == "__main__":
+    main()

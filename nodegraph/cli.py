@@ -1,0 +1,359 @@
+"""``nodegraph`` command line: nodes, validate, plan, run, view, sweep, cache.
+
+Exit codes: 0 ok; 1 internal error (a bug in a node or the engine; traceback written to a file, or shown
+with --debug); 2 invalid graph / usage / user error; 3 a node reported a failure (NodeError); 130 interrupted.
+"""
+from __future__ import annotations
+
+import argparse
+import difflib
+import json
+import os
+import shutil
+import sys
+import traceback
+from pathlib import Path
+from typing import Any
+
+from .errors import InternalNodeError, UserError, ValidationErrors
+
+
+def parse_value(text: str) -> Any:
+    """--set VALUE: JSON if it parses, else the string itself."""
+    try:
+        return json.loads(text)
+    except ValueError:
+        return text
+
+
+def parse_sets(items: list[str] | None) -> dict:
+    out = {}
+    for item in items or []:
+        name, eq, value = item.partition("=")
+        if not eq or not name:
+            raise UserError(f"--set {item!r}: expected NAME=VALUE or NODE.PARAM=VALUE")
+        out[name.strip()] = parse_value(value)
+    return out
+
+
+def _print_errors(e: UserError) -> None:
+    if isinstance(e, ValidationErrors):
+        for err in e.errors:
+            print(f"error: {err}", file=sys.stderr)
+        print(f"{len(e.errors)} error(s)", file=sys.stderr)
+    else:
+        print(f"error: {e}", file=sys.stderr)
+
+
+# -- commands ------------------------------------------------------------------------------------
+
+def cmd_nodes(args) -> int:
+    from .registry import default_registry
+
+    reg = default_registry()
+    types = reg.types()
+    if args.type:
+        cls = types.get(args.type)
+        if cls is None:
+            raise UserError(f"unknown node type {args.type!r}", hint=reg.suggest(args.type))
+        d = cls.describe()
+        d["pure"] = bool(cls.pure)
+        d["module"] = cls.__module__
+        if args.json:
+            print(json.dumps(d, indent=2, default=str))
+            return 0
+        print(f"{d['type']}  (version {d['version']}{', impure' if not cls.pure else ''})")
+        if d["doc"]:
+            print(f"  {d['doc']}")
+        for title, key in (("inputs", "inputs"), ("outputs", "outputs")):
+            print(f"{title}:")
+            if not d[key]:
+                print("  (none)")
+            for name, p in d[key].items():
+                opt = "" if p.get("required", True) else " (optional)"
+                print(f"  {name}: {p['type']}{opt}  {p['doc']}")
+        print("params:")
+        if not d["params"]:
+            print("  (none)")
+        for name, p in d["params"].items():
+            extra = []
+            if p.get("unit"):
+                extra.append(f"unit {p['unit']}")
+            if "min" in p or "max" in p:
+                extra.append(f"range [{p.get('min', '-inf')}, {p.get('max', 'inf')}]")
+            if "choices" in p:
+                extra.append(f"choices {p['choices']}")
+            default = "required" if p["required"] else f"default {json.dumps(p['default'])}"
+            print(f"  {name}: {p['type']}, {default}{', ' + ', '.join(extra) if extra else ''}  {p['doc']}")
+        return 0
+    if args.json:
+        print(json.dumps([dict(c.describe(), pure=bool(c.pure)) for c in types.values()], indent=2, default=str))
+        return 0
+    if not types:
+        print("(no node types found; is a node library installed? entry-point group 'nodegraph.nodes')")
+    width = max((len(t) for t in types), default=0)
+    for t, cls in types.items():
+        doc = (cls.doc or "").strip().splitlines()
+        print(f"{t:<{width}}  v{cls.version}  {doc[0] if doc else ''}")
+    for msg in reg.load_errors:
+        print(f"warning: {msg}", file=sys.stderr)
+    return 0
+
+
+def cmd_validate(args) -> int:
+    from .api import validate_graph
+
+    errors = validate_graph(args.graph, overrides=parse_sets(args.set))
+    if args.json:
+        print(json.dumps({"valid": not errors, "errors": [e.as_dict() for e in errors]}, indent=2))
+    if errors:
+        if not args.json:
+            _print_errors(ValidationErrors(errors))
+        return 2
+    if not args.json:
+        print(f"{args.graph}: ok")
+    return 0
+
+
+def cmd_plan(args) -> int:
+    from .api import plan
+
+    rows = plan(args.graph, overrides=parse_sets(args.set), targets=args.target, cache_dir=args.cache_dir,
+                use_cache=not args.no_cache)
+    if args.json:
+        print(json.dumps([r.__dict__ for r in rows], indent=2))
+        return 0
+    w = max((len(r.node) for r in rows), default=4)
+    wt = max((len(r.type) for r in rows), default=4)
+    for r in rows:
+        print(f"{r.node:<{w}}  {r.type:<{wt}}  {r.action:<28}  {(r.key or '?')[:16]}")
+    n = sum(r.action != "cached" for r in rows)
+    print(f"{n} of {len(rows)} node(s) to compute", file=sys.stderr)
+    return 0
+
+
+def cmd_run(args) -> int:
+    from .api import default_out_dir, load_graph, run
+
+    g = load_graph(args.graph)
+    out_dir = Path(args.out) if args.out else default_out_dir(g.name)
+    result = run(g, overrides=parse_sets(args.set), targets=args.target, out_dir=out_dir, cache_dir=args.cache_dir,
+                 use_cache=not args.no_cache, quiet=args.quiet)
+    if args.usd:
+        copy_usd(result, Path(args.usd))
+    return 0
+
+
+def copy_usd(result, dest: Path) -> Path:
+
+    for name, o in result.report["outputs"].items():
+        if o.get("type") != "File":
+            continue
+        v = result.outputs[name]
+        fname = str(v.get("name", ""))
+        if v.get("media_type") == "model/vnd.usd" or fname.lower().endswith((".usda", ".usdc", ".usd", ".usdz")):
+            src = result.out_dir / o["file"] if result.out_dir else None
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            tmp = dest.with_name(f".{dest.name}.tmp-{os.getpid()}")
+            if src is not None and src.exists():
+                shutil.copyfile(src, tmp)
+            else:
+                import numpy as np
+
+                tmp.write_bytes(np.asarray(v["data"], dtype=np.uint8).tobytes())
+            os.replace(tmp, dest)
+            print(f"wrote {dest}", file=sys.stderr)
+            return dest
+    raise UserError("--usd: the graph produced no USD file output (a File with media_type model/vnd.usd or a "
+                    ".usda/.usdc/.usd name)", hint="add a USD export node to the graph's outputs, or use --target")
+
+
+_NOT_VIEWABLE = {"float", "int", "bool", "str", "json", "File"}
+
+
+def cmd_view(args) -> int:
+    from .api import prepare, run
+    from .types import get_type
+
+    try:
+        import viewer  # lazily: the engine never imports the viewer otherwise
+    except ImportError as e:
+        raise UserError(f"the viewer package is not available: {e}") from None
+    if not hasattr(viewer, "show"):
+        raise UserError(f"the imported viewer package ({list(getattr(viewer, '__path__', []))[:1]}) has no show(); "
+                        "it was probably imported as an empty namespace package",
+                        hint="reinstall the project in editable mode: .venv/bin/pip install -e . --no-deps")
+    known = getattr(viewer, "RECORD_TYPES", None)
+
+    def viewable(t: str) -> bool:
+        return t in known if known else t not in _NOT_VIEWABLE
+
+    overrides = parse_sets(args.set)
+    res = prepare(args.graph, overrides)
+    nid = args.node
+    if nid is None:
+        for cand in reversed(res.order):
+            if any(viewable(p.type) for p in res.classes[cand].outputs.values()):
+                nid = cand
+                break
+        if nid is None:
+            raise UserError("no node of the graph produces a viewable output", hint="choose one with --node")
+    if nid not in res.graph.nodes:
+        c = difflib.get_close_matches(nid, list(res.graph.nodes), n=1)
+        raise UserError(f"--node {nid}: no such node", hint=f"did you mean {c[0]!r}?" if c else None)
+    outs = res.classes[nid].outputs
+    named = [r.port for r in res.graph.outputs.values() if r.node == nid and viewable(outs[r.port].type)]
+    port = args.port or (named[0] if named else None) or \
+        next((p for p, s in outs.items() if viewable(s.type)), next(iter(outs), None))
+    if port not in outs:
+        raise UserError(f"--port {port}: node {nid!r} has no such output", node=nid,
+                        hint=f"outputs: {', '.join(outs)}")
+    result = run(res.graph, overrides=overrides, targets=[f"{nid}.{port}"], out_dir=None, cache_dir=args.cache_dir,
+                 use_cache=not args.no_cache, quiet=args.quiet)
+    value = result.node_outputs[nid][port]
+    paths = viewer.show(value, get_type(outs[port].type).name, title=f"{res.graph.name}: {nid}.{port}",
+                        screenshot=args.screenshot, html=args.html)
+    if paths:
+        for p in ([paths] if isinstance(paths, (str, os.PathLike)) else paths):
+            print(f"wrote {p}")
+    return 0
+
+
+def cmd_cache(args) -> int:
+    from .cache import DiskStore
+
+    store = DiskStore(args.cache_dir)
+    if args.action == "info":
+        info = store.info()
+    else:
+        info = store.clear()
+        info["cleared"] = True
+    if args.json:
+        print(json.dumps(info, indent=2))
+    elif args.action == "info":
+        print(f"cache: {info['path']}\nentries: {info['entries']}\nblobs: {info['blobs']}\n"
+              f"size: {info['bytes'] / 2**20:.1f} MiB")
+    else:
+        print(f"cleared {info['path']}: {info['entries']} entries, {info['blobs']} blobs, "
+              f"{info['bytes'] / 2**20:.1f} MiB")
+    return 0
+
+
+def cmd_sweep(args) -> int:
+    from .sweep import main as sweep_main
+
+    return sweep_main(args)
+
+
+# -- parser --------------------------------------------------------------------------------------
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="nodegraph", description="Headless node-graph engine.")
+    p.add_argument("--debug", action="store_true", help="show full tracebacks of internal errors")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def graph_opts(sp, targets=True, cache=True):
+        sp.add_argument("graph", metavar="GRAPH", help="graph file (JSON)")
+        sp.add_argument("--set", action="append", metavar="NAME=VALUE",
+                        help="override a graph parameter (NAME=VALUE) or a node parameter (NODE.PARAM=VALUE); "
+                             "VALUE is parsed as JSON, else taken as a string. Repeatable.")
+        if targets:
+            sp.add_argument("--target", action="append", metavar="NODE.PORT",
+                            help="compute only this output (a named output or NODE.PORT). Repeatable.")
+        if cache:
+            sp.add_argument("--cache-dir", metavar="DIR", help="disk cache (default $NODEGRAPH_CACHE_DIR or ~/.cache/nodegraph)")
+            sp.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
+
+    sp = sub.add_parser("nodes", help="list the node catalogue, or show one node type")
+    sp.add_argument("type", nargs="?", metavar="TYPE")
+    sp.add_argument("--json", action="store_true")
+    sp.set_defaults(func=cmd_nodes)
+
+    sp = sub.add_parser("validate", help="check a graph without running it (exit 2 if invalid)")
+    graph_opts(sp, targets=False, cache=False)
+    sp.add_argument("--json", action="store_true")
+    sp.set_defaults(func=cmd_validate)
+
+    sp = sub.add_parser("plan", help="show what a run would compute and what is cached")
+    graph_opts(sp)
+    sp.add_argument("--json", action="store_true")
+    sp.set_defaults(func=cmd_plan)
+
+    sp = sub.add_parser("run", help="run a graph")
+    graph_opts(sp)
+    sp.add_argument("--out", metavar="DIR", help="output folder (default out/<graph name>/)")
+    sp.add_argument("--usd", metavar="PATH", help="after the run, copy the graph's USD file output to PATH")
+    sp.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
+    sp.set_defaults(func=cmd_run)
+
+    sp = sub.add_parser("view", help="run what is needed and show one node output in the viewer")
+    graph_opts(sp, targets=False)
+    sp.add_argument("--node", metavar="NODE")
+    sp.add_argument("--port", metavar="PORT")
+    sp.add_argument("--screenshot", metavar="FILE.png")
+    sp.add_argument("--html", metavar="FILE.html")
+    sp.add_argument("--quiet", "-q", action="store_true")
+    sp.set_defaults(func=cmd_view)
+
+    sp = sub.add_parser("cache", help="inspect or clear the disk cache")
+    sp.add_argument("action", choices=["info", "clear"])
+    sp.add_argument("--cache-dir", metavar="DIR")
+    sp.add_argument("--json", action="store_true")
+    sp.set_defaults(func=cmd_cache)
+
+    sp = sub.add_parser("sweep", help="run parameter variants, sharing common upstream results")
+    graph_opts(sp, targets=True)
+    sp.add_argument("--grid", action="append", metavar="NAME=v1,v2,...",
+                    help="values of a node parameter (NODE.PARAM) or graph parameter; lo:hi is a range for "
+                         "--samples. Repeatable (the grid is the cross product).")
+    sp.add_argument("--samples", type=int, metavar="N", help="draw N random variants instead of the full grid")
+    sp.add_argument("--seed", type=int, default=0, metavar="S", help="random seed for --samples (default 0)")
+    sp.add_argument("--metric", action="append", metavar="NODE.KEY",
+                    help="table column (default: all metrics of the nodes producing the targets)")
+    sp.add_argument("--executor", choices=["serial", "pool", "dask"], default="pool")
+    sp.add_argument("--workers", type=int, metavar="N", help="worker processes (pool, LocalCluster)")
+    sp.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler address (default: a LocalCluster)")
+    sp.add_argument("--out", metavar="DIR", help="output folder (default out/<graph name>-sweep/)")
+    sp.add_argument("--quiet", "-q", action="store_true")
+    sp.set_defaults(func=cmd_sweep)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not args.debug:
+        import warnings
+
+        warnings.showwarning = lambda message, category, *a, **k: print(f"warning: {message}", file=sys.stderr)
+    try:
+        return int(args.func(args) or 0)
+    except UserError as e:
+        _print_errors(e)
+        return e.exit_code
+    except InternalNodeError as e:
+        print(f"error: {e}", file=sys.stderr)
+        if args.debug:
+            print(e.traceback_text, file=sys.stderr)
+        elif e.traceback_path:
+            print(f"  the full traceback is in {e.traceback_path} (or rerun with --debug)", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+    except Exception as e:  # a bug in the engine
+        from .invoke import write_traceback
+
+        text = traceback.format_exc()
+        if args.debug:
+            print(text, file=sys.stderr)
+        path = write_traceback("engine", text)
+        print(f"internal error: {type(e).__name__}: {e}\n  the full traceback is in {path} (or rerun with --debug)",
+              file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

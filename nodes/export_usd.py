@@ -1,0 +1,516 @@
+"""USD export of a structure: boundary, design surface, planar panels, sized members, supports, FEM shape.
+
+Stage layout (Z up, metres; ``docs/usd.md`` has the full description)::
+
+    /World                    Xform, kind=assembly, defaultPrim, xformOp:translate = site origin
+      Looks/                  Scope of UsdPreviewSurface materials (Tension, Compression, Glass, ...)
+      Boundary                BasisCurves (linear, periodic) of the boundary polygon
+      Surface                 Mesh of the design surface s(x, y), primvars sigma1, sigma2 (N/m), phi (N*m)
+      Panels                  Mesh, one quad (polygon) per panel, unshared vertices, uniform primvar planarity
+      Members                 Xform, kind=component
+        Instancer             PointInstancer of unit tubes (mode "instancer"), or
+        M00000 ...            one Cylinder prim per member with userProperties:* (mode "prims")
+      Supports                PointInstancer of pyramids at supported vertices
+      Deformed                (variant fem=deformed only) PointInstancer of the displaced members
+
+Member ``i`` of the instancer is the unit tube (axis +Z, radius 1, length 1, centred) scaled by
+``(r_i, r_i, l_i)``, rotated by the unit quaternion taking +Z to the member direction and moved to
+the member midpoint; its per-instance primvars (interpolation ``vertex``) carry the axial force
+(N, tension positive), section name, utilization and length. Points are float32 relative to the
+site origin (a double translate on /World), so that site coordinates keep their precision.
+
+Nodes are pure: :func:`build_stage` builds an in-memory stage, :func:`stage_bytes` serializes it,
+and :class:`ExportUSD` returns the bytes as a ``File`` record; the engine writes the file.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+
+import numpy as np
+
+from nodegraph.errors import NodeError
+from nodegraph.node import Input, Node, Output, Param
+
+__all__ = [
+    "MATERIALS",
+    "ExportUSD",
+    "build_stage",
+    "member_frames",
+    "quat_z_to",
+    "stage_bytes",
+    "unit_tube",
+]
+
+#: UsdPreviewSurface inputs per material: diffuse colour (linear RGB), roughness, metallic, opacity
+MATERIALS = {
+    "Tension": ((0.80, 0.10, 0.08), 0.4, 0.3, 1.0),
+    "Compression": ((0.08, 0.25, 0.80), 0.4, 0.3, 1.0),
+    "Glass": ((0.75, 0.88, 0.95), 0.05, 0.0, 0.25),
+    "Surface": ((0.70, 0.70, 0.68), 0.8, 0.0, 1.0),
+    "Boundary": ((0.10, 0.10, 0.10), 0.6, 0.0, 1.0),
+    "Support": ((0.95, 0.65, 0.10), 0.5, 0.0, 1.0),
+    "Deformed": ((0.10, 0.65, 0.25), 0.4, 0.3, 1.0),
+}
+
+
+# ------------------------------------------------------------------------------------------------
+# pure geometry
+# ------------------------------------------------------------------------------------------------
+def quat_z_to(d: np.ndarray) -> np.ndarray:
+    """Unit quaternions ``(x, y, z, w)`` rotating +Z onto the unit vectors ``d`` (m,3).
+
+    Half-way construction q = (e_z x d, 1 + e_z . d)/|.| = (-d_y, d_x, 0, 1 + d_z)/|.| for d_z >= 0.
+    For d_z < 0, where 1 + d_z loses precision, q = r p with p = (1, 0, 0, 0) the half turn about x
+    (e_z -> -e_z) and r = ((-e_z) x d, 1 - d_z)/|.| = (d_y, -d_x, 0, 1 - d_z)/|.| (-e_z -> d);
+    the product r p = (r_w, 0, -r_y, -r_x) in (x, y, z, w) order."""
+    d = np.asarray(d, float)
+    zero = np.zeros(len(d))
+    up = np.c_[-d[:, 1], d[:, 0], zero, 1.0 + d[:, 2]]
+    down = np.c_[1.0 - d[:, 2], zero, d[:, 0], -d[:, 1]]
+    q = np.where((d[:, 2] >= 0)[:, None], up, down)
+    return q / np.linalg.norm(q, axis=1)[:, None]
+
+
+def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate vectors v (m,3) by unit quaternions q (m,4) in (x, y, z, w) order."""
+    u, w = q[:, :3], q[:, 3:4]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+def member_frames(V: np.ndarray, edges: np.ndarray, radius: np.ndarray):
+    """Instance transforms of the unit tube for each member: ``(midpoints, quats_xyzw, scales, lengths)``.
+
+    The unit tube's end points (0, 0, +-1/2) map to V[edges[:, 1]] and V[edges[:, 0]]."""
+    a, b = V[edges[:, 0]], V[edges[:, 1]]
+    axis = b - a
+    length = np.linalg.norm(axis, axis=1)
+    if np.any(length <= 0):
+        raise ValueError(f"{int(np.sum(length <= 0))} member(s) have zero length")
+    q = quat_z_to(axis / length[:, None])
+    scales = np.c_[radius, radius, length]
+    return 0.5 * (a + b), q, scales, length
+
+
+def unit_tube(segments: int = 16):
+    """Closed unit tube mesh: axis +Z, radius 1, z in [-1/2, 1/2], with caps; outward faces.
+
+    Returns ``(points (2s+2,3), face_vertex_counts, face_vertex_indices)``."""
+    s = int(segments)
+    t = 2 * np.pi * np.arange(s) / s
+    ring = np.c_[np.cos(t), np.sin(t)]
+    pts = np.vstack([np.c_[ring, np.full(s, -0.5)], np.c_[ring, np.full(s, 0.5)], [[0, 0, -0.5], [0, 0, 0.5]]])
+    i = np.arange(s)
+    j = (i + 1) % s
+    sides = np.c_[i, j, s + j, s + i]  # counter-clockwise seen from outside
+    bottom = np.c_[np.full(s, 2 * s), j, i]
+    top = np.c_[np.full(s, 2 * s + 1), s + i, s + j]
+    counts = np.r_[np.full(s, 4), np.full(2 * s, 3)]
+    idx = np.r_[sides.ravel(), bottom.ravel(), top.ravel()]
+    return pts, counts.astype(np.int32), idx.astype(np.int32)
+
+
+def _pyramid():
+    """Unit support pyramid: apex at the origin, square base of half-width 1/2 at z = -1."""
+    pts = np.array([[0, 0, 0], [-0.5, -0.5, -1], [0.5, -0.5, -1], [0.5, 0.5, -1], [-0.5, 0.5, -1]], float)
+    counts = np.array([3, 3, 3, 3, 4], np.int32)
+    idx = np.array([0, 1, 2, 0, 2, 3, 0, 3, 4, 0, 4, 1, 1, 4, 3, 2], np.int32)
+    return pts, counts, idx
+
+
+def _member_radius(structure: dict, sizing: dict | None, default_radius: float) -> np.ndarray:
+    m = len(structure["edges"])
+    if sizing is not None and "outer_diameter" in sizing:
+        r = 0.5 * np.asarray(sizing["outer_diameter"], float)
+        if r.shape != (m,):
+            raise ValueError(f"sizing has {r.shape[0]} members, the structure {m}")
+        return r
+    return np.full(m, float(default_radius))
+
+
+# ------------------------------------------------------------------------------------------------
+# stage building
+# ------------------------------------------------------------------------------------------------
+def _vt(arr, kind):
+    from pxr import Vt
+
+    a = np.ascontiguousarray(arr)
+    return {
+        "vec3f": lambda: Vt.Vec3fArray.FromNumpy(a.astype(np.float32)),
+        "float": lambda: Vt.FloatArray.FromNumpy(a.astype(np.float32)),
+        "double": lambda: Vt.DoubleArray.FromNumpy(a.astype(np.float64)),
+        "int": lambda: Vt.IntArray.FromNumpy(a.astype(np.int32)),
+        "int64": lambda: Vt.Int64Array.FromNumpy(a.astype(np.int64)),
+        "quath": lambda: Vt.QuathArray.FromNumpy(a.astype(np.float16)),
+        "quatf": lambda: Vt.QuatfArray.FromNumpy(a.astype(np.float32)),
+    }[kind]()
+
+
+def _make_materials(stage, root):
+    from pxr import Gf, Sdf, UsdShade
+
+    looks = stage.DefinePrim(root.AppendChild("Looks"), "Scope")
+    out = {}
+    for name, (rgb, rough, metal, opacity) in MATERIALS.items():
+        mat = UsdShade.Material.Define(stage, looks.GetPath().AppendChild(name))
+        sh = UsdShade.Shader.Define(stage, mat.GetPath().AppendChild("PreviewSurface"))
+        sh.CreateIdAttr("UsdPreviewSurface")
+        sh.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).Set(Gf.Vec3f(*rgb))
+        sh.CreateInput("roughness", Sdf.ValueTypeNames.Float).Set(rough)
+        sh.CreateInput("metallic", Sdf.ValueTypeNames.Float).Set(metal)
+        sh.CreateInput("opacity", Sdf.ValueTypeNames.Float).Set(opacity)
+        if opacity < 1.0:
+            sh.CreateInput("ior", Sdf.ValueTypeNames.Float).Set(1.5)
+        mat.CreateSurfaceOutput().ConnectToSource(sh.ConnectableAPI(), "surface")
+        out[name] = mat
+    return out
+
+
+def _bind(prim, mat):
+    from pxr import UsdShade
+
+    UsdShade.MaterialBindingAPI.Apply(prim).Bind(mat)
+
+
+def _define_mesh(stage, path, points, counts, indices, *, double_sided=False):
+    from pxr import UsdGeom
+
+    mesh = UsdGeom.Mesh.Define(stage, path)
+    mesh.CreatePointsAttr(_vt(points, "vec3f"))
+    mesh.CreateFaceVertexCountsAttr(_vt(counts, "int"))
+    mesh.CreateFaceVertexIndicesAttr(_vt(indices, "int"))
+    mesh.CreateSubdivisionSchemeAttr("none")
+    mesh.CreateDoubleSidedAttr(bool(double_sided))
+    mesh.CreateExtentAttr(UsdGeom.Boundable.ComputeExtentFromPlugins(mesh, 0.0) or _extent(points))
+    return mesh
+
+
+def _extent(points):
+    from pxr import Gf, Vt
+
+    p = np.asarray(points, float)
+    lo, hi = p.min(axis=0), p.max(axis=0)
+    return Vt.Vec3fArray([Gf.Vec3f(*lo), Gf.Vec3f(*hi)])
+
+
+def _primvar(gprim, name, values, kind, interpolation, type_name):
+    from pxr import UsdGeom
+
+    pv = UsdGeom.PrimvarsAPI(gprim.GetPrim()).CreatePrimvar(name, type_name, interpolation)
+    pv.Set(_vt(values, kind))
+    return pv
+
+
+def _string_primvar(gprim, name, strings, interpolation):
+    """Indexed string primvar: the distinct names once, an index per element."""
+    from pxr import Sdf, UsdGeom, Vt
+
+    names, inverse = np.unique(np.asarray(strings).astype(str), return_inverse=True)
+    pv = UsdGeom.PrimvarsAPI(gprim.GetPrim()).CreatePrimvar(name, Sdf.ValueTypeNames.StringArray, interpolation)
+    pv.Set(Vt.StringArray([str(s) for s in names]))
+    pv.SetIndices(_vt(inverse, "int"))
+    return pv
+
+
+def _define_instancer(stage, path, mats, prototypes, proto_index, positions, quats, scales):
+    """PointInstancer with Mesh prototypes ``{name: (points, counts, indices, material_name)}``."""
+    from pxr import Usd, UsdGeom
+
+    inst = UsdGeom.PointInstancer.Define(stage, path)
+    protos = stage.DefinePrim(path.AppendChild("Prototypes"), "Scope")
+    targets = []
+    for name, (pts, counts, idx, mat) in prototypes.items():
+        mesh = _define_mesh(stage, protos.GetPath().AppendChild(name), pts, counts, idx)
+        _bind(mesh.GetPrim(), mats[mat])
+        targets.append(mesh.GetPath())
+    inst.CreatePrototypesRel().SetTargets(targets)
+    inst.CreateProtoIndicesAttr(_vt(proto_index, "int"))
+    inst.CreatePositionsAttr(_vt(positions, "vec3f"))
+    # quath for consumers that read only it (Blender), quatf preferred by USD when both exist
+    inst.CreateOrientationsAttr(_vt(quats, "quath"))
+    inst.CreateOrientationsfAttr(_vt(quats, "quatf"))
+    inst.CreateScalesAttr(_vt(scales, "vec3f"))
+    inst.CreateIdsAttr(_vt(np.arange(len(positions)), "int64"))
+    t = Usd.TimeCode.Default()
+    inst.CreateExtentAttr(inst.ComputeExtentAtTime(t, t))
+    return inst
+
+
+def _member_primvars(inst, data: dict):
+    from pxr import Sdf, UsdGeom
+
+    vtx = UsdGeom.Tokens.vertex  # one value per instance on a PointInstancer
+    _primvar(inst, "axialForce", data["axial_force"], "double", vtx, Sdf.ValueTypeNames.DoubleArray)
+    _primvar(inst, "length", data["length"], "double", vtx, Sdf.ValueTypeNames.DoubleArray)
+    _primvar(inst, "radius", data["radius"], "double", vtx, Sdf.ValueTypeNames.DoubleArray)
+    _primvar(inst, "memberIndex", np.arange(len(data["length"])), "int", vtx, Sdf.ValueTypeNames.IntArray)
+    if data.get("utilization") is not None:
+        _primvar(inst, "utilization", data["utilization"], "float", vtx, Sdf.ValueTypeNames.FloatArray)
+    if data.get("section") is not None:
+        _string_primvar(inst, "section", data["section"], vtx)
+    if data.get("fem_axial_force") is not None:
+        _primvar(inst, "femAxialForce", data["fem_axial_force"], "double", vtx, Sdf.ValueTypeNames.DoubleArray)
+    if data.get("fem_utilization") is not None:
+        _primvar(inst, "femUtilization", data["fem_utilization"], "float", vtx, Sdf.ValueTypeNames.FloatArray)
+
+
+def _member_prims_sdf(layer, parent_path, mats, data, mid, quats, radius, length):
+    """One Cylinder prim per member, written as Sdf specs (fast), with userProperties:* attributes."""
+    from pxr import Gf, Sdf
+
+    T = Sdf.ValueTypeNames
+    parent = layer.GetPrimAtPath(parent_path)
+    tension = data["axial_force"] >= 0
+    mat_paths = {True: mats["Tension"].GetPath(), False: mats["Compression"].GetPath()}
+    section = data.get("section")
+    util = data.get("utilization")
+    with Sdf.ChangeBlock():
+        for i in range(len(length)):
+            p = Sdf.PrimSpec(parent, f"M{i:05d}", Sdf.SpecifierDef, "Cylinder")
+            p.SetInfo("apiSchemas", Sdf.TokenListOp.Create(prependedItems=["MaterialBindingAPI"]))
+            r, L = float(radius[i]), float(length[i])
+
+            def attr(name, tname, value, variability=Sdf.VariabilityVarying, _p=p):
+                # schema attributes are not custom; userProperties:* must be declared custom (DCC importers)
+                a = Sdf.AttributeSpec(_p, name, tname, variability, declaresCustom=name.startswith("userProperties:"))
+                a.default = value
+                return a
+
+            attr("axis", T.Token, "Z", Sdf.VariabilityUniform)
+            attr("height", T.Double, L)
+            attr("radius", T.Double, r)
+            attr("extent", T.Float3Array, [Gf.Vec3f(-r, -r, -0.5 * L), Gf.Vec3f(r, r, 0.5 * L)])
+            attr("xformOp:translate", T.Double3, Gf.Vec3d(*map(float, mid[i])))
+            x, y, z, w = map(float, quats[i])
+            attr("xformOp:orient", T.Quatf, Gf.Quatf(w, x, y, z))
+            attr("xformOpOrder", T.TokenArray, ["xformOp:translate", "xformOp:orient"], Sdf.VariabilityUniform)
+            attr("userProperties:axialForce", T.Double, float(data["axial_force"][i]))
+            attr("userProperties:length", T.Double, L)
+            attr("userProperties:radius", T.Double, r)
+            attr("userProperties:memberIndex", T.Int, i)
+            if section is not None:
+                attr("userProperties:section", T.String, str(section[i]))
+            if util is not None:
+                attr("userProperties:utilization", T.Double, float(util[i]))
+            rel = Sdf.RelationshipSpec(p, "material:binding", False)
+            rel.targetPathList.Append(mat_paths[bool(tension[i])])
+
+
+def build_stage(structure: dict, sizing: dict | None = None, fem: dict | None = None, field: dict | None = None,
+                boundary: dict | None = None, *, member_mode: str = "instancer", deformed_scale: float = 1.0,
+                default_radius: float = 0.03, segments: int = 16, provenance: dict | None = None):
+    """Build an in-memory ``Usd.Stage`` of the structure (see the module doc for the layout).
+
+    structure, sizing, fem, field, boundary: records of ``nodes/records.py`` (all but structure optional).
+    member_mode: ``"instancer"`` (one PointInstancer, fast) or ``"prims"`` (one Cylinder prim per member).
+    deformed_scale: magnification of the FEM displacements in the ``fem=deformed`` variant (1).
+    default_radius: member radius when there is no sizing (m).
+    provenance: extra ``customLayerData`` entries (graph name/hash, versions, run time).
+    """
+    from pxr import Gf, Kind, Sdf, Usd, UsdGeom
+
+    if member_mode not in ("instancer", "prims"):
+        raise ValueError(f"member_mode must be 'instancer' or 'prims', got {member_mode!r}")
+    V = np.asarray(structure["V"], float)
+    E = np.asarray(structure["edges"], np.int64)
+    m = len(E)
+    radius = _member_radius(structure, sizing, default_radius)
+    axial = np.asarray(structure.get("axial_force", np.zeros(m)), float)
+    origin = np.round(0.5 * (V.min(axis=0) + V.max(axis=0)))  # whole metres: float32 points stay local
+    Vl = V - origin
+    mid, quats, scales, length = member_frames(Vl, E, radius)
+
+    stage = Usd.Stage.CreateInMemory()
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
+    UsdGeom.SetStageMetersPerUnit(stage, 1.0)
+    root = UsdGeom.Xform.Define(stage, "/World")
+    root.AddTranslateOp(UsdGeom.XformOp.PrecisionDouble).Set(Gf.Vec3d(*map(float, origin)))
+    stage.SetDefaultPrim(root.GetPrim())
+    Usd.ModelAPI(root.GetPrim()).SetKind(Kind.Tokens.assembly)
+    layer = stage.GetRootLayer()
+    info = {"generator": "nodegraph ExportUSD", "units": "SI: m, N, Pa; axial force tension positive",
+            "siteOrigin": Gf.Vec3d(*map(float, origin))}
+    info.update({k: v for k, v in (provenance or {}).items() if v is not None})
+    layer.customLayerData = info
+    mats = _make_materials(stage, root.GetPath())
+    W = root.GetPath()
+
+    # boundary curve -----------------------------------------------------------------------------
+    if boundary is not None:
+        P = np.c_[np.asarray(boundary["polygon"], float), np.asarray(boundary["z"], float)] - origin
+        curve = UsdGeom.BasisCurves.Define(stage, W.AppendChild("Boundary"))
+        curve.CreateTypeAttr(UsdGeom.Tokens.linear)
+        curve.CreateWrapAttr(UsdGeom.Tokens.periodic)
+        curve.CreatePointsAttr(_vt(P, "vec3f"))
+        curve.CreateCurveVertexCountsAttr(_vt([len(P)], "int"))
+        width = 2.0 * float(radius.max())
+        curve.CreateWidthsAttr(_vt([width], "float"))
+        curve.SetWidthsInterpolation(UsdGeom.Tokens.constant)
+        curve.CreateExtentAttr(_extent(np.r_[P - width, P + width]))
+        curve.GetPrim().CreateAttribute("nodegraph:edgeSupport", Sdf.ValueTypeNames.IntArray).Set(
+            _vt(boundary["support"], "int"))
+        _bind(curve.GetPrim(), mats["Boundary"])
+        Usd.ModelAPI(curve.GetPrim()).SetKind(Kind.Tokens.component)
+
+    # design surface with principal stresses -----------------------------------------------------
+    if field is not None:
+        FV = np.asarray(field["V"], float) - origin
+        FF = np.asarray(field["F"], np.int64)
+        surf = _define_mesh(stage, W.AppendChild("Surface"), FV, np.full(len(FF), 3), FF.ravel(), double_sided=True)
+        T = Sdf.ValueTypeNames
+        for name, unit_name in (("sigma1", "sigma1"), ("sigma2", "sigma2"), ("phi", "phi")):
+            if name in field:
+                _primvar(surf, unit_name, field[name], "float", UsdGeom.Tokens.vertex, T.FloatArray)
+        for name in ("dir1", "dir2"):
+            if name in field:
+                _primvar(surf, name, field[name], "vec3f", UsdGeom.Tokens.vertex, T.Vector3fArray)
+        surf.GetPrim().SetDocumentation("design surface z = s(x,y); sigma1/sigma2 in N/m, phi in N*m")
+        _bind(surf.GetPrim(), mats["Surface"])
+        Usd.ModelAPI(surf.GetPrim()).SetKind(Kind.Tokens.component)
+
+    # panels -------------------------------------------------------------------------------------
+    fv = np.asarray(structure.get("face_vertices", np.zeros(0, np.int64)), np.int64)
+    fo = np.asarray(structure.get("face_offsets", np.zeros(1, np.int64)), np.int64)
+    if len(fo) > 1:
+        panels = _define_mesh(stage, W.AppendChild("Panels"), Vl[fv], np.diff(fo), np.arange(len(fv)),
+                              double_sided=True)
+        if "planarity" in structure:
+            _primvar(panels, "planarity", structure["planarity"], "float", UsdGeom.Tokens.uniform,
+                     Sdf.ValueTypeNames.FloatArray)
+        _bind(panels.GetPrim(), mats["Glass"])
+        Usd.ModelAPI(panels.GetPrim()).SetKind(Kind.Tokens.component)
+
+    # members ------------------------------------------------------------------------------------
+    data = {"axial_force": axial, "length": length, "radius": radius,
+            "utilization": None if sizing is None else sizing.get("utilization"),
+            "section": None if sizing is None else sizing.get("section"),
+            "fem_axial_force": None if fem is None else fem.get("axial_force"),
+            "fem_utilization": None if fem is None else fem.get("utilization")}
+    members = UsdGeom.Xform.Define(stage, W.AppendChild("Members"))
+    Usd.ModelAPI(members.GetPrim()).SetKind(Kind.Tokens.component)
+    members.GetPrim().CreateAttribute("nodegraph:memberCount", Sdf.ValueTypeNames.Int).Set(int(m))
+    tube = unit_tube(segments)
+    protos = {"Compression": (*tube, "Compression"), "Tension": (*tube, "Tension")}
+    sign_index = (axial >= 0).astype(np.int32)  # 0 compression, 1 tension
+    if member_mode == "instancer":
+        inst = _define_instancer(stage, members.GetPath().AppendChild("Instancer"), mats, protos, sign_index,
+                                 mid, quats, scales)
+        _member_primvars(inst, data)
+    else:
+        _member_prims_sdf(layer, members.GetPath(), mats, data, mid, quats, radius, length)
+
+    # supports -----------------------------------------------------------------------------------
+    sup = np.flatnonzero(np.asarray(structure.get("supported", np.zeros(len(V), bool)), bool))
+    if len(sup):
+        size = 6.0 * float(radius.max())
+        q = np.tile([0.0, 0.0, 0.0, 1.0], (len(sup), 1))
+        s_inst = _define_instancer(stage, W.AppendChild("Supports"), mats, {"Pyramid": (*_pyramid(), "Support")},
+                                   np.zeros(len(sup)), Vl[sup], q, np.full((len(sup), 3), size))
+        kinds = np.asarray(structure.get("vertex_support", np.full(len(V), 2)))[sup]
+        _primvar(s_inst, "supportKind", kinds, "int", UsdGeom.Tokens.vertex, Sdf.ValueTypeNames.IntArray)
+        _primvar(s_inst, "vertexIndex", sup, "int", UsdGeom.Tokens.vertex, Sdf.ValueTypeNames.IntArray)
+        Usd.ModelAPI(s_inst.GetPrim()).SetKind(Kind.Tokens.component)
+
+    # FEM deformed shape as a variant of /World -------------------------------------------------
+    if fem is not None:
+        u = np.asarray(fem["displacement"], float)
+        if u.shape != V.shape:
+            raise ValueError(f"FEM displacement has shape {u.shape}, the structure's vertices {V.shape}")
+        vset = root.GetPrim().GetVariantSets().AddVariantSet("fem")
+        vset.AddVariant("design")
+        vset.AddVariant("deformed")
+        vset.SetVariantSelection("deformed")
+        with vset.GetVariantEditContext():
+            Vd = Vl + float(deformed_scale) * u
+            dmid, dq, dscales, _ = member_frames(Vd, E, radius)
+            dpath = W.AppendChild("Deformed")
+            dinst = _define_instancer(stage, dpath, mats, {"Tube": (*tube, "Deformed")}, np.zeros(m), dmid, dq,
+                                      dscales)
+            umid = 0.5 * (u[E[:, 0]] + u[E[:, 1]])
+            _primvar(dinst, "displacement", np.linalg.norm(umid, axis=1), "double", UsdGeom.Tokens.vertex,
+                     Sdf.ValueTypeNames.DoubleArray)
+            dinst.GetPrim().CreateAttribute("nodegraph:deformedScale", Sdf.ValueTypeNames.Double).Set(
+                float(deformed_scale))
+            dinst.GetPrim().SetDocumentation(f"FEM displacements magnified {float(deformed_scale):g} times")
+            for hide in ("Members", "Panels"):
+                p = stage.GetPrimAtPath(W.AppendChild(hide))
+                if p:
+                    UsdGeom.Imageable(p).CreateVisibilityAttr(UsdGeom.Tokens.invisible)
+        vset.SetVariantSelection("design")
+    return stage
+
+
+def stage_bytes(stage, filename: str) -> bytes:
+    """Serialize a stage's root layer: text for ``.usda``, crate for ``.usdc``/``.usd``."""
+    ext = os.path.splitext(filename)[1].lower()
+    if ext == ".usda":
+        return stage.GetRootLayer().ExportToString().encode()
+    if ext not in (".usdc", ".usd"):
+        raise ValueError(f"USD file name must end with .usda, .usdc or .usd, got {filename!r}")
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "scene.usdc")
+        if not stage.GetRootLayer().Export(path):
+            raise RuntimeError("USD crate export failed")
+        with open(path, "rb") as fh:
+            return fh.read()
+
+
+# ------------------------------------------------------------------------------------------------
+# node
+# ------------------------------------------------------------------------------------------------
+class ExportUSD(Node):
+    type_id = "ExportUSD"
+    version = 1
+    doc = """Export the structure as a USD stage (Z up, metres): boundary, design surface with principal
+    stress primvars, glass panels with planarity, members as tubes sized by their sections (force,
+    section, utilization, length per member; red tension, blue compression), supports, and the FEM
+    deformed shape as the variant fem=deformed of /World."""
+    inputs = {
+        "structure": Input("Structure", doc="members, panels, supports, axial forces"),
+        "sizing": Input("Sizing", doc="sections: member radius = outer_diameter / 2", required=False),
+        "fem": Input("FEMResult", doc="displacements for the deformed-shape variant", required=False),
+        "field": Input("StressField", doc="design surface and principal stresses", required=False),
+        "boundary": Input("Boundary", doc="boundary polygon", required=False),
+    }
+    outputs = {"usd": Output("File", doc="the USD file (usdc or usda)")}
+    params = {
+        "filename": Param("str", default="scene.usdc", doc="file name; .usdc/.usd (binary) or .usda (text)"),
+        "member_mode": Param("str", default="instancer", choices=("instancer", "prims"),
+                             doc="members as one PointInstancer (fast) or one Cylinder prim each (inspection)"),
+        "deformed_scale": Param("float", default=1.0, unit="1", min=0.0,
+                                doc="magnification of the FEM displacements in the deformed variant"),
+        "default_radius": Param("float", default=0.03, unit="m", min=1e-6,
+                                doc="member radius when no sizing is given"),
+        "segments": Param("int", default=16, unit="1", min=3, max=128, doc="sides of the unit tube"),
+        "graph_name": Param("str", default=None, doc="provenance: graph name"),
+        "graph_hash": Param("str", default=None, doc="provenance: graph hash"),
+        "run_time": Param("str", default=None, doc="provenance: run time (ISO 8601); 'unknown' if absent"),
+    }
+
+    def run(self, ctx, structure, sizing, fem, field, boundary, filename, member_mode, deformed_scale,
+            default_radius, segments, graph_name, graph_hash, run_time):
+        import nodegraph
+
+        if os.path.basename(filename) != filename or os.path.splitext(filename)[1].lower() not in (
+                ".usd", ".usda", ".usdc"):
+            raise NodeError(f"filename must be a bare name ending with .usdc, .usda or .usd, got {filename!r}",
+                            param="filename")
+        prov = {"graphName": graph_name or "unknown", "graphHash": graph_hash or "unknown",
+                "nodegraphVersion": nodegraph.__version__, "runTime": run_time or "unknown"}
+        try:
+            stage = build_stage(structure, sizing, fem, field, boundary, member_mode=member_mode,
+                                deformed_scale=deformed_scale, default_radius=default_radius,
+                                segments=segments, provenance=prov)
+        except ValueError as e:
+            raise NodeError(str(e)) from None
+        data = stage_bytes(stage, filename)
+        E = structure["edges"]
+        radius = _member_radius(structure, sizing, default_radius)
+        metrics = {"members": len(E), "bytes": len(data), "member_mode": member_mode,
+                   "radius_min_m": float(radius.min()) if len(E) else 0.0,
+                   "radius_max_m": float(radius.max()) if len(E) else 0.0,
+                   "panels": int(len(structure.get("face_offsets", [0])) - 1),
+                   "has_fem_variant": fem is not None}
+        return {"usd": {"name": filename, "data": np.frombuffer(data, np.uint8).copy(),
+                        "media_type": "model/vnd.usd"}}, metrics

@@ -1,0 +1,795 @@
+"""Form + stress optimization for shells (Kilian et al. 2017, section 4.1): a design surface z = s(x, y) and an
+Airy potential phi over a triangulated planform, in equilibrium under vertical loads, with principal stress
+directions conjugate on the design surface, minimizing the material volume (13) / (16).
+
+Formulation (reduced form of section 4.1; see docs/shell.md for the derivations and the sign checks)
+-------------------------------------------------------------------------------------------------
+Everything is solved in dimensionless units: lengths / L (L = largest side of the planform's bounding box),
+stresses / sigma_ref with sigma_ref = q_ref L (q_ref = the area load, N/m^2), phi / (sigma_ref L^2), loads /
+q_ref. Per vertex the variables are
+
+  s, phi                                       nodal values (x, y are fixed)
+  s_x, s_y, s_xx, s_xy, s_yy                   derivatives of s                       (paper: 5 variables)
+  phi_xx, phi_xy, phi_yy                       Hessian of the Airy potential          (paper: 3 of 9)
+  delta                                        sqrt(Delta), Delta = det I = 1 + s_x^2 + s_y^2
+  lambda1, lambda2                             eigenvalues of I^-1 Hess(phi)
+  sigma1, sigma2                               principal stresses sigma_i = delta lambda_i
+  a1, a2                                       eigenvectors (projected principal stress directions)
+
+and the constraint families (residual reported per family, names as in the paper):
+
+  C1  s_d = D_d s  for d in x, y, xx, xy, yy      (linear; D_d = local LSQ fit operators = Equ. (14) with X
+                                                   eliminated, nodes.geometry.derivatives)
+  C2  phi_d = D_d phi for d in xx, xy, yy          (linear)
+  C3  compatibility phi_xxy = phi_xyx ...: holds by construction (phi is one nodal field; reported 0)
+  C4  delta^2 = Delta                              (I, Delta are explicit polynomials of s_x, s_y)
+  C5  Delta (lambda1 + lambda2) = tr(adj(I) Hphi),  Delta lambda1 lambda2 = det Hphi,  sigma_i = delta lambda_i
+  C6  Hphi a_i = lambda_i I a_i,  a_i.a_i = 1,  a1^T I a2 = 0     (b_i = I a_i is explicit)
+  C7  a1^T Hess(s) a2 = 0  (Equ. (9), option align_curvature); augmented by (t^T I a1)(t^T I a2) = 0 at the
+      boundary (option align_boundary)
+  C8  s_xx phi_yy - 2 s_xy phi_xy + s_yy phi_xx = Fbar  (Equ. (10); Fbar = downward load per plan area)
+      Fbar = q_plan + p_surface delta + mu delta (|sigma1| + |sigma2|),  mu = g rho_steel / sigma_allow
+
+Boundary families: ``fixed_z`` (s = given z), ``free_edge`` (unsupported edges: Hphi t = 0, i.e. phi is planar
+along the edge with continuous gradient, so the edge carries no in-plane and hence no vertical traction),
+``pin_phi`` (phi = 0 at three boundary vertices: phi is unique up to a linear function), ``handles``.
+Energies: ``target`` (16) with IRLS weights (15), ``reference`` (closeness to the initial surface) and
+``fit_smoothness`` (the residual of the Taylor relations (14) "M X = B" on 1-ring edges, which suppresses
+nodal oscillations invisible to the fitted derivatives).
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import scipy.sparse as sp
+
+from nodegraph.node import Param
+from nodes.geometry.derivatives import fit_operators
+from nodes.geometry.mesh import edges as mesh_edges
+from nodes.geometry.mesh import vertex_areas
+from nodes.records import SUPPORT_FIXED, SUPPORT_NONE
+from nodes.solver import Constraint, Energy, Variables, solve
+
+__all__ = ["SHELL_PARAMS", "optimize_shell", "ShellProblem", "principal_frames", "PAPER_SETS", "G"]
+
+G = 9.81  #: gravity, m/s^2
+
+#: paper constraint sets, in the order of the residual table
+PAPER_SETS = ("C1", "C2", "C3", "C4", "C5", "C6", "C7", "C8")
+
+SHELL_PARAMS: dict[str, Param] = {
+    "panel_load_n_per_m2": Param("float", default=500.0, unit="N/m^2", min=0.0,
+                                 doc="panel weight per SURFACE area (the paper's rho*h*g; 0.5 kN/m^2 is a glass "
+                                     "roof); enters (10) as p*delta per plan area"),
+    "area_load_n_per_m2": Param("float", default=1000.0, unit="N/m^2", min=0.0,
+                                doc="further area load (maintenance, snow), per PLAN area unless "
+                                    "area_load_reference='surface'"),
+    "area_load_reference": Param("str", default="plan", choices=("plan", "surface"), unit="",
+                                 doc="whether area_load_n_per_m2 is per plan area (snow) or per surface area"),
+    "include_member_weight": Param("bool", default=True, unit="",
+                                   doc="add the fully stressed members' own weight mu(|l1|+|l2|)Delta to the load "
+                                       "(section 4.1 'constants')"),
+    "steel_density_kg_per_m3": Param("float", default=7850.0, unit="kg/m^3", min=0.0, doc="member density"),
+    "allowable_stress_pa": Param("float", default=235e6, unit="Pa", min=1.0,
+                                 doc="allowable member stress (|sigma_max| = |sigma_min|, Equ. (12))"),
+    "align_curvature": Param("bool", default=True, unit="",
+                             doc="principal stress directions conjugate on the design surface (Equ. (9), C7)"),
+    "alignment_continuation": Param("bool", default=False, unit="",
+                                    doc="with align_curvature: first optimize without (9), then switch (9) on from "
+                                        "that form (each phase at most `iterations` steps)"),
+    "align_boundary": Param("bool", default=False, unit="",
+                            doc="augmented C7: one principal stress direction tangent to the boundary"),
+    "handles": Param("array", default=None, unit="m",
+                     doc="[[x, y, z_target], ...]: pull the nearest vertex to height z_target (Fig. 8)"),
+    "handle_weight": Param("float", default=1.0, unit="1", min=0.0, doc="weight of the handle family"),
+    "reference_weight": Param("float", default=1e-4, unit="1", min=0.0,
+                              doc="weight of closeness of s to the initial (reference) surface"),
+    "target_weight": Param("float", default=1e-3, unit="1", min=0.0,
+                           doc="weight of the target functional (16) (Fig. 13: 1e-8 ... 1e-2)"),
+    "smoothness_weight": Param("float", default=1e-1, unit="1", min=0.0,
+                               doc="weight of the Taylor-fit residual (14) of s and phi on 1-ring edges"),
+    "weights": Param("json", default=None, unit="1",
+                     doc="optional per-family weights, e.g. {\"C7\": 1.0, \"C8\": 1.0, \"fixed_z\": 10.0}"),
+    "initial_rise_m": Param("float", default=None, unit="m",
+                            doc="rise added to the mesh's initial z as a Poisson bump vanishing on the supported "
+                                "boundary (default 0.15 x the smaller planform side; 0 keeps the mesh's z)"),
+    "irls_eps": Param("float", default=1e-4, unit="1", min=0.0,
+                      doc="IRLS regularizer epsilon of Equ. (15), in dimensionless stress^2"),
+    "iterations": Param("int", default=40, unit="1", min=0, max=10000, doc="guided projection iterations (max)"),
+    "tol": Param("float", default=1e-3, unit="1", min=0.0,
+                 doc="stop when every family's RMS residual (dimensionless) is below tol and the step is small"),
+    "target_rtol": Param("float", default=1e-3, unit="1", min=0.0,
+                         doc="... and the target (16) changed by less than target_rtol (relative) in the last step"),
+    "fit_rings": Param("int", default=2, unit="1", min=1, max=4, doc="ring size of the derivative fits (14)"),
+}
+
+DEFAULT_WEIGHTS = {"C1": 1.0, "C2": 1.0, "C4": 1.0, "C5": 1.0, "C6": 1.0, "C7": 1.0, "C7_boundary": 0.1,
+                   "C8": 1.0, "fixed_z": 1000.0, "free_edge": 1.0, "pin_phi": 100.0}
+
+NAMES = ("s", "phi", "s_x", "s_y", "s_xx", "s_xy", "s_yy", "phi_xx", "phi_xy", "phi_yy", "delta",
+         "lambda1", "lambda2", "sigma1", "sigma2", "a1_x", "a1_y", "a2_x", "a2_y")
+
+
+class _Rows:
+    """Collects row blocks (residual, [(column index array, derivative array), ...]) into (phi, csr J)."""
+
+    def __init__(self, N: int):
+        self.N, self.m = N, 0
+        self.res, self.r, self.c, self.v = [], [], [], []
+
+    def add(self, res, entries):
+        res = np.asarray(res, dtype=np.float64)
+        m = res.size
+        rows = self.m + np.arange(m)
+        for cols, vals in entries:
+            self.r.append(rows)
+            self.c.append(np.asarray(cols))
+            self.v.append(np.broadcast_to(np.asarray(vals, dtype=np.float64), (m,)))
+        self.res.append(res)
+        self.m += m
+
+    def build(self):
+        if not self.res:
+            return np.zeros(0), sp.csr_matrix((0, self.N))
+        J = sp.csr_matrix((np.concatenate(self.v), (np.concatenate(self.r), np.concatenate(self.c))),
+                          shape=(self.m, self.N))
+        return np.concatenate(self.res), J
+
+
+def principal_frames(A: np.ndarray, I: np.ndarray):
+    """Generalized eigen-decomposition A a = lambda I a for batches of symmetric 2x2 (A) and SPD 2x2 (I).
+
+    Returns (lam (n,2) descending, vec (n,2,2) with vec[:, :, j] the eigenvector of lam[:, j], a^T a = 1).
+    Used for the principal stresses (A = Hess phi) and the principal curvatures (A = Hess s / delta).
+    """
+    Lc = np.linalg.cholesky(I)
+    Li = np.linalg.inv(Lc)
+    M = Li @ A @ np.swapaxes(Li, 1, 2)
+    M = 0.5 * (M + np.swapaxes(M, 1, 2))
+    lam, U = np.linalg.eigh(M)
+    lam, U = lam[:, ::-1], U[:, :, ::-1]
+    vec = np.swapaxes(Li, 1, 2) @ U
+    vec /= np.linalg.norm(vec, axis=1, keepdims=True)
+    return lam, vec
+
+
+def _first_form(sx, sy):
+    n = len(sx)
+    I = np.empty((n, 2, 2))
+    I[:, 0, 0] = 1 + sx * sx
+    I[:, 0, 1] = I[:, 1, 0] = sx * sy
+    I[:, 1, 1] = 1 + sy * sy
+    return I
+
+
+def _sym(a, b, c):
+    M = np.empty((len(a), 2, 2))
+    M[:, 0, 0], M[:, 0, 1], M[:, 1, 0], M[:, 1, 1] = a, b, b, c
+    return M
+
+
+class ShellProblem:
+    """The dimensionless shell problem on one mesh: operators, index sets, loads, variables and families."""
+
+    def __init__(self, mesh: dict, boundary: dict, *, panel_load_n_per_m2=500.0, area_load_n_per_m2=1000.0,
+                 area_load_reference="plan", include_member_weight=True, steel_density_kg_per_m3=7850.0,
+                 allowable_stress_pa=235e6, align_curvature=True, alignment_continuation=False, align_boundary=False, handles=None,
+                 handle_weight=1.0, reference_weight=1e-4, target_weight=1e-3, smoothness_weight=1e-1,
+                 weights=None, initial_rise_m=None, irls_eps=1e-4, iterations=40, tol=1e-3, target_rtol=1e-3, fit_rings=2):
+        V = np.asarray(mesh["V"], dtype=np.float64)
+        F = np.asarray(mesh["F"], dtype=np.int64)
+        self.n = n = len(V)
+        self.F = F
+        P = np.asarray(boundary["polygon"], dtype=np.float64)
+        self.center = 0.5 * (P.min(0) + P.max(0))
+        self.L = float(np.ptp(P, axis=0).max())
+        self.z_offset = float(np.mean(V[mesh["boundary_vertex"], 2]))
+        self.V2 = (V[:, :2] - self.center) / self.L
+        self.z_mesh = V[:, 2].copy()
+        support = np.asarray(mesh["vertex_support"], dtype=np.int64)
+        self.support = support
+        self.boundary_vertex = np.asarray(mesh["boundary_vertex"], dtype=bool)
+        if not np.any(support > SUPPORT_NONE):
+            raise ValueError("the shell has no supported boundary edge (support 'fixed' or 'free_z'); "
+                             "vertical loads cannot be carried")
+        # --- loads (Equ. (10)): Fbar = q_plan + p_surf delta + mu delta (|sigma1| + |sigma2|), N/m^2
+        q_plan = float(area_load_n_per_m2) if area_load_reference == "plan" else 0.0
+        p_surf = float(panel_load_n_per_m2) + (float(area_load_n_per_m2) if area_load_reference == "surface"
+                                               else 0.0)
+        self.q_plan_si, self.p_surf_si = q_plan, p_surf
+        self.q_ref = max(q_plan + p_surf, 1.0)
+        self.sigma_ref = self.q_ref * self.L  # N/m
+        self.mu_si = G * float(steel_density_kg_per_m3) / float(allowable_stress_pa) if include_member_weight else 0.0
+        self.rho_steel, self.f_allow = float(steel_density_kg_per_m3), float(allowable_stress_pa)
+        self.q_hat, self.p_hat = q_plan / self.q_ref, p_surf / self.q_ref
+        self.mu_hat = self.mu_si * self.L
+        self.align_curvature, self.align_boundary = bool(align_curvature), bool(align_boundary)
+        self.alignment_continuation = bool(alignment_continuation)
+        self.reference_weight, self.target_weight = float(reference_weight), float(target_weight)
+        self.smoothness_weight, self.handle_weight = float(smoothness_weight), float(handle_weight)
+        self.irls_eps = float(irls_eps)
+        self.iterations, self.tol, self.target_rtol = int(iterations), float(tol), float(target_rtol)
+        self.w = dict(DEFAULT_WEIGHTS)
+        for k, v in (weights or {}).items():
+            if k not in DEFAULT_WEIGHTS and k not in ("target", "reference", "smoothness", "handles"):
+                raise ValueError(f"unknown weight key {k!r}; known: {sorted(DEFAULT_WEIGHTS)} + target, reference, "
+                                 "smoothness, handles")
+            self.w[k] = float(v)
+        self.target_weight = float(self.w.pop("target", self.target_weight))
+        self.reference_weight = float(self.w.pop("reference", self.reference_weight))
+        self.smoothness_weight = float(self.w.pop("smoothness", self.smoothness_weight))
+        self.handle_weight = float(self.w.pop("handles", self.handle_weight))
+        # --- geometry
+        self.A = vertex_areas(self.V2, F)  # dimensionless plan areas of influence (Equ. (16))
+        self.D = fit_operators(self.V2, F, degree=2, rings=int(fit_rings))
+        self.eq_idx = np.flatnonzero(support <= SUPPORT_NONE)  # interior (-1) and unsupported boundary (0)
+        self.fixed_idx = np.flatnonzero(support == SUPPORT_FIXED)
+        self._boundary_tangents(mesh, boundary)
+        self.handle_idx, self.handle_z = self._handles(handles)
+        self.s_ref = self._initial_surface(initial_rise_m)
+
+    # ------------------------------------------------------------------ setup helpers
+    def _boundary_tangents(self, mesh, boundary):
+        P = np.asarray(boundary["polygon"], dtype=np.float64)
+        npoly = len(P)
+        Tpoly = np.roll(P, -1, axis=0) - P
+        Tpoly /= np.linalg.norm(Tpoly, axis=1, keepdims=True)
+        ve = np.asarray(mesh["vertex_edge"], dtype=np.int64)
+        vc = np.asarray(mesh["vertex_corner"], dtype=np.int64)
+        free = np.flatnonzero(self.support == SUPPORT_NONE)
+        # free-edge rows: one tangent per free vertex; corners between two free edges get both tangents
+        fv, ft = [free], [Tpoly[ve[free]]]
+        corner_free = free[vc[free] >= 0]
+        if corner_free.size:
+            fv.append(corner_free)
+            ft.append(Tpoly[(vc[corner_free] - 1) % npoly])
+        self.free_idx = np.concatenate(fv)
+        self.free_t = np.concatenate(ft) if self.free_idx.size else np.zeros((0, 2))
+        # boundary alignment: non-corner boundary vertices with their polygon edge tangent
+        bnd = np.flatnonzero(self.boundary_vertex & (vc < 0))
+        self.align_b_idx = bnd
+        self.align_b_t = Tpoly[ve[bnd]]
+        # phi pins: three boundary vertices spread along the loop
+        loop = np.asarray(mesh["boundary_loop"], dtype=np.int64)
+        self.pin_idx = loop[(np.arange(3) * len(loop)) // 3]
+
+    def _handles(self, handles):
+        if handles is None or len(handles) == 0:
+            return np.zeros(0, dtype=np.int64), np.zeros(0)
+        H = np.asarray(handles, dtype=np.float64)
+        if H.ndim != 2 or H.shape[1] != 3:
+            raise ValueError(f"handles must be [[x, y, z_target], ...], got shape {H.shape}")
+        xy = (H[:, :2] - self.center) / self.L
+        d = ((self.V2[None, :, :] - xy[:, None, :]) ** 2).sum(-1)
+        return d.argmin(1), (H[:, 2] - self.z_offset) / self.L
+
+    def _initial_surface(self, rise):
+        """Mesh z plus a Poisson bump (-Lap u = 1, u = 0 on the supported boundary) scaled to the rise."""
+        import igl
+
+        s0 = (self.z_mesh - self.z_offset) / self.L
+        P = np.ptp(self.V2, axis=0)
+        rise_hat = 0.15 * float(P.min()) if rise is None else float(rise) / self.L
+        if rise_hat == 0.0:
+            return s0
+        V3 = np.c_[self.V2, np.zeros(self.n)]
+        Lc = igl.cotmatrix(V3, self.F)
+        M = igl.massmatrix(V3, self.F, igl.MASSMATRIX_TYPE_VORONOI)
+        sup = np.flatnonzero(self.support > SUPPORT_NONE)
+        free = np.setdiff1d(np.arange(self.n), sup)
+        u = np.zeros(self.n)
+        rhs = M.diagonal()[free]
+        u[free] = sp.linalg.splu(sp.csc_matrix(-Lc[free][:, free])).solve(rhs)
+        return s0 + rise_hat * u / np.abs(u).max()
+
+    # ------------------------------------------------------------------ variables and initial values
+    def variables(self, s0=None):
+        """Variables with consistent initial values: s0, phi from a linear equilibrium solve, closed-form
+        derivatives, eigenvalues and eigenvectors."""
+        s0 = self.s_ref if s0 is None else s0
+        phi0 = self.initial_phi(s0)
+        init = self.derived(s0, phi0)
+        var = Variables()
+        for name in NAMES:
+            var.add(name, init[name])
+        self.var = var
+        self.off = {name: var[name].start for name in NAMES}
+        self.N = var.size
+        self._linear = self._build_linear()
+        return var
+
+    def derived(self, s, phi):
+        """All per-vertex auxiliaries computed in closed form from nodal s, phi (dimensionless)."""
+        D = self.D
+        out = {"s": s, "phi": phi}
+        for d in ("x", "y", "xx", "xy", "yy"):
+            out["s_" + d] = D[d] @ s
+        for d in ("xx", "xy", "yy"):
+            out["phi_" + d] = D[d] @ phi
+        I = _first_form(out["s_x"], out["s_y"])
+        out["delta"] = np.sqrt(1 + out["s_x"] ** 2 + out["s_y"] ** 2)
+        lam, vec = principal_frames(_sym(out["phi_xx"], out["phi_xy"], out["phi_yy"]), I)
+        out["lambda1"], out["lambda2"] = lam[:, 0], lam[:, 1]
+        out["sigma1"], out["sigma2"] = out["delta"] * lam[:, 0], out["delta"] * lam[:, 1]
+        out["a1_x"], out["a1_y"] = vec[:, 0, 0], vec[:, 1, 0]
+        out["a2_x"], out["a2_y"] = vec[:, 0, 1], vec[:, 1, 1]
+        return out
+
+    def initial_phi(self, s):
+        """Least-squares Airy potential for a given surface: (10) with the panel + area loads, free edges,
+        pins, and a small minimum-stress regularizer (sum A |Hess phi|^2)."""
+        D, n = self.D, self.n
+        sx, sy = D["x"] @ s, D["y"] @ s
+        sxx, sxy, syy = D["xx"] @ s, D["xy"] @ s, D["yy"] @ s
+        delta = np.sqrt(1 + sx * sx + sy * sy)
+        e = self.eq_idx
+        E = (sp.diags(sxx) @ D["yy"] - 2 * sp.diags(sxy) @ D["xy"] + sp.diags(syy) @ D["xx"]).tocsr()[e]
+        rhs_e = self.q_hat + self.p_hat * delta[e]
+        blocks, rhs = [E], [rhs_e]
+        if self.free_idx.size:
+            Fe = self._free_edge_matrix_phi()
+            blocks.append(10.0 * Fe)
+            rhs.append(np.zeros(Fe.shape[0]))
+        Pn = sp.csr_matrix((np.ones(3), (np.arange(3), self.pin_idx)), shape=(3, n))
+        blocks.append(10.0 * Pn)
+        rhs.append(np.zeros(3))
+        ra = np.sqrt(self.A / self.A.mean())
+        beta = 1e-3
+        for d in ("xx", "xy", "yy"):
+            blocks.append(beta * sp.diags(ra) @ D[d])
+            rhs.append(np.zeros(n))
+        Rf = self._fit_residual_matrix()
+        blocks.append(math.sqrt(self.smoothness_weight) * Rf)
+        rhs.append(np.zeros(Rf.shape[0]))
+        M = sp.vstack(blocks).tocsr()
+        b = np.concatenate(rhs)
+        from nodes.solver import make_backend
+
+        be = make_backend("auto")
+        be.factorize((M.T @ M + 1e-12 * sp.identity(n)).tocsc())
+        return be.solve(M.T @ b)
+
+    def _free_edge_matrix_phi(self):
+        """Rows t^T Hphi t and n^T Hphi t (n = outward normal) as linear operators of nodal phi."""
+        D, idx, t = self.D, self.free_idx, self.free_t
+        nrm = np.c_[t[:, 1], -t[:, 0]]
+        Dxx, Dxy, Dyy = (D[d][idx] for d in ("xx", "xy", "yy"))
+        r1 = sp.diags(t[:, 0] ** 2) @ Dxx + sp.diags(2 * t[:, 0] * t[:, 1]) @ Dxy + sp.diags(t[:, 1] ** 2) @ Dyy
+        r2 = (sp.diags(nrm[:, 0] * t[:, 0]) @ Dxx + sp.diags(nrm[:, 0] * t[:, 1] + nrm[:, 1] * t[:, 0]) @ Dxy
+              + sp.diags(nrm[:, 1] * t[:, 1]) @ Dyy)
+        return sp.vstack([r1, r2]).tocsr()
+
+    def _fit_residual_matrix(self):
+        """Residual of the Taylor relations (14) on directed 1-ring edges v->w, divided by |w-v|^2:
+        f(w) - f(v) - grad f(v).d - 1/2 d^T Hess f(v) d, as a linear operator on nodal f (rows = edges)."""
+        if hasattr(self, "_Rfit"):
+            return self._Rfit
+        E = mesh_edges(self.F)
+        E = np.r_[E, E[:, ::-1]]
+        v, w = E[:, 0], E[:, 1]
+        d = self.V2[w] - self.V2[v]
+        l2 = (d * d).sum(1)
+        m, n = len(E), self.n
+        Sw = sp.csr_matrix((np.ones(m), (np.arange(m), w)), shape=(m, n))
+        Sv = sp.csr_matrix((np.ones(m), (np.arange(m), v)), shape=(m, n))
+        D = self.D
+        R = (Sw - Sv - sp.diags(d[:, 0]) @ D["x"][v] - sp.diags(d[:, 1]) @ D["y"][v]
+             - sp.diags(0.5 * d[:, 0] ** 2) @ D["xx"][v] - sp.diags(d[:, 0] * d[:, 1]) @ D["xy"][v]
+             - sp.diags(0.5 * d[:, 1] ** 2) @ D["yy"][v])
+        self._Rfit = (sp.diags(1.0 / l2) @ R).tocsr()
+        return self._Rfit
+
+    # ------------------------------------------------------------------ families
+    def _col(self, name, idx):
+        return self.off[name] + idx
+
+    def _get(self, X, name, idx=None):
+        o = self.off[name]
+        return X[o:o + self.n] if idx is None else X[o + idx]
+
+    def _build_linear(self):
+        """Constant Jacobians of the linear families C1, C2, fixed_z, free_edge, pin_phi, handles."""
+        n, N, D = self.n, self.N, self.D
+        eye = sp.identity(n, format="csr")
+
+        def place(blocks):  # blocks: list of (name, (m, n) matrix) -> (m, N)
+            m = blocks[0][1].shape[0]
+            cols = []
+            for name, M in blocks:
+                M = sp.csr_matrix(M)
+                cols.append(sp.csr_matrix((M.data, M.indices + self.off[name], M.indptr), shape=(m, N)))
+            out = cols[0]
+            for c in cols[1:]:
+                out = out + c
+            return out.tocsr()
+
+        lin = {}
+        lin["C1"] = (sp.vstack([place([("s", D[d]), ("s_" + d, -eye)]) for d in ("x", "y", "xx", "xy", "yy")])
+                     .tocsr(), np.zeros(5 * n))
+        lin["C2"] = (sp.vstack([place([("phi", D[d]), ("phi_" + d, -eye)]) for d in ("xx", "xy", "yy")]).tocsr(),
+                     np.zeros(3 * n))
+        if self.fixed_idx.size:
+            z = (self.z_mesh[self.fixed_idx] - self.z_offset) / self.L
+            lin["fixed_z"] = (place([("s", eye[self.fixed_idx])]), z)
+        if self.free_idx.size:
+            # Hphi t = 0 in terms of the phi_d variables (C2 links them to nodal phi)
+            idx, t = self.free_idx, self.free_t
+            m = len(idx)
+            nrm = np.c_[t[:, 1], -t[:, 0]]
+            S = sp.csr_matrix((np.ones(m), (np.arange(m), idx)), shape=(m, n))
+            r1 = place([("phi_xx", sp.diags(t[:, 0] ** 2) @ S), ("phi_xy", sp.diags(2 * t[:, 0] * t[:, 1]) @ S),
+                        ("phi_yy", sp.diags(t[:, 1] ** 2) @ S)])
+            r2 = place([("phi_xx", sp.diags(nrm[:, 0] * t[:, 0]) @ S),
+                        ("phi_xy", sp.diags(nrm[:, 0] * t[:, 1] + nrm[:, 1] * t[:, 0]) @ S),
+                        ("phi_yy", sp.diags(nrm[:, 1] * t[:, 1]) @ S)])
+            lin["free_edge"] = (sp.vstack([r1, r2]).tocsr(), np.zeros(2 * m))
+        lin["pin_phi"] = (place([("phi", eye[self.pin_idx])]), np.zeros(3))
+        if self.handle_idx.size:
+            lin["handles"] = (place([("s", eye[self.handle_idx])]), self.handle_z)
+        Rf = self._fit_residual_matrix()
+        lin["fit_s"] = (place([("s", Rf)]), np.zeros(Rf.shape[0]))
+        lin["fit_phi"] = (place([("phi", Rf)]), np.zeros(Rf.shape[0]))
+        return lin
+
+    def _linear_fn(self, key):
+        J, b = self._linear[key]
+
+        def fn(X):
+            return J @ X - b, J
+        return fn
+
+    def fn_C4(self, X):
+        """C4: delta^2 - (1 + s_x^2 + s_y^2) = 0 (I and Delta explicit in s_x, s_y; Equ. (7), (8))."""
+        ix = np.arange(self.n)
+        sx, sy, d = (self._get(X, k) for k in ("s_x", "s_y", "delta"))
+        R = _Rows(self.N)
+        R.add(d * d - 1 - sx * sx - sy * sy,
+              [(self._col("delta", ix), 2 * d), (self._col("s_x", ix), -2 * sx), (self._col("s_y", ix), -2 * sy)])
+        return R.build()
+
+    def fn_C5(self, X):
+        """C5: Delta(l1 + l2) = tr(adj(I) Hphi), Delta l1 l2 = det Hphi, sigma_i = delta lambda_i."""
+        ix = np.arange(self.n)
+        g = {k: self._get(X, k) for k in NAMES}
+        sx, sy, pxx, pxy, pyy = g["s_x"], g["s_y"], g["phi_xx"], g["phi_xy"], g["phi_yy"]
+        l1, l2, d = g["lambda1"], g["lambda2"], g["delta"]
+        Dl = 1 + sx * sx + sy * sy
+        c = self._col
+        R = _Rows(self.N)
+        tr = pxx * (1 + sy * sy) - 2 * pxy * sx * sy + pyy * (1 + sx * sx)
+        R.add(Dl * (l1 + l2) - tr,
+              [(c("lambda1", ix), Dl), (c("lambda2", ix), Dl),
+               (c("s_x", ix), 2 * sx * (l1 + l2) + 2 * pxy * sy - 2 * pyy * sx),
+               (c("s_y", ix), 2 * sy * (l1 + l2) - 2 * pxx * sy + 2 * pxy * sx),
+               (c("phi_xx", ix), -(1 + sy * sy)), (c("phi_xy", ix), 2 * sx * sy), (c("phi_yy", ix), -(1 + sx * sx))])
+        R.add(Dl * l1 * l2 - (pxx * pyy - pxy * pxy),
+              [(c("lambda1", ix), Dl * l2), (c("lambda2", ix), Dl * l1), (c("s_x", ix), 2 * sx * l1 * l2),
+               (c("s_y", ix), 2 * sy * l1 * l2), (c("phi_xx", ix), -pyy), (c("phi_yy", ix), -pxx),
+               (c("phi_xy", ix), 2 * pxy)])
+        for i, (lam, sig) in enumerate(((l1, "sigma1"), (l2, "sigma2"))):
+            R.add(g[sig] - d * lam, [(c(sig, ix), 1.0), (c("delta", ix), -lam), (c(f"lambda{i + 1}", ix), -d)])
+        return R.build()
+
+    def fn_C6(self, X):
+        """C6: Hphi a_i = lambda_i I a_i (b_i = I a_i explicit), a_i.a_i = 1, a1^T I a2 = 0."""
+        ix = np.arange(self.n)
+        g = {k: self._get(X, k) for k in NAMES}
+        sx, sy, pxx, pxy, pyy = g["s_x"], g["s_y"], g["phi_xx"], g["phi_xy"], g["phi_yy"]
+        Ixx, Ixy, Iyy = 1 + sx * sx, sx * sy, 1 + sy * sy
+        c = self._col
+        R = _Rows(self.N)
+        for i in (1, 2):
+            ax, ay, lam = g[f"a{i}_x"], g[f"a{i}_y"], g[f"lambda{i}"]
+            bx, by = Ixx * ax + Ixy * ay, Ixy * ax + Iyy * ay
+            # d(I a)/d s_x = (2 sx ax + sy ay, sy ax); d(I a)/d s_y = (sx ay, sx ax + 2 sy ay)
+            R.add(pxx * ax + pxy * ay - lam * bx,
+                  [(c("phi_xx", ix), ax), (c("phi_xy", ix), ay), (c(f"lambda{i}", ix), -bx),
+                   (c(f"a{i}_x", ix), pxx - lam * Ixx), (c(f"a{i}_y", ix), pxy - lam * Ixy),
+                   (c("s_x", ix), -lam * (2 * sx * ax + sy * ay)), (c("s_y", ix), -lam * sx * ay)])
+            R.add(pxy * ax + pyy * ay - lam * by,
+                  [(c("phi_xy", ix), ax), (c("phi_yy", ix), ay), (c(f"lambda{i}", ix), -by),
+                   (c(f"a{i}_x", ix), pxy - lam * Ixy), (c(f"a{i}_y", ix), pyy - lam * Iyy),
+                   (c("s_x", ix), -lam * sy * ax), (c("s_y", ix), -lam * (sx * ax + 2 * sy * ay))])
+            R.add(ax * ax + ay * ay - 1, [(c(f"a{i}_x", ix), 2 * ax), (c(f"a{i}_y", ix), 2 * ay)])
+        a1x, a1y, a2x, a2y = g["a1_x"], g["a1_y"], g["a2_x"], g["a2_y"]
+        R.add(a1x * (Ixx * a2x + Ixy * a2y) + a1y * (Ixy * a2x + Iyy * a2y),
+              [(c("a1_x", ix), Ixx * a2x + Ixy * a2y), (c("a1_y", ix), Ixy * a2x + Iyy * a2y),
+               (c("a2_x", ix), Ixx * a1x + Ixy * a1y), (c("a2_y", ix), Ixy * a1x + Iyy * a1y),
+               (c("s_x", ix), 2 * sx * a1x * a2x + sy * (a1x * a2y + a1y * a2x)),
+               (c("s_y", ix), sx * (a1x * a2y + a1y * a2x) + 2 * sy * a1y * a2y)])
+        return R.build()
+
+    def fn_C7(self, X):
+        """C7: conjugacy a1^T Hess(s) a2 = 0 (Equ. (9))."""
+        ix = np.arange(self.n)
+        g = {k: self._get(X, k) for k in ("s_xx", "s_xy", "s_yy", "a1_x", "a1_y", "a2_x", "a2_y")}
+        a1x, a1y, a2x, a2y = g["a1_x"], g["a1_y"], g["a2_x"], g["a2_y"]
+        hxx, hxy, hyy = g["s_xx"], g["s_xy"], g["s_yy"]
+        c = self._col
+        R = _Rows(self.N)
+        R.add(a1x * (hxx * a2x + hxy * a2y) + a1y * (hxy * a2x + hyy * a2y),
+              [(c("a1_x", ix), hxx * a2x + hxy * a2y), (c("a1_y", ix), hxy * a2x + hyy * a2y),
+               (c("a2_x", ix), hxx * a1x + hxy * a1y), (c("a2_y", ix), hxy * a1x + hyy * a1y),
+               (c("s_xx", ix), a1x * a2x), (c("s_xy", ix), a1x * a2y + a1y * a2x), (c("s_yy", ix), a1y * a2y)])
+        return R.build()
+
+    def fn_C7_boundary(self, X):
+        """Augmented C7: (t^T I a1)(t^T I a2) = 0 at boundary vertices (t: polygon edge tangent)."""
+        ix, t = self.align_b_idx, self.align_b_t
+        g = {k: self._get(X, k, ix) for k in ("s_x", "s_y", "a1_x", "a1_y", "a2_x", "a2_y")}
+        sx, sy = g["s_x"], g["s_y"]
+        tx, ty = t[:, 0], t[:, 1]
+        It_x = (1 + sx * sx) * tx + sx * sy * ty
+        It_y = sx * sy * tx + (1 + sy * sy) * ty
+        u = [It_x * g[f"a{i}_x"] + It_y * g[f"a{i}_y"] for i in (1, 2)]
+
+        def dsx(i):  # t^T (dI/ds_x) a_i
+            ax, ay = g[f"a{i}_x"], g[f"a{i}_y"]
+            return tx * (2 * sx * ax + sy * ay) + ty * sy * ax
+
+        def dsy(i):
+            ax, ay = g[f"a{i}_x"], g[f"a{i}_y"]
+            return tx * sx * ay + ty * (sx * ax + 2 * sy * ay)
+
+        c = self._col
+        R = _Rows(self.N)
+        R.add(u[0] * u[1],
+              [(c("a1_x", ix), u[1] * It_x), (c("a1_y", ix), u[1] * It_y), (c("a2_x", ix), u[0] * It_x),
+               (c("a2_y", ix), u[0] * It_y), (c("s_x", ix), u[1] * dsx(1) + u[0] * dsx(2)),
+               (c("s_y", ix), u[1] * dsy(1) + u[0] * dsy(2))])
+        return R.build()
+
+    def abs_eps(self):
+        return math.sqrt(self.irls_eps)
+
+    def fn_C8(self, X):
+        """C8: s_xx phi_yy - 2 s_xy phi_xy + s_yy phi_xx - Fbar = 0 (Equ. (10)), at interior and unsupported
+        boundary vertices; Fbar = q + p delta + mu delta (|sigma1|_e + |sigma2|_e), |x|_e = sqrt(x^2 + e^2)
+        (the smooth counterpart of the IRLS substitution (15))."""
+        ix = self.eq_idx
+        g = {k: self._get(X, k, ix) for k in ("s_xx", "s_xy", "s_yy", "phi_xx", "phi_xy", "phi_yy", "delta",
+                                                "sigma1", "sigma2")}
+        e2 = self.irls_eps
+        A1 = np.sqrt(g["sigma1"] ** 2 + e2)
+        A2 = np.sqrt(g["sigma2"] ** 2 + e2)
+        d = g["delta"]
+        Fbar = self.q_hat + self.p_hat * d + self.mu_hat * d * (A1 + A2)
+        res = g["s_xx"] * g["phi_yy"] - 2 * g["s_xy"] * g["phi_xy"] + g["s_yy"] * g["phi_xx"] - Fbar
+        c = self._col
+        R = _Rows(self.N)
+        R.add(res, [(c("s_xx", ix), g["phi_yy"]), (c("s_xy", ix), -2 * g["phi_xy"]), (c("s_yy", ix), g["phi_xx"]),
+                    (c("phi_xx", ix), g["s_yy"]), (c("phi_xy", ix), -2 * g["s_xy"]), (c("phi_yy", ix), g["s_xx"]),
+                    (c("delta", ix), -self.p_hat - self.mu_hat * (A1 + A2)),
+                    (c("sigma1", ix), -self.mu_hat * d * g["sigma1"] / A1),
+                    (c("sigma2", ix), -self.mu_hat * d * g["sigma2"] / A2)])
+        return R.build()
+
+    def energy_target(self, X, k):
+        """Target (16): sum_i (w1 sigma1^2 + w2 sigma2^2) A, w_i = 1/sqrt(lambda_{i,k-1}^2 + eps) (15); as
+        linear rows sqrt(w_i A) sigma_i = 0 rebuilt from the current iterate."""
+        n = self.n
+        rows, cols, vals = [], [], []
+        for i in (1, 2):
+            lam = self._get(X, f"lambda{i}")
+            w = 1.0 / np.sqrt(lam * lam + self.irls_eps)
+            rows.append(np.arange(n) + (i - 1) * n)
+            cols.append(self._col(f"sigma{i}", np.arange(n)))
+            vals.append(np.sqrt(w * self.A))
+        K = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(2 * n, self.N))
+        return K, np.zeros(2 * n)
+
+    def energy_reference(self, X, k):
+        """Closeness to the reference surface: sqrt(A) (s - s_ref) = 0."""
+        ra = np.sqrt(self.A)
+        K = sp.csr_matrix((ra, (np.arange(self.n), self._col("s", np.arange(self.n)))), shape=(self.n, self.N))
+        return K, ra * self.s_ref
+
+    def _lin_energy(self, key):
+        J, b = self._linear[key]
+        sq = np.sqrt(self.A.mean())
+
+        def fn(X, k):
+            return sq * J, sq * b
+        return fn
+
+    def families(self):
+        """The constraint families (name -> Constraint) and energies of the problem."""
+        w = self.w
+        cons = [Constraint("C1", self._linear_fn("C1"), w["C1"]), Constraint("C2", self._linear_fn("C2"), w["C2"]),
+                Constraint("C4", self.fn_C4, w["C4"]), Constraint("C5", self.fn_C5, w["C5"]),
+                Constraint("C6", self.fn_C6, w["C6"])]
+        if self.align_curvature:
+            cons.append(Constraint("C7", self.fn_C7, w["C7"]))
+        if self.align_boundary and self.align_b_idx.size:
+            cons.append(Constraint("C7_boundary", self.fn_C7_boundary, w["C7_boundary"]))
+        if self.eq_idx.size:
+            cons.append(Constraint("C8", self.fn_C8, w["C8"]))
+        for key in ("fixed_z", "free_edge", "pin_phi"):
+            if key in self._linear:
+                cons.append(Constraint(key, self._linear_fn(key), w[key]))
+        if "handles" in self._linear and self.handle_weight > 0:
+            cons.append(Constraint("handles", self._linear_fn("handles"), self.handle_weight))
+        en = []
+        if self.target_weight > 0:
+            en.append(Energy("target", self.energy_target, self.target_weight))
+        if self.reference_weight > 0:
+            en.append(Energy("reference", self.energy_reference, self.reference_weight))
+        if self.smoothness_weight > 0:
+            en.append(Energy("fit_smoothness_s", self._lin_energy("fit_s"), self.smoothness_weight))
+            en.append(Energy("fit_smoothness_phi", self._lin_energy("fit_phi"), self.smoothness_weight))
+        return cons, en
+
+    # ------------------------------------------------------------------ outputs
+    def target_value(self, X):
+        """Target (13) in N*m: sum over vertices of (|sigma1| + |sigma2|) delta A (surface integral)."""
+        s1, s2, d = self._get(X, "sigma1"), self._get(X, "sigma2"), self._get(X, "delta")
+        return float(np.sum((np.abs(s1) + np.abs(s2)) * d * self.A)) * self.sigma_ref * self.L ** 2
+
+    def residual_table(self, X, fams):
+        """RMS residual per paper set C1..C8 (C3: 0 by construction; C7: nan when alignment is off) and per
+        extra family."""
+        table = {}
+        for c in fams:
+            phi, _ = c.fn(X)
+            table[c.name] = float(np.sqrt(np.mean(phi * phi))) if phi.size else 0.0
+        table["C3"] = 0.0
+        table.setdefault("C7", float("nan"))
+        return table
+
+
+def optimize_shell(mesh: dict, boundary: dict, *, progress=None, **shell_params):
+    """Section 4.1 form + stress optimization. Returns (StressField dict, metrics dict, history dict).
+
+    ``mesh``: TriMesh record; ``boundary``: Boundary record; ``shell_params``: see :data:`SHELL_PARAMS`.
+    ``progress(k, info)`` is called after each guided projection step. History: {family: [rms per iteration]}.
+    """
+    params = {k: p.default for k, p in SHELL_PARAMS.items()}
+    unknown = set(shell_params) - set(SHELL_PARAMS)
+    if unknown:
+        raise ValueError(f"unknown shell parameters {sorted(unknown)}")
+    params.update(shell_params)
+    t0 = time.perf_counter()
+    prob = ShellProblem(mesh, boundary, **params)
+    var = prob.variables()
+    cons, en = prob.families()
+    t_setup = time.perf_counter() - t0
+    phases = [cons]
+    if prob.align_curvature and prob.alignment_continuation:
+        phases = [[c for c in cons if c.name not in ("C7", "C7_boundary")], cons]
+    X, hist, iters, solve_time, reason = None, {}, 0, 0.0, ""
+    for pcons in phases:
+        res, h = _run_phase(prob, var, pcons, en, X, progress, iters)
+        n_before = len(next(iter(hist.values()))) if hist else 0
+        for name, vals in h.items():
+            hist.setdefault(name, [float("nan")] * n_before).extend(vals)
+        X, iters, solve_time, reason = res.X, iters + res.iterations, solve_time + res.time_s, res.reason
+        backend = res.backend
+    res.iterations, res.time_s = iters, solve_time
+    X = res.X
+    field, extra = shell_field(prob, X)
+    table = prob.residual_table(X, cons)
+    metrics = {
+        "vertices": int(prob.n), "faces": int(len(prob.F)), "variables": int(prob.N),
+        "constraints": int(sum(c.fn(X)[0].size for c in cons)), "iterations": int(res.iterations),
+        "converged": res.reason == "callback", "reason": "converged" if res.reason == "callback" else res.reason, "time_s": time.perf_counter() - t0,
+        "solve_time_s": res.time_s, "setup_time_s": t_setup, "backend": backend,
+        "target_n_m": field["target"], "member_mass_kg": field["member_mass_kg"],
+        "rms": table, "max_rms_residual": float(np.nanmax([table[k] for k in table if k != "handles"])),
+    }
+    metrics.update(extra)
+    return field, metrics, hist
+
+
+def _run_phase(prob, var, cons, en, X0, progress, k0):
+    """One guided projection run with the stacked families and the stopping rule of :func:`optimize_shell`."""
+    comb_c, comb_e, hist = stacked_families(cons, en)
+    cnames = [c.name for c in cons]
+
+    def stop(k, X, _solver_hist):
+        """Stop when every constraint family is below tol and the target has settled (relative change)."""
+        if k < 2 or any(hist[c][-1] >= prob.tol for c in cnames):
+            return True
+        if "target" not in hist:
+            return False
+        t1, t0_ = hist["target"][-1], hist["target"][-2]
+        return abs(t1 * t1 - t0_ * t0_) > prob.target_rtol * t1 * t1
+
+    def prog(k, info):
+        if progress is not None:
+            progress(k0 + k, {"rms": {name: h[-1] for name, h in hist.items()}, "step": info.get("step"),
+                              "time_s": info.get("time_s")})
+
+    res = solve(var, [comb_c], [comb_e] if en else [], X0=X0, max_iter=prob.iterations, tol=0.0, step_tol=0.0,
+                progress=prog, callback=stop)
+    return res, hist
+
+
+def stacked_families(cons, energies):
+    """One Constraint and one Energy stacking all families with sqrt(weight)-scaled rows (the same least-squares
+    step as passing them separately, with one sparse product per iteration instead of one per family), plus a
+    per-family history {name: [unweighted rms per iteration]} filled as the solver evaluates them."""
+    hist = {c.name: [] for c in cons}
+    hist.update({e.name: [] for e in energies})
+
+    def cfn(X):
+        phis, Js = [], []
+        for c in cons:
+            phi, J = c.fn(X)
+            hist[c.name].append(float(np.sqrt(np.mean(phi * phi))) if phi.size else 0.0)
+            w = math.sqrt(float(c.weight(0) if callable(c.weight) else c.weight))
+            phis.append(w * phi)
+            Js.append(w * sp.csr_matrix(J))
+        return np.concatenate(phis), sp.vstack(Js, format="csr")
+
+    def efn(X, k):
+        Ks, ss = [], []
+        for e in energies:
+            K, s = e.fn(X, k)
+            K = sp.csr_matrix(K)
+            r = K @ X - s
+            hist[e.name].append(float(np.sqrt(np.mean(r * r))) if r.size else 0.0)
+            w = math.sqrt(float(e.weight(k) if callable(e.weight) else e.weight))
+            Ks.append(w * K)
+            ss.append(w * np.asarray(s, dtype=np.float64))
+        return sp.vstack(Ks, format="csr"), np.concatenate(ss)
+
+    return Constraint("stacked", cfn, 1.0), Energy("stacked_energy", efn, 1.0), hist
+
+
+def shell_field(prob: ShellProblem, X: np.ndarray):
+    """StressField record (SI units) from the optimized variables, plus summary metrics."""
+    n, L, sref = prob.n, prob.L, prob.sigma_ref
+    g = {k: prob._get(X, k).copy() for k in NAMES}
+    s_si = g["s"] * L + prob.z_offset
+    V = np.c_[prob.V2 * L + prob.center, s_si]
+    H = _sym(g["phi_xx"], g["phi_xy"], g["phi_yy"])
+    # sort the principal stresses descending (sigma1 >= sigma2), carrying the eigenvectors along
+    sw = g["sigma1"] < g["sigma2"]
+    s1 = np.where(sw, g["sigma2"], g["sigma1"]) * sref
+    s2 = np.where(sw, g["sigma1"], g["sigma2"]) * sref
+    a1 = np.c_[g["a1_x"], g["a1_y"]]
+    a2 = np.c_[g["a2_x"], g["a2_y"]]
+    a1, a2 = np.where(sw[:, None], a2, a1), np.where(sw[:, None], a1, a2)
+    sx, sy = g["s_x"], g["s_y"]
+
+    def lift(a):
+        v = np.c_[a, a[:, 0] * sx + a[:, 1] * sy]
+        return v / np.linalg.norm(v, axis=1, keepdims=True)
+
+    dir1, dir2 = lift(a1), lift(a2)
+    # principal curvatures from the fitted derivatives of the final s: shape operator I^-1 Hess(s) / delta
+    I = _first_form(sx, sy)
+    Hs = _sym(g["s_xx"], g["s_xy"], g["s_yy"])
+    delta = np.sqrt(1 + sx * sx + sy * sy)
+    kap, kvec = principal_frames(Hs / delta[:, None, None], I)
+    k1dir = lift(kvec[:, :, 0])
+    k2dir = lift(kvec[:, :, 1])
+    cosang = np.abs(np.sum(dir1 * k1dir, 1))
+    cosang2 = np.abs(np.sum(dir1 * k2dir, 1))
+    ang = np.degrees(np.arccos(np.clip(np.maximum(cosang, cosang2), 0.0, 1.0)))
+    target = prob.target_value(X)
+    field = {
+        "V": V, "F": prob.F.copy(), "phi": g["phi"] * sref * L * L, "hessian_phi": H * sref,
+        "sigma1": s1, "sigma2": s2, "dir1": dir1, "dir2": dir2,
+        "boundary_vertex": prob.boundary_vertex.copy(), "vertex_support": prob.support.astype(np.int8),
+        "target": target, "member_mass_kg": prob.rho_steel / prob.f_allow * target,
+        "kappa1": kap[:, 0] / L, "kappa2": kap[:, 1] / L, "kdir1": k1dir, "kdir2": k2dir,
+        "alignment_deg": ang,
+        "load_n_per_m2": (prob.q_plan_si + prob.p_surf_si * delta
+                          + prob.mu_si * delta * (np.abs(s1) + np.abs(s2))),
+    }
+    # alignment statistics where stresses and curvatures both have well-defined directions
+    aniso_s = np.abs(s1 - s2) > 0.05 * np.abs(np.r_[s1, s2]).max()
+    aniso_k = np.abs(kap[:, 0] - kap[:, 1]) > 0.05 * np.abs(kap).max()
+    ok = aniso_s & aniso_k
+    extra = {
+        "alignment_mean_deg": float(ang.mean()), "alignment_p95_deg": float(np.percentile(ang, 95)),
+        "alignment_mean_deg_anisotropic": float(ang[ok].mean()) if ok.any() else float("nan"),
+        "alignment_p95_deg_anisotropic": float(np.percentile(ang[ok], 95)) if ok.any() else float("nan"),
+        "sigma_min_n_per_m": float(s2.min()), "sigma_max_n_per_m": float(s1.max()),
+        "rise_m": float(s_si.max() - s_si[prob.boundary_vertex].min()),
+        "total_load_n": float(np.sum(field["load_n_per_m2"] * prob.A) * L * L),
+    }
+    return field, extra

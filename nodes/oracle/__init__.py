@@ -1,0 +1,1 @@
+"""Independent oracles: ground-structure layout optimization (Dorn-Gomory-Greenberg, member adding)."""

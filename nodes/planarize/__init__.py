@@ -1,0 +1,13 @@
+"""Planarize: planar quad panels in equilibrium (Kilian et al. 2017 § 3.3 step 3; Tang et al. 2014).
+
+* :func:`planarize` — the pure function (arrays in, arrays out), see :mod:`nodes.planarize.core`;
+* :class:`Planarize` — the node (PolyMesh + Boundary (+ StressField) -> Structure);
+* :mod:`nodes.planarize.families` — the constraint families; :mod:`nodes.planarize_check` — the
+  independent verification (planarity, loads, equilibrium residuals, Hausdorff distance).
+"""
+from .core import (DEFAULT_WEIGHTS, PlanarizeError, corner_vertices, equilibrium_matrix, exact_force_densities,
+                   planarize)
+from .node import Planarize
+
+__all__ = ["planarize", "Planarize", "equilibrium_matrix", "exact_force_densities", "corner_vertices",
+           "PlanarizeError", "DEFAULT_WEIGHTS"]

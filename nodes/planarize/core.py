@@ -1,0 +1,443 @@
+"""Planarization in equilibrium: the post-processing of Kilian et al. 2017, § 3.3 step 3 (Fig. 6d),
+"exactly the problem solved by Tang et al. [2014]", with the project's guided projection solver.
+
+:func:`planarize` takes a polygon mesh (mostly quads) that is nearly planar and nearly in
+equilibrium and returns one whose faces are planar and whose members, with force densities q_e
+(axial force N_e = q_e l_e, tension positive), balance the loads at every vertex that is not
+supported. See :mod:`nodes.planarize.families` for the constraint families.
+
+Units and scaling. Internally the geometry is divided by the mean edge length ``L`` and the loads
+by a load scale ``P`` (the mean vertex load in shells, the mean |boundary force| in 2D), so that
+positions, unit normals, force densities ``q L / P`` and every residual are O(1) and the weights
+compare the families directly (see :mod:`nodes.solver.gp`, "Scaling and weights").
+
+Procedure:
+
+1. guided projection with all constraints and the guiding energies (closeness to the design
+   surface, polyline fairness, a weak anchor to the input positions), ``iterations`` steps;
+2. polish: the same with the energies' weights multiplied by ``polish_factor`` (default 1e-4), so
+   that the constraints are met to the solver tolerance and the energies only pick the solution;
+3. exact force densities: at the final geometry, vertex equilibrium is *linear* in q; it is solved
+   by sparse least squares (LSQR on the correction of the GP's q, with an active set for
+   compression-only / tension-only), so that the forces match the geometry to round-off;
+4. verification with :mod:`nodes.planarize_check` (independent code).
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from nodes import planarize_check as chk
+from nodes.solver import Constraint, Energy, Variables, solve
+
+from . import families as fam
+from .topology import fairness_stencils, fan_triangulate, poly_topology
+
+__all__ = ["planarize", "equilibrium_matrix", "exact_force_densities", "PlanarizeError",
+           "DEFAULT_WEIGHTS", "corner_vertices"]
+
+
+class PlanarizeError(ValueError):
+    """Bad input to :func:`planarize` (``field`` names the offending input or parameter)."""
+
+    def __init__(self, message: str, field: str | None = None):
+        super().__init__(message)
+        self.field = field
+
+
+#: weights of the families (dimensionless; all residuals are scaled to O(1), see the module doc)
+DEFAULT_WEIGHTS = {
+    "planarity": 1.0,      # n_f . (v_b - v_a) per face edge, in units of the mean edge length
+    "unit_normal": 1.0,
+    "equilibrium": 1.0,    # vertex force balance / load scale
+    "auxiliary": 1.0,      # edge lengths, vector areas, areas (loads follow the geometry)
+    "sign": 1.0,           # q = +-lam^2
+    "glide": 10.0,         # boundary gliding, fixed supports' heights (10 x, as in GL)
+    "fixed": 10.0,         # fixed vertices, polygon corners, zero members
+    "closeness": 1e-2,     # energy: tangent-plane distance to the design surface
+    "fairness": 1e-3,      # energy: polyline second differences
+    "anchor": 1e-3,        # energy: distance to the input positions (limits tangential drift)
+}
+
+
+def equilibrium_matrix(V: np.ndarray, edges: np.ndarray, free: np.ndarray) -> sp.csr_matrix:
+    """Matrix C (d * n_free, m) with (C q)_i = sum_e q_e (v_j - v_i) at each free vertex i."""
+    V = np.asarray(V, dtype=np.float64)
+    d = V.shape[1]
+    n = len(V)
+    rowid = np.full(n, -1, np.int64)
+    rowid[free] = np.arange(int(np.sum(free)))
+    E = np.asarray(edges, dtype=np.int64)
+    ei, ej = np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]]
+    ee = np.r_[np.arange(len(E)), np.arange(len(E))]
+    k = np.asarray(free, dtype=bool)[ei]
+    ei, ej, ee = ei[k], ej[k], ee[k]
+    rows = (rowid[ei][:, None] * d + np.arange(d)).ravel()
+    cols = np.repeat(ee, d)
+    vals = (V[ej] - V[ei]).ravel()
+    return sp.csr_matrix((vals, (rows, cols)), shape=(d * int(np.sum(free)), len(E)))
+
+
+def exact_force_densities(V: np.ndarray, edges: np.ndarray, free: np.ndarray, load: np.ndarray, q0: np.ndarray,
+                          *, sign: int = 0, zero: np.ndarray | None = None, tol: float = 1e-15,
+                          max_rounds: int = 20) -> tuple[np.ndarray, float]:
+    """Force densities q that best balance ``load`` at the free vertices of the fixed geometry V.
+
+    Solves min |C q + P| (C from :func:`equilibrium_matrix`) by LSQR on the correction q - q0,
+    which returns the least-squares solution closest to q0. ``sign`` +1 / -1 keeps q >= 0 / q <= 0
+    with an active set (members that would change sign are set to 0 and removed; repeated).
+    ``zero`` marks members forced to q = 0. Returns (q, |C q + P| / |P|).
+    """
+    C = equilibrium_matrix(V, edges, free)
+    b = -np.asarray(load, dtype=np.float64)[free].ravel()
+    m = C.shape[1]
+    active = np.ones(m, bool) if zero is None else ~np.asarray(zero, dtype=bool)
+    q = np.where(active, q0, 0.0).astype(np.float64)
+    if sign:
+        bad = sign * q < 0
+        q[bad] = 0.0
+        active &= ~bad
+    for _ in range(max_rounds):
+        cols = np.flatnonzero(active)
+        Ca = C[:, cols]
+        rhs = b - Ca @ q[cols]
+        for _ in range(3):  # LSQR, restarted on its own residual (iterative refinement)
+            dq = spla.lsqr(Ca, rhs, atol=tol, btol=tol, conlim=1e14, iter_lim=20 * (len(cols) + 10))[0]
+            q[cols] += dq
+            rhs = b - Ca @ q[cols]
+        if not sign:
+            break
+        bad = sign * q < 0
+        if not np.any(bad):
+            break
+        q[bad] = 0.0
+        active &= ~bad
+    res = float(np.linalg.norm(C @ q - b) / max(np.linalg.norm(b), 1e-300))
+    return q, res
+
+
+def corner_vertices(V: np.ndarray, boundary_vertex: np.ndarray, polygon: np.ndarray,
+                    polygon_corner: np.ndarray | None = None) -> np.ndarray:
+    """Mesh vertex of each polygon vertex: from ``polygon_corner`` (polygon vertex per mesh vertex,
+    -1 elsewhere) when given, else the nearest boundary vertex in the xy-plane. (npoly,) int64,
+    -1 where no vertex was named."""
+    P = np.asarray(polygon, dtype=np.float64)
+    out = np.full(len(P), -1, np.int64)
+    if polygon_corner is not None:
+        pc = np.asarray(polygon_corner, dtype=np.int64)
+        idx = np.flatnonzero(pc >= 0)
+        out[pc[idx]] = idx
+        if np.all(out >= 0):
+            return out
+    cand = np.flatnonzero(boundary_vertex) if np.any(boundary_vertex) else np.arange(len(V))
+    d2 = ((V[cand, None, :2] - P[None]) ** 2).sum(2)
+    near = cand[np.argmin(d2, axis=0)]
+    return np.where(out >= 0, out, near)
+
+
+def planarize(V, face_vertices, face_offsets, *, boundary_vertex=None, vertex_support=None, polygon=None,
+              polygon_z=None, polygon_forces=None, polygon_corner=None, design_V=None, design_F=None,
+              mode: str = "auto", panel_load: float = 500.0, area_load: float = 0.0, member_weight: float = 165.0,
+              compression_only: bool = False, tension_only: bool = False, fixed_vertices=(),
+              iterations: int = 10, polish_iterations: int = 30, polish_factor: float = 0.0,
+              weights: dict | None = None, tol: float = 1e-6, eps: float = 1e-3, glide: bool = True,
+              load_model: str = "auxiliary", backend: str = "auto", init_damp: float = 1e-3, progress=None) -> dict:
+    """Make the faces of a polygon mesh planar and put its members into equilibrium (module doc).
+
+    V (n,3) m; faces in flat storage; boundary_vertex (n,) bool; vertex_support (n,) int8 (codes of
+    nodes.records: 0 none, 1 free_z, 2 fixed; -1 inside); polygon (k,2), polygon_z (k,), polygon_forces
+    (k,2) N from the Boundary record; design_V/design_F the design surface (StressField) for closeness
+    (default: the input mesh itself). Loads: ``panel_load`` and ``area_load`` N/m^2 per face area,
+    ``member_weight`` N/m per member length, lumped to vertices, in -z (shell mode only).
+    mode: "shell", "truss2d" or "auto" (truss2d when polygon_forces are given).
+
+    Returns a dict: V (n,3), edges (m,2), axial_force (m,) N, force_density (m,) N/m, vertex_load
+    (n,3) N, residual (n,) N, reaction (n,3) N, planarity (nf,), free (n,) bool, supported (n,) bool,
+    and ``info`` (metrics: planarity max/mean, residual relative max, movement, iterations, times,
+    per-family RMS history).
+    """
+    t0 = time.perf_counter()
+    w = dict(DEFAULT_WEIGHTS)
+    if weights:
+        unknown = set(weights) - set(w)
+        if unknown:
+            raise PlanarizeError(f"unknown weights {sorted(unknown)}; known: {sorted(w)}", "weights")
+        w.update({k: float(v) for k, v in weights.items()})
+    if compression_only and tension_only:
+        raise PlanarizeError("compression_only and tension_only exclude each other", "compression_only")
+    V = np.asarray(V, dtype=np.float64)
+    if V.ndim != 2 or V.shape[1] not in (2, 3):
+        raise PlanarizeError(f"V must be (n,3), got {V.shape}", "mesh")
+    if V.shape[1] == 2:
+        V = np.c_[V, np.zeros(len(V))]
+    n = len(V)
+    top = poly_topology(face_vertices, face_offsets, n)
+    used = np.zeros(n, bool)
+    used[top.face_vertices] = True
+    if not used.all():
+        raise PlanarizeError(f"{int((~used).sum())} vertices belong to no face; compact the mesh first", "mesh")
+    E = top.edges
+    m = len(E)
+    bnd = np.zeros(n, bool)
+    bnd[E[top.edge_faces == 1].ravel()] = True
+    if boundary_vertex is not None:
+        bnd |= np.asarray(boundary_vertex, dtype=bool)
+    vs = np.full(n, -1, np.int8) if vertex_support is None else np.asarray(vertex_support, dtype=np.int8)
+    has_forces = polygon_forces is not None and np.any(np.asarray(polygon_forces) != 0)
+    if mode == "auto":
+        mode = "truss2d" if has_forces else "shell"
+    if mode not in ("shell", "truss2d"):
+        raise PlanarizeError(f"mode must be 'auto', 'shell' or 'truss2d', got {mode!r}", "mode")
+    d = 3 if mode == "shell" else 2
+    L = float(np.mean(np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1)))
+    if not L > 0:
+        raise PlanarizeError("degenerate mesh: zero mean edge length", "mesh")
+
+    poly = None if polygon is None else np.asarray(polygon, dtype=np.float64)
+    corners = np.zeros(0, np.int64)
+    if poly is not None:
+        corners = corner_vertices(V, bnd, poly, polygon_corner)
+
+    # --- supports, loads ---------------------------------------------------------------------------
+    if mode == "shell":
+        supported = (vs == 1) | (vs == 2)
+        Pgeo = chk.lumped_loads(V, top.face_vertices, top.face_offsets, E, panel_load + area_load, member_weight)
+        P_ext = np.zeros((n, 3))
+    else:
+        if poly is None or polygon_forces is None:
+            raise PlanarizeError("truss2d mode needs the Boundary's polygon and forces", "boundary")
+        supported = np.zeros(n, bool)
+        P_ext = np.zeros((n, 2))
+        np.add.at(P_ext, corners, np.asarray(polygon_forces, dtype=np.float64))
+        Pgeo = np.c_[P_ext, np.zeros(n)]
+    free = ~supported
+    if not free.any():
+        raise PlanarizeError("every vertex is supported: nothing to balance", "mesh")
+    Pmag = np.linalg.norm(Pgeo, axis=1)
+    P_scale = float(Pmag[free].mean()) if Pmag[free].max() > 0 else 1.0
+    if mode == "truss2d":
+        P_scale = float(Pmag[Pmag > 0].mean())
+    # initial q: least squares at the input geometry (GL lsqr_force_densities), in units P_scale / L
+    zero = supported[E[:, 0]] & supported[E[:, 1]]      # members between two supports: q = 0
+    keep = np.flatnonzero(~zero)
+    C0 = equilibrium_matrix(V[:, :d] / L, E, free)
+    b0 = -(Pgeo[:, :d] / P_scale)[free].ravel()
+    q0 = np.zeros(m)
+    q0[keep] = spla.lsqr(C0[:, keep], b0, damp=init_damp, atol=1e-12, btol=1e-12, iter_lim=10 * m)[0]
+    # rescale so that the force densities are O(1): the load unit becomes the typical member force
+    # (shallow shells carry loads with member forces >> vertex loads; with q ~ 1 the step balances
+    # changes of q and of the geometry instead of moving vertices to fix equilibrium)
+    q_typ = float(np.sqrt(np.mean(q0[keep] ** 2))) if len(keep) else 0.0
+    if q_typ > 1.0:
+        P_scale *= q_typ
+        q0 /= q_typ
+    q_scale = P_scale / L                                   # N/m per unit of the q block
+    mu = member_weight * L / P_scale if mode == "shell" else 0.0
+    p_area = (panel_load + area_load) * L * L / P_scale if mode == "shell" else 0.0
+
+    # --- variables ------------------------------------------------------------------------------
+    Vn = V[:, :d] / L
+    var = Variables()
+    var.add("V", Vn)
+    iV = var.indices("V")
+    f4 = np.flatnonzero(top.deg >= 4) if mode == "shell" else np.zeros(0, np.int64)
+    cv, cf = top.face_vertices, top.corner_face
+    Pc = V[cv] / L
+    vec_area = np.zeros((top.nf, 3))
+    np.add.at(vec_area, cf, 0.5 * np.cross(Pc, Pc[top.corner_next]))
+    area = np.linalg.norm(vec_area, axis=1)
+    if len(f4):
+        var.add("n", vec_area[f4] / np.maximum(area[f4], 1e-300)[:, None])
+    var.add("q", np.zeros(m))
+    if load_model not in ("auxiliary", "direct", "lagged"):
+        raise PlanarizeError(f"load_model must be 'auxiliary', 'direct' or 'lagged', got {load_model!r}",
+                             "load_model")
+    aux = load_model == "auxiliary"
+    if mu != 0.0 and aux:
+        var.add("l", np.linalg.norm(Vn[E[:, 1]] - Vn[E[:, 0]], axis=1))
+    if p_area != 0.0 and aux:
+        var.add("A", vec_area)
+        var.add("a", area)
+    sign = 1 if tension_only else (-1 if compression_only else 0)
+    if sign:
+        var.add("lam", np.zeros(m))
+    N = var.size
+
+    if sign:
+        q0 = np.where(sign * q0 > 0, q0, 0.0)
+    X0 = var.x0
+    X0[var["q"]] = q0
+    if sign:
+        X0[var["lam"]] = np.sqrt(np.abs(q0))
+
+    # --- constraint families ----------------------------------------------------------------------
+    cons: list[Constraint] = []
+    if len(f4):
+        he = np.flatnonzero(np.isin(cf, f4))
+        fpos = np.searchsorted(f4, cf[he])
+        iN = var.indices("n")
+        cons.append(Constraint("planarity", fam.planarity_family(iV, iN, cv[he], cv[top.corner_next[he]], fpos, N),
+                               w["planarity"]))
+        cons.append(Constraint("unit_normal", fam.unit_normal_family(iN, N), w["unit_normal"]))
+    il = ia = None
+    if mu != 0.0 and aux:
+        il = var.indices("l")
+        cons.append(Constraint("edge_length", fam.edge_length_family(iV, il, E, N), w["auxiliary"]))
+    if p_area != 0.0 and aux:
+        iA, ia = var.indices("A"), var.indices("a")
+        cons.append(Constraint("vector_area", fam.vector_area_family(iV, iA, cv, cf, top.corner_next,
+                                                                     top.corner_prev, N), w["auxiliary"]))
+        cons.append(Constraint("area", fam.area_family(iA, ia, N), w["auxiliary"]))
+    iq = var.indices("q")
+    extra = None
+    if not aux and d == 3 and (mu != 0.0 or p_area != 0.0):
+        extra = fam.direct_load_family(iV, E, free, N, mu=mu, p_area=p_area, corner_vertex=cv, corner_face=cf,
+                                       corner_next=top.corner_next, corner_prev=top.corner_prev, deg=top.deg,
+                                       jacobian=load_model == "direct")
+    cons.append(Constraint("equilibrium", fam.equilibrium_family(
+        iV, iq, E, free, P_ext / P_scale, N, il=il, mu=mu if aux else 0.0, ia=ia, p_area=p_area if aux else 0.0,
+        corner_vertex=cv, corner_face=cf, deg=top.deg, extra=extra), w["equilibrium"]))
+    if sign:
+        cons.append(Constraint("sign", fam.sign_family(iq, var.indices("lam"), float(sign), N), w["sign"]))
+    # fixed: user-fixed vertices (all coordinates), polygon corners (x, y; z too for fixed supports)
+    fixed_idx, fixed_val = [], []
+    fv_user = np.asarray(list(fixed_vertices), dtype=np.int64)
+    if len(fv_user) and (fv_user.min() < 0 or fv_user.max() >= n):
+        raise PlanarizeError(f"fixed_vertices must be vertex indices in [0, {n})", "fixed_vertices")
+    if len(fv_user):
+        fixed_idx.append(iV[fv_user].ravel())
+        fixed_val.append(Vn[fv_user].ravel())
+    if len(corners) and glide:
+        cu = np.unique(corners)
+        fixed_idx.append(iV[cu, :2].ravel())
+        fixed_val.append(Vn[cu, :2].ravel())
+        if d == 3:
+            cz = cu[vs[cu] == 2]
+            fixed_idx.append(iV[cz, 2])
+            fixed_val.append(Vn[cz, 2])
+    if np.any(zero):
+        fixed_idx.append(iq[zero])
+        fixed_val.append(np.zeros(int(zero.sum())))
+    if mode == "truss2d" and not (len(corners) and glide) and len(fv_user) == 0:
+        # rigid-body modes of the geometry: pin vertex 0 and the direction to one more vertex
+        fixed_idx.append(iV[0])
+        fixed_val.append(Vn[0])
+    if fixed_idx:
+        idx = np.concatenate(fixed_idx)
+        val = np.concatenate(fixed_val)
+        idx, first = np.unique(idx, return_index=True)
+        cons.append(Constraint("fixed", fam.fixed_family(idx, val[first], N), w["fixed"]))
+    # boundary gliding
+    if poly is not None and glide:
+        cset = set(corners.tolist()) | set(fv_user.tolist())
+        gv = np.array([v for v in np.flatnonzero(bnd) if v not in cset], dtype=np.int64)
+        if len(gv):
+            hv = gv[vs[gv] == 2] if (d == 3 and polygon_z is not None) else None
+            z = None if polygon_z is None else np.asarray(polygon_z, dtype=np.float64) / L
+            cons.append(Constraint("glide", fam.glide_family(iV, gv, poly / L, N, heights=z, height_verts=hv),
+                                   w["glide"]))
+
+    # --- energies ---------------------------------------------------------------------------------
+    excl = np.unique(np.r_[corners, fv_user]) if len(corners) or len(fv_user) else np.zeros(0, np.int64)
+    S = fairness_stencils(top, Vn, bnd, excl)
+    Kf = sp.kron(S, sp.identity(d), format="csr")          # row-major V block: index v*d + c
+    Kf = sp.hstack([Kf, sp.csr_matrix((Kf.shape[0], N - Kf.shape[1]))], format="csr")
+    ens = []
+    pf = float(polish_factor)
+    ens.append(("fairness", fam.linear_energy(Kf, np.zeros(Kf.shape[0])), w["fairness"]))
+    Ka = sp.hstack([sp.identity(n * d, format="csr"), sp.csr_matrix((n * d, N - n * d))], format="csr")
+    ens.append(("anchor", fam.linear_energy(Ka, Vn.ravel()), w["anchor"]))
+    if d == 3:
+        if design_V is not None and design_F is not None:
+            RV, RF = np.asarray(design_V, dtype=np.float64) / L, np.asarray(design_F, dtype=np.int64)
+        else:
+            RV, RF = V / L, fan_triangulate(top)
+        ens.append(("closeness", fam.closeness_energy(iV, np.arange(n), RV, RF, N), w["closeness"]))
+
+    def energies(factor):
+        return [Energy(name, fn, weight * factor) for name, fn, weight in ens if weight > 0]
+
+    def prog(phase):
+        if progress is None:
+            return None
+        return lambda k, info: progress(f"{phase} iteration {k}", **{f"rms_{a}": b for a, b in info["rms"].items()})
+
+    cnames = [c.name for c in cons]
+
+    def stall(k, X, history):
+        # phase 1: stop once the guided iteration has settled (no family improves by 5 %)
+        if k < 2:
+            return True
+        return not all(history[c][-1] > 0.95 * history[c][-2] for c in cnames)
+
+    def feasible(k, X, history):
+        # phase 2: stop once every constraint family's RMS residual is below tol
+        return not all(history[c][-1] < tol for c in cnames)
+
+    r1 = solve(var, cons, energies(1.0), X0=X0, max_iter=int(iterations), tol=tol, eps=eps, backend=backend,
+               callback=stall, progress=prog("planarize"))
+    X = r1.X
+    r2 = None
+    if polish_iterations > 0:
+        r2 = solve(var, cons, energies(pf), X0=X, max_iter=int(polish_iterations), tol=tol, eps=eps,
+                   backend=backend, callback=feasible, progress=prog("polish"))
+        X = r2.X
+    t_gp = time.perf_counter() - t0
+
+    # --- exact force densities at the final geometry ----------------------------------------------
+    Vout_n = var.unpack(X, "V")
+    Vout = np.zeros((n, 3))
+    Vout[:, :d] = Vout_n * L
+    if mode == "shell":
+        load = chk.lumped_loads(Vout, top.face_vertices, top.face_offsets, E, panel_load + area_load, member_weight)
+    else:
+        load = Pgeo.copy()
+    q_gp = X[var["q"]].copy()
+    q_hat, lin_res = exact_force_densities(Vout_n, E, free, load[:, :d] / P_scale, q_gp, sign=sign, zero=zero)
+    q = q_hat * q_scale
+    lengths = np.linalg.norm(Vout[E[:, 1]] - Vout[E[:, 0]], axis=1)
+    axial = q * lengths
+
+    # --- verification (independent code) ----------------------------------------------------------
+    R = chk.equilibrium_residuals(Vout, E, axial, load)
+    res = np.linalg.norm(R, axis=1)
+    reaction = np.where(supported[:, None], -R, 0.0)
+    res_free = np.where(free, res, 0.0)
+    total_load = float(np.linalg.norm(load, axis=1).sum())
+    plan = chk.face_planarity(Vout, top.face_vertices, top.face_offsets) if mode == "shell" else np.zeros(top.nf)
+    plan_in = chk.face_planarity(V, top.face_vertices, top.face_offsets) if mode == "shell" else np.zeros(top.nf)
+    pl = plan[top.deg >= 4]
+    move = np.linalg.norm(Vout - V, axis=1)
+    hist = {k: list(v) for k, v in r1.history.items()}
+    if r2 is not None:
+        for k, v in r2.history.items():
+            hist[k] = hist.get(k, []) + list(v[1:])
+    info = {
+        "mode": mode,
+        "n_vertices": n, "n_faces": int(top.nf), "n_members": m, "n_quads": int(np.sum(top.deg == 4)),
+        "n_non_quads": int(np.sum(top.deg != 4)), "n_free": int(free.sum()), "n_variables": int(N),
+        "planarity_max": float(pl.max()) if len(pl) else 0.0,
+        "planarity_mean": float(pl.mean()) if len(pl) else 0.0,
+        "planarity_input_max": float(plan_in[top.deg >= 4].max()) if len(pl) else 0.0,
+        "equilibrium_residual_max_n": float(res_free.max()),
+        "equilibrium_residual_rel_max": float(res_free.max() / total_load) if total_load > 0 else 0.0,
+        "total_load_n": total_load,
+        "exact_step_relative_residual": lin_res,
+        "mean_movement_m": float(move.mean()), "max_movement_m": float(move.max()),
+        "mean_movement_rel": float(move.mean() / L), "mean_edge_length_m": L,
+        "iterations": int(r1.iterations + (r2.iterations if r2 else 0)),
+        "gp_converged": bool(all(v < tol for k, v in (r2 or r1).rms.items() if k in cnames)),
+        "gp_rms": {k: float(v) for k, v in (r2 or r1).rms.items()},
+        "time_gp_s": t_gp, "time_s": time.perf_counter() - t0,
+        "n_tension": int(np.sum(axial > 0)), "n_compression": int(np.sum(axial < 0)),
+        "max_tension_n": float(max(axial.max(), 0.0)), "max_compression_n": float(max(-axial.min(), 0.0)),
+        "backend": r1.backend,
+    }
+    return {
+        "V": Vout, "edges": E, "axial_force": axial, "force_density": q, "vertex_load": load, "residual": res_free,
+        "reaction": reaction, "planarity": plan, "free": free, "supported": supported, "history": hist,
+        "info": info, "face_vertices": top.face_vertices, "face_offsets": top.face_offsets,
+    }

@@ -1,0 +1,127 @@
+"""The Planarize node: thin wrapper over :func:`nodes.planarize.core.planarize`."""
+from __future__ import annotations
+
+import numpy as np
+
+from nodegraph.errors import NodeError
+from nodegraph.node import Input, Node, Output, Param
+
+from .. import planarize_check as chk
+from .core import DEFAULT_WEIGHTS, PlanarizeError, planarize
+from .topology import fan_triangulate, poly_topology
+
+__all__ = ["Planarize"]
+
+
+class Planarize(Node):
+    type_id = "Planarize"
+    version = 1
+    doc = """
+    Planar quad panels in equilibrium: the post-processing of Kilian et al. 2017, section 3.3 step 3
+    (Fig. 6d), "exactly the problem solved by Tang et al. [2014]", with the guided projection solver.
+
+    Shells: every face with >= 4 vertices becomes planar; every vertex that is not supported
+    (vertex_support 0 or interior) is in equilibrium under the vertical dead load (panel and area
+    loads by face area, member weight by length, lumped to the vertices) with the member forces
+    N = q * length (tension positive); supported vertices (free_z, fixed) carry the reactions;
+    boundary vertices glide along the boundary polygon in x, y (fixed supports also follow its
+    heights); the mesh is guided towards the design surface (the StressField's triangle mesh,
+    tangent-plane closeness, re-linearized) and polyline fairness. 2D trusses (mode truss2d, or auto
+    when the Boundary has forces): z = 0, loads are the boundary forces at the polygon corners, every
+    vertex is balanced in x, y, no planarity. After the iteration the force densities are solved
+    exactly (sparse least squares) at the final geometry and the equilibrium residual is verified by
+    separate code (nodes/planarize_check.py).
+    """
+    inputs = {
+        "mesh": Input("PolyMesh", doc="quad-dominant mesh from QuadExtract (nearly planar, nearly in equilibrium)"),
+        "boundary": Input("Boundary", doc="boundary polygon (gliding), heights, support kinds, 2D forces"),
+        "field": Input("StressField", required=False,
+                       doc="design surface (V, F) for closeness; without it, closeness is to the input mesh"),
+    }
+    outputs = {"structure": Output("Structure", doc="planarized mesh with member forces, loads and residuals")}
+    params = {
+        "mode": Param("str", default="auto", choices=("auto", "shell", "truss2d"),
+                      doc="shell (vertical loads, planar panels) or truss2d (planar truss, boundary forces); "
+                          "auto: truss2d when the Boundary has forces"),
+        "panel_load_n_per_m2": Param("float", default=500.0, unit="N/m^2", min=0.0,
+                                     doc="panel self-weight per surface area (default 500 N/m^2: about 20 mm "
+                                         "glass, 2500 kg/m^3 * 0.02 m * 9.81 m/s^2)"),
+        "area_load_n_per_m2": Param("float", default=0.0, unit="N/m^2", min=0.0,
+                                    doc="further area loads (maintenance, snow) per surface area"),
+        "member_weight_n_per_m": Param("float", default=165.0, unit="N/m", min=0.0,
+                                       doc="member self-weight per length (default 165 N/m: a nominal CHS "
+                                           "114.3x6.3 steel tube, 16.8 kg/m)"),
+        "compression_only": Param("bool", default=False, doc="all members in compression (q = -lam^2)"),
+        "tension_only": Param("bool", default=False, doc="all members in tension (q = lam^2)"),
+        "fixed_vertices": Param("array", default=[], doc="indices of vertices that keep their input position"),
+        "iterations": Param("int", default=10, min=0, max=1000,
+                            doc="guided iterations (constraints + closeness/fairness energies); stop early when "
+                                "no constraint improves by 5 %"),
+        "polish_iterations": Param("int", default=30, min=0, max=1000,
+                                   doc="projection iterations (energies times polish_factor) until every "
+                                       "constraint family's RMS residual is below tol"),
+        "polish_factor": Param("float", default=0.0, unit="1", min=0.0, max=1.0,
+                               doc="energy weights in the projection phase, relative to the guided phase"),
+        "tol": Param("float", default=1e-6, unit="1", min=0.0,
+                     doc="RMS residual of every (scaled) constraint family at which the projection stops"),
+        "weights": Param("json", default={},
+                         doc="override family weights (dimensionless, families scaled to O(1)): "
+                             + ", ".join(f"{k}={v:g}" for k, v in DEFAULT_WEIGHTS.items())),
+        "load_model": Param("str", default="auxiliary", choices=("auxiliary", "direct"),
+                            doc="auxiliary: edge lengths and face areas are variables (all constraints "
+                                "quadratic, as in Tang et al.); direct: loads computed from the vertices with "
+                                "their exact Jacobian (fewer variables, faster)"),
+        "backend": Param("str", default="auto", choices=("auto", "cholmod", "splu"),
+                         doc="sparse Cholesky backend of the solver"),
+    }
+
+    def run(self, ctx, mesh, boundary, field, mode, panel_load_n_per_m2, area_load_n_per_m2, member_weight_n_per_m,
+            compression_only, tension_only, fixed_vertices, iterations, polish_iterations, polish_factor, tol,
+            weights, load_model, backend):
+        dV = dF = None
+        if field is not None:
+            dV, dF = field["V"], field["F"]
+        has_forces = bool(boundary.get("has_forces", False))
+        try:
+            out = planarize(
+                mesh["V"], mesh["face_vertices"], mesh["face_offsets"], boundary_vertex=mesh.get("boundary_vertex"),
+                vertex_support=mesh.get("vertex_support"), polygon=boundary["polygon"], polygon_z=boundary.get("z"),
+                polygon_forces=boundary["forces"] if has_forces else None, polygon_corner=mesh.get("polygon_corner"),
+                design_V=dV, design_F=dF, mode=mode, panel_load=panel_load_n_per_m2, area_load=area_load_n_per_m2,
+                member_weight=member_weight_n_per_m, compression_only=compression_only, tension_only=tension_only,
+                fixed_vertices=[int(v) for v in fixed_vertices], iterations=iterations,
+                polish_iterations=polish_iterations, polish_factor=polish_factor, weights=dict(weights or {}),
+                tol=tol, load_model=load_model, backend=backend,
+                progress=lambda msg, **kw: ctx.progress(msg, **kw))
+        except PlanarizeError as e:
+            field_name = e.field or "mesh"
+            if field_name in self.inputs:
+                raise NodeError(str(e), input=field_name) from None
+            raise NodeError(str(e), param=field_name if field_name in self.params else None) from None
+        info = out["info"]
+        V = out["V"]
+        vs = mesh.get("vertex_support")
+        vs = np.full(len(V), -1, np.int8) if vs is None else np.asarray(vs, dtype=np.int8)
+        area_load = float(panel_load_n_per_m2 + area_load_n_per_m2) if info["mode"] == "shell" else 0.0
+        structure = {
+            "V": V, "edges": out["edges"], "face_vertices": out["face_vertices"], "face_offsets": out["face_offsets"],
+            "supported": out["supported"], "vertex_support": vs, "axial_force": out["axial_force"],
+            "force_density": out["force_density"], "vertex_load": out["vertex_load"], "residual": out["residual"],
+            "planarity": out["planarity"], "area_load_n_per_m2": area_load,
+            # extra fields
+            "reaction": out["reaction"], "member_weight_n_per_m": float(member_weight_n_per_m) if
+            info["mode"] == "shell" else 0.0, "mode": info["mode"],
+            "boundary_vertex": np.asarray(mesh.get("boundary_vertex", np.zeros(len(V), bool)), dtype=bool),
+        }
+        metrics = {k: v for k, v in info.items()}
+        span = float(boundary.get("span", np.ptp(V[:, :2], axis=0).max()))
+        if info["mode"] == "shell":
+            top = poly_topology(out["face_vertices"], out["face_offsets"], len(V))
+            T = fan_triangulate(top)
+            if field is not None:
+                h = chk.hausdorff_distance(V, T, field["V"], field["F"])
+            else:
+                h = chk.hausdorff_distance(V, T, np.asarray(mesh["V"], dtype=np.float64), T)
+            metrics["hausdorff_m"] = h
+            metrics["hausdorff_rel_span"] = h / span if span > 0 else 0.0
+        return {"structure": structure}, metrics

@@ -1,0 +1,283 @@
+"""Mixed-integer quadrangulation (Bommes, Zimmer, Kobbelt 2009): a seamless, field-aligned
+parametrization (u, v) of the lifted surface with integer seam translations and singularities
+at integer points. The algorithm (no code taken from libigl's removed ``miq.cpp`` or CoMISo):
+
+1. comb the per-face cross (``igl.comb_cross_field``), integer mismatch r per edge
+   (``igl.cross_field_mismatch``: r counter-clockwise quarter turns from f's d1 to g's), cut graph
+   through the singularities (``igl.cut_mesh_from_singularities``, boundary "seams" dropped), cut
+   mesh (``igl.cut_mesh``): a disk whose corners carry (u, v).
+2. energy, per face f of area A_f and stiffness w_f (h = 1 / edge_length):
+
+       E = sum_f A_f w_f [ (grad u . d1 - h)^2 + (1 + alpha) (grad u . d2)^2
+                           + (1 + alpha) (grad v . d1)^2 + (grad v . d2 - h)^2 ]
+
+   i.e. |grad u - h d1|^2 + |grad v - h d2|^2 plus alpha times the cross terms, which lets the
+   scale vary along each family (principal nets are orthogonal, not conformal).
+3. seams: for a seam edge with mismatch r, each endpoint's corners satisfy
+   (u, v)_g = M(r) (u, v)_f + t_e, M = [[c, s], [-s, c]], (c, s) = (cos, sin)(r pi / 2),
+   t_e a translation; one corner (a singular one if any) is anchored at (0, 0).
+4. greedy rounding: integer variables are the t_e and the (u, v) of one corner per singular
+   vertex. After each KKT solve every variable within 1e-6 of an integer is fixed, plus the one
+   item closest to an integer; a singular vertex is rounded as a pair, to the nearest lattice
+   point not already taken by a nearby rounded singularity (so a close pair is not merged).
+5. stiffening: if uv triangles are flipped, w_f += min(distortion_f, 5) with
+   distortion = |s1 / h - 1| + |s2 / h - 1| (s1, s2 the singular values of the uv Jacobian), and
+   the rounding is redone; the pass with fewest flips is kept.
+
+The KKT system [[Q, C^T], [C, -eps I]] tolerates the redundant seam rows (t's along one seam
+branch are equal). It is solved with SuperLU.
+"""
+from __future__ import annotations
+
+import time
+
+import igl
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+__all__ = ["cut_and_seams", "seamless_parametrization", "uv_flips"]
+
+
+def cut_and_seams(V, F, d1, d2):
+    """Comb, mismatch, cut. Returns dict with P1c, P2c, mm, Vc, Fc, I (corner -> vertex), seam
+    arrays (f, k, g, j, r) for interior seam edges, TT."""
+    V = np.ascontiguousarray(V, float)
+    F = np.ascontiguousarray(F, np.int64)
+    P1c, P2c = igl.comb_cross_field(V, F, np.ascontiguousarray(d1, float), np.ascontiguousarray(d2, float))
+    mm = igl.cross_field_mismatch(V, F, P1c, P2c, True)
+    TT, TTi = igl.triangle_triangle_adjacency(F)
+    seams = igl.cut_mesh_from_singularities(V, F, mm)
+    seams = np.ascontiguousarray(seams & (TT >= 0))
+    Vc, Fc, I = igl.cut_mesh(V, F, seams)
+    f, k = np.nonzero(seams & (TT > np.arange(len(F))[:, None]))
+    g, j = TT[f, k], TTi[f, k]
+    r = np.mod(mm[f, k], 4)
+    return {"P1c": P1c, "P2c": P2c, "mm": mm, "Vc": Vc, "Fc": Fc, "I": I, "TT": TT,
+            "seam": (f, k, g, j, r), "n_seam_edges": len(f)}
+
+
+def _operators(Vc, Fc, P1c, P2c):
+    G = igl.grad(Vc, Fc).tocsr()
+    nf = len(Fc)
+    Gx, Gy, Gz = G[:nf], G[nf:2 * nf], G[2 * nf:]
+    D1 = sp.diags(P1c[:, 0]) @ Gx + sp.diags(P1c[:, 1]) @ Gy + sp.diags(P1c[:, 2]) @ Gz
+    D2 = sp.diags(P2c[:, 0]) @ Gx + sp.diags(P2c[:, 1]) @ Gy + sp.diags(P2c[:, 2]) @ Gz
+    area = 0.5 * igl.doublearea(Vc, Fc)
+    return D1.tocsr(), D2.tocsr(), area
+
+
+def _constraints(cut, nc, anchor):
+    """Seam rows C x = 0 over x = [u (nc), v (nc), t (2 ns)] plus the anchor rows."""
+    f, k, g, j, r = cut["seam"]
+    Fc = cut["Fc"]
+    ns = len(f)
+    c = np.rint(np.cos(r * np.pi / 2))
+    s = np.rint(np.sin(r * np.pi / 2))
+    # corners: edge k of f is (a, b); edge j of g is (b, a)
+    pa, pb = Fc[f, k], Fc[f, (k + 1) % 3]
+    qb, qa = Fc[g, j], Fc[g, (j + 1) % 3]
+    rows, cols, vals = [], [], []
+    row = 0
+    tu = 2 * nc + 2 * np.arange(ns)
+    tv = tu + 1
+    for p, q in ((pa, qa), (pb, qb)):
+        ru = row + 2 * np.arange(ns)
+        rv = ru + 1
+        # u_q - c u_p - s v_p - t_u = 0
+        rows += [ru, ru, ru, ru]
+        cols += [q, p, nc + p, tu]
+        vals += [np.ones(ns), -c, -s, -np.ones(ns)]
+        # v_q + s u_p - c v_p - t_v = 0
+        rows += [rv, rv, rv, rv]
+        cols += [nc + q, p, nc + p, tv]
+        vals += [np.ones(ns), s, -c, -np.ones(ns)]
+        row += 2 * ns
+    rows += [np.array([row, row + 1])]
+    cols += [np.array([anchor, nc + anchor])]
+    vals += [np.ones(2)]
+    row += 2
+    C = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(row, 2 * nc + 2 * ns))
+    return C
+
+
+def uv_flips(Fc, uv):
+    a, b, c = uv[Fc[:, 0]], uv[Fc[:, 1]], uv[Fc[:, 2]]
+    ar = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+    return ar <= 0, 0.5 * ar
+
+
+def seamless_parametrization(V, F, d1, d2, edge_length, singular_vertices=(), alignment_weight=10.0,
+                             stiffening_passes=10, eps=1e-10, max_solves=400, cut=None,
+                             boundary_align_deg=None):
+    """Integer-seamless parametrization of (V, F) aligned with the cross (d1, d2) per face.
+
+    edge_length (m): target quad edge length, h = 1 / edge_length. boundary_align_deg: if given,
+    every boundary edge within this angle (deg) of d1 (of d2) keeps v (u) constant along it, and
+    that constant is an integer, so the boundary becomes an isoline (boundary-aligned designs).
+    Returns a dict with the cut
+    mesh (Vc, Fc, I), uv (nc, 2) per corner, flips, seam residual, solves and timings."""
+    t0 = time.perf_counter()
+    if cut is None:
+        cut = cut_and_seams(V, F, d1, d2)
+    Vc, Fc, I = cut["Vc"], cut["Fc"], cut["I"]
+    nc = len(Vc)
+    h = 1.0 / float(edge_length)
+    D1, D2, area = _operators(Vc, Fc, cut["P1c"], cut["P2c"])
+    # one corner per singular vertex
+    first_corner = np.full(len(V), -1, np.int64)
+    first_corner[I[::-1]] = np.arange(nc)[::-1]
+    sing = np.asarray(singular_vertices, np.int64)
+    sing_c = first_corner[sing] if len(sing) else np.zeros(0, np.int64)
+    anchor = int(sing_c[0]) if len(sing_c) else int(first_corner[np.argmin(np.linalg.norm(V - V.mean(0), axis=1))])
+    C = _constraints(cut, nc, anchor)
+    ns = cut["n_seam_edges"]
+    nx = 2 * nc + 2 * ns
+    extra_int = np.zeros(0, np.int64)
+    n_bnd_rows = 0
+    if boundary_align_deg is not None:
+        TT = cut["TT"]
+        bf, bk = np.nonzero(TT < 0)
+        pa, pb = Fc[bf, bk], Fc[bf, (bk + 1) % 3]
+        e = Vc[pb] - Vc[pa]
+        e /= np.linalg.norm(e, axis=1, keepdims=True)
+        c1 = np.abs(np.sum(e * cut["P1c"][bf], 1))
+        c2 = np.abs(np.sum(e * cut["P2c"][bf], 1))
+        ct = np.cos(np.radians(float(boundary_align_deg)))
+        along1, along2 = c1 >= ct, (c2 >= ct) & ~(c1 >= ct)
+        # along d1: v constant; along d2: u constant
+        ia = np.r_[nc + pa[along1], pa[along2]]
+        ib = np.r_[nc + pb[along1], pb[along2]]
+        m = len(ia)
+        if m:
+            B = sp.csr_matrix((np.r_[np.ones(m), -np.ones(m)], (np.r_[np.arange(m), np.arange(m)], np.r_[ia, ib])),
+                              shape=(m, nx))
+            # keep the anchor rows last (the seam residual below skips them)
+            C = sp.vstack([B, C]).tocsr()
+            extra_int = np.unique(np.r_[ia, ib])
+            n_bnd_rows = m
+    t_cut = time.perf_counter() - t0
+
+    w = np.ones(len(Fc))
+    best = None
+    n_solves = 0
+    t_solve = 0.0
+    passes = []
+    alpha = float(alignment_weight)
+    for p in range(max(1, int(stiffening_passes) + 1)):
+        sw = np.sqrt(area * w)
+        Z = sp.csr_matrix((len(Fc), nc))
+        L = sp.vstack([sp.hstack([sp.diags(sw) @ D1, Z]),
+                       sp.hstack([sp.diags(sw * np.sqrt(1 + alpha)) @ D2, Z]),
+                       sp.hstack([Z, sp.diags(sw * np.sqrt(1 + alpha)) @ D1]),
+                       sp.hstack([Z, sp.diags(sw) @ D2])]).tocsr()
+        rhs = np.r_[sw * h, np.zeros(2 * len(Fc)), sw * h]
+        Q = (L.T @ L).tocsr()
+        b = L.T @ rhs
+        Q = sp.block_diag([Q, sp.csr_matrix((2 * ns, 2 * ns))]).tocsr()
+        b = np.r_[b, np.zeros(2 * ns)]
+        fixed_idx: list[int] = []
+        fixed_val: list[float] = []
+        int_t = np.unique(np.r_[extra_int, np.arange(2 * nc, nx)])
+        sing_open = list(range(len(sing_c)))
+        sing_taken: list[tuple[int, float, float]] = []  # (vertex, u, v) of rounded singularities
+        if len(sing_c):
+            sing_open.remove(0)  # the anchor is at (0, 0)
+            sing_taken.append((int(sing[0]), 0.0, 0.0))
+        t_open = np.ones(len(int_t), bool)
+
+        def solve(Q=Q, b=b, fixed_idx=fixed_idx, fixed_val=fixed_val):
+            nonlocal n_solves, t_solve
+            ts = time.perf_counter()
+            nfix = len(fixed_idx)
+            Cf = sp.csr_matrix((np.ones(nfix), (np.arange(nfix), np.array(fixed_idx, np.int64))),
+                               shape=(nfix, nx))
+            Ct = sp.vstack([C, Cf]).tocsr()
+            m = Ct.shape[0]
+            K = sp.bmat([[Q, Ct.T], [Ct, -eps * sp.identity(m)]], format="csc")
+            rhs_k = np.r_[b, np.zeros(C.shape[0]), np.array(fixed_val, float)]
+            x = spla.splu(K, permc_spec="COLAMD").solve(rhs_k)[:nx]
+            n_solves += 1
+            t_solve += time.perf_counter() - ts
+            return x
+
+        x = solve()
+        while True:
+            if n_solves > max_solves:
+                raise RuntimeError(f"MIQ rounding did not finish within {max_solves} solves")
+            # batch: everything already (numerically) integer
+            ti = int_t[t_open]
+            dist = np.abs(x[ti] - np.rint(x[ti]))
+            near = dist < 1e-6
+            for idx in ti[near]:
+                fixed_idx.append(int(idx))
+                fixed_val.append(float(np.rint(x[idx])))
+            t_open[np.searchsorted(int_t, ti[near])] = False
+            ti = int_t[t_open]
+            if not sing_open and len(ti) == 0:
+                break
+            # one more item: the closest singular pair (preferred) or translation
+            if sing_open:
+                best_i, best_d, best_pt = None, np.inf, None
+                for si in sing_open:
+                    cidx = sing_c[si]
+                    u, v = x[cidx], x[nc + cidx]
+                    cand = _lattice_candidates(u, v)
+                    for (cu, cv) in cand:
+                        if _taken(sing_taken, int(sing[si]), cu, cv, V, 2.0 * edge_length):
+                            continue
+                        dd = np.hypot(cu - u, cv - v)
+                        if dd < best_d:
+                            best_i, best_d, best_pt = si, dd, (cu, cv)
+                        break
+                si = best_i
+                cidx = sing_c[si]
+                fixed_idx += [int(cidx), int(nc + cidx)]
+                fixed_val += [float(best_pt[0]), float(best_pt[1])]
+                sing_taken.append((int(sing[si]), best_pt[0], best_pt[1]))
+                sing_open.remove(si)
+            elif len(ti):
+                dist = np.abs(x[ti] - np.rint(x[ti]))
+                i = int(np.argmin(dist))
+                fixed_idx.append(int(ti[i]))
+                fixed_val.append(float(np.rint(x[ti[i]])))
+                t_open[np.searchsorted(int_t, ti[i])] = False
+            x = solve()
+        uv = np.c_[x[:nc], x[nc:2 * nc]]
+        flipped, _ = uv_flips(Fc, uv)
+        nflip = int(flipped.sum())
+        passes.append(nflip)
+        if best is None or nflip < best[0]:
+            best = (nflip, uv.copy(), x.copy())
+        if nflip == 0 or p == int(stiffening_passes):
+            break
+        if len(passes) >= 4 and min(passes[-3:]) >= min(passes[:-3]):
+            break  # three passes without improvement
+        # stiffening
+        gu1, gu2, gv1, gv2 = D1 @ uv[:, 0], D2 @ uv[:, 0], D1 @ uv[:, 1], D2 @ uv[:, 1]
+        J = np.stack([np.c_[gu1, gu2], np.c_[gv1, gv2]], axis=1)
+        sv = np.linalg.svd(J, compute_uv=False)
+        dist = np.abs(sv[:, 0] / h - 1) + np.abs(sv[:, 1] / h - 1)
+        w = w + np.minimum(dist, 5.0)
+    nflip, uv, x = best
+    resid = float(np.abs(C[:-2] @ x).max()) if C.shape[0] > 2 else 0.0
+    return {"Vc": Vc, "Fc": Fc, "I": I, "uv": uv, "flips": nflip, "flips_per_pass": passes,
+            "seam_residual": resid, "n_solves": n_solves, "n_seam_edges": ns, "n_corners": nc,
+            "time_cut_s": t_cut, "time_solve_s": t_solve, "time_total_s": time.perf_counter() - t0,
+            "P1c": cut["P1c"], "P2c": cut["P2c"], "anchor": anchor, "n_boundary_rows": n_bnd_rows}
+
+
+def _lattice_candidates(u, v):
+    """Integer points around (u, v), nearest first."""
+    cu, cv = np.floor(u), np.floor(v)
+    pts = [(cu + i, cv + j) for i in (-1, 0, 1, 2) for j in (-1, 0, 1, 2)]
+    pts.sort(key=lambda q: (q[0] - u) ** 2 + (q[1] - v) ** 2)
+    return pts
+
+
+def _taken(taken, vert, cu, cv, V, radius):
+    for (w, tu, tv) in taken:
+        if tu == cu and tv == cv and np.linalg.norm(V[w] - V[vert]) < radius:
+            return True
+    return False

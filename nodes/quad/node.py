@@ -1,0 +1,98 @@
+"""Node types CrossField and QuadExtract (paper section 3.3 step 2, section 2.3 step 3)."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from nodegraph.errors import NodeError
+from nodegraph.node import Input, Node, Output, Param
+
+from .crossfield import cross_field
+from .quadmesh import quad_extract
+
+__all__ = ["CrossField", "QuadExtract"]
+
+
+class CrossField(Node):
+    type_id = "CrossField"
+    version = 1
+    doc = """Smooth 4-fold direction field per face from the principal stress directions, on the lifted
+    surface (x, y, s) where the two directions are orthogonal. One complex sparse solve minimizes
+    sum_edges |w_g - rho_fg w_f|^2 + smoothing * sum_f c_f |w_f - w0_f|^2 with w = exp(4 i theta)
+    (docs/quad.md). Reports the singularities with their signed index in quarter turns."""
+    inputs = {"field": Input("StressField", doc="principal directions dir1 per vertex on the design surface")}
+    outputs = {"cross": Output("CrossField", doc="per-face cross d1 (d2 = n x d1), singularities")}
+    params = {
+        "smoothing": Param("float", default=0.05, min=1e-6, max=1e6, unit="1",
+                           doc="lambda: weight of the per-face data term against the per-edge smoothness term "
+                               "(dimensionless); the field is averaged over about 1/sqrt(lambda) faces"),
+        "align_boundary": Param("bool", default=False, unit="1",
+                                doc="pull the faces along the boundary to the cross containing the boundary direction"),
+        "boundary_weight": Param("float", default=100.0, min=0.0, unit="1",
+                                 doc="weight of the boundary alignment term (replaces smoothing * c_f on boundary faces)"),
+    }
+
+    def run(self, ctx, field, smoothing, align_boundary, boundary_weight):
+        t = time.perf_counter()
+        for k in ("V", "F", "dir1"):
+            if k not in field:
+                raise NodeError(f"StressField has no field {k!r}", input="field")
+        try:
+            rec = cross_field(field["V"], field["F"], field["dir1"], field.get("sigma1"), field.get("sigma2"),
+                              field.get("boundary_vertex"), smoothing=smoothing, align_boundary=align_boundary,
+                              boundary_weight=boundary_weight)
+        except ValueError as e:
+            raise NodeError(str(e), input="field") from None
+        k = rec["singular_index"]
+        metrics = {"n_singularities": len(k), "n_positive": int((k > 0).sum()), "n_negative": int((k < 0).sum()),
+                   "index_sum_quarters": int(k.sum()), "w_magnitude_min": rec["w_magnitude_min"],
+                   "time_s": time.perf_counter() - t}
+        return {"cross": rec}, metrics
+
+
+class QuadExtract(Node):
+    type_id = "QuadExtract"
+    version = 1
+    doc = """Quad mesh whose edges follow the cross field: mixed-integer quadrangulation (Bommes et al. 2009:
+    seamless parametrization, integer seam translations and singularities by greedy rounding, stiffening
+    against flipped triangles), integer isolines assembled in the xy-plane and clipped by the exact boundary
+    polygon, lifted onto z = s(x, y). Boundary cells are polygons; small ones are collapsed or merged."""
+    inputs = {"cross": Input("CrossField", doc="cross field on the lifted surface"),
+              "boundary": Input("Boundary", doc="the exact polygon to clip against, with support kinds")}
+    outputs = {"mesh": Output("PolyMesh", doc="polygon mesh, mostly quads, counter-clockwise seen from +z")}
+    params = {
+        "edge_length": Param("float", unit="m", min=0.0, doc="target edge length of the quads"),
+        "alignment_weight": Param("float", default=10.0, min=0.0, max=1e4, unit="1",
+                                  doc="alpha: extra weight of the cross terms (grad u . d2)^2 + (grad v . d1)^2; "
+                                      "frees the scale along each family, improves alignment"),
+        "stiffening_passes": Param("int", default=10, min=0, max=50, unit="1",
+                                   doc="maximum number of stiffening re-solves while uv triangles are flipped"),
+        "min_cell_area": Param("float", default=0.25, min=0.0, max=1.0, unit="1",
+                               doc="boundary cells smaller than this times edge_length^2 are collapsed onto the boundary"),
+        "snap_distance": Param("float", default=0.4, min=0.0, max=1.0, unit="1",
+                               doc="how far (times edge_length) a corner may be moved onto the boundary when collapsing"),
+        "align_boundary": Param("bool", default=False, unit="1",
+                                doc="make boundary edges that follow the cross integer isolines (with CrossField "
+                                    "align_boundary: whole boundary cells become quads)"),
+        "boundary_align_deg": Param("float", default=20.0, min=0.0, max=45.0, unit="deg",
+                                    doc="a boundary edge within this angle of an arm of the cross is constrained"),
+    }
+
+    def run(self, ctx, cross, boundary, edge_length, alignment_weight, stiffening_passes, min_cell_area,
+            snap_distance, align_boundary, boundary_align_deg):
+        if not edge_length > 0:
+            raise NodeError("edge_length must be positive", param="edge_length")
+        if "polygon" not in boundary:
+            raise NodeError("Boundary has no polygon", input="boundary")
+        span = float(np.linalg.norm(np.ptp(np.asarray(boundary["polygon"]), axis=0)))
+        if span / edge_length > 2000:
+            raise NodeError(f"edge_length {edge_length:g} m is too small for a domain of {span:g} m",
+                            param="edge_length")
+        try:
+            mesh, metrics = quad_extract(cross, boundary, edge_length, alignment_weight, stiffening_passes,
+                                         min_cell_area, snap_distance,
+                                         boundary_align_deg if align_boundary else None)
+        except (ValueError, RuntimeError) as e:
+            raise NodeError(f"quad extraction failed: {e}") from None
+        return {"mesh": mesh}, metrics

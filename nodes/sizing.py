@@ -1,0 +1,338 @@
+"""MemberSizing: steel sections per member from its forces (paper section 3.3 step 3, Fig. 12).
+
+Two modes:
+
+* ``"axial"``: for each member the lightest catalogue section (CHS, ``nodes/data/chs.csv``, sorted by
+  mass per metre) that carries the member's axial force ``N`` of the Structure (tension positive):
+  tension ``N <= A f_y / gamma_M0``; compression ``|N| <= chi A f_y / gamma_M1`` with flexural buckling to
+  EN 1993-1-1 6.3.1 (buckling length = factor x member length unless given). Class 4 sections are
+  excluded. This is "cross-sections chosen on basis of the forces we computed, such that the member has
+  minimal weight" (section 3.3).
+* ``"iterative"`` (Fig. 12: "selected according to maximum allowable stresses and maximum allowable
+  displacement"), the loop of Karamba3D's cross-section optimizer: start from the axial sizing; run
+  the rigid-jointed frame analysis (:func:`nodes.fem.frame_check`, self-weight of the current sections +
+  area loads, every load case); give each member the lightest section whose EC3 utilization (axial +
+  bending with buckling, :func:`nodes.sections.member_utilization`) under the member's current forces
+  is <= ``max_utilization``; repeat until no section changes (after ``max_iterations // 2`` rounds
+  sections may only grow, which guarantees termination). Then, while the maximum displacement exceeds
+  ``span / displacement_limit_ratio``, lower the allowed utilization of all members by the factor
+  ``limit / max_displacement`` (as Karamba scales the material strength) and resize (sections only grow);
+  if the stiffened members then attract forces beyond ``max_utilization``, grow those (repair rounds).
+
+The continuous estimate ``sum |N| l rho / f_y`` (the quantity the optimization minimized, paper Equ. (11):
+volume = sum |f| l / sigma) is reported beside the catalogue mass.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from nodegraph.errors import NodeError
+from nodegraph.node import Input, Node, Output, Param
+
+from . import records  # noqa: F401  (registers the record port types)
+from .fem import LOAD_CASES_DOC, LoadCaseError, MechanismError, frame_check
+from .sections import (
+    BUCKLING_ALPHA,
+    GRADES,
+    bending_modulus,
+    grade_properties,
+    load_chs_catalogue,
+    member_utilization,
+    section_class,
+)
+
+__all__ = [
+    "MemberSizing",
+    "catalogue_for",
+    "choose_sections",
+    "continuous_mass",
+    "size_iterative",
+    "size_members",
+    "sizing_record",
+    "utilization_table",
+]
+
+
+def catalogue_for(grade: str, min_section: str | None = None, allowed_sections=None) -> dict:
+    """The CHS catalogue (sorted by mass per metre) restricted to class 1-3 for ``grade``, to the
+    ``allowed_sections`` names (if given) and to sections at least as heavy as ``min_section``."""
+    g = grade_properties(grade)
+    cat = load_chs_catalogue(g["density"])
+    cat["class"] = section_class(cat["d_over_t"], g["f_y"])
+    cat["W"] = bending_modulus(cat["W_pl"], cat["W_el"], cat["class"])
+    keep = cat["class"] <= 3
+    names = cat["name"]
+    if allowed_sections:
+        allowed = [str(s) for s in allowed_sections]
+        unknown = sorted(set(allowed) - set(names.tolist()))
+        if unknown:
+            raise ValueError(f"unknown sections {unknown[:5]}; names look like 'CHS 114.3x6.3'")
+        keep &= np.isin(names, allowed)
+    if min_section:
+        hit = np.flatnonzero(names == min_section)
+        if hit.size == 0:
+            raise ValueError(f"unknown min_section {min_section!r}; names look like 'CHS 114.3x6.3'")
+        keep &= cat["mass_per_m"] >= cat["mass_per_m"][hit[0]] - 1e-12
+    if not keep.any():
+        raise ValueError(f"no catalogue section is left for grade {grade} with these restrictions")
+    return {k: v[keep] for k, v in cat.items()}
+
+
+def utilization_table(N, M, L_cr, cat: dict, *, E, f_y, alpha, gamma_m0, gamma_m1, c_m=1.0) -> np.ndarray:
+    """(m, ns) utilization of every catalogue section for every member's (N, M, L_cr); vectorized."""
+    return member_utilization(np.asarray(N, dtype=np.float64)[:, None], np.asarray(M, dtype=np.float64)[:, None],
+                              cat["A"][None], cat["W"][None], cat["i"][None],
+                              np.asarray(L_cr, dtype=np.float64)[:, None], cat["class"][None], E=E, f_y=f_y,
+                              alpha=alpha, gamma_m0=gamma_m0, gamma_m1=gamma_m1, c_m=c_m)
+
+
+def choose_sections(U: np.ndarray, max_utilization: float = 1.0, at_least=None) -> tuple[np.ndarray, np.ndarray]:
+    """Index of the first (lightest) sufficient section per member (``U <= max_utilization``), not below
+    ``at_least`` (m,) if given; the heaviest allowed section where none suffices. Returns (index, ok)."""
+    ok_table = U <= max_utilization
+    if at_least is not None:
+        ok_table &= np.arange(U.shape[1])[None, :] >= np.asarray(at_least)[:, None]
+    ok = ok_table.any(axis=1)
+    idx = np.where(ok, ok_table.argmax(axis=1), U.shape[1] - 1)
+    if at_least is not None:
+        idx = np.maximum(idx, at_least)
+    return idx, ok
+
+
+def continuous_mass(N, lengths, density, f_y) -> float:
+    """sum |N| l rho / f_y (kg): the mass of fully stressed members (paper Equ. (11))."""
+    return float(np.sum(np.abs(N) * lengths) * density / f_y)
+
+
+def sizing_record(idx, cat: dict, lengths, utilization, g: dict, *, L_cr, alpha, gamma_m0, gamma_m1, c_m,
+                  continuous_mass_kg: float, extra: dict | None = None) -> dict:
+    """Assemble the Sizing record (contract in nodes/records.py) plus extra fields used by FEMCheck:
+    ``buckling_length`` (m,) m, ``imperfection_alpha`` (m,), ``gamma_m0``, ``gamma_m1``, ``c_m``,
+    ``section_class`` (m,), ``mass_per_m`` (m,) kg/m, ``length`` (m,) m."""
+    mass = cat["mass_per_m"][idx] * lengths
+    rec = {
+        "section": cat["name"][idx].astype(str), "outer_diameter": cat["D"][idx].copy(),
+        "wall_thickness": cat["t"][idx].copy(), "area": cat["A"][idx].copy(), "second_moment": cat["I"][idx].copy(),
+        "utilization": np.asarray(utilization, dtype=np.float64), "mass": mass, "total_mass_kg": float(mass.sum()),
+        "continuous_mass_kg": float(continuous_mass_kg), "grade": g["grade"], "E": g["E"], "G": g["G"],
+        "density": g["density"], "f_y": g["f_y"],
+        "buckling_length": np.asarray(L_cr, dtype=np.float64), "imperfection_alpha": np.full(len(idx), float(alpha)),
+        "gamma_m0": float(gamma_m0), "gamma_m1": float(gamma_m1), "c_m": float(c_m),
+        "section_class": cat["class"][idx].astype(np.int64), "mass_per_m": cat["mass_per_m"][idx].copy(),
+        "length": np.asarray(lengths, dtype=np.float64),
+    }
+    if extra:
+        rec.update(extra)
+    return rec
+
+
+def _lengths(structure):
+    V = np.asarray(structure["V"], dtype=np.float64)
+    e = np.asarray(structure["edges"], dtype=np.int64)
+    return np.linalg.norm(V[e[:, 1]] - V[e[:, 0]], axis=1)
+
+
+def _buckling_lengths(lengths, buckling_length_factor, buckling_length):
+    if buckling_length is None:
+        return buckling_length_factor * lengths
+    bl = np.asarray(buckling_length, dtype=np.float64)
+    if bl.ndim and bl.shape != lengths.shape:
+        raise ValueError(f"buckling_length needs one value or {len(lengths)}, got {bl.shape}")
+    return np.broadcast_to(bl, lengths.shape).astype(np.float64)
+
+
+def size_members(structure: dict, *, grade="S355", section_kind="hot_finished", gamma_m0=1.0, gamma_m1=1.0,
+                 buckling_length_factor=1.0, buckling_length=None, min_section=None, allowed_sections=None,
+                 max_utilization=1.0, c_m=1.0, axial_force=None) -> dict:
+    """Axial sizing: the lightest section per member carrying ``axial_force`` (default the Structure's)."""
+    g = grade_properties(grade)
+    cat = catalogue_for(grade, min_section, allowed_sections)
+    L = _lengths(structure)
+    N = np.asarray(structure["axial_force"] if axial_force is None else axial_force, dtype=np.float64)
+    L_cr = _buckling_lengths(L, buckling_length_factor, buckling_length)
+    alpha = BUCKLING_ALPHA[section_kind]
+    U = utilization_table(N, np.zeros_like(N), L_cr, cat, E=g["E"], f_y=g["f_y"], alpha=alpha, gamma_m0=gamma_m0,
+                          gamma_m1=gamma_m1, c_m=c_m)
+    idx, ok = choose_sections(U, max_utilization)
+    util = U[np.arange(len(idx)), idx]
+    return sizing_record(idx, cat, L, util, g, L_cr=L_cr, alpha=alpha, gamma_m0=gamma_m0, gamma_m1=gamma_m1,
+                         c_m=c_m, continuous_mass_kg=continuous_mass(N, L, g["density"], g["f_y"]),
+                         extra={"n_insufficient": int((~ok).sum()), "mode": "axial"})
+
+
+def size_iterative(structure: dict, *, grade="S355", section_kind="hot_finished", gamma_m0=1.0, gamma_m1=1.0,
+                   buckling_length_factor=1.0, buckling_length=None, min_section=None, allowed_sections=None,
+                   max_utilization=1.0, c_m=1.0, max_iterations=20, displacement_iterations=10,
+                   displacement_limit_ratio=300.0, span=None, support_condition="pinned", load_cases=None,
+                   panel_load_source="area_load", solver="auto", progress=None) -> dict:
+    """Iterative sizing (module docstring): strength loop, then the displacement loop.
+
+    Returns the Sizing record with extra fields ``iterations`` (strength rounds), ``displacement_rounds``,
+    ``repair_rounds``, ``strength_stable`` (the strength loop ended with no change), ``converged`` (bool: the
+    final analysis has max utilization <= max_utilization and the displacement within the limit),
+    ``max_displacement``, ``displacement_limit`` (m), ``axial_energy_fraction``, ``history`` (list of
+    dicts per round: mass, max utilization, max displacement, changed members).
+    """
+    g = grade_properties(grade)
+    cat = catalogue_for(grade, min_section, allowed_sections)
+    L = _lengths(structure)
+    N0 = np.asarray(structure["axial_force"], dtype=np.float64)
+    L_cr = _buckling_lengths(L, buckling_length_factor, buckling_length)
+    alpha = BUCKLING_ALPHA[section_kind]
+    kw = {"E": g["E"], "f_y": g["f_y"], "alpha": alpha, "gamma_m0": gamma_m0, "gamma_m1": gamma_m1, "c_m": c_m}
+    cm = continuous_mass(N0, L, g["density"], g["f_y"])
+    rec_kw = {"L_cr": L_cr, "alpha": alpha, "gamma_m0": gamma_m0, "gamma_m1": gamma_m1, "c_m": c_m, "continuous_mass_kg": cm}
+    fem_kw = {"support_condition": support_condition, "load_cases": load_cases, "panel_load_source": panel_load_source,
+                  "displacement_limit_ratio": displacement_limit_ratio, "span": span, "solver": solver}
+    m = len(L)
+    U0 = utilization_table(N0, np.zeros(m), L_cr, cat, **kw)
+    idx, _ = choose_sections(U0, max_utilization)
+    history = []
+
+    def analyse(idx):
+        rec = sizing_record(idx, cat, L, np.zeros(m), g, **rec_kw)
+        r = frame_check(structure, rec, **fem_kw)
+        nc = r["axial_force_cases"].shape[0]
+        # utilization of every section under every case's forces of the current analysis: (m, ns) envelope
+        U = np.max([utilization_table(r["axial_force_cases"][c], r["moment_max"][c], L_cr, cat, **kw)
+                    for c in range(nc)], axis=0)
+        return r, U
+
+    util_limit = max_utilization
+    rounds = 0
+    stable = False
+    for it in range(max_iterations):
+        r, U = analyse(idx)
+        monotone = it >= max_iterations // 2
+        new, _ = choose_sections(U, util_limit, at_least=idx if monotone else None)
+        changed = int((new != idx).sum())
+        history.append({"phase": "strength", "mass_kg": float((cat["mass_per_m"][idx] * L).sum()),
+                        "max_utilization": float(r["utilization"].max()), "max_displacement": r["max_displacement"],
+                        "changed": changed})
+        if progress:
+            progress(f"strength round {it + 1}", changed=changed, max_utilization=float(r["utilization"].max()))
+        rounds = it + 1
+        if changed == 0:
+            stable = True
+            break
+        idx = new
+    if not stable:
+        r, U = analyse(idx)
+    disp_rounds = repair_rounds = 0
+    for _ in range(displacement_iterations + max_iterations):
+        disp_ok = r["max_displacement"] <= r["displacement_limit"]
+        strength_ok = r["utilization"].max() <= max_utilization + 1e-12
+        if disp_ok and strength_ok:
+            break
+        if not disp_ok:
+            if disp_rounds == displacement_iterations:
+                break
+            util_limit *= 0.98 * r["displacement_limit"] / r["max_displacement"]
+            disp_rounds += 1
+            phase = "displacement"
+        else:  # forces moved to the stiffened members: grow the overstressed ones (sections only grow)
+            if repair_rounds == max_iterations:
+                break
+            repair_rounds += 1
+            phase = "strength repair"
+        new, _ = choose_sections(U, util_limit, at_least=idx)
+        changed = int((new != idx).sum())
+        if changed == 0:
+            break  # nothing left to grow (the heaviest allowed sections are reached)
+        idx = new
+        r, U = analyse(idx)
+        history.append({"phase": phase, "mass_kg": float((cat["mass_per_m"][idx] * L).sum()),
+                        "max_utilization": float(r["utilization"].max()), "max_displacement": r["max_displacement"],
+                        "changed": changed, "utilization_limit": util_limit})
+        if progress:
+            progress(f"{phase} round", max_displacement=r["max_displacement"],
+                     max_utilization=float(r["utilization"].max()))
+    util = r["utilization"]
+    converged = bool(util.max() <= max_utilization + 1e-12 and r["max_displacement"] <= r["displacement_limit"])
+    return sizing_record(idx, cat, L, util, g, **rec_kw, extra={
+        "mode": "iterative", "iterations": rounds, "displacement_rounds": disp_rounds,
+        "repair_rounds": repair_rounds, "strength_stable": stable, "converged": converged,
+        "max_displacement": float(r["max_displacement"]), "displacement_limit": float(r["displacement_limit"]),
+        "axial_energy_fraction": float(r["axial_energy_fraction"]), "history": history,
+        "n_insufficient": int((util > max_utilization + 1e-12).sum())})
+
+
+class MemberSizing(Node):
+    type_id = "MemberSizing"
+    version = 1
+    doc = """Steel circular hollow sections per member (EN 10210/10219 sizes, EN 1993-1-1 checks), the lightest
+    that carries the member's force (paper section 3.3 step 3); 'iterative' mode resizes with a rigid-jointed
+    frame analysis until utilization <= 1 and the displacement limit holds (paper Fig. 12, Karamba's loop)."""
+    inputs = {"structure": Input("Structure", doc="members with axial forces (tension positive), faces, supports")}
+    outputs = {"sizing": Output("Sizing", doc="section, utilization and mass per member, total mass")}
+    params = {
+        "mode": Param("str", default="axial", choices=("axial", "iterative"), unit="",
+                      doc="'axial': from the Structure's axial forces; 'iterative': resize with FEM (Fig. 12)"),
+        "grade": Param("str", default="S355", choices=tuple(GRADES), unit="", doc="steel grade (f_y for t <= 40 mm)"),
+        "section_kind": Param("str", default="hot_finished", choices=tuple(BUCKLING_ALPHA), unit="",
+                              doc="hot finished (EN 10210, buckling curve a) or cold formed (EN 10219, curve c)"),
+        "gamma_m0": Param("float", default=1.0, min=1.0, max=2.0, unit="1", doc="partial factor, cross-section"),
+        "gamma_m1": Param("float", default=1.0, min=1.0, max=2.0, unit="1", doc="partial factor, member buckling"),
+        "buckling_length_factor": Param("float", default=1.0, min=0.1, max=10.0, unit="1",
+                                        doc="buckling length = factor x member length"),
+        "buckling_length": Param("number_or_array", default=None, min=0.0, unit="m",
+                                 doc="buckling length(s), overrides the factor: one value or one per member"),
+        "c_m": Param("float", default=1.0, min=0.4, max=1.0, unit="1",
+                     doc="equivalent uniform moment factor C_m of the bending-buckling interaction (1: conservative)"),
+        "max_utilization": Param("float", default=1.0, min=0.05, max=2.0, unit="1", doc="allowed utilization"),
+        "min_section": Param("str", default=None, unit="", doc="lightest section allowed, e.g. 'CHS 48.3x3.2'"),
+        "allowed_sections": Param("array", default=None, unit="", doc="names of the allowed sections (default: all)"),
+        "displacement_limit_ratio": Param("float", default=300.0, min=1.0, unit="1",
+                                          doc="iterative: maximum displacement <= span / ratio"),
+        "span": Param("float", default=None, min=0.0, unit="m",
+                      doc="span for the displacement limit (default: shorter side of the xy bounding box)"),
+        "max_iterations": Param("int", default=20, min=1, max=200, unit="1", doc="iterative: strength rounds"),
+        "displacement_iterations": Param("int", default=10, min=0, max=100, unit="1",
+                                         doc="iterative: displacement rounds"),
+        "support_condition": Param("str", default="pinned", choices=("pinned", "fixed"), unit="",
+                                   doc="iterative: supports of the frame analysis"),
+        "load_cases": Param("json", default=None, unit="", doc="iterative: " + LOAD_CASES_DOC),
+        "panel_load_source": Param("str", default="area_load", choices=("area_load", "vertex_load"), unit="",
+                                   doc="iterative: panel load from the area load or from the Structure's vertex_load"),
+    }
+
+    def run(self, ctx, structure, mode, grade, section_kind, gamma_m0, gamma_m1, buckling_length_factor,
+            buckling_length, c_m, max_utilization, min_section, allowed_sections, displacement_limit_ratio, span,
+            max_iterations, displacement_iterations, support_condition, load_cases, panel_load_source):
+        common = {"grade": grade, "section_kind": section_kind, "gamma_m0": gamma_m0, "gamma_m1": gamma_m1,
+                      "buckling_length_factor": buckling_length_factor, "buckling_length": buckling_length,
+                      "min_section": min_section, "allowed_sections": allowed_sections, "max_utilization": max_utilization,
+                      "c_m": c_m}
+        if "axial_force" not in structure:
+            raise NodeError("the structure has no axial_force", input="structure")
+        try:
+            if mode == "axial":
+                rec = size_members(structure, **common)
+            else:
+                rec = size_iterative(structure, **common, max_iterations=max_iterations,
+                                     displacement_iterations=displacement_iterations,
+                                     displacement_limit_ratio=displacement_limit_ratio, span=span,
+                                     support_condition=support_condition, load_cases=load_cases,
+                                     panel_load_source=panel_load_source, progress=ctx.progress)
+        except MechanismError as e:
+            raise NodeError(str(e), input="structure") from None
+        except LoadCaseError as e:
+            raise NodeError(str(e), param="load_cases") from None
+        except ValueError as e:
+            msg = str(e)
+            param = ("min_section" if "min_section" in msg else "allowed_sections" if "sections" in msg
+                     else "buckling_length" if "buckling_length" in msg else None)
+            if param is None:
+                raise NodeError(msg, input="structure") from None
+            raise NodeError(msg, param=param) from None
+        metrics = {
+            "total_mass_kg": rec["total_mass_kg"], "continuous_mass_kg": rec["continuous_mass_kg"],
+            "mass_ratio": rec["total_mass_kg"] / rec["continuous_mass_kg"] if rec["continuous_mass_kg"] > 0 else None,
+            "max_utilization": float(np.max(rec["utilization"])) if len(rec["utilization"]) else 0.0,
+            "n_members": len(rec["section"]), "n_sections_used": len(np.unique(rec["section"])),
+            "n_insufficient": rec["n_insufficient"], "mode": mode,
+        }
+        if mode == "iterative":
+            metrics.update({k: rec[k] for k in ("iterations", "displacement_rounds", "converged", "max_displacement",
+                                                "displacement_limit", "axial_energy_fraction")})
+        return {"sizing": rec}, metrics
