@@ -1,7 +1,10 @@
 """The node library: material-minimizing structures after Kilian, Pellis, Wallner, Pottmann (2017).
 
-``NODE_MODULES`` lists the modules whose :class:`nodegraph.node.Node` subclasses form the catalogue.
+``NODE_MODULES`` lists the modules whose :class:`nodegraph.node.Node` subclasses form the catalogue;
+the engine finds this package through the ``nodegraph.nodes`` entry point.
 """
 NODE_MODULES = [
     "nodes.boundary",
+    "nodes.fem",
+    "nodes.sizing",
 ]
