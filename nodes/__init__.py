@@ -7,4 +7,6 @@ NODE_MODULES = [
     "nodes.boundary",
     "nodes.fem",
     "nodes.sizing",
+    "nodes.export_usd",
+    "nodes.solids",
 ]

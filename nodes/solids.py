@@ -18,6 +18,8 @@ volume is below it by the polygonization error, which shrinks like 1/segments^2.
 """
 from __future__ import annotations
 
+import io
+
 import numpy as np
 
 from nodegraph.errors import NodeError
@@ -153,12 +155,38 @@ def solid_to_trimesh(U, scale: float = 1.0):
     return tm
 
 
+def _stable_uuids(xml: bytes) -> bytes:
+    """Replace the random production-extension UUIDs (trimesh: uuid4) by ones derived from the content."""
+    import hashlib
+    import re
+    import uuid
+
+    pattern = re.compile(rb'UUID="[0-9a-fA-F-]{36}"')
+    digest = hashlib.sha256(pattern.sub(b'UUID=""', xml)).hexdigest()
+    count = iter(range(1 << 30))
+    return pattern.sub(lambda _m: f'UUID="{uuid.uuid5(uuid.NAMESPACE_OID, f"{digest}:{next(count)}")}"'.encode(),
+                       xml)
+
+
 def export_bytes(tm, file_type: str) -> bytes:
-    """Serialize a trimesh as binary STL or 3MF (3MF unit: millimetre)."""
+    """Serialize a trimesh as binary STL or 3MF (3MF unit: millimetre). Deterministic bytes: the 3MF
+    zip is rewritten with fixed entry timestamps, so equal inputs give equal files (the node is pure)."""
     data = tm.export(file_type=file_type)
     if isinstance(data, str):
         data = data.encode()
-    return bytes(data)
+    data = bytes(data)
+    if file_type == "3mf":
+        import zipfile
+
+        src = zipfile.ZipFile(io.BytesIO(data))
+        buf = io.BytesIO()
+        with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as dst:
+            for info in src.infolist():
+                fixed = zipfile.ZipInfo(info.filename, date_time=(1980, 1, 1, 0, 0, 0))
+                fixed.compress_type = zipfile.ZIP_DEFLATED
+                dst.writestr(fixed, _stable_uuids(src.read(info.filename)))
+        data = buf.getvalue()
+    return data
 
 
 class Solids(Node):

@@ -97,6 +97,14 @@ def test_stl_and_3mf_are_readable_and_scaled(tmp_path):
         assert met["printed_size_mm"][ax] == pytest.approx(ext_mm, rel=2e-3)
 
 
+def test_files_are_deterministic():
+    s = samples.sample_structure(3)
+    a, _ = run_node(Solids, inputs={"structure": s}, params={"segments": 8})
+    b, _ = run_node(Solids, inputs={"structure": s}, params={"segments": 8})
+    for key in ("stl", "threemf"):
+        assert a[key]["data"].tobytes() == b[key]["data"].tobytes(), key
+
+
 def test_min_printed_diameter_thickens_members():
     s = samples.sample_structure(3)
     z = samples.sample_sizing(s)
