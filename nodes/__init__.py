@@ -5,6 +5,10 @@ the engine finds this package through the ``nodegraph.nodes`` entry point.
 """
 NODE_MODULES = [
     "nodes.boundary",
+    "nodes.airy",
+    "nodes.formstress.node",
+    "nodes.quad.node",
+    "nodes.planarize.node",
     "nodes.fem",
     "nodes.sizing",
     "nodes.export_usd",

@@ -201,12 +201,15 @@ def _drop_faces(fv, fo, drop):
 
 
 def snap_small_boundary_cells(XY, fv, fo, polygon, edge_length, min_cell_area=0.25, min_width=0.15,
-                              snap_distance=0.4):
+                              snap_distance=0.4, all_cells=False):
     """Collapse small boundary cells: each of their off-boundary corners closer than
     ``snap_distance * edge_length`` to the boundary is moved to its closest boundary point (welded
     into an on-boundary corner within 0.15 edge_length of that point). The collapsed cell vanishes,
     interior quads keep their 4 corners (one of them now on the boundary), so no valence-3 T-like
-    vertex is left inside. Moves that would flip a face are undone. Returns (XY, fv, fo, n_moved)."""
+    vertex is left inside. Moves that would flip a face are undone. With ``all_cells`` every cell
+    touching the boundary is a candidate (the decision is then per corner, by its distance to the
+    boundary, so a whole strip of thin cells along the boundary collapses consistently).
+    Returns (XY, fv, fo, n_moved)."""
     ring = LinearRing(polygon)
     XY_orig = XY
     on_ring = shapely.distance(shapely.points(XY), ring) < 1e-7 * edge_length
@@ -215,6 +218,8 @@ def snap_small_boundary_cells(XY, fv, fo, polygon, edge_length, min_cell_area=0.
     touches = np.bincount(fi, on_ring[fv], nf) > 0
     l2 = edge_length ** 2
     small = touches & ((area < min_cell_area * l2) | (2 * area / per < min_width * edge_length))
+    if all_cells:
+        small = touches.copy()
     target = np.arange(len(XY))
     XY = XY.copy()
     cand = np.unique(fv[small[fi] & ~on_ring[fv]])
@@ -285,7 +290,7 @@ def _boundary_attributes(XY, polygon, support, edge_length, pcorner):
 
 def extract_quad_mesh(V, F, Fc, Ic, uv, polygon, edge_length, support=None, min_cell_area=0.25, min_width=0.15,
                       merge_boundary=True, snap_distance=0.4,
-                      merge_cell_area=0.05):
+                      merge_cell_area=0.05, strip_distance=0.3):
     """PolyMesh record fields from a seamless parametrization on the cut mesh (Fc, Ic -> V)."""
     import time
 
@@ -297,8 +302,12 @@ def extract_quad_mesh(V, F, Fc, Ic, uv, polygon, edge_length, support=None, min_
     n_merged = n_snapped = 0
     XY, fv, fo, pcorner = cells_to_polymesh(polys, polygon, edge_length)
     if merge_boundary:
+        # corners closer than strip_distance * edge_length to the boundary: whole strips at once
         XY, fv, fo, n_snapped = snap_small_boundary_cells(XY, fv, fo, polygon, edge_length, min_cell_area, min_width,
-                                                          snap_distance)
+                                                          strip_distance, all_cells=True)
+        XY, fv, fo, n1 = snap_small_boundary_cells(XY, fv, fo, polygon, edge_length, min_cell_area, min_width,
+                                                   snap_distance)
+        n_snapped += n1
         # slivers left (corners farther away): allow a longer move before falling back to merging
         XY, fv, fo, n2 = snap_small_boundary_cells(XY, fv, fo, polygon, edge_length, 0.0, min_width,
                                                    max(snap_distance, 0.75))

@@ -201,8 +201,12 @@ def summary(mesh: dict, edge_length: float | None = None, field: dict | None = N
         else:
             out["n_irregular_away_from_singularities"] = int(irregular.sum())
     if field is not None:
-        inner_e = (cnt == 2) & ~(bv[U[:, 0]] & bv[U[:, 1]])
-        mis = edge_misalignment(V, U[inner_e], field["V"], field["F"], field["d1"], field.get("d2"))
+        # headline: edges with no boundary vertex (like the interior faces); *_all: every edge not on the boundary
+        e_all = (cnt == 2) & ~(bv[U[:, 0]] & bv[U[:, 1]])
+        mis_all = edge_misalignment(V, U[e_all], field["V"], field["F"], field["d1"], field.get("d2"))
+        inner = ~(bv[U[e_all, 0]] | bv[U[e_all, 1]])
+        mis = mis_all[inner]
         out["mean_misalignment_deg"] = float(mis.mean()) if len(mis) else float("nan")
         out["p95_misalignment_deg"] = float(np.percentile(mis, 95)) if len(mis) else float("nan")
+        out["mean_misalignment_all_deg"] = float(mis_all.mean()) if len(mis_all) else float("nan")
     return out

@@ -110,12 +110,14 @@ def uv_flips(Fc, uv):
 
 def seamless_parametrization(V, F, d1, d2, edge_length, singular_vertices=(), alignment_weight=10.0,
                              stiffening_passes=10, eps=1e-10, max_solves=400, cut=None,
-                             boundary_align_deg=None):
+                             boundary_align_deg=None, reround=False):
     """Integer-seamless parametrization of (V, F) aligned with the cross (d1, d2) per face.
 
     edge_length (m): target quad edge length, h = 1 / edge_length. boundary_align_deg: if given,
     every boundary edge within this angle (deg) of d1 (of d2) keeps v (u) constant along it, and
     that constant is an integer, so the boundary becomes an isoline (boundary-aligned designs).
+    reround: redo the greedy rounding in every stiffening pass (default: keep the integers of the
+    first pass, one solve per pass).
     Returns a dict with the cut
     mesh (Vc, Fc, I), uv (nc, 2) per corner, flips, seam residual, solves and timings."""
     t0 = time.perf_counter()
@@ -164,6 +166,7 @@ def seamless_parametrization(V, F, d1, d2, edge_length, singular_vertices=(), al
     n_solves = 0
     t_solve = 0.0
     passes = []
+    prev_fixed: tuple[list, list] = ([], [])
     alpha = float(alignment_weight)
     for p in range(max(1, int(stiffening_passes) + 1)):
         sw = np.sqrt(area * w)
@@ -186,6 +189,11 @@ def seamless_parametrization(V, F, d1, d2, edge_length, singular_vertices=(), al
             sing_open.remove(0)  # the anchor is at (0, 0)
             sing_taken.append((int(sing[0]), 0.0, 0.0))
         t_open = np.ones(len(int_t), bool)
+        if p > 0 and not reround:
+            fixed_idx += prev_fixed[0]
+            fixed_val += prev_fixed[1]
+            sing_open = []
+            t_open[:] = False
 
         def solve(Q=Q, b=b, fixed_idx=fixed_idx, fixed_val=fixed_val):
             nonlocal n_solves, t_solve
@@ -244,6 +252,7 @@ def seamless_parametrization(V, F, d1, d2, edge_length, singular_vertices=(), al
                 fixed_val.append(float(np.rint(x[ti[i]])))
                 t_open[np.searchsorted(int_t, ti[i])] = False
             x = solve()
+        prev_fixed = (list(fixed_idx), list(fixed_val))
         uv = np.c_[x[:nc], x[nc:2 * nc]]
         flipped, _ = uv_flips(Fc, uv)
         nflip = int(flipped.sum())
