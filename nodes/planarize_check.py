@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["face_planarity", "lumped_loads", "equilibrium_residuals", "polygon_faces", "hausdorff_distance"]
+__all__ = ["equilibrium_residuals", "face_planarity", "hausdorff_distance", "lumped_loads", "polygon_faces"]
 
 
 def polygon_faces(face_vertices: np.ndarray, face_offsets: np.ndarray) -> list[np.ndarray]:

@@ -5,13 +5,17 @@ import pytest
 
 from nodegraph.testing import run_node
 from nodes.boundary import make_boundary
-from nodes.planarize import Planarize, equilibrium_matrix, exact_force_densities, planarize
+from nodes.planarize import (
+    Planarize,
+    equilibrium_matrix,
+    exact_force_densities,
+    planarize,
+)
 from nodes.planarize import families as fam
 from nodes.planarize.synthetic import barrel_case, dome_case, grid_mesh, polymesh
 from nodes.planarize.topology import fairness_stencils, fan_triangulate, poly_topology
 from nodes.planarize_check import equilibrium_residuals, face_planarity, lumped_loads
 from nodes.solver import Variables, check_jacobian
-
 
 # --------------------------------------------------------------------------------------------------
 # synthetic meshes: nodes/planarize/synthetic.py
@@ -35,7 +39,7 @@ def verify(out, V_in, fv, fo, panel=500.0, member=165.0, mode="shell", forces=No
 @pytest.fixture(scope="module")
 def mixed_mesh():
     """A small mesh with quads, two triangles and a pentagon, randomly perturbed."""
-    V, fv, fo, bnd, loop = grid_mesh(3, 2, noise=0.1)        # vertices j*4 + i, 6 quads
+    V, _fv, _fo, _bnd, _loop = grid_mesh(3, 2, noise=0.1)        # vertices j*4 + i, 6 quads
     Vx = np.r_[V, [(V[7] + V[11]) / 2 + [0.3, 0.0, 0.2]]]   # vertex 12 on the boundary edge (7, 11)
     faces = [[0, 1, 5], [0, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [4, 5, 9, 8], [5, 6, 10, 9], [6, 7, 12, 11, 10]]
     fv2 = np.concatenate([np.asarray(f, np.int64) for f in faces])
@@ -205,7 +209,7 @@ def test_compression_only_dome_and_tension_only_net():
     V, fv, fo, bnd, vs, B = dome_case(nx=6, bump=0.02)
     out = planarize(V, fv, fo, boundary_vertex=bnd, vertex_support=vs, polygon=B["polygon"], polygon_z=B["z"],
                     compression_only=True)
-    P, R, res, total = verify(out, V, fv, fo)
+    _P, _R, res, total = verify(out, V, fv, fo)
     assert np.all(out["axial_force"] <= 0.0)
     assert res[~out["supported"]].max() < 1e-6 * total
     assert face_planarity(out["V"], fv, fo).max() < 5e-3
@@ -213,7 +217,7 @@ def test_compression_only_dome_and_tension_only_net():
     V, fv, fo, bnd, vs, B = dome_case(nx=6, bump=0.02, sign=-1.0)
     out = planarize(V, fv, fo, boundary_vertex=bnd, vertex_support=vs, polygon=B["polygon"], polygon_z=B["z"],
                     tension_only=True)
-    P, R, res, total = verify(out, V, fv, fo)
+    _P, _R, res, total = verify(out, V, fv, fo)
     assert np.all(out["axial_force"] >= 0.0) and np.sum(out["axial_force"] > 0) > 0.5 * len(out["edges"])
     assert res[~out["supported"]].max() < 1e-6 * total
 
@@ -225,7 +229,7 @@ def test_load_models_agree_and_fixed_vertices_stay():
                       load_model=lm, fixed_vertices=fixed) for lm in ("auxiliary", "direct")]
     for out in outs:
         assert np.allclose(out["V"][fixed], V[fixed], atol=1e-6)
-        P, R, res, total = verify(out, V, fv, fo)
+        _P, _R, res, total = verify(out, V, fv, fo)
         assert res[~out["supported"]].max() < 1e-6 * total
     # same problem, same start: the two formulations land on nearby solutions of the same constraints
     # (not identical: the damping of the step also acts on the auxiliaries)
@@ -235,7 +239,7 @@ def test_load_models_agree_and_fixed_vertices_stay():
 
 
 def test_truss2d_self_equilibrated_corner_forces():
-    V, fv, fo, bnd, loop = grid_mesh(6, 6, h=0.0, bump=0.2)
+    V, fv, fo, bnd, _loop = grid_mesh(6, 6, h=0.0, bump=0.2)
     V[:, 2] = 0.0
     f = 1000.0
     forces = [[-f, -f], [f, -f], [f, f], [-f, f]]                 # pulls the corners apart diagonally
@@ -285,3 +289,62 @@ def test_exact_force_densities_solve_a_consistent_system():
     assert res < 1e-12 and np.allclose(q, -1 / 3)
     q, res = exact_force_densities(Vt, E, free, load, np.zeros(3), sign=-1)
     assert res < 1e-12 and np.all(q <= 0)
+
+
+def test_truss2d_without_polygon_gliding_pins_rigid_body_modes():
+    V, fv, fo, bnd, _loop = grid_mesh(4, 4, h=0.0, bump=0.1)
+    V[:, 2] = 0.0
+    f = 10.0
+    forces = [[-f, 0.0], [f, 0.0], [f, 0.0], [-f, 0.0]]                 # pulls apart in x
+    B = make_boundary([[0, 0], [10, 0], [10, 10], [0, 10]], forces=forces)
+    out = planarize(V, fv, fo, boundary_vertex=bnd, polygon=B["polygon"], polygon_forces=B["forces"], glide=False)
+    R = equilibrium_residuals(out["V"], out["edges"], out["axial_force"], out["vertex_load"])
+    assert np.linalg.norm(R, axis=1).max() < 1e-6 * 4 * f
+    assert np.allclose(out["V"][0, :2], V[0, :2], atol=1e-6)
+    # tension ties carry the pull: the sum of x-forces across the section x = 5 equals 2f
+    E, N = out["edges"], out["axial_force"]
+    x = out["V"][:, 0]
+    cut = (x[E[:, 0]] - 5.0) * (x[E[:, 1]] - 5.0) < 0
+    d = out["V"][E[cut, 1]] - out["V"][E[cut, 0]]
+    ux = np.abs(d[:, 0]) / np.linalg.norm(d, axis=1)           # x-component of the unit vector, oriented +x
+    assert np.sum(N[cut] * ux) == pytest.approx(2 * f, rel=1e-6)
+
+
+def test_node_reports_user_errors():
+    from nodegraph.errors import NodeError
+
+    V, fv, fo, bnd, vs, B = barrel_case(nx=3, bump=0.0)
+    Vx = np.r_[V, [[50.0, 50.0, 0.0]]]                          # a vertex no face uses
+    mesh = polymesh(Vx, fv, fo, np.r_[bnd, False], np.r_[vs, -1].astype(np.int8))
+    with pytest.raises(NodeError, match="belong to no face"):
+        run_node(Planarize, inputs={"mesh": mesh, "boundary": B})
+    with pytest.raises(NodeError, match="exclude each other"):
+        run_node(Planarize, inputs={"mesh": polymesh(V, fv, fo, bnd, vs), "boundary": B},
+                 params={"compression_only": True, "tension_only": True})
+
+
+def test_quadextract_mesh_with_boundary_polygons():
+    """A real QuadExtract output (boundary triangles and pentagons, polygon_corner, free_z supports)
+    on the synthetic dome StressField of nodes.quad.synthetic, planarized with its design surface."""
+    from nodes.quad.node import CrossField, QuadExtract
+    from nodes.quad.synthetic import make_case
+
+    field, boundary, _ = make_case("curvature", "dome", target_vertices=1500, support="free_z")
+    cr, _ = run_node(CrossField, inputs={"field": field})
+    qm, _ = run_node(QuadExtract, inputs={"cross": cr["cross"], "boundary": boundary}, params={"edge_length": 0.3})
+    mesh = qm["mesh"]
+    deg = np.diff(mesh["face_offsets"])
+    outs, metrics = run_node(Planarize, inputs={"mesh": mesh, "boundary": boundary, "field": field})
+    S = outs["structure"]
+    pl = face_planarity(S["V"], S["face_vertices"], S["face_offsets"])
+    assert pl[deg >= 4].max() < 5e-3 and pl[deg == 4].mean() < 1e-3
+    P = lumped_loads(S["V"], S["face_vertices"], S["face_offsets"], S["edges"], 500.0, 165.0)
+    R = equilibrium_residuals(S["V"], S["edges"], S["axial_force"], P)
+    free = ~S["supported"]
+    assert np.linalg.norm(R, axis=1)[free].max() < 1e-6 * np.linalg.norm(P, axis=1).sum()
+    assert metrics["hausdorff_rel_span"] < 0.01
+    # corners stay on the polygon corners; boundary vertices stay on the polygon (x, y)
+    pc = mesh["polygon_corner"]
+    assert np.allclose(S["V"][pc >= 0, :2], boundary["polygon"][pc[pc >= 0]], atol=1e-6)
+    xy = S["V"][mesh["boundary_vertex"], :2]
+    assert np.allclose(np.abs(xy).max(axis=1), 2.0, atol=1e-6)          # the square [-2, 2]^2

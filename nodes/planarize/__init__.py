@@ -5,9 +5,22 @@
 * :mod:`nodes.planarize.families` — the constraint families; :mod:`nodes.planarize_check` — the
   independent verification (planarity, loads, equilibrium residuals, Hausdorff distance).
 """
-from .core import (DEFAULT_WEIGHTS, PlanarizeError, corner_vertices, equilibrium_matrix, exact_force_densities,
-                   planarize)
+from .core import (
+                   DEFAULT_WEIGHTS,
+                   PlanarizeError,
+                   corner_vertices,
+                   equilibrium_matrix,
+                   exact_force_densities,
+                   planarize,
+)
 from .node import Planarize
 
-__all__ = ["planarize", "Planarize", "equilibrium_matrix", "exact_force_densities", "corner_vertices",
-           "PlanarizeError", "DEFAULT_WEIGHTS"]
+__all__ = [
+                   "DEFAULT_WEIGHTS",
+                   "Planarize",
+                   "PlanarizeError",
+                   "corner_vertices",
+                   "equilibrium_matrix",
+                   "exact_force_densities",
+                   "planarize",
+]

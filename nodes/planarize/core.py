@@ -18,8 +18,9 @@ Procedure:
 2. polish: the same with the energies' weights multiplied by ``polish_factor`` (default 1e-4), so
    that the constraints are met to the solver tolerance and the energies only pick the solution;
 3. exact force densities: at the final geometry, vertex equilibrium is *linear* in q; it is solved
-   by sparse least squares (LSQR on the correction of the GP's q, with an active set for
-   compression-only / tension-only), so that the forces match the geometry to round-off;
+   by sparse least squares (Cholesky of C^T C + delta I with refinement, on the correction of the
+   GP's q, with an active set for compression-only / tension-only), so that the forces match the
+   geometry to round-off;
 4. verification with :mod:`nodes.planarize_check` (independent code).
 """
 from __future__ import annotations
@@ -28,16 +29,21 @@ import time
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from nodes import planarize_check as chk
-from nodes.solver import Constraint, Energy, Variables, solve
+from nodes.solver import Constraint, Energy, Variables, make_backend, solve
 
 from . import families as fam
 from .topology import fairness_stencils, fan_triangulate, poly_topology
 
-__all__ = ["planarize", "equilibrium_matrix", "exact_force_densities", "PlanarizeError",
-           "DEFAULT_WEIGHTS", "corner_vertices"]
+__all__ = [
+    "DEFAULT_WEIGHTS",
+    "PlanarizeError",
+    "corner_vertices",
+    "equilibrium_matrix",
+    "exact_force_densities",
+    "planarize",
+]
 
 
 class PlanarizeError(ValueError):
@@ -81,15 +87,32 @@ def equilibrium_matrix(V: np.ndarray, edges: np.ndarray, free: np.ndarray) -> sp
     return sp.csr_matrix((vals, (rows, cols)), shape=(d * int(np.sum(free)), len(E)))
 
 
+def damped_least_squares(C: sp.spmatrix, rhs: np.ndarray, delta: float, refine: int = 0,
+                         backend: str = "auto") -> np.ndarray:
+    """x minimizing |C x - rhs|^2 + delta |x|^2 by a sparse Cholesky factorization of C^T C + delta I
+    (the solver's backends, :mod:`nodes.solver.linalg`). ``refine`` > 0 rounds of proximal refinement
+    x += (C^T C + delta I)^-1 C^T (rhs - C x) drive x to the least-squares solution of minimal norm
+    change (the damping then only regularizes the factorization)."""
+    C = sp.csr_matrix(C)
+    A = (C.T @ C + delta * sp.identity(C.shape[1], format="csr")).tocsc()
+    be = make_backend(backend)
+    be.factorize(A)
+    x = be.solve(C.T @ rhs)
+    for _ in range(refine):
+        x = x + be.solve(C.T @ (rhs - C @ x))
+    return x
+
+
 def exact_force_densities(V: np.ndarray, edges: np.ndarray, free: np.ndarray, load: np.ndarray, q0: np.ndarray,
-                          *, sign: int = 0, zero: np.ndarray | None = None, tol: float = 1e-15,
-                          max_rounds: int = 20) -> tuple[np.ndarray, float]:
+                          *, sign: int = 0, zero: np.ndarray | None = None, delta: float = 1e-10,
+                          refine: int = 4, max_rounds: int = 20, backend: str = "auto") -> tuple[np.ndarray, float]:
     """Force densities q that best balance ``load`` at the free vertices of the fixed geometry V.
 
-    Solves min |C q + P| (C from :func:`equilibrium_matrix`) by LSQR on the correction q - q0,
-    which returns the least-squares solution closest to q0. ``sign`` +1 / -1 keeps q >= 0 / q <= 0
-    with an active set (members that would change sign are set to 0 and removed; repeated).
-    ``zero`` marks members forced to q = 0. Returns (q, |C q + P| / |P|).
+    Vertex equilibrium is linear in q: min |C q + P| (C from :func:`equilibrium_matrix`), solved
+    for the correction q - q0 by :func:`damped_least_squares` with refinement, i.e. the
+    least-squares solution closest to q0. ``sign`` +1 / -1 keeps q >= 0 / q <= 0 with an active set
+    (members that would change sign are set to 0 and removed; repeated). ``zero`` marks members
+    forced to q = 0. Returns (q, |C q + P| / |P|).
     """
     C = equilibrium_matrix(V, edges, free)
     b = -np.asarray(load, dtype=np.float64)[free].ravel()
@@ -103,11 +126,7 @@ def exact_force_densities(V: np.ndarray, edges: np.ndarray, free: np.ndarray, lo
     for _ in range(max_rounds):
         cols = np.flatnonzero(active)
         Ca = C[:, cols]
-        rhs = b - Ca @ q[cols]
-        for _ in range(3):  # LSQR, restarted on its own residual (iterative refinement)
-            dq = spla.lsqr(Ca, rhs, atol=tol, btol=tol, conlim=1e14, iter_lim=20 * (len(cols) + 10))[0]
-            q[cols] += dq
-            rhs = b - Ca @ q[cols]
+        q[cols] += damped_least_squares(Ca, b - Ca @ q[cols], delta, refine=refine, backend=backend)
         if not sign:
             break
         bad = sign * q < 0
@@ -144,7 +163,7 @@ def planarize(V, face_vertices, face_offsets, *, boundary_vertex=None, vertex_su
               compression_only: bool = False, tension_only: bool = False, fixed_vertices=(),
               iterations: int = 10, polish_iterations: int = 30, polish_factor: float = 0.0,
               weights: dict | None = None, tol: float = 1e-6, eps: float = 1e-3, glide: bool = True,
-              load_model: str = "auxiliary", backend: str = "auto", init_damp: float = 1e-3, progress=None) -> dict:
+              load_model: str = "direct", backend: str = "auto", init_damp: float = 1e-3, progress=None) -> dict:
     """Make the faces of a polygon mesh planar and put its members into equilibrium (module doc).
 
     V (n,3) m; faces in flat storage; boundary_vertex (n,) bool; vertex_support (n,) int8 (codes of
@@ -152,7 +171,12 @@ def planarize(V, face_vertices, face_offsets, *, boundary_vertex=None, vertex_su
     (k,2) N from the Boundary record; design_V/design_F the design surface (StressField) for closeness
     (default: the input mesh itself). Loads: ``panel_load`` and ``area_load`` N/m^2 per face area,
     ``member_weight`` N/m per member length, lumped to vertices, in -z (shell mode only).
-    mode: "shell", "truss2d" or "auto" (truss2d when polygon_forces are given).
+    mode: "shell", "truss2d" or "auto" (truss2d when polygon_forces are given). glide: boundary
+    vertices glide along the polygon and the polygon corners are fixed in x, y (default). load_model:
+    "direct" (loads as functions of v with exact Jacobian) or "auxiliary" (edge lengths, vector areas
+    and areas as variables, every family quadratic). init_damp: damping (in scaled units) of the least
+    squares that gives the initial force densities. iterations / polish_iterations / polish_factor /
+    tol / eps / weights / backend: see the module docstring and DEFAULT_WEIGHTS.
 
     Returns a dict: V (n,3), edges (m,2), axial_force (m,) N, force_density (m,) N/m, vertex_load
     (n,3) N, residual (n,) N, reaction (n,3) N, planarity (nf,), free (n,) bool, supported (n,) bool,
@@ -219,6 +243,8 @@ def planarize(V, face_vertices, face_offsets, *, boundary_vertex=None, vertex_su
     Pmag = np.linalg.norm(Pgeo, axis=1)
     P_scale = float(Pmag[free].mean()) if Pmag[free].max() > 0 else 1.0
     if mode == "truss2d":
+        if not np.any(Pmag > 0):
+            raise PlanarizeError("truss2d mode needs non-zero boundary forces", "boundary")
         P_scale = float(Pmag[Pmag > 0].mean())
     # initial q: least squares at the input geometry (GL lsqr_force_densities), in units P_scale / L
     zero = supported[E[:, 0]] & supported[E[:, 1]]      # members between two supports: q = 0
@@ -226,7 +252,7 @@ def planarize(V, face_vertices, face_offsets, *, boundary_vertex=None, vertex_su
     C0 = equilibrium_matrix(V[:, :d] / L, E, free)
     b0 = -(Pgeo[:, :d] / P_scale)[free].ravel()
     q0 = np.zeros(m)
-    q0[keep] = spla.lsqr(C0[:, keep], b0, damp=init_damp, atol=1e-12, btol=1e-12, iter_lim=10 * m)[0]
+    q0[keep] = damped_least_squares(C0[:, keep], b0, init_damp ** 2, backend=backend)
     # rescale so that the force densities are O(1): the load unit becomes the typical member force
     # (shallow shells carry loads with member forces >> vertex loads; with q ~ 1 the step balances
     # changes of q and of the geometry instead of moving vertices to fix equilibrium)
@@ -252,9 +278,8 @@ def planarize(V, face_vertices, face_offsets, *, boundary_vertex=None, vertex_su
     if len(f4):
         var.add("n", vec_area[f4] / np.maximum(area[f4], 1e-300)[:, None])
     var.add("q", np.zeros(m))
-    if load_model not in ("auxiliary", "direct", "lagged"):
-        raise PlanarizeError(f"load_model must be 'auxiliary', 'direct' or 'lagged', got {load_model!r}",
-                             "load_model")
+    if load_model not in ("auxiliary", "direct"):
+        raise PlanarizeError(f"load_model must be 'auxiliary' or 'direct', got {load_model!r}", "load_model")
     aux = load_model == "auxiliary"
     if mu != 0.0 and aux:
         var.add("l", np.linalg.norm(Vn[E[:, 1]] - Vn[E[:, 0]], axis=1))
@@ -295,8 +320,7 @@ def planarize(V, face_vertices, face_offsets, *, boundary_vertex=None, vertex_su
     extra = None
     if not aux and d == 3 and (mu != 0.0 or p_area != 0.0):
         extra = fam.direct_load_family(iV, E, free, N, mu=mu, p_area=p_area, corner_vertex=cv, corner_face=cf,
-                                       corner_next=top.corner_next, corner_prev=top.corner_prev, deg=top.deg,
-                                       jacobian=load_model == "direct")
+                                       corner_next=top.corner_next, corner_prev=top.corner_prev, deg=top.deg)
     cons.append(Constraint("equilibrium", fam.equilibrium_family(
         iV, iq, E, free, P_ext / P_scale, N, il=il, mu=mu if aux else 0.0, ia=ia, p_area=p_area if aux else 0.0,
         corner_vertex=cv, corner_face=cf, deg=top.deg, extra=extra), w["equilibrium"]))
@@ -322,9 +346,12 @@ def planarize(V, face_vertices, face_offsets, *, boundary_vertex=None, vertex_su
         fixed_idx.append(iq[zero])
         fixed_val.append(np.zeros(int(zero.sum())))
     if mode == "truss2d" and not (len(corners) and glide) and len(fv_user) == 0:
-        # rigid-body modes of the geometry: pin vertex 0 and the direction to one more vertex
-        fixed_idx.append(iV[0])
-        fixed_val.append(Vn[0])
+        # rigid-body modes of the geometry: pin vertex 0 (translations) and, at the vertex farthest
+        # from it, the coordinate that a rotation about vertex 0 changes most
+        far = int(np.argmax(np.linalg.norm(Vn - Vn[0], axis=1)))
+        c = 1 if abs(Vn[far, 0] - Vn[0, 0]) >= abs(Vn[far, 1] - Vn[0, 1]) else 0
+        fixed_idx += [iV[0], iV[far, c:c + 1]]
+        fixed_val += [Vn[0], Vn[far, c:c + 1]]
     if fixed_idx:
         idx = np.concatenate(fixed_idx)
         val = np.concatenate(fixed_val)
@@ -396,7 +423,8 @@ def planarize(V, face_vertices, face_offsets, *, boundary_vertex=None, vertex_su
     else:
         load = Pgeo.copy()
     q_gp = X[var["q"]].copy()
-    q_hat, lin_res = exact_force_densities(Vout_n, E, free, load[:, :d] / P_scale, q_gp, sign=sign, zero=zero)
+    q_hat, lin_res = exact_force_densities(Vout_n, E, free, load[:, :d] / P_scale, q_gp, sign=sign, zero=zero,
+                                           backend=backend)
     q = q_hat * q_scale
     lengths = np.linalg.norm(Vout[E[:, 1]] - Vout[E[:, 0]], axis=1)
     axial = q * lengths

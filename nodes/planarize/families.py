@@ -33,9 +33,20 @@ import numpy as np
 import scipy.sparse as sp
 
 __all__ = [
-    "planarity_family", "unit_normal_family", "edge_length_family", "vector_area_family", "area_family",
-    "equilibrium_family", "sign_family", "zero_family", "glide_family", "fixed_family",
-    "closeness_energy", "linear_energy", "nearest_on_polyline", "direct_load_family",
+    "area_family",
+    "closeness_energy",
+    "direct_load_family",
+    "edge_length_family",
+    "equilibrium_family",
+    "fixed_family",
+    "glide_family",
+    "linear_energy",
+    "nearest_on_polyline",
+    "planarity_family",
+    "sign_family",
+    "unit_normal_family",
+    "vector_area_family",
+    "zero_family",
 ]
 
 
@@ -324,15 +335,12 @@ def linear_energy(K: sp.spmatrix, s: np.ndarray):
 
 def direct_load_family(iV: np.ndarray, E: np.ndarray, free: np.ndarray, N: int, *, mu: float, p_area: float,
                        corner_vertex: np.ndarray, corner_face: np.ndarray, corner_next: np.ndarray,
-                       corner_prev: np.ndarray, deg: np.ndarray, jacobian: bool = True):
+                       corner_prev: np.ndarray, deg: np.ndarray):
     """The vertical loads of :func:`equilibrium_family` as functions of the vertices alone (no auxiliaries):
     g_i = -(mu/2 sum_e |v_i - v_j| + p sum_f |A_f(v)| / deg f), one row per free vertex (the z row).
 
     Not quadratic, but with its exact Jacobian: d|v_i - v_j| = u_e . (dv_i - dv_j),
-    d|A_f|/dv_k = 1/2 Ahat_f x (v_{k-1} - v_{k+1}). Returned as (g, dg) to be added to the z rows.
-    ``jacobian=False`` returns dg = 0: the loads are *lagged* (evaluated at X_n and held fixed in the
-    step, a fixed-point iteration on the weak load-geometry coupling), which keeps the step's matrix
-    as sparse as with fixed loads."""
+    d|A_f|/dv_k = 1/2 Ahat_f x (v_{k-1} - v_{k+1}). Returned as (g, dg) to be added to the z rows."""
     n = iV.shape[0]
     free = np.asarray(free, dtype=bool)
     rowid = np.full(n, -1, np.int64)
@@ -352,7 +360,7 @@ def direct_load_family(iV: np.ndarray, E: np.ndarray, free: np.ndarray, N: int, 
             u = d / l[:, None]
             np.subtract.at(g, i, 0.5 * mu * l)
             np.subtract.at(g, j, 0.5 * mu * l)
-            for a, sgn in (((i, 1.0), (j, -1.0)) if jacobian else ()):          # row of vertex a, derivative wrt v_i and v_j
+            for a in (i, j):                                  # row of vertex a, derivative wrt v_i and v_j
                 k = free[a]
                 r = rowid[a[k]] * 3 + 2
                 rows += [np.repeat(r, 3), np.repeat(r, 3)]
@@ -369,7 +377,7 @@ def direct_load_family(iV: np.ndarray, E: np.ndarray, free: np.ndarray, N: int, 
             grad = 0.5 * np.cross(Ah[cf], Pp - Pn)            # d a_f / d v_k, per corner k
             # every corner c of face f (row vertex) depends on every corner k of f (column vertex)
             fo = np.r_[0, np.cumsum(deg)]
-            dmax = int(deg.max()) if jacobian else 0
+            dmax = int(deg.max())
             for s in range(dmax):
                 ok = deg[cf] > s
                 kc = np.flatnonzero(ok)                       # corner k, row corner = (k + s) in the same face

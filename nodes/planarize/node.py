@@ -67,7 +67,7 @@ class Planarize(Node):
         "weights": Param("json", default={},
                          doc="override family weights (dimensionless, families scaled to O(1)): "
                              + ", ".join(f"{k}={v:g}" for k, v in DEFAULT_WEIGHTS.items())),
-        "load_model": Param("str", default="auxiliary", choices=("auxiliary", "direct"),
+        "load_model": Param("str", default="direct", choices=("auxiliary", "direct"),
                             doc="auxiliary: edge lengths and face areas are variables (all constraints "
                                 "quadratic, as in Tang et al.); direct: loads computed from the vertices with "
                                 "their exact Jacobian (fewer variables, faster)"),
@@ -83,13 +83,17 @@ class Planarize(Node):
             dV, dF = field["V"], field["F"]
         has_forces = bool(boundary.get("has_forces", False))
         try:
+            fixed = [int(v) for v in fixed_vertices]
+        except (TypeError, ValueError):
+            raise NodeError("fixed_vertices must be a list of vertex indices", param="fixed_vertices") from None
+        try:
             out = planarize(
                 mesh["V"], mesh["face_vertices"], mesh["face_offsets"], boundary_vertex=mesh.get("boundary_vertex"),
                 vertex_support=mesh.get("vertex_support"), polygon=boundary["polygon"], polygon_z=boundary.get("z"),
                 polygon_forces=boundary["forces"] if has_forces else None, polygon_corner=mesh.get("polygon_corner"),
                 design_V=dV, design_F=dF, mode=mode, panel_load=panel_load_n_per_m2, area_load=area_load_n_per_m2,
                 member_weight=member_weight_n_per_m, compression_only=compression_only, tension_only=tension_only,
-                fixed_vertices=[int(v) for v in fixed_vertices], iterations=iterations,
+                fixed_vertices=fixed, iterations=iterations,
                 polish_iterations=polish_iterations, polish_factor=polish_factor, weights=dict(weights or {}),
                 tol=tol, load_model=load_model, backend=backend,
                 progress=lambda msg, **kw: ctx.progress(msg, **kw))

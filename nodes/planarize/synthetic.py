@@ -12,7 +12,7 @@ import numpy as np
 
 from nodes.boundary import make_boundary
 
-__all__ = ["grid_mesh", "barrel_case", "dome_case", "polymesh"]
+__all__ = ["barrel_case", "dome_case", "grid_mesh", "polymesh"]
 
 
 def grid_mesh(nx=6, ny=6, a=10.0, b=10.0, h=2.0, bump=0.0, noise=0.0, kind="barrel", seed=0):
@@ -41,7 +41,7 @@ def grid_mesh(nx=6, ny=6, a=10.0, b=10.0, h=2.0, bump=0.0, noise=0.0, kind="barr
 def barrel_case(nx=6, bump=0.05, a=10.0, **kw):
     """Barrel vault on a square, supported ('fixed', z = 0) on x = 0 and x = a, free edges y = 0, a.
     Returns (V, fv, fo, boundary_vertex, vertex_support, Boundary record)."""
-    V, fv, fo, bnd, loop = grid_mesh(nx, nx, a=a, b=a, bump=bump, kind="barrel", **kw)
+    V, fv, fo, bnd, _loop = grid_mesh(nx, nx, a=a, b=a, bump=bump, kind="barrel", **kw)
     B = make_boundary([[0, 0], [a, 0], [a, a], [0, a]], z=0.0, support=["none", "fixed", "none", "fixed"])
     vs = np.full(len(V), -1, np.int8)
     vs[bnd] = 0

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["PolyTopology", "poly_topology", "fairness_stencils", "fan_triangulate"]
+__all__ = ["PolyTopology", "fairness_stencils", "fan_triangulate", "poly_topology"]
 
 
 @dataclass
