@@ -12,8 +12,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from nodes.formstress.shell_examples import EXAMPLES, run_example  # noqa: E402
-
+from nodes.formstress.shell_examples import EXAMPLES, run_example
 
 #: both runs are held near the same reference surface (the mesh's initial form), as in the paper's examples
 #: ("proximity to a reference surface", section 4.1); with the default 1e-4 the unaligned run drifts to a taller,
@@ -28,14 +27,14 @@ def main(nv=1100):
     for name in EXAMPLES:
         out = {}
         for align in (False, True):
-            field, met, _, chk = run_example(name, nv, align_curvature=align, reference_weight=REFERENCE_WEIGHT)
+            field, met, _, _ = run_example(name, nv, align_curvature=align, reference_weight=REFERENCE_WEIGHT)
             out[align] = (field, met)
         span = float(np.hypot(*np.ptp(out[True][0]["V"][:, :2], axis=0)))
         dz = float(np.abs(out[True][0]["V"][:, 2] - out[False][0]["V"][:, 2]).max())
         worst = max(worst, dz / span)
         for align in (False, True):
-            f, m = out[align]
-            print(f"{name:24s}{str(align):>7s}{m['iterations']:>7d}{m['time_s']:>8.2f}{m['max_rms_residual']:>10.1e}"
+            _, m = out[align]
+            print(f"{name:24s}{align!s:>7s}{m['iterations']:>7d}{m['time_s']:>8.2f}{m['max_rms_residual']:>10.1e}"
                   f"{m['target_n_m'] / 1e6:>12.3f}"
                   f"{m['alignment_mean_deg']:>12.2f}/{m['alignment_p95_deg']:<11.2f}"
                   + (f"{dz:>11.3f}{span:>8.1f}{dz / span:>14.4f}" if align else ""))

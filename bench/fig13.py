@@ -9,11 +9,9 @@ import os
 import resource
 import sys
 
-import numpy as np
-
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from nodes.formstress.shell_examples import run_example  # noqa: E402
+from nodes.formstress.shell_examples import run_example
 
 RUNS = [("shell_square", 900), ("shell_square", 1100), ("shell_rect_two_edges", 1100), ("shell_freeform", 1100),
         ("shell_freeform", 2000)]
@@ -23,7 +21,7 @@ SETS = ("C1", "C2", "C3", "C4", "C5", "C6", "C7", "C8")
 def main():
     rows = []
     for name, nv in RUNS:
-        field, met, hist, chk = run_example(name, nv)
+        _, met, _, chk = run_example(name, nv)
         rows.append((name, met, chk))
     cols = [f"{n.replace('shell_', '')}" for n, _, _ in rows]
     print(f"{'':28s}" + "".join(f"{c:>16s}" for c in cols))
@@ -38,8 +36,7 @@ def main():
     line("# of iterations", [f"{m['iterations']}{'' if m['converged'] else '*'}" for _, m, _ in rows])
     line("time [s]", [f"{m['time_s']:.2f}" for _, m, _ in rows])
     for s in SETS:
-        line(f"{s} rms", [("n/a" if not np.isfinite(m["rms"].get(s, np.nan)) else f"{m['rms'][s]:.1e}")
-                          for _, m, _ in rows])
+        line(f"{s} rms", [("n/a" if m["rms"].get(s) is None else f"{m['rms'][s]:.1e}") for _, m, _ in rows])
     for extra in ("fixed_z", "free_edge", "pin_phi", "C7_boundary"):
         if any(extra in m["rms"] for _, m, _ in rows):
             line(f"{extra} rms", [f"{m['rms'][extra]:.1e}" if extra in m["rms"] else "-" for _, m, _ in rows])
@@ -54,7 +51,7 @@ def main():
     print(f"load average: {os.getloadavg()}")
     t1100 = [m["time_s"] for n, m, _ in rows if n == "shell_square" and m["vertices"] in range(1000, 1250)]
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    max_rms = max(float(np.nanmax([m["rms"][s] for s in SETS if s in m["rms"]])) for _, m, _ in rows)
+    max_rms = max(float(max(m["rms"][s] for s in SETS if m["rms"].get(s) is not None)) for _, m, _ in rows)
     print(json.dumps({"bench": "fig13", "time_s_1100": round(t1100[0], 3), "max_rms_residual": max_rms,
                       "peak_memory_mb": round(peak, 1)}))
 

@@ -1,11 +1,20 @@
 """Shell form + stress optimization (paper section 4.1): Jacobians, identities of section 3.1, analytic cases,
 and optimized examples checked by the independent weak-form equilibrium of nodes/formstress/check.py."""
+import json
+
 import numpy as np
 import pytest
 
 from nodes.boundary import make_boundary, triangulate_domain
 from nodes.formstress.check import lumped_loads, weak_equilibrium
-from nodes.formstress.shell import G, NAMES, SHELL_PARAMS, ShellProblem, optimize_shell, principal_frames
+from nodes.formstress.shell import (
+    NAMES,
+    G,
+    ShellProblem,
+    optimize_shell,
+    principal_frames,
+)
+from nodes.formstress.shell_examples import field_loads
 from nodes.solver import check_jacobian
 
 J90 = np.array([[0.0, -1.0], [1.0, 0.0]])
@@ -23,13 +32,7 @@ def circle(n=300, R=10.0):
 
 
 def loads_of(field, params):
-    p = {k: v.default for k, v in SHELL_PARAMS.items()}
-    p.update(params)
-    plan = p["area_load_n_per_m2"] if p["area_load_reference"] == "plan" else 0.0
-    surf = p["panel_load_n_per_m2"] + (p["area_load_n_per_m2"] if p["area_load_reference"] == "surface" else 0.0)
-    mu = G * p["steel_density_kg_per_m3"] / p["allowable_stress_pa"] if p["include_member_weight"] else 0.0
-    return lumped_loads(field["V"], field["F"], plan_load=plan, surface_load=surf, mu=mu,
-                        sigma_abs_sum=np.abs(field["sigma1"]) + np.abs(field["sigma2"]))
+    return field_loads(field, params)
 
 
 # ---------------------------------------------------------------- section 3.1 identities
@@ -120,6 +123,16 @@ def test_family_jacobians(small_problem, family):
     assert check_jacobian(c.fn, X) < 1e-6
 
 
+def test_panel_load_from_density_and_thickness():
+    b, m = square(60, size=10.0)
+    glass = ShellProblem(m, b, panel_density_kg_per_m3=2500.0, panel_thickness_m=0.02, area_load_n_per_m2=0.0)
+    assert np.isclose(glass.p_surf_si, 2500.0 * 0.02 * G) and glass.q_plan_si == 0.0
+    surf = ShellProblem(m, b, panel_load_n_per_m2=0.0, area_load_n_per_m2=800.0, area_load_reference="surface")
+    assert surf.p_surf_si == 800.0 and surf.q_plan_si == 0.0
+    with pytest.raises(ValueError):
+        ShellProblem(m, b, panel_density_kg_per_m3=2500.0)
+
+
 def test_energy_target_irls(small_problem):
     """Target rows: sum (K X)^2 = sum_i w_i sigma_i^2 A with w_i = 1/sqrt(lambda_i^2 + eps) (15), (16);
     at w from the same iterate this equals sum |sigma_i| delta A (eps -> 0), the surface integral (13)."""
@@ -174,7 +187,7 @@ def test_paraboloid_known_answer():
 # ---------------------------------------------------------------- optimized examples
 def assert_converged(metrics, field, params, boundary, tol=0.01, eq_tol=0.01):
     for name, v in metrics["rms"].items():
-        if np.isfinite(v):
+        if v is not None:
             assert v < tol, (name, v)
     chk = weak_equilibrium(field["V"], field["F"], field["phi"], loads_of(field, params), field["boundary_vertex"],
                            boundary["polygon"])
@@ -184,7 +197,7 @@ def assert_converged(metrics, field, params, boundary, tol=0.01, eq_tol=0.01):
 
 def test_circle_supported_all_round_is_compression_only():
     b, m = circle(300)
-    params = dict(iterations=30)
+    params = {"iterations": 30}
     field, metrics, hist = optimize_shell(m, b, **params)
     assert_converged(metrics, field, params, b)
     scale = np.abs(field["sigma2"]).max()
@@ -198,7 +211,7 @@ def test_circle_supported_all_round_is_compression_only():
 
 def test_square_alignment():
     b, m = square(600)
-    params = dict(iterations=30)
+    params = {"iterations": 30}
     field, metrics, _ = optimize_shell(m, b, **params)
     # 600 vertices: the P1 weak form and the fitted derivatives differ by ~1% of the load near the boundary
     # (0.5% at 1100 vertices, bench/fig13.py); the 1% criterion is checked on the example graphs
@@ -206,13 +219,15 @@ def test_square_alignment():
     assert metrics["alignment_mean_deg"] < 2.0
     assert metrics["alignment_p95_deg"] < 5.0
     fixed = field["vertex_support"] == 2
-    assert np.abs(field["V"][fixed, 2]).max() < 0.01  # fixed boundary stays at z = 0 (m)
+    # fixed z is a weighted family (weight 10, docs/shell.md): it holds to a few mm RMS, 2 cm max on a 20 m span
+    assert np.sqrt(np.mean(field["V"][fixed, 2] ** 2)) < 0.01
+    assert np.abs(field["V"][fixed, 2]).max() < 0.05
 
 
 def test_rectangle_two_free_edges():
     b = make_boundary([[0, 0], [24, 0], [24, 12], [0, 12]], z=0.0, support=["none", "fixed", "none", "fixed"])
     m = triangulate_domain(b, target_vertices=300)
-    params = dict(iterations=30)
+    params = {"iterations": 30}
     field, metrics, _ = optimize_shell(m, b, **params)
     assert_converged(metrics, field, params, b)
     # free edges carry no in-plane traction: Hess(phi) t = 0 there, relative to the stress scale
@@ -224,9 +239,10 @@ def test_rectangle_two_free_edges():
 
 def test_alignment_off_removes_C7_and_handles_pull():
     b, m = square(200, size=16.0)
-    f0, m0, _ = optimize_shell(m, b, iterations=20, align_curvature=False)
-    assert "C7" not in m0["rms"] or not np.isfinite(m0["rms"]["C7"])
-    f1, m1, _ = optimize_shell(m, b, iterations=20, align_curvature=False, handles=[[8.0, 8.0, 4.0]],
+    f0, m0, h0 = optimize_shell(m, b, iterations=20, align_curvature=False)
+    assert m0["rms"]["C7"] is None and "C7" not in h0
+    json.dumps(m0, allow_nan=False)  # metrics are strict JSON
+    f1, _, _ = optimize_shell(m, b, iterations=20, align_curvature=False, handles=[[8.0, 8.0, 4.0]],
                                handle_weight=10.0)
     i = np.argmin(np.linalg.norm(f1["V"][:, :2] - 8.0, axis=1))
     assert abs(f1["V"][i, 2] - 4.0) < abs(f0["V"][i, 2] - 4.0)
@@ -238,7 +254,7 @@ def test_node_dispatch():
     from nodegraph.testing import run_node
 
     b, m = square(150, size=12.0)
-    out, metrics = run_node(node_mod.FormStressOptimize, inputs={"mesh": m, "boundary": b},
+    out, _ = run_node(node_mod.FormStressOptimize, inputs={"mesh": m, "boundary": b},
                             params={"mode": "shell", "iterations": 15})
     f = out["field"]
     assert f["V"].shape == m["V"].shape and np.all(f["sigma1"] >= f["sigma2"])

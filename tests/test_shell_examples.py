@@ -28,7 +28,7 @@ def test_graph_files_are_well_formed(name):
 def test_examples_converge_coarse(name, nv):
     field, metrics, hist, chk = run_example(name, nv)
     for k, v in metrics["rms"].items():
-        if np.isfinite(v):
+        if v is not None:
             assert v < 0.01, (k, v)
     assert chk["max_relative"] < 0.02, chk  # 1% is reached at ~1100 vertices (bench/fig13.py)
     assert metrics["alignment_mean_deg"] < 2.0 and metrics["alignment_p95_deg"] < 5.0

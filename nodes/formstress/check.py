@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["vertical_equilibrium", "airy_kinks", "lumped_loads", "weak_equilibrium", "test_functions"]
+__all__ = ["airy_kinks", "lumped_loads", "smooth_test_functions", "vertical_equilibrium", "weak_equilibrium"]
 
 
 def _tri_gradients(V2: np.ndarray, F: np.ndarray, f: np.ndarray) -> np.ndarray:
@@ -109,7 +109,7 @@ def vertical_equilibrium(V: np.ndarray, F: np.ndarray, phi: np.ndarray, loads: n
     }
 
 
-def test_functions(V2: np.ndarray, boundary_polygon: np.ndarray, ramp: float = 0.1) -> np.ndarray:
+def smooth_test_functions(V2: np.ndarray, boundary_polygon: np.ndarray, ramp: float = 0.1) -> np.ndarray:
     """Smooth test functions (k, n) vanishing on the boundary: psi_k = min(1, d / (ramp L)) * m_k(X, Y), with d the
     distance to the boundary polygon, L the largest bounding-box side, and m_k in {1, X, Y, X^2, XY, Y^2,
     cos(pi X), cos(pi Y), sin(pi X) sin(pi Y)} (X, Y in [-1, 1] over the bounding box)."""
@@ -130,7 +130,7 @@ def test_functions(V2: np.ndarray, boundary_polygon: np.ndarray, ramp: float = 0
 
 def weak_equilibrium(V: np.ndarray, F: np.ndarray, phi: np.ndarray, loads: np.ndarray, boundary_vertex: np.ndarray,
                      boundary_polygon: np.ndarray) -> dict:
-    """Weak form of (10) with smooth test functions psi_k vanishing on the boundary (:func:`test_functions`):
+    """Weak form of (10) with smooth test functions psi_k vanishing on the boundary (:func:`smooth_test_functions`):
 
         e_k = |sum_i psi_k(v_i) r_i| / sum_i |psi_k(v_i)| W_i
 
@@ -139,7 +139,7 @@ def weak_equilibrium(V: np.ndarray, F: np.ndarray, phi: np.ndarray, loads: np.nd
     sum_e kappa_e (s_j - s_i)(psi_j - psi_i)/|e| + int F psi = 0, i.e. exactly this sum. Returns
     {"max_relative": max_k e_k, "per_test": [e_k], "l1_vertex_relative", "sum_relative"}."""
     ve = vertical_equilibrium(V, F, phi, loads, boundary_vertex)
-    psi = test_functions(np.asarray(V)[:, :2], boundary_polygon)
+    psi = smooth_test_functions(np.asarray(V)[:, :2], boundary_polygon)
     psi[:, np.asarray(boundary_vertex, dtype=bool)] = 0.0
     r = ve["residual"]
     W = np.asarray(loads, dtype=np.float64)

@@ -52,7 +52,7 @@ from nodes.geometry.mesh import vertex_areas
 from nodes.records import SUPPORT_FIXED, SUPPORT_NONE
 from nodes.solver import Constraint, Energy, Variables, solve
 
-__all__ = ["SHELL_PARAMS", "optimize_shell", "ShellProblem", "principal_frames", "PAPER_SETS", "G"]
+__all__ = ["PAPER_SETS", "SHELL_PARAMS", "G", "ShellProblem", "optimize_shell", "principal_frames"]
 
 G = 9.81  #: gravity, m/s^2
 
@@ -63,6 +63,10 @@ SHELL_PARAMS: dict[str, Param] = {
     "panel_load_n_per_m2": Param("float", default=500.0, unit="N/m^2", min=0.0,
                                  doc="panel weight per SURFACE area (the paper's rho*h*g; 0.5 kN/m^2 is a glass "
                                      "roof); enters (10) as p*delta per plan area"),
+    "panel_density_kg_per_m3": Param("float", default=None, unit="kg/m^3", min=0.0,
+                                     doc="alternative to panel_load_n_per_m2: panel density rho (with "
+                                         "panel_thickness_m h, the load is rho h g per surface area)"),
+    "panel_thickness_m": Param("float", default=None, unit="m", min=0.0, doc="panel thickness h (see above)"),
     "area_load_n_per_m2": Param("float", default=1000.0, unit="N/m^2", min=0.0,
                                 doc="further area load (maintenance, snow), per PLAN area unless "
                                     "area_load_reference='surface'"),
@@ -102,11 +106,16 @@ SHELL_PARAMS: dict[str, Param] = {
                  doc="stop when every family's RMS residual (dimensionless) is below tol and the step is small"),
     "target_rtol": Param("float", default=1e-3, unit="1", min=0.0,
                          doc="... and the target (16) changed by less than target_rtol (relative) in the last step"),
+    "damping": Param("float", default=1e-3, unit="1", min=1e-8,
+                     doc="guided projection damping epsilon (the step minimizes ... + eps^2 |X - X_n|^2)"),
+    "warmup_iterations": Param("int", default=0, unit="1", min=0, max=1000,
+                               doc="first steps taken with the stronger damping warmup_damping"),
+    "warmup_damping": Param("float", default=1e-2, unit="1", min=1e-8, doc="damping epsilon of the warm-up steps"),
     "fit_rings": Param("int", default=2, unit="1", min=1, max=4, doc="ring size of the derivative fits (14)"),
 }
 
 DEFAULT_WEIGHTS = {"C1": 1.0, "C2": 1.0, "C4": 1.0, "C5": 1.0, "C6": 1.0, "C7": 1.0, "C7_boundary": 0.1,
-                   "C8": 1.0, "fixed_z": 1000.0, "free_edge": 1.0, "pin_phi": 100.0}
+                   "C8": 1.0, "fixed_z": 10.0, "free_edge": 1.0, "pin_phi": 10.0}
 
 NAMES = ("s", "phi", "s_x", "s_y", "s_xx", "s_xy", "s_yy", "phi_xx", "phi_xy", "phi_yy", "delta",
          "lambda1", "lambda2", "sigma1", "sigma2", "a1_x", "a1_y", "a2_x", "a2_y")
@@ -173,14 +182,15 @@ def _sym(a, b, c):
 class ShellProblem:
     """The dimensionless shell problem on one mesh: operators, index sets, loads, variables and families."""
 
-    def __init__(self, mesh: dict, boundary: dict, *, panel_load_n_per_m2=500.0, area_load_n_per_m2=1000.0,
+    def __init__(self, mesh: dict, boundary: dict, *, panel_load_n_per_m2=500.0, panel_density_kg_per_m3=None,
+                 panel_thickness_m=None, area_load_n_per_m2=1000.0,
                  area_load_reference="plan", include_member_weight=True, steel_density_kg_per_m3=7850.0,
                  allowable_stress_pa=235e6, align_curvature=True, alignment_continuation=False, align_boundary=False, handles=None,
                  handle_weight=1.0, reference_weight=1e-4, target_weight=1e-3, smoothness_weight=1e-1,
-                 weights=None, initial_rise_m=None, irls_eps=1e-4, iterations=40, tol=1e-3, target_rtol=1e-3, fit_rings=2):
+                 weights=None, initial_rise_m=None, irls_eps=1e-4, iterations=40, tol=1e-3, target_rtol=1e-3, damping=1e-3, warmup_iterations=0, warmup_damping=1e-2, fit_rings=2):
         V = np.asarray(mesh["V"], dtype=np.float64)
         F = np.asarray(mesh["F"], dtype=np.int64)
-        self.n = n = len(V)
+        self.n = len(V)
         self.F = F
         P = np.asarray(boundary["polygon"], dtype=np.float64)
         self.center = 0.5 * (P.min(0) + P.max(0))
@@ -195,6 +205,10 @@ class ShellProblem:
             raise ValueError("the shell has no supported boundary edge (support 'fixed' or 'free_z'); "
                              "vertical loads cannot be carried")
         # --- loads (Equ. (10)): Fbar = q_plan + p_surf delta + mu delta (|sigma1| + |sigma2|), N/m^2
+        if (panel_density_kg_per_m3 is None) != (panel_thickness_m is None):
+            raise ValueError("give both panel_density_kg_per_m3 and panel_thickness_m, or neither")
+        if panel_density_kg_per_m3 is not None:
+            panel_load_n_per_m2 = float(panel_density_kg_per_m3) * float(panel_thickness_m) * G
         q_plan = float(area_load_n_per_m2) if area_load_reference == "plan" else 0.0
         p_surf = float(panel_load_n_per_m2) + (float(area_load_n_per_m2) if area_load_reference == "surface"
                                                else 0.0)
@@ -207,6 +221,8 @@ class ShellProblem:
         self.mu_hat = self.mu_si * self.L
         self.align_curvature, self.align_boundary = bool(align_curvature), bool(align_boundary)
         self.alignment_continuation = bool(alignment_continuation)
+        self.damping = float(damping)
+        self.warmup_iterations, self.warmup_damping = int(warmup_iterations), float(warmup_damping)
         self.reference_weight, self.target_weight = float(reference_weight), float(target_weight)
         self.smoothness_weight, self.handle_weight = float(smoothness_weight), float(handle_weight)
         self.irls_eps = float(irls_eps)
@@ -226,6 +242,7 @@ class ShellProblem:
         self.D = fit_operators(self.V2, F, degree=2, rings=int(fit_rings))
         self.eq_idx = np.flatnonzero(support <= SUPPORT_NONE)  # interior (-1) and unsupported boundary (0)
         self.fixed_idx = np.flatnonzero(support == SUPPORT_FIXED)
+        self.c7_idx = np.arange(self.n)
         self._boundary_tangents(mesh, boundary)
         self.handle_idx, self.handle_z = self._handles(handles)
         self.s_ref = self._initial_surface(initial_rise_m)
@@ -502,9 +519,9 @@ class ShellProblem:
         return R.build()
 
     def fn_C7(self, X):
-        """C7: conjugacy a1^T Hess(s) a2 = 0 (Equ. (9))."""
-        ix = np.arange(self.n)
-        g = {k: self._get(X, k) for k in ("s_xx", "s_xy", "s_yy", "a1_x", "a1_y", "a2_x", "a2_y")}
+        """C7: conjugacy a1^T Hess(s) a2 = 0 (Equ. (9)) at every vertex."""
+        ix = self.c7_idx
+        g = {k: self._get(X, k, ix) for k in ("s_xx", "s_xy", "s_yy", "a1_x", "a1_y", "a2_x", "a2_y")}
         a1x, a1y, a2x, a2y = g["a1_x"], g["a1_y"], g["a2_x"], g["a2_y"]
         hxx, hxy, hyy = g["s_xx"], g["s_xy"], g["s_yy"]
         c = self._col
@@ -540,9 +557,6 @@ class ShellProblem:
                (c("a2_y", ix), u[0] * It_y), (c("s_x", ix), u[1] * dsx(1) + u[0] * dsx(2)),
                (c("s_y", ix), u[1] * dsy(1) + u[0] * dsy(2))])
         return R.build()
-
-    def abs_eps(self):
-        return math.sqrt(self.irls_eps)
 
     def fn_C8(self, X):
         """C8: s_xx phi_yy - 2 s_xy phi_xy + s_yy phi_xx - Fbar = 0 (Equ. (10)), at interior and unsupported
@@ -655,41 +669,58 @@ def optimize_shell(mesh: dict, boundary: dict, *, progress=None, **shell_params)
     var = prob.variables()
     cons, en = prob.families()
     t_setup = time.perf_counter() - t0
-    phases = [cons]
+    # phases: (families, max steps, damping, stopping rule on); a short, more strongly damped warm-up keeps the
+    # first steps (where the target starts pulling on a consistent but unoptimized start) from jumping
+    main = [cons]
     if prob.align_curvature and prob.alignment_continuation:
-        phases = [[c for c in cons if c.name not in ("C7", "C7_boundary")], cons]
-    X, hist, iters, solve_time, reason = None, {}, 0, 0.0, ""
-    for pcons in phases:
-        res, h = _run_phase(prob, var, pcons, en, X, progress, iters)
+        main = [[c for c in cons if c.name not in ("C7", "C7_boundary")], cons]
+    phases = []
+    if prob.warmup_iterations > 0:
+        phases.append((main[0], prob.warmup_iterations, prob.warmup_damping, False))
+    phases += [(pc, prob.iterations, prob.damping, True) for pc in main]
+    X, hist, iters, solve_time = None, {}, 0, 0.0
+    for i, (pcons, max_iter, eps, stop_on) in enumerate(phases):
+        res, h = _run_phase(prob, var, pcons, en, X, progress, iters, max_iter, eps, stop_on)
         n_before = len(next(iter(hist.values()))) if hist else 0
         for name, vals in h.items():
+            vals = vals if i == 0 else vals[1:]  # a later phase's entry 0 repeats the previous phase's last
             hist.setdefault(name, [float("nan")] * n_before).extend(vals)
-        X, iters, solve_time, reason = res.X, iters + res.iterations, solve_time + res.time_s, res.reason
+        X, iters, solve_time = res.X, iters + res.iterations, solve_time + res.time_s
         backend = res.backend
     res.iterations, res.time_s = iters, solve_time
     X = res.X
     field, extra = shell_field(prob, X)
     table = prob.residual_table(X, cons)
     metrics = {
-        "vertices": int(prob.n), "faces": int(len(prob.F)), "variables": int(prob.N),
+        "vertices": int(prob.n), "faces": len(prob.F), "variables": int(prob.N),
         "constraints": int(sum(c.fn(X)[0].size for c in cons)), "iterations": int(res.iterations),
         "converged": res.reason == "callback", "reason": "converged" if res.reason == "callback" else res.reason, "time_s": time.perf_counter() - t0,
         "solve_time_s": res.time_s, "setup_time_s": t_setup, "backend": backend,
         "target_n_m": field["target"], "member_mass_kg": field["member_mass_kg"],
-        "rms": table, "max_rms_residual": float(np.nanmax([table[k] for k in table if k != "handles"])),
+        "rms": table,
+        "max_rms_residual": float(max(v for k, v in table.items() if k != "handles" and np.isfinite(v))),
     }
     metrics.update(extra)
-    return field, metrics, hist
+    return field, _json_safe(metrics), hist
 
 
-def _run_phase(prob, var, cons, en, X0, progress, k0):
+def _json_safe(v):
+    """NaN -> None (JSON has no NaN): e.g. the C7 residual when alignment is off."""
+    if isinstance(v, dict):
+        return {k: _json_safe(x) for k, x in v.items()}
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def _run_phase(prob, var, cons, en, X0, progress, k0, max_iter, eps, stop_on=True):
     """One guided projection run with the stacked families and the stopping rule of :func:`optimize_shell`."""
     comb_c, comb_e, hist = stacked_families(cons, en)
     cnames = [c.name for c in cons]
 
     def stop(k, X, _solver_hist):
         """Stop when every constraint family is below tol and the target has settled (relative change)."""
-        if k < 2 or any(hist[c][-1] >= prob.tol for c in cnames):
+        if not stop_on or k < 2 or any(hist[c][-1] >= prob.tol for c in cnames):
             return True
         if "target" not in hist:
             return False
@@ -701,7 +732,7 @@ def _run_phase(prob, var, cons, en, X0, progress, k0):
             progress(k0 + k, {"rms": {name: h[-1] for name, h in hist.items()}, "step": info.get("step"),
                               "time_s": info.get("time_s")})
 
-    res = solve(var, [comb_c], [comb_e] if en else [], X0=X0, max_iter=prob.iterations, tol=0.0, step_tol=0.0,
+    res = solve(var, [comb_c], [comb_e] if en else [], X0=X0, max_iter=max_iter, tol=0.0, step_tol=0.0, eps=eps,
                 progress=prog, callback=stop)
     return res, hist
 
@@ -740,7 +771,7 @@ def stacked_families(cons, energies):
 
 def shell_field(prob: ShellProblem, X: np.ndarray):
     """StressField record (SI units) from the optimized variables, plus summary metrics."""
-    n, L, sref = prob.n, prob.L, prob.sigma_ref
+    L, sref = prob.L, prob.sigma_ref
     g = {k: prob._get(X, k).copy() for k in NAMES}
     s_si = g["s"] * L + prob.z_offset
     V = np.c_[prob.V2 * L + prob.center, s_si]

@@ -11,9 +11,9 @@ import numpy as np
 from nodes.boundary import make_boundary, triangulate_domain
 
 from .check import lumped_loads, weak_equilibrium
-from .shell import G, SHELL_PARAMS, optimize_shell
+from .shell import SHELL_PARAMS, G, optimize_shell
 
-__all__ = ["GRAPHS_DIR", "EXAMPLES", "load_example", "run_example", "field_loads"]
+__all__ = ["EXAMPLES", "GRAPHS_DIR", "field_loads", "load_example", "run_example"]
 
 GRAPHS_DIR = Path(__file__).resolve().parents[2] / "graphs"
 EXAMPLES = ("shell_square", "shell_rect_two_edges", "shell_freeform")
@@ -36,7 +36,9 @@ def field_loads(field: dict, params: dict) -> np.ndarray:
     p = {k: v.default for k, v in SHELL_PARAMS.items()}
     p.update(params)
     plan = p["area_load_n_per_m2"] if p["area_load_reference"] == "plan" else 0.0
-    surf = p["panel_load_n_per_m2"] + (p["area_load_n_per_m2"] if p["area_load_reference"] == "surface" else 0.0)
+    panel = (p["panel_load_n_per_m2"] if p.get("panel_density_kg_per_m3") is None
+             else p["panel_density_kg_per_m3"] * p["panel_thickness_m"] * G)
+    surf = panel + (p["area_load_n_per_m2"] if p["area_load_reference"] == "surface" else 0.0)
     mu = G * p["steel_density_kg_per_m3"] / p["allowable_stress_pa"] if p["include_member_weight"] else 0.0
     return lumped_loads(field["V"], field["F"], plan_load=plan, surface_load=surf, mu=mu,
                         sigma_abs_sum=np.abs(field["sigma1"]) + np.abs(field["sigma2"]))
