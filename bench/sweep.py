@@ -5,7 +5,8 @@
 Graph: BoundaryInput (a fine mesh, the same in every variant, so it is computed once) -> toy.Smooth
 (Laplacian smoothing, real CPU work; 4 iteration counts x 4 weights = 16 variants). Every executor starts
 from an empty cache directory; the Dask time includes starting the LocalCluster (processes, 1 thread
-each). Last line: {"bench": "sweep", "serial_s", "pool_s", "dask_s", "shared_evaluations"}.
+each). Each executor runs --repeats times (default 2), the minimum wall time is reported: the machine is
+shared, timings are noisy. Last line: {"bench": "sweep", "serial_s", "pool_s", "dask_s", "shared_evaluations"}.
 """
 from __future__ import annotations
 
@@ -36,6 +37,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--vertices", type=int, default=40000)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=2, help="runs per executor (fresh cache each); the minimum is kept")
     args = ap.parse_args()
     reg = Registry()  # the catalogue (entry points) ...
     reg.load_module("nodegraph.toys")  # ... plus the toy node doing the per-variant work
@@ -43,16 +45,19 @@ def main() -> None:
     grid = {"smooth.iterations": [150, 300, 450, 600], "smooth.weight": [0.2, 0.4, 0.6, 0.8]}
     times, tables, shared = {}, {}, None
     with tempfile.TemporaryDirectory(prefix="nodegraph-bench-sweep-") as tmp:
-        for ex in ("serial", "pool", "dask"):
-            t = time.perf_counter()
-            r = sweep(g, grid, executor=ex, workers=args.workers, registry=reg, cache_dir=Path(tmp) / f"cache-{ex}",
-                      out_dir=Path(tmp) / f"out-{ex}", dask_processes=True)
-            times[ex] = time.perf_counter() - t
-            tables[ex] = r.table_csv()
-            assert all(v.status == "ok" for v in r.variants), [v.error for v in r.variants]
-            shared = r.shared_evaluations
-            print(f"{ex:>6}: {times[ex]:7.2f} s  ({len(r.variants)} variants, {r.evaluations} node evaluations, "
-                  f"{r.tasks} computed, {r.shared_evaluations} shared)")
+        for rep in range(args.repeats):
+            for ex in ("serial", "pool", "dask"):
+                t = time.perf_counter()
+                r = sweep(g, grid, executor=ex, workers=args.workers, registry=reg,
+                          cache_dir=Path(tmp) / f"cache-{ex}-{rep}", out_dir=Path(tmp) / f"out-{ex}-{rep}",
+                          dask_processes=True)
+                dt = time.perf_counter() - t
+                times[ex] = min(times.get(ex, dt), dt)
+                tables[ex] = r.table_csv()
+                assert all(v.status == "ok" for v in r.variants), [v.error for v in r.variants]
+                shared = r.shared_evaluations
+                print(f"{ex:>6}: {dt:7.2f} s  ({len(r.variants)} variants, {r.evaluations} node evaluations, "
+                      f"{r.tasks} computed, {r.shared_evaluations} shared)")
     print(f"tables identical across executors: {len(set(tables.values())) == 1}")
     print(json.dumps({"bench": "sweep", "serial_s": round(times["serial"], 3), "pool_s": round(times["pool"], 3),
                       "dask_s": round(times["dask"], 3), "shared_evaluations": shared}))

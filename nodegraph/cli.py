@@ -127,6 +127,7 @@ def cmd_plan(args) -> int:
     wt = max((len(r.type) for r in rows), default=4)
     for r in rows:
         print(f"{r.node:<{w}}  {r.type:<{wt}}  {r.action:<28}  {(r.key or '?')[:16]}")
+    sys.stdout.flush()
     n = sum(r.action != "cached" for r in rows)
     print(f"{n} of {len(rows)} node(s) to compute", file=sys.stderr)
     return 0

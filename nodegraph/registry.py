@@ -28,30 +28,42 @@ class Registry:
         self._types: dict[str, type[Node]] = {}
         self._discover = discover
         self._discovered = False
-        self.modules: list[str] = []  # modules imported, so worker processes can re-import them
+        self.modules: list[str] = []  # every module imported (discovered or loaded explicitly)
+        self.explicit_modules: list[str] = []  # modules loaded with load_module() by the user (workers redo these)
+        self._loading_discovered = False
+        self._nested = 0
         self.load_errors: list[str] = []
 
     # -- discovery --------------------------------------------------------------------------
     def _ensure(self) -> None:
         if self._discover and not self._discovered:
             self._discovered = True
-            for ep in entry_points(group=GROUP):
-                try:
-                    self.load_module(ep.value.split(":")[0])
-                except Exception as e:  # a broken plugin must not hide the others
-                    msg = f"node plugin {ep.name!r} ({ep.value}) failed to load: {type(e).__name__}: {e}"
-                    self.load_errors.append(msg)
-                    warnings.warn(msg, stacklevel=2)
-            for name in filter(None, (m.strip() for m in os.environ.get(EXTRA_ENV, "").split(","))):
-                try:
-                    self.load_module(name)
-                except Exception as e:
-                    msg = f"node module {name!r} (from ${EXTRA_ENV}) failed to import: {type(e).__name__}: {e}"
-                    self.load_errors.append(msg)
-                    warnings.warn(msg, stacklevel=2)
+            self._loading_discovered = True
+            try:
+                self._discover_all()
+            finally:
+                self._loading_discovered = False
+
+    def _discover_all(self) -> None:
+        for ep in entry_points(group=GROUP):
+            try:
+                self.load_module(ep.value.split(":")[0])
+            except Exception as e:  # a broken plugin must not hide the others
+                msg = f"node plugin {ep.name!r} ({ep.value}) failed to load: {type(e).__name__}: {e}"
+                self.load_errors.append(msg)
+                warnings.warn(msg, stacklevel=2)
+        for name in filter(None, (m.strip() for m in os.environ.get(EXTRA_ENV, "").split(","))):
+            try:
+                self.load_module(name)
+            except Exception as e:
+                msg = f"node module {name!r} (from ${EXTRA_ENV}) failed to import: {type(e).__name__}: {e}"
+                self.load_errors.append(msg)
+                warnings.warn(msg, stacklevel=2)
 
     def load_module(self, name: str) -> None:
         """Import ``name`` and register its Node subclasses, then those of its ``NODE_MODULES``."""
+        if not self._loading_discovered and name not in self.explicit_modules and not self._nested:
+            self.explicit_modules.append(name)
         mod = importlib.import_module(name)
         self._register_from(mod)
         if name not in self.modules:
@@ -60,7 +72,11 @@ class Registry:
             if sub == name:
                 continue
             try:
-                self.load_module(sub)
+                self._nested += 1
+                try:
+                    self.load_module(sub)
+                finally:
+                    self._nested -= 1
             except Exception as e:
                 msg = f"node module {sub!r} failed to import: {type(e).__name__}: {e}"
                 self.load_errors.append(msg)

@@ -205,7 +205,7 @@ def sweep(graph: Any, grid: dict[str, list], *, samples: int | None = None, seed
     else:  # the workers still exchange values through a cache directory: a private one
         tmp = tempfile.TemporaryDirectory(prefix="nodegraph-sweep-")
         cdir = Path(tmp.name)
-    cfg = WorkerConfig(str(cdir.resolve()), tuple(m for m in registry.modules if m), registry._discover)
+    cfg = WorkerConfig(str(cdir.resolve()), tuple(registry.explicit_modules), registry._discover)
     try:
         run_tasks = get_executor(executor)
         events.emit("run_started", n=len(order), graph=g.name)
