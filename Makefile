@@ -21,8 +21,13 @@ install: $(STAMP)
 fast-path: $(STAMP)
 	scripts/install-fast-path.sh $(BIN)/python
 
+DEMO_OUT ?= out/demo_shell_square
+
+# the default shell end to end: USD scene, report.json, report.md, then a preview PNG of the sized,
+# FEM-checked structure (served from the cache the run just filled)
 demo: $(STAMP)
-	$(BIN)/nodegraph run $(GRAPH)
+	$(BIN)/nodegraph run $(GRAPH) --out $(DEMO_OUT)
+	$(BIN)/nodegraph view $(GRAPH) --screenshot $(DEMO_OUT)/preview.png --quiet
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

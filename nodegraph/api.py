@@ -165,6 +165,7 @@ def run(graph: Any, overrides: dict | None = None, targets: list[str] | None = N
     report.update(status="ok", wall_s=time.perf_counter() - t0, warnings=runner.warnings,
                   nodes={n: s.report() for n, s in states.items()},
                   skipped=[n for n in res.order if n not in states])
+    report["summary"] = summary_table(res.graph, report["nodes"])
     report["outputs"] = {}
     files: dict[str, bytes] = {}
     for t in tgts:
@@ -185,6 +186,16 @@ def run(graph: Any, overrides: dict | None = None, targets: list[str] | None = N
         out_path = write_output_folder(out_dir, files)
     events.emit("run_finished", status="ok", wall_s=report["wall_s"], out_dir=str(out_path) if out_path else None)
     return RunResult(outputs, report, NodeOutputs(states, store), out_path)
+
+
+def summary_table(graph, nodes: dict) -> dict:
+    """The graph's ``"summary"`` ({label: "node.metric"}) resolved against the nodes' metrics; a metric
+    that a node did not report (or a node that did not run) is ``None``."""
+    out = {}
+    for label, ref in (graph.doc.get("summary") or {}).items():
+        node, key = ref.split(".", 1)
+        out[label] = (nodes.get(node, {}).get("metrics") or {}).get(key)
+    return out
 
 
 def base_report(res: Resolved, overrides, tgts: list[Target], store: Store | None) -> dict:

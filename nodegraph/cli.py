@@ -212,7 +212,19 @@ def cmd_view(args) -> int:
     result = run(res.graph, overrides=overrides, targets=[f"{nid}.{port}"], out_dir=None, cache_dir=args.cache_dir,
                  use_cache=not args.no_cache, quiet=args.quiet)
     value = result.node_outputs[nid][port]
-    paths = viewer.show(value, get_type(outs[port].type).name, title=f"{res.graph.name}: {nid}.{port}",
+    tname = get_type(outs[port].type).name
+    # some records are drawn on others (sections and FEM results on their structure): hand the viewer
+    # the nearest upstream records of the types it asks for, as a bundle keyed by type name
+    companions = tuple(getattr(viewer, "COMPANIONS", {}).get(tname, ()))
+    if companions:
+        bundle = {tname: value}
+        for other in reversed(res.order):
+            got = result.node_outputs.get(other) if other != nid else None
+            for p, spec in (res.classes[other].outputs.items() if got else ()):
+                if spec.type in companions and spec.type not in bundle and p in got:
+                    bundle[spec.type] = got[p]
+        value = bundle
+    paths = viewer.show(value, tname, title=f"{res.graph.name}: {nid}.{port}",
                         screenshot=args.screenshot, html=args.html)
     if paths:
         for p in ([paths] if isinstance(paths, (str, os.PathLike)) else paths):

@@ -90,6 +90,10 @@ def render_markdown(report: dict) -> str:
              f"- overrides: `{json.dumps(report.get('overrides') or {})}`", ""]
     if report.get("error"):
         lines += [f"**error**: {report['error'].get('message')}", ""]
+    if report.get("summary"):
+        lines += ["| summary | value |", "|---|---|"]
+        lines += [f"| {k} | {_short(v) if v is not None else 'n/a'} |" for k, v in report["summary"].items()]
+        lines.append("")
     lines += ["| node | type | cache | time (s) | metrics |", "|---|---|---|---|---|"]
     for nid, n in report["nodes"].items():
         m = ", ".join(f"{k}={_short(v)}" for k, v in (n.get("metrics") or {}).items())

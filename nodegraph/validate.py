@@ -226,6 +226,11 @@ def validate(graph: Graph, registry: Registry | None = None, values: dict | None
         elif ref.node in res.classes and ref.port not in res.classes[ref.node].outputs:
             errors.append(GraphError(f"output {name!r} refers to unknown output port {ref.port!r} of node {ref.node!r}",
                                      node=ref.node, pointer=ptr, hint=_close(ref.port, res.classes[ref.node].outputs)))
+    for label, ref in (graph.doc.get("summary") or {}).items():
+        node = ref.split(".", 1)[0]
+        if node not in graph.nodes:
+            errors.append(GraphError(f"summary {label!r} refers to unknown node {node!r}", pointer=f"/summary/{label}",
+                                     hint=_close(node, graph.nodes)))
     return res, errors
 
 

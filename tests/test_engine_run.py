@@ -238,3 +238,18 @@ def test_source_change_without_version_bump_warns(tmp_path):
         reg.register(cls)
         r = nodegraph.run(g, registry=reg, cache_dir=tmp_path / "cache")
     assert any("changed but its version is still 1" in w for w in r.report["warnings"])
+
+
+def test_summary_resolves_metrics_and_validates_nodes(tmp_path, toy_registry):
+    g = graph()
+    g["summary"] = {"the total": "sum.total", "missing metric": "sum.no_such_metric"}
+    run(tmp_path, toy_registry, g=g)
+    rep = read_report(tmp_path)
+    metrics = rep["nodes"]["sum"]["metrics"]
+    assert "total" in metrics and rep["summary"]["the total"] == metrics["total"]
+    assert rep["summary"]["missing metric"] is None
+    md = (tmp_path / "out" / "report.md").read_text()
+    assert md.index("| summary | value |") < md.index("| node | type |")
+    g["summary"] = {"bad": "nosuchnode.total"}
+    errors = nodegraph.validate_graph(nodegraph.load_graph(g), registry=toy_registry)
+    assert [(e.pointer, "nosuchnode" in e.message) for e in errors] == [("/summary/bad", True)]

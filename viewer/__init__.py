@@ -107,6 +107,14 @@ def _pyvista():
     return pv
 
 
+#: records drawn on other records: ``nodegraph view`` passes the nearest upstream ones along
+COMPANIONS = {
+    "Sizing": ("Structure", "Boundary"),
+    "FEMResult": ("Structure", "Sizing", "Boundary"),
+    "Structure": ("Boundary",),
+}
+
+
 def render(value, type_name: str | None = None, *, title: str | None = None, off_screen: bool = True,
            window_size=(1600, 1000), deformed_scale: float | None = None):
     """Build and return a ``pyvista.Plotter`` showing ``value`` with the preset of ``type_name``.
