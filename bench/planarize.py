@@ -86,6 +86,10 @@ def run(case, load_model="direct", repeats=1):
                         polygon_z=B["z"], polygon_corner=case["corner"], design_V=case["design"][0],
                         design_F=case["design"][1], load_model=load_model)
         t_ours = min(t_ours, time.perf_counter() - t)
+    # the old projection (GP polish only, damping relative to the last iterate), for the movement column
+    out_gp = planarize(V, fv, fo, boundary_vertex=case["bnd"], vertex_support=case["vs"], polygon=B["polygon"],
+                       polygon_z=B["z"], polygon_corner=case["corner"], design_V=case["design"][0],
+                       design_F=case["design"][1], load_model=load_model, projection="gp")
     Vo = out["V"]
     pl = chk.face_planarity(Vo, fv, fo)[quad]
     P = chk.lumped_loads(Vo, fv, fo, out["edges"], 500.0, 165.0)
@@ -98,7 +102,8 @@ def run(case, load_model="direct", repeats=1):
     info = out["info"]
     return {"name": case["name"], "nf": len(deg), "nq": int(quad.sum()), "nv": len(V), "pl_in": (pl_in.max(), pl_in.mean()),
                 "igl": (pl_igl.max(), pl_igl.mean(), t_igl), "ours": (pl.max(), pl.mean(), t_ours), "res": res_rel, "haus": haus,
-                "move": info["mean_movement_rel"], "it": info["iterations"], "nvar": info["n_variables"]}
+                "move": info["mean_movement_rel"],
+                "move_gp": out_gp["info"]["mean_movement_rel"], "it": info["iterations"], "nvar": info["n_variables"]}
 
 
 def main():
@@ -107,7 +112,7 @@ def main():
         cases += [pipeline_case("pipeline dome", "dome"), pipeline_case("pipeline saddle", "saddle")]
     rows = [run(c, repeats=2 if i == 0 else 1) for i, c in enumerate(cases)]
     hdr = (f"{'case':16s} {'faces':>5s} {'quads':>5s} | {'input max/mean %':>17s} | {'igl max/mean %':>17s} "
-           f"{'t igl':>6s} | {'ours max/mean %':>17s} {'eq.res/total':>12s} {'Haus/span':>9s} {'move/L':>7s} "
+           f"{'t igl':>6s} | {'ours max/mean %':>17s} {'eq.res/total':>12s} {'Haus/span':>9s} {'move/L':>7s} {'gp:':>7s} "
            f"{'iters':>5s} {'t ours':>6s}")
     print(hdr)
     print("-" * len(hdr))
@@ -115,9 +120,10 @@ def main():
         print(f"{r['name']:16s} {r['nf']:5d} {r['nq']:5d} | {100 * r['pl_in'][0]:8.4f} {100 * r['pl_in'][1]:8.4f} | "
               f"{100 * r['igl'][0]:8.4f} {100 * r['igl'][1]:8.4f} {r['igl'][2]:6.2f} | "
               f"{100 * r['ours'][0]:8.5f} {100 * r['ours'][1]:8.5f} {r['res']:12.2e} {r['haus']:9.2e} "
-              f"{r['move']:7.4f} {r['it']:5d} {r['ours'][2]:6.2f}")
+              f"{r['move']:7.4f} {r['move_gp']:7.4f} {r['it']:5d} {r['ours'][2]:6.2f}")
     print(f"load: {os.getloadavg()[0]:.2f} (1-min average, 2 cores); planarity in %; eq.res = max over free "
-          f"vertices of |sum N u + P| / sum |P|; load_model 'direct' (the default)")
+          f"vertices of |sum N u + P| / sum |P|; load_model 'direct' (the default); move/L = mean vertex "
+          f"movement / mean edge length with projection 'nearest' (default), gp: with projection 'gp'")
     t2000 = next(r["ours"][2] for r in rows if r["name"].startswith("barrel 45"))
     rd = run(cases[0], load_model="auxiliary", repeats=2)
     print(f"barrel 45x45 with load_model='auxiliary' (edge lengths and face areas as variables): {rd['ours'][2]:.2f} s, "

@@ -301,10 +301,13 @@ def test_truss2d_without_polygon_gliding_pins_rigid_body_modes():
     R = equilibrium_residuals(out["V"], out["edges"], out["axial_force"], out["vertex_load"])
     assert np.linalg.norm(R, axis=1).max() < 1e-6 * 4 * f
     assert np.allclose(out["V"][0, :2], V[0, :2], atol=1e-6)
-    # tension ties carry the pull: the sum of x-forces across the section x = 5 equals 2f
+    # tension ties carry the pull: the sum of x-forces across a section between the loaded corners
+    # equals 2f (section x = 3.75, between the grid lines x = 2.5 and 5, through no vertex: at x = 5
+    # the boundary vertices sit exactly on the section and their chords would not be counted)
     E, N = out["edges"], out["axial_force"]
     x = out["V"][:, 0]
-    cut = (x[E[:, 0]] - 5.0) * (x[E[:, 1]] - 5.0) < 0
+    assert np.abs(x - 3.75).min() > 0.5
+    cut = (x[E[:, 0]] - 3.75) * (x[E[:, 1]] - 3.75) < 0
     d = out["V"][E[cut, 1]] - out["V"][E[cut, 0]]
     ux = np.abs(d[:, 0]) / np.linalg.norm(d, axis=1)           # x-component of the unit vector, oriented +x
     assert np.sum(N[cut] * ux) == pytest.approx(2 * f, rel=1e-6)

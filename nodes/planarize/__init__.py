@@ -11,6 +11,7 @@ from .core import (
                    corner_vertices,
                    equilibrium_matrix,
                    exact_force_densities,
+                   least_distance_projection,
                    planarize,
 )
 from .node import Planarize
@@ -22,5 +23,6 @@ __all__ = [
                    "corner_vertices",
                    "equilibrium_matrix",
                    "exact_force_densities",
+                   "least_distance_projection",
                    "planarize",
 ]

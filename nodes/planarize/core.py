@@ -13,10 +13,12 @@ compare the families directly (see :mod:`nodes.solver.gp`, "Scaling and weights"
 
 Procedure:
 
-1. guided projection with all constraints and the guiding energies (closeness to the design
-   surface, polyline fairness, a weak anchor to the input positions), ``iterations`` steps;
-2. polish: the same with the energies' weights multiplied by ``polish_factor`` (default 1e-4), so
-   that the constraints are met to the solver tolerance and the energies only pick the solution;
+1. optional guided projection with all constraints and the guiding energies (closeness to the
+   design surface, polyline fairness, a weak anchor to the input positions), ``iterations`` steps
+   (default 0);
+2. projection onto the constraints: the least-distance Gauss-Newton projection to the *input*
+   (:func:`least_distance_projection`, ``projection="nearest"``, default), then the GP polish with the
+   energies' weights multiplied by ``polish_factor`` (default 0), until every family's RMS < tol;
 3. exact force densities: at the final geometry, vertex equilibrium is *linear* in q; it is solved
    by sparse least squares (Cholesky of C^T C + delta I with refinement, on the correction of the
    GP's q, with an active set for compression-only / tension-only), so that the forces match the
@@ -42,6 +44,7 @@ __all__ = [
     "corner_vertices",
     "equilibrium_matrix",
     "exact_force_densities",
+    "least_distance_projection",
     "planarize",
 ]
 
@@ -103,6 +106,60 @@ def damped_least_squares(C: sp.spmatrix, rhs: np.ndarray, delta: float, refine: 
     return x
 
 
+def least_distance_projection(constraints, X, X_ref, metric, *, iterations: int = 8, tol: float = 1e-6,
+                              damping: float = 1e-6, backend: str = "auto"):
+    """Gauss-Newton projection onto the constraint manifold that minimizes the distance to ``X_ref``.
+
+    Every step solves, at the current iterate X_n with phi = phi(X_n), J = J(X_n) (all families,
+    rows scaled by the square roots of their weights), for y = X_{n+1} - X_ref:
+
+        min_y  |J y - r|^2 + damping * y^T M y,    r = J (X_n - X_ref) - phi,
+
+    i.e. (J^T J + damping M) y = J^T r (sparse Cholesky, the same pattern as a GP step), M =
+    diag(``metric``) > 0. As damping -> 0 this is the least-M-norm solution y = M^-1 J^T (J M^-1
+    J^T)^+ r of the linearized constraints J (X - X_n) = -phi: the point of the linearized manifold
+    nearest to X_ref. The reference is the *input* X_ref, not X_n: unlike a damped Gauss-Newton step
+    (damping |X - X_n|^2, as in the GP solver), the iteration does not accumulate tangential drift
+    along the manifold; its fixed point is feasible (up to the damping) and satisfies the
+    first-order condition of the nearest feasible point in the metric M. The metric weights what
+    may change: vertices 1, the auxiliary variables (normals, force densities) much less, so that
+    equilibrium is restored by the force densities wherever possible.
+
+    Stops after ``iterations`` steps or when the largest family RMS is below ``tol``. Returns
+    (X, list of the largest family RMS before each step and after the last).
+    """
+    be = make_backend(backend)
+    w = np.asarray(metric, dtype=np.float64)
+    X = np.array(X, dtype=np.float64)
+    X_ref = np.asarray(X_ref, dtype=np.float64)
+    D = sp.diags(float(damping) * w, format="csr")
+    hist = []
+    for k in range(int(iterations) + 1):
+        ph, Js = [], []
+        rms = 0.0
+        for c in constraints:
+            phi, J = c.fn(X)
+            if phi.size == 0:
+                continue
+            rms = max(rms, float(np.sqrt(np.mean(phi * phi))))
+            s = np.sqrt(float(c.weight))
+            ph.append(s * phi)
+            Js.append(s * sp.csr_matrix(J))
+        hist.append(rms)
+        if k == iterations or rms < tol or not ph:
+            break
+        J = sp.vstack(Js, format="csr")
+        r = J @ (X - X_ref) - np.concatenate(ph)
+        Jt = J.T.tocsr()
+        A = sp.csr_matrix(Jt @ J + D)
+        be.factorize(A.T)                     # symmetric: the transpose of the CSR form is CSC
+        Xn = X_ref + be.solve(Jt @ r)
+        if not np.all(np.isfinite(Xn)):
+            raise FloatingPointError(f"least-distance projection: non-finite iterate at step {k + 1}")
+        X = Xn
+    return X, hist
+
+
 def exact_force_densities(V: np.ndarray, edges: np.ndarray, free: np.ndarray, load: np.ndarray, q0: np.ndarray,
                           *, sign: int = 0, zero: np.ndarray | None = None, delta: float = 1e-10,
                           refine: int = 4, max_rounds: int = 20, backend: str = "auto") -> tuple[np.ndarray, float]:
@@ -161,9 +218,12 @@ def planarize(V, face_vertices, face_offsets, *, boundary_vertex=None, vertex_su
               polygon_z=None, polygon_forces=None, polygon_corner=None, design_V=None, design_F=None,
               mode: str = "auto", panel_load: float = 500.0, area_load: float = 0.0, member_weight: float = 165.0,
               compression_only: bool = False, tension_only: bool = False, fixed_vertices=(),
-              iterations: int = 10, polish_iterations: int = 30, polish_factor: float = 0.0,
+              iterations: int = 0, polish_iterations: int = 30, polish_factor: float = 0.0,
               weights: dict | None = None, tol: float = 1e-6, eps: float = 1e-3, glide: bool = True,
-              load_model: str = "direct", backend: str = "auto", init_damp: float = 1e-3, progress=None) -> dict:
+              load_model: str = "direct", backend: str = "auto", init_damp: float = 1e-3,
+              projection: str = "nearest", nearest_iterations: int = 8, nearest_tol: float = 1e-5,
+              aux_metric: float = 1e-2,
+              support_metric: float = 1.0, progress=None) -> dict:
     """Make the faces of a polygon mesh planar and put its members into equilibrium (module doc).
 
     V (n,3) m; faces in flat storage; boundary_vertex (n,) bool; vertex_support (n,) int8 (codes of
@@ -176,7 +236,13 @@ def planarize(V, face_vertices, face_offsets, *, boundary_vertex=None, vertex_su
     "direct" (loads as functions of v with exact Jacobian) or "auxiliary" (edge lengths, vector areas
     and areas as variables, every family quadratic). init_damp: damping (in scaled units) of the least
     squares that gives the initial force densities. iterations / polish_iterations / polish_factor /
-    tol / eps / weights / backend: see the module docstring and DEFAULT_WEIGHTS.
+    tol / eps / weights / backend: see the module docstring and DEFAULT_WEIGHTS. projection: "nearest"
+    (default) runs :func:`least_distance_projection` to the input (``nearest_iterations`` steps, until
+    the largest family RMS < ``nearest_tol``; metric: vertices 1, supported vertices ``support_metric``,
+    all other variables ``aux_metric``) before the GP polish; "gp" the GP polish alone (damping relative
+    to the last iterate, which drifts along the constraint manifold). The guided phase (energies) is
+    off by default (``iterations`` = 0): with the least-distance projection it did not reduce the
+    movement (measured on graphs/demo.json and the bench cases) and cost time.
 
     Returns a dict: V (n,3), edges (m,2), axial_force (m,) N, force_density (m,) N/m, vertex_load
     (n,3) N, residual (n,) N, reaction (n,3) N, planarity (nf,), free (n,) bool, supported (n,) bool,
@@ -404,9 +470,22 @@ def planarize(V, face_vertices, face_offsets, *, boundary_vertex=None, vertex_su
         # phase 2: stop once every constraint family's RMS residual is below tol
         return not all(history[c][-1] < tol for c in cnames)
 
+    if projection not in ("nearest", "gp"):
+        raise PlanarizeError(f"projection must be 'nearest' or 'gp', got {projection!r}", "projection")
     r1 = solve(var, cons, energies(1.0), X0=X0, max_iter=int(iterations), tol=tol, eps=eps, backend=backend,
                callback=stall, progress=prog("planarize"))
     X = r1.X
+    nearest_hist: list[float] = []
+    if projection == "nearest" and nearest_iterations > 0:
+        # least-distance projection to the INPUT (vertices weight 1, supported vertices
+        # support_metric, normals / force densities / auxiliaries aux_metric), then the GP polish
+        metric = np.full(N, float(aux_metric))
+        metric[iV.ravel()] = 1.0
+        metric[iV[supported].ravel()] = float(support_metric)
+        X, nearest_hist = least_distance_projection(cons, X, X0, metric, iterations=int(nearest_iterations),
+                                                    tol=max(float(nearest_tol), float(tol)), backend=backend)
+        if progress is not None:
+            progress("least-distance projection", rms_max=nearest_hist[-1])
     r2 = None
     if polish_iterations > 0:
         r2 = solve(var, cons, energies(pf), X0=X, max_iter=int(polish_iterations), tol=tol, eps=eps,
@@ -457,6 +536,10 @@ def planarize(V, face_vertices, face_offsets, *, boundary_vertex=None, vertex_su
         "mean_movement_m": float(move.mean()), "max_movement_m": float(move.max()),
         "mean_movement_rel": float(move.mean() / L), "mean_edge_length_m": L,
         "iterations": int(r1.iterations + (r2.iterations if r2 else 0)),
+        "projection": projection, "nearest_iterations": max(len(nearest_hist) - 1, 0),
+        "nearest_rms_history": [float(v) for v in nearest_hist],
+        "mean_movement_supported_m": float(move[supported].mean()) if supported.any() else 0.0,
+        "mean_movement_free_m": float(move[free].mean()),
         "gp_converged": bool(all(v < tol for k, v in (r2 or r1).rms.items() if k in cnames)),
         "gp_rms": {k: float(v) for k, v in (r2 or r1).rms.items()},
         "time_gp_s": t_gp, "time_s": time.perf_counter() - t0,

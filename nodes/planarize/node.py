@@ -15,7 +15,7 @@ __all__ = ["Planarize"]
 
 class Planarize(Node):
     type_id = "Planarize"
-    version = 1
+    version = 2
     doc = """
     Planar quad panels in equilibrium: the post-processing of Kilian et al. 2017, section 3.3 step 3
     (Fig. 6d), "exactly the problem solved by Tang et al. [2014]", with the guided projection solver.
@@ -54,9 +54,10 @@ class Planarize(Node):
         "compression_only": Param("bool", default=False, doc="all members in compression (q = -lam^2)"),
         "tension_only": Param("bool", default=False, doc="all members in tension (q = lam^2)"),
         "fixed_vertices": Param("array", default=[], doc="indices of vertices that keep their input position"),
-        "iterations": Param("int", default=10, min=0, max=1000,
-                            doc="guided iterations (constraints + closeness/fairness energies); stop early when "
-                                "no constraint improves by 5 %"),
+        "iterations": Param("int", default=0, min=0, max=1000,
+                            doc="guided iterations (constraints + closeness/fairness energies) before the "
+                                "projection; stop early when no constraint improves by 5 %; off by default (with "
+                                "projection = nearest they did not reduce the movement)"),
         "polish_iterations": Param("int", default=30, min=0, max=1000,
                                    doc="projection iterations (energies times polish_factor) until every "
                                        "constraint family's RMS residual is below tol"),
@@ -71,13 +72,26 @@ class Planarize(Node):
                             doc="auxiliary: edge lengths and face areas are variables (all constraints "
                                 "quadratic, as in Tang et al.); direct: loads computed from the vertices with "
                                 "their exact Jacobian (fewer variables, faster)"),
+        "projection": Param("str", default="nearest", choices=("nearest", "gp"),
+                            doc="projection onto the constraints after the guided phase: nearest = "
+                                "least-distance Gauss-Newton projection to the INPUT vertices (force densities "
+                                "and normals cheap), then the GP polish; gp = GP polish only (damping relative to "
+                                "the last iterate; drifts along the constraint manifold, ~40 % more movement)"),
+        "nearest_iterations": Param("int", default=8, min=0, max=1000,
+                                    doc="steps of the least-distance projection (projection = nearest)"),
+        "aux_metric": Param("float", default=1e-2, unit="1", min=1e-12,
+                            doc="weight of the normals and force densities (scaled units) relative to the "
+                                "vertices (weight 1, in units of the mean edge length) in the projection's distance"),
+        "support_metric": Param("float", default=1.0, unit="1", min=1e-12,
+                                doc="weight of the supported vertices in the projection's distance (> 1 keeps "
+                                    "them closer to their input positions)"),
         "backend": Param("str", default="auto", choices=("auto", "cholmod", "splu"),
                          doc="sparse Cholesky backend of the solver"),
     }
 
     def run(self, ctx, mesh, boundary, field, mode, panel_load_n_per_m2, area_load_n_per_m2, member_weight_n_per_m,
             compression_only, tension_only, fixed_vertices, iterations, polish_iterations, polish_factor, tol,
-            weights, load_model, backend):
+            weights, load_model, projection, nearest_iterations, aux_metric, support_metric, backend):
         dV = dF = None
         if field is not None:
             dV, dF = field["V"], field["F"]
@@ -95,7 +109,8 @@ class Planarize(Node):
                 member_weight=member_weight_n_per_m, compression_only=compression_only, tension_only=tension_only,
                 fixed_vertices=fixed, iterations=iterations,
                 polish_iterations=polish_iterations, polish_factor=polish_factor, weights=dict(weights or {}),
-                tol=tol, load_model=load_model, backend=backend,
+                tol=tol, load_model=load_model, backend=backend, projection=projection,
+                nearest_iterations=nearest_iterations, aux_metric=aux_metric, support_metric=support_metric,
                 progress=lambda msg, **kw: ctx.progress(msg, **kw))
         except PlanarizeError as e:
             field_name = e.field or "mesh"
