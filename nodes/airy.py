@@ -20,7 +20,7 @@ import numpy as np
 from nodegraph.errors import NodeError
 from nodegraph.node import Input, Node, Output, Param
 
-__all__ = ["J", "EquilibriumError", "airy_strip", "strip_boundary_data", "AiryStrip"]
+__all__ = ["AiryStrip", "EquilibriumError", "J", "airy_strip", "strip_boundary_data"]
 
 J = np.array([[0.0, -1.0], [1.0, 0.0]])
 
@@ -50,7 +50,6 @@ def airy_strip(polygon, forces, rel_tol: float = 1e-6) -> dict:
     Fo = np.asarray(forces, dtype=np.float64)
     if P.ndim != 2 or P.shape[1] != 2 or Fo.shape != P.shape:
         raise ValueError(f"polygon and forces must both be (n, 2); got {P.shape} and {Fo.shape}")
-    n = len(P)
     res = load_residual(P, Fo)
     scale = float(np.linalg.norm(Fo, axis=1).sum())
     span = float(np.hypot(*np.ptp(P, axis=0)))

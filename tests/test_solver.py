@@ -3,7 +3,15 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from nodes.solver import Constraint, Energy, Variables, check_jacobian, coo_jacobian, make_backend, solve
+from nodes.solver import (
+    Constraint,
+    Energy,
+    Variables,
+    check_jacobian,
+    coo_jacobian,
+    make_backend,
+    solve,
+)
 from nodes.solver.linalg import cholmod_available
 
 

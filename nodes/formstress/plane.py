@@ -52,8 +52,16 @@ from ..geometry.derivatives import fit_operators
 from ..geometry.mesh import vertex_areas
 from ..solver import Constraint, Energy, NormalEquations, Variables, coo_jacobian, solve
 
-__all__ = ["PlaneProblem", "build_plane_problem", "solve_plane_gp", "principal", "plane_stress_field",
-           "PLANE_FORMULATIONS"]
+__all__ = [
+    "PLANE_FORMULATIONS",
+    "LocalQuadratic",
+    "PlaneProblem",
+    "build_plane_gp",
+    "build_plane_problem",
+    "plane_stress_field",
+    "principal",
+    "solve_plane_gp",
+]
 
 PLANE_FORMULATIONS = ("nuclear", "eigen")
 
@@ -270,10 +278,11 @@ def _irls_weight(lam, eps):
     return 1.0 / np.sqrt(lam * lam + eps)
 
 
-def solve_plane_gp(pb: PlaneProblem, *, iterations: int = 10, formulation: str = "nuclear", irls_eps: float = 1e-4,
-                   irls_eps_min: float = 1e-8, irls_eps_decay: float = 0.3, target_weight: float = 1.0,
-                   constraint_weight: float = 1.0, gp_eps: float = 1e-3, u0=None, backend="auto", progress=None):
-    """IRLS / guided projection for the 2D problem. Returns (u, GPResult, info dict).
+def build_plane_gp(pb: PlaneProblem, *, formulation: str = "nuclear", irls_eps: float = 1e-2,
+                   irls_eps_min: float = 1e-8, irls_eps_decay: float = 0.5, target_weight: float = 1.0,
+                   constraint_weight: float = 1.0, u0=None):
+    """Variables, constraint families and energy of the 2D guided projection: (Variables, [Constraint],
+    [Energy]). Block "phi" holds the interior unknowns (scaled); "lam" (eigen formulation) λ₁, λ₂.
 
     irls_eps is ε of Equ. (15) at iteration 1 (scaled stress² units), multiplied by irls_eps_decay
     every iteration down to irls_eps_min. Iteration 0 uses w = 1 (a least-squares Hessian start)."""
@@ -282,7 +291,6 @@ def solve_plane_gp(pb: PlaneProblem, *, iterations: int = 10, formulation: str =
     nI = len(pb.interior)
     n = pb.n
     A = pb.area
-    sqA = np.sqrt(A)
     nj = len(pb.jlen)
     Dxx, Dxy, Dyy = pb.Dxx, pb.Dxy, pb.Dyy
 
@@ -370,18 +378,36 @@ def solve_plane_gp(pb: PlaneProblem, *, iterations: int = 10, formulation: str =
             return sp.vstack([K, Kj]).tocsr(), np.concatenate([np.zeros(2 * n), sj])
 
     energies = [Energy("target", energy, target_weight)]
+    if formulation == "eigen":  # start λ at the eigenvalues of the initial Hessian
+        a, b, c = pb.hessian(var.x0[iu])
+        l1, l2, _, _ = principal(a, b, c)
+        var._init[1] = np.c_[l1, l2].ravel()
+    return var, constraints, energies
+
+
+def solve_plane_gp(pb: PlaneProblem, *, iterations: int = 10, formulation: str = "nuclear", irls_eps: float = 1e-2,
+                   irls_eps_min: float = 1e-8, irls_eps_decay: float = 0.5, target_weight: float = 1.0,
+                   constraint_weight: float = 1.0, gp_eps: float = 1e-3, u0=None, backend="auto", progress=None):
+    """IRLS / guided projection for the 2D problem (``iterations`` rounds). Returns (u, GPResult, info)
+    with info["targets"] the scaled target after each round (index 0 = start) and info["setup_s"]."""
+    t0 = time.perf_counter()
+    var, constraints, energies = build_plane_gp(pb, formulation=formulation, irls_eps=irls_eps,
+                                                irls_eps_min=irls_eps_min, irls_eps_decay=irls_eps_decay,
+                                                target_weight=target_weight, constraint_weight=constraint_weight,
+                                                u0=u0)
+    setup = time.perf_counter() - t0
+    nI = len(pb.interior)
+    iu = slice(0, nI)
     targets = []
 
     def cb(k, X, history):
         targets.append(pb.target(X[iu]))
-        if formulation == "eigen" and k == 0:
-            pass
         return True
 
     t0 = time.perf_counter()
     res = solve(var, constraints, energies, max_iter=iterations, tol=0.0, step_tol=0.0, eps=gp_eps,
                 backend=backend, callback=cb, progress=progress)
-    info = {"targets": targets, "time_s": time.perf_counter() - t0}
+    info = {"targets": targets, "time_s": time.perf_counter() - t0, "setup_s": setup}
     return res.X[iu].copy(), res, info
 
 

@@ -25,7 +25,7 @@ import scipy.sparse as sp
 
 from .mesh import ring_matrix
 
-__all__ = ["fit_operators", "MONOMIALS"]
+__all__ = ["MONOMIALS", "fit_operators"]
 
 MONOMIALS = {"x": (1, 0), "y": (0, 1), "xx": (2, 0), "xy": (1, 1), "yy": (0, 2),
              "xxx": (3, 0), "xxy": (2, 1), "xyy": (1, 2), "yyy": (0, 3)}

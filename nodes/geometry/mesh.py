@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["edges", "adjacency", "ring_matrix", "vertex_areas", "face_areas", "boundary_edges"]
+__all__ = ["adjacency", "boundary_edges", "edges", "face_areas", "ring_matrix", "vertex_areas"]
 
 
 def edges(F: np.ndarray) -> np.ndarray:

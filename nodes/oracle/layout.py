@@ -21,9 +21,9 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import linprog
 
-_METHOD = "highs-ipm"
+_METHOD = "highs"  # dual simplex: vertex duals; used for the member-adding rounds and small LPs
 
-__all__ = ["layout_optimize", "min_volume_fixed_topology", "ground_nodes", "equilibrium_matrix"]
+__all__ = ["equilibrium_matrix", "ground_nodes", "layout_optimize", "min_volume_fixed_topology"]
 
 
 def equilibrium_matrix(X: np.ndarray, edges: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
@@ -43,12 +43,13 @@ def equilibrium_matrix(X: np.ndarray, edges: np.ndarray) -> tuple[sp.csr_matrix,
     return sp.csr_matrix((vals, (rows, cols)), shape=(2 * len(X), m)), ell
 
 
-def _lp(B, ell, f):
+def _lp(B, ell, f, method=None):
     """min ℓᵀ(q⁺ + q⁻) s.t. B(q⁺ - q⁻) = -f, q± >= 0. Returns (q, volume, duals u (2n,))."""
     m = B.shape[1]
     A = sp.hstack([B, -B]).tocsc()
     c = np.r_[ell, ell]
-    res = linprog(c, A_eq=A, b_eq=-np.asarray(f, dtype=np.float64).ravel(), bounds=(0, None), method=_METHOD)
+    res = linprog(c, A_eq=A, b_eq=-np.asarray(f, dtype=np.float64).ravel(), bounds=(0, None),
+                  method=method or _METHOD)
     if res.status != 0:
         raise ValueError(f"layout LP failed: {res.message}")
     q = res.x[:m] - res.x[m:]
@@ -101,14 +102,17 @@ def _inside(poly_prepared, X, pairs):
     return shapely.covers(poly_prepared, lines)
 
 
-def layout_optimize(polygon, forces, spacing: float, *, initial_radius: float = 1.5, max_rounds: int = 60,
-                    add_fraction: float = 0.3, min_add: int = 1000, tol: float = 1e-4, max_pairs: int = 12_000_000) -> dict:
+def layout_optimize(polygon, forces, spacing: float, *, method: str = "auto", full_max_pairs: int = 400_000,
+                    initial_radius: float = 1.5, max_rounds: int = 60,
+                    add_fraction: float = 2.0, min_add: int = 5000, tol: float = 1e-3, max_pairs: int = 12_000_000) -> dict:
     """Minimum Σ ℓ|q| truss in the polygon carrying the vertex forces (n,2) (N, self-equilibrated).
 
     spacing: grid spacing h (m). Returns dict(volume = Σ|q|ℓ (N·m), nodes (N,2), members (k,2) with
     |q| > 1e-9 max|q|, forces (k,) N, n_nodes, n_potential_members, n_members_lp, rounds, converged,
-    time_s). The result is the optimum over ALL node pairs whose segment lies in the closed polygon
-    (member adding with the dual check over every pair)."""
+    time_s). The result is the optimum over ALL node pairs whose segment lies in the closed polygon.
+    method: "full" solves one LP over every inside pair (HiGHS interior point; faster on these
+    degenerate problems, where member adding needs many rounds), "adding" uses member adding with the
+    dual check over every pair, "auto" = full up to ``full_max_pairs`` pairs."""
     import shapely
 
     t0 = time.perf_counter()
@@ -126,6 +130,17 @@ def layout_optimize(polygon, forces, spacing: float, *, initial_radius: float = 
     I, Jx = np.triu_indices(N, k=1)
     d = X[Jx] - X[I]
     L2 = np.einsum("ij,ij->i", d, d)
+    if method not in ("auto", "full", "adding"):
+        raise ValueError(f"method must be 'auto', 'full' or 'adding', got {method!r}")
+    if method == "full" or (method == "auto" and npairs <= full_max_pairs):
+        ok = _inside(poly, X, np.c_[I, Jx])
+        E = np.c_[I[ok], Jx[ok]]
+        B, ell = equilibrium_matrix(X, E)
+        q, vol, _ = _lp(B, ell, f, method="highs-ipm")
+        keep = np.abs(q) > 1e-9 * max(np.abs(q).max(), 1e-300)
+        return {"volume": vol, "lower_bound": vol, "nodes": X, "members": E[keep], "forces": q[keep],
+                "n_nodes": int(N), "n_potential_members": int(npairs), "n_members_lp": int(len(E)), "rounds": 1,
+                "converged": True, "method": "full", "time_s": time.perf_counter() - t0}
     # start: short members, inside the domain
     loaded = np.zeros(N, bool)
     loaded[pv[np.linalg.norm(fo, axis=1) > 0]] = True
@@ -180,5 +195,5 @@ def layout_optimize(polygon, forces, spacing: float, *, initial_radius: float = 
     # point of the LP restricted to those pairs; unchecked pairs all had ε <= 1 + tol
     lower = vol / (1.0 + tol) if converged else None
     return {"volume": vol, "lower_bound": lower, "nodes": X, "members": E_lp[keep], "forces": q[keep],
-            "n_nodes": int(N), "n_potential_members": int(npairs), "n_members_lp": int(len(E_lp)),
-            "rounds": rounds, "converged": converged, "time_s": time.perf_counter() - t0}
+            "n_nodes": int(N), "n_potential_members": int(npairs), "n_members_lp": len(E_lp),
+            "rounds": rounds, "converged": converged, "method": "adding", "time_s": time.perf_counter() - t0}

@@ -1,6 +1,25 @@
 """Guided projection solver (Tang et al. 2014) and its sparse SPD backends."""
-from .gp import Constraint, Energy, GPResult, NormalEquations, Variables, check_jacobian, coo_jacobian, solve
+from .gp import (
+           Constraint,
+           Energy,
+           GPResult,
+           NormalEquations,
+           Variables,
+           check_jacobian,
+           coo_jacobian,
+           solve,
+)
 from .linalg import Backend, make_backend
 
-__all__ = ["Variables", "Constraint", "Energy", "NormalEquations", "GPResult", "solve", "check_jacobian", "coo_jacobian",
-           "Backend", "make_backend"]
+__all__ = [
+           "Backend",
+           "Constraint",
+           "Energy",
+           "GPResult",
+           "NormalEquations",
+           "Variables",
+           "check_jacobian",
+           "coo_jacobian",
+           "make_backend",
+           "solve",
+]

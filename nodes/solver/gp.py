@@ -40,16 +40,24 @@ across iterations, or scipy's SuperLU in symmetric mode; never ``spsolve``).
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 import scipy.sparse as sp
 
 from .linalg import Backend, make_backend
 
-__all__ = ["Variables", "Constraint", "Energy", "NormalEquations", "GPResult", "solve", "check_jacobian",
-           "coo_jacobian"]
+__all__ = [
+    "Constraint",
+    "Energy",
+    "GPResult",
+    "NormalEquations",
+    "Variables",
+    "check_jacobian",
+    "coo_jacobian",
+    "solve",
+]
 
 
 class Variables:
@@ -148,7 +156,7 @@ class NormalEquations:
     rows: int = 1
 
 
-def _energy_terms(e: "Energy", X: np.ndarray, k: int, N: int):
+def _energy_terms(e: Energy, X: np.ndarray, k: int, N: int):
     out = e.fn(X, k)
     if isinstance(out, NormalEquations):
         KtK = sp.csr_matrix(out.KtK)
@@ -206,7 +214,7 @@ def solve(variables: Variables, constraints: list[Constraint], energies=(), *, X
         raise ValueError(f"family names must be unique: {names}")
     be: Backend = make_backend(backend)
     eps2 = float(eps) ** 2
-    I = sp.identity(N, format="csc") * eps2
+    I = sp.identity(N, format="csr") * eps2
 
     history: dict[str, list[float]] = {n: [] for n in names}
     evals = [_eval(c, X, N) for c in constraints]
@@ -240,7 +248,8 @@ def solve(variables: Variables, constraints: list[Constraint], energies=(), *, X
                 continue
             A = A + w * KtK
             b = b + w * Kts
-        be.factorize(A)
+        # A is symmetric: the transpose of its CSR form is the CSC form, without a conversion
+        be.factorize(sp.csr_matrix(A).T)
         Xn = be.solve(b)
         if not np.all(np.isfinite(Xn)):
             raise FloatingPointError(f"guided projection: non-finite iterate at step {k}")

@@ -22,7 +22,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-__all__ = ["Backend", "CholmodBackend", "SpluBackend", "make_backend", "cholmod_available"]
+__all__ = ["Backend", "CholmodBackend", "SpluBackend", "cholmod_available", "make_backend"]
 
 
 def cholmod_available() -> bool:
@@ -59,16 +59,42 @@ class Backend:
         raise NotImplementedError
 
 
+def _system_openblas():
+    """ctypes handle of the system OpenBLAS that CHOLMOD links (not numpy's bundled copy), or None."""
+    import ctypes
+
+    try:
+        with open("/proc/self/maps") as fh:
+            paths = {ln.split()[-1] for ln in fh if "openblas" in ln.lower() and "numpy.libs" not in ln}
+    except OSError:
+        return None
+    for p in sorted(paths):
+        try:
+            lib = ctypes.CDLL(p)
+            lib.openblas_get_num_threads.restype = ctypes.c_int
+            lib.openblas_set_num_threads.argtypes = [ctypes.c_int]
+            return lib
+        except (OSError, AttributeError):
+            continue
+    return None
+
+
 class CholmodBackend(Backend):
-    """CHOLMOD (scikit-sparse): ``analyze`` once per sparsity pattern, then ``cholesky_inplace``."""
+    """CHOLMOD (scikit-sparse): ``analyze`` once per sparsity pattern, then ``cholesky_inplace``.
+
+    Matrices with fewer than ``single_thread_below`` rows are factorized with the system OpenBLAS
+    limited to one thread: their supernodes are small, and on a shared 2-core machine threaded BLAS
+    made such refactorizations 2-3x slower (measured: 16 ms vs 42 ms at 1.5k unknowns, load 6)."""
 
     name = "cholmod"
 
-    def __init__(self, ordering_method: str = "default") -> None:
+    def __init__(self, ordering_method: str = "default", single_thread_below: int = 20000) -> None:
         super().__init__()
         from sksparse import cholmod
 
         self._cholmod = cholmod
+        self._blas = _system_openblas()
+        self._single_below = int(single_thread_below)
         self._ordering = ordering_method
         self._factor = None
         self._indptr = None
@@ -89,10 +115,17 @@ class CholmodBackend(Backend):
             self._indptr = A.indptr.copy()
             self._indices = A.indices.copy()
             self.n_analyze += 1
+        limit = self._blas is not None and A.shape[0] < self._single_below
+        if limit:
+            old = self._blas.openblas_get_num_threads()
+            self._blas.openblas_set_num_threads(1)
         try:
             self._factor.cholesky_inplace(A)
         except self._cholmod.CholmodNotPositiveDefiniteError as e:
             raise np.linalg.LinAlgError(f"CHOLMOD: matrix not positive definite ({e})") from None
+        finally:
+            if limit:
+                self._blas.openblas_set_num_threads(old)
         self.n_factor += 1
 
     def solve(self, b: np.ndarray) -> np.ndarray:

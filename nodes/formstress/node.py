@@ -1,0 +1,136 @@
+"""The FormStressOptimize node: 2D (plane) mode here, shell mode from :mod:`nodes.formstress.shell`."""
+from __future__ import annotations
+
+import numpy as np
+
+from nodegraph.errors import NodeError
+from nodegraph.node import Input, Node, Output, Param
+
+from .plane import (
+    PLANE_FORMULATIONS,
+    build_plane_problem,
+    plane_stress_field,
+    solve_plane_gp,
+)
+
+try:  # the shell mode is written separately; the node works in plane mode without it
+    from .shell import SHELL_PARAMS, optimize_shell
+except ImportError:  # pragma: no cover - depends on the other module being present
+    SHELL_PARAMS, optimize_shell = {}, None
+
+__all__ = ["PLANE_PARAMS", "FormStressOptimize", "optimize_plane"]
+
+PLANE_PARAMS: dict[str, Param] = {
+    "mode": Param("str", default="auto", choices=("auto", "plane", "shell"),
+                  doc="plane: 2D truss from boundary forces (needs the AiryStrip); shell: section 4.1; "
+                      "auto: plane if the Boundary has forces, else shell"),
+    "solver": Param("str", default="guided_projection", choices=("guided_projection", "convex"),
+                    doc="(plane mode) guided_projection: IRLS of Equ. (15)/(16) with s = 0 on the guided "
+                        "projection solver; convex: the exact optimum of the same discretization (SOCP, Clarabel)"),
+    "plane_iterations": Param("int", default=20, min=1, max=10_000, unit="1",
+                              doc="(plane mode) guided projection rounds (the paper's Fig. 14 uses 10)"),
+    "plane_formulation": Param("str", default="nuclear", choices=PLANE_FORMULATIONS,
+                               doc="(plane mode) nuclear: eigenvalues eliminated, energy tr(H W H) (default, "
+                                   "faster); eigen: the paper's variables lambda_1, lambda_2 with constraints C5"),
+    "plane_irls_eps": Param("float", default=1e-2, min=1e-16, unit="1",
+                            doc="(plane mode) epsilon of Equ. (15) in units of (max|f| / span)^2, first round"),
+    "plane_irls_eps_decay": Param("float", default=0.5, min=0.0, max=1.0, unit="1",
+                                  doc="(plane mode) factor applied to epsilon every round (down to 1e-8)"),
+    "plane_fit_degree": Param("int", default=3, min=2, max=3, unit="1",
+                              doc="(plane mode) degree of the local polynomial fits giving the Hessian (section 4.1)"),
+    "plane_fit_rings": Param("int", default=2, min=1, max=4, unit="1",
+                             doc="(plane mode) k-ring of the local fits (enlarged where under-determined)"),
+    "boundary_members": Param("bool", default=True,
+                              doc="(plane mode) allow a normal-derivative jump of phi along boundary edges: a "
+                                  "boundary member, counted as |jump| x length in the target"),
+    "linear_solver": Param("str", default="auto", choices=("auto", "cholmod", "splu"),
+                           doc="(plane mode) sparse SPD backend of the guided projection steps"),
+}
+
+
+def optimize_plane(mesh: dict, boundary: dict, strip: dict, *, solver="guided_projection", plane_iterations=20,
+                   plane_formulation="nuclear", plane_irls_eps=1e-2, plane_irls_eps_decay=0.5, plane_fit_degree=3,
+                   plane_fit_rings=2, boundary_members=True, linear_solver="auto", progress=None):
+    """2D mode: (StressField record, metrics, history). See :mod:`nodes.formstress.plane`."""
+    pb = build_plane_problem(mesh["V"], mesh["F"], mesh["boundary_vertex"], mesh["vertex_edge"], strip,
+                             fit_degree=plane_fit_degree, rings=plane_fit_rings, boundary_jumps=boundary_members)
+    scale = pb.Fs * pb.L
+    metrics = {"n_vertices": int(pb.n), "n_unknowns": len(pb.interior), "solver": solver}
+    if solver == "convex":
+        from .convex import solve_plane_convex
+
+        u, info = solve_plane_convex(pb)
+        history = {"target": [info["target"] * scale]}
+        metrics.update({"status": info["status"], "time_s": info["time_s"], "iterations": info["iterations"]})
+    else:
+        u, res, info = solve_plane_gp(pb, iterations=plane_iterations, formulation=plane_formulation,
+                                      irls_eps=plane_irls_eps, irls_eps_decay=plane_irls_eps_decay,
+                                      backend=linear_solver, progress=progress)
+        history = {k: [float(x) for x in v] for k, v in res.history.items()}
+        history["target_N_m"] = [float(t) * scale for t in info["targets"]]
+        metrics.update({"iterations": res.iterations, "time_s": res.time_s, "backend": res.backend,
+                        "formulation": plane_formulation, "rms": res.rms})
+    field = plane_stress_field(mesh, pb, u)
+    inner = ~np.asarray(mesh["boundary_vertex"], bool)
+    metrics.update({"target_N_m": field["target"], "area_term_N_m": field["area_term"],
+                    "boundary_term_N_m": field["boundary_term"],
+                    "max_abs_sigma_N_per_m": float(np.max(np.abs(np.r_[field["sigma1"][inner], field["sigma2"][inner]]))),
+                    "tension_fraction": float(np.sum(pb.area * np.maximum(field["sigma1"], 0) + pb.area *
+                                                     np.maximum(field["sigma2"], 0)) /
+                                              max(np.sum(pb.area * (np.abs(field["sigma1"]) + np.abs(field["sigma2"]))),
+                                                  1e-300))})
+    return field, metrics, history
+
+
+class FormStressOptimize(Node):
+    type_id = "FormStressOptimize"
+    version = 1
+    doc = """Optimal Airy stress potential phi (and, in shell mode, design surface s) on the triangulated
+    planform. Plane mode (2D trusses, paper sections 2.3 and 4.2): phi minimizing the total absolute
+    curvature  integral |sigma_1| + |sigma_2| dA + boundary members (Prop. 4, Equ. (5), (6)), with
+    boundary values from the AiryStrip. Shell mode: section 4.1 (see nodes/formstress/shell.py)."""
+    inputs = {
+        "mesh": Input("TriMesh", "triangulated planform (BoundaryInput.mesh)"),
+        "boundary": Input("Boundary", "boundary with supports and (plane mode) forces"),
+        "strip": Input("AiryStrip", "boundary Airy potential from the loads; required in plane mode", required=False),
+    }
+    outputs = {
+        "field": Output("StressField", "phi, Hessian, principal stresses sigma1 >= sigma2 (N/m) and directions, target"),
+        "history": Output("json", "{family: [RMS residual per iteration]} (Fig. 13), plus the target per round"),
+    }
+    params = {**PLANE_PARAMS, **SHELL_PARAMS}
+
+    def run(self, ctx, mesh, boundary, strip=None, **params):
+        mode = params.pop("mode")
+        if mode == "auto":
+            mode = "plane" if boundary.get("has_forces", False) else "shell"
+        plane_keys = set(PLANE_PARAMS) - {"mode"}
+        if mode == "plane":
+            if strip is None:
+                raise NodeError("plane mode needs the 'strip' input (connect AiryStrip.strip)", input="strip")
+            if not boundary.get("has_forces", False):
+                raise NodeError("plane mode needs boundary forces (BoundaryInput 'forces')", input="boundary")
+            kw = {k: params[k] for k in plane_keys}
+
+            def progress(k, info):
+                ctx.progress(f"iteration {k}", step=info.get("step"))
+                ctx.check_cancelled()
+
+            try:
+                field, metrics, history = optimize_plane(mesh, boundary, strip, progress=progress, **kw)
+            except (ValueError, RuntimeError, FloatingPointError) as e:
+                raise NodeError(f"plane optimization failed: {e}") from None
+            metrics["mode"] = "plane"
+            return {"field": field, "history": history}, metrics
+        if optimize_shell is None:
+            raise NodeError("shell mode not available (nodes/formstress/shell.py is missing)", param="mode")
+        shell_kw = {k: v for k, v in params.items() if k in SHELL_PARAMS}
+
+        def sprogress(k, info):
+            ctx.progress(f"iteration {k}")
+            ctx.check_cancelled()
+
+        field, metrics, history = optimize_shell(mesh, boundary, progress=sprogress, **shell_kw)
+        metrics = dict(metrics)
+        metrics["mode"] = "shell"
+        return {"field": field, "history": history}, metrics

@@ -1,0 +1,134 @@
+"""2D FormStressOptimize: sign convention, the Σ|f|ℓ = ∫|σ1|+|σ2| dA (+ boundary members) factor,
+guided projection against the convex optimum, Jacobians of the GP families, the node."""
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from nodegraph.errors import NodeError
+from nodegraph.testing import run_node
+from nodes.airy import airy_strip
+from nodes.boundary import make_boundary, triangulate_domain
+from nodes.formstress.convex import solve_plane_convex
+from nodes.formstress.node import FormStressOptimize
+from nodes.formstress.plane import (
+    LocalQuadratic,
+    build_plane_gp,
+    build_plane_problem,
+    plane_stress_field,
+    solve_plane_gp,
+)
+from nodes.oracle.layout import layout_optimize
+from nodes.solver import check_jacobian
+
+TIE = ([[-1, 0], [0, -0.5], [1, 0], [0, 0.5]], [[-1, 0], [0, 0], [1, 0], [0, 0]])
+
+
+def uniform_tension_case(W=2.0, H=1.0, sigma=1.0, k=6):
+    """Rectangle W x H, the sides split into k-1 pieces, lumped loads of a uniform tension sigma (N/m)."""
+    ys = np.linspace(0, H, k)
+    trib = np.full(k, H / (k - 1))
+    trib[[0, -1]] /= 2
+    P = [[W, y] for y in ys] + [[0, y] for y in ys[::-1]]
+    f = [[sigma * t, 0] for t in trib] + [[-sigma * t, 0] for t in trib[::-1]]
+    return P, f
+
+
+def setup(P, f, h, **kw):
+    b = make_boundary(P, forces=f)
+    m = triangulate_domain(b, edge_length=h)
+    s = airy_strip(b["polygon"], b["forces"])
+    return b, m, s, build_plane_problem(m["V"], m["F"], m["boundary_vertex"], m["vertex_edge"], s, **kw)
+
+
+def test_tie_is_tension_along_its_axis():
+    """Two opposite forces pulling apart: the optimum is one bar in tension along the x axis;
+    Σ|f|ℓ = |F| d = 2. Inside, near the axis: sigma1 > 0, sigma2 ~ 0, dir1 ~ x."""
+    b, m, s, pb = setup(*TIE, 0.08)
+    u, info = solve_plane_convex(pb)
+    fld = plane_stress_field(m, pb, u)
+    V = m["V"]
+    near = ~m["boundary_vertex"] & (np.abs(V[:, 1]) < 0.06) & (np.abs(V[:, 0]) < 0.5)
+    assert near.sum() > 5
+    assert fld["sigma1"][near].mean() > 5 * abs(fld["sigma2"][near]).mean()
+    assert fld["sigma1"][near].min() > 0
+    assert np.abs(fld["dir1"][near][:, 0]).min() > 0.95
+    assert abs(fld["target"] - 2.0) < 0.1 * 2.0
+    # Equ. (5): the Hessian is [[s_yy, -s_xy], [-s_xy, s_xx]]: the x-tension shows as phi_yy > 0
+    assert fld["hessian_phi"][near][:, 1, 1].mean() > 0
+
+
+def test_target_equals_truss_volume_measure_uniform_tension():
+    """Uniform uniaxial tension sigma in a W x H rectangle: by hand Σ|f|ℓ of the horizontal bars =
+    sigma W H = ∫|σ1|+|σ2| dA; no factor 2 (Equ. (6)'s '2 area' counts half the domain per family).
+    The convex optimum of the discretization and the layout optimum both match it."""
+    W, H, sigma = 2.0, 1.0, 1.0
+    P, f = uniform_tension_case(W, H, sigma)
+    b, m, s, pb = setup(P, f, 0.1)
+    u, info = solve_plane_convex(pb)
+    target = info["target"] * pb.Fs * pb.L
+    assert abs(target - sigma * W * H) < 0.03 * sigma * W * H
+    lay = layout_optimize(np.array(P), np.array(f), 0.25)
+    assert abs(lay["volume"] - sigma * W * H) < 1e-6
+    # and a uniform field evaluates to exactly sigma W H with this target (phi = sigma y^2 / 2 inside)
+    phi = 0.5 * sigma * m["V"][:, 1] ** 2 / (pb.Fs * pb.L)
+    a, bb, c = pb.ops["xx"] @ phi, pb.ops["xy"] @ phi, pb.ops["yy"] @ phi
+    area_term = pb.area @ np.maximum(np.abs(a + c), np.hypot(a - c, 2 * bb)) * pb.Fs * pb.L
+    assert abs(area_term - sigma * W * H) < 1e-9
+
+
+@pytest.mark.parametrize("formulation", ["nuclear", "eigen"])
+def test_gp_vs_convex(formulation):
+    b, m, s, pb = setup(*TIE, 0.08)
+    _, info = solve_plane_convex(pb)
+    u, res, gi = solve_plane_gp(pb, iterations=30, formulation=formulation)
+    t_gp = pb.target(u)
+    assert t_gp >= info["target"] * (1 - 1e-6)  # the convex optimum is a lower bound
+    bound = 1.10 if formulation == "nuclear" else 1.6
+    assert t_gp < bound * info["target"]
+    assert len(res.history["target"]) == res.iterations + 1
+    if formulation == "eigen":
+        assert res.rms["C5_det"] < 0.1 and res.rms["C5_trace"] < 0.1  # GP guides: constraints hold approximately
+
+
+def test_gp_families_jacobians():
+    b, m, s, pb = setup(*TIE, 0.15)
+    var, cons, ens = build_plane_gp(pb, formulation="eigen")
+    X = var.x0 + np.random.default_rng(0).normal(size=var.size) * 0.1
+    for c in cons:
+        assert check_jacobian(c.fn, X) < 1e-6, c.name
+
+
+def test_local_quadratic_assembly_matches_sparse_products():
+    b, m, s, pb = setup(*TIE, 0.15)
+    lq = LocalQuadratic(pb)
+    n = pb.n
+    rng = np.random.default_rng(1)
+    R = rng.normal(size=(n, 3, 3))
+    Q = R @ R.transpose(0, 2, 1)
+    wL = rng.uniform(0.5, 2, size=len(pb.jlen))
+    u = rng.normal(size=len(pb.interior))
+    ne = lq.assemble(u, Q, wL)
+    D = [pb.Dxx, pb.Dxy, pb.Dyy]
+    h0 = [pb.hxx0, pb.hxy0, pb.hyy0]
+    KtK = sum(D[p].T @ sp.diags(Q[:, p, q]) @ D[q] for p in range(3) for q in range(3)) + pb.Jn.T @ sp.diags(wL) @ pb.Jn
+    Kts = -sum(D[p].T @ (Q[:, p, q] * h0[q]) for p in range(3) for q in range(3)) - pb.Jn.T @ (wL * pb.jn0)
+    assert abs(ne.KtK - KtK).max() < 1e-9 * abs(KtK).max()
+    assert np.abs(ne.Kts - Kts).max() < 1e-9 * np.abs(Kts).max()
+    h = np.stack(pb.hessian(u), 1)
+    j = pb.jumps(u)
+    assert np.isclose(ne.sq, np.einsum("ni,nij,nj->", h, Q, h) + wL @ (j * j))
+
+
+def test_node_plane_mode_and_errors():
+    b = make_boundary(*TIE[:1], forces=TIE[1])
+    m = triangulate_domain(b, edge_length=0.15)
+    s = airy_strip(b["polygon"], b["forces"])
+    out, met = run_node(FormStressOptimize, inputs={"mesh": m, "boundary": b, "strip": s},
+                        params={"plane_iterations": 5})
+    f = out["field"]
+    assert met["mode"] == "plane" and f["sigma1"].shape == (len(m["V"]),)
+    assert np.all(f["sigma1"] >= f["sigma2"])
+    assert len(out["history"]["target_N_m"]) == 6
+    with pytest.raises(NodeError) as e:
+        run_node(FormStressOptimize, inputs={"mesh": m, "boundary": b}, params={"mode": "plane"})
+    assert e.value.input == "strip"
