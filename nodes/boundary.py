@@ -207,12 +207,16 @@ def triangulate_domain(boundary: dict, edge_length: float | None = None, target_
     E = np.c_[np.arange(nb), (np.arange(nb) + 1) % nb].astype(np.int64)
     # Triangle keeps triangles well below the area bound; 1.6x calibrates the median edge to about h
     max_area = 1.6 * math.sqrt(3) / 4 * h * h
-    flags = f"pq{min_angle_deg:g}a{max_area:.17g}YQ"
-    V2, F, _, _, _ = igl.triangle.triangulate(Pb, E, flags=flags)
-    V2 = np.ascontiguousarray(V2[:, :2], dtype=np.float64)
-    F = np.ascontiguousarray(F, dtype=np.int64)
-    if not np.allclose(V2[:nb], Pb):
+    # Triangle parses "a<area>" with digits and '.' only (an exponent would be read as further flags and
+    # crash it), so work in unit-scaled coordinates and write the area bound in fixed point
+    origin, scale = Pb.min(axis=0), float(np.ptp(Pb, axis=0).max())
+    flags = f"pq{min_angle_deg:.6f}a{max_area / scale**2:.15f}YQ"
+    V2, F, _, _, _ = igl.triangle.triangulate((Pb - origin) / scale, E, flags=flags)
+    V2 = np.ascontiguousarray(V2[:, :2], dtype=np.float64) * scale + origin
+    if not np.allclose(V2[:nb], Pb, rtol=0, atol=1e-9 * scale):
         raise RuntimeError("Triangle reordered the boundary vertices")  # guarded by flag Y; a bug if hit
+    V2[:nb] = Pb  # the input points, exactly
+    F = np.ascontiguousarray(F, dtype=np.int64)
     # orient faces counter-clockwise
     a, b, c = V2[F[:, 0]], V2[F[:, 1]], V2[F[:, 2]]
     cw = ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])) < 0

@@ -128,3 +128,12 @@ def test_harmonic_extension_reproduces_linear_heights():
     mesh = triangulate_domain(b, edge_length=1.0)
     V = mesh["V"]
     assert np.allclose(V[:, 2], 0.1 * V[:, 0] + 0.1 * V[:, 1], atol=1e-9)
+
+
+@pytest.mark.parametrize("size", [1e-3, 1.0, 1e3])
+def test_triangulation_is_scale_invariant(size):
+    # Triangle reads its area bound without exponents: a small bound once became stray flags and crashed
+    b = make_boundary([[0, 0], [size, 0], [size, size], [0, size]])
+    mesh = triangulate_domain(b, target_vertices=9000)
+    assert 0.8 * 9000 < len(mesh["V"]) < 1.25 * 9000
+    assert np.allclose(mesh["V"][mesh["boundary_loop"], :2].max(axis=0), [size, size])
