@@ -218,17 +218,28 @@ class LocalQuadratic:
         r = np.repeat(np.arange(n), K)
         G = np.stack([np.asarray(D[r, cols.ravel()]).reshape(n, K) for D in (pb.Dxx, pb.Dxy, pb.Dyy)], axis=1)
         G *= mask[:, None, :]
-        self.cols, self.mask, self.G = cols, mask, G  # (n,K), (n,K), (n,3,K)
-        self.Gt = np.ascontiguousarray(G.transpose(0, 2, 1))
+        self.n = n
         self.h0 = np.stack([pb.hxx0, pb.hxy0, pb.hyy0], axis=1)
+        # vertices in two groups by neighbour count, so that the few large (enlarged-ring, boundary)
+        # neighbourhoods do not pad every block to their size
+        cnt = mask.sum(1)
+        kq = int(np.percentile(cnt, 95)) if n else 1
+        self.groups = []
+        keys = []
+        for sel in (cnt <= kq, cnt > kq):
+            idx = np.flatnonzero(sel)
+            if idx.size == 0:
+                continue
+            k = max(int(cnt[idx].max()), 1)
+            gc, gm, gG = cols[idx, :k], mask[idx, :k], G[idx, :, :k]
+            vm = gm[:, :, None] & gm[:, None, :]
+            self.groups.append({"idx": idx, "cols": gc, "mask": gm, "G": gG,
+                                "Gt": np.ascontiguousarray(gG.transpose(0, 2, 1)), "vm": vm})
+            keys.append((gc[:, :, None] * nI + gc[:, None, :])[vm])
         jc, jv, jm = _pad_rows(pb.Jn) if pb.Jn.shape[0] else (np.zeros((0, 1), np.int64), np.zeros((0, 1)),
                                                              np.zeros((0, 1), bool))
         self.jcols, self.jvals, self.jmask = jc, jv * jm, jm
         self.jn0 = pb.jn0
-        keys = []
-        vm = mask[:, :, None] & mask[:, None, :]
-        self._vm = vm
-        keys.append((cols[:, :, None] * nI + cols[:, None, :])[vm])
         jvm = jm[:, :, None] & jm[:, None, :]
         self._jvm = jvm
         keys.append((jc[:, :, None] * nI + jc[:, None, :])[jvm])
@@ -241,21 +252,27 @@ class LocalQuadratic:
         self.indptr = np.r_[0, np.cumsum(np.bincount(rows, minlength=nI))].astype(np.int32)
 
     def hess(self, u):
-        return np.matmul(self.G, u[self.cols][:, :, None])[:, :, 0] + self.h0
+        out = np.empty((self.n, 3))
+        for g in self.groups:
+            out[g["idx"]] = np.matmul(g["G"], u[g["cols"]][:, :, None])[:, :, 0]
+        return out + self.h0
 
     def assemble(self, u, QA, wL):
         """QA: (n,3,3) = A_v Q_v; wL: (nj,) = L_k w_k. Returns NormalEquations of the energy."""
-        G = self.G
-        GQ = np.matmul(self.Gt, QA)  # (n,K,3)
-        blocks = np.matmul(GQ, G)  # (n,K,K)
+        parts = []
+        Kts = np.zeros(self.nI)
+        for g in self.groups:
+            GQ = np.matmul(g["Gt"], QA[g["idx"]])  # (m,K,3)
+            parts.append(np.matmul(GQ, g["G"])[g["vm"]])  # blocks (m,K,K) on the pattern
+            # right-hand side: minimize (G u + h0)ᵀ QA (G u + h0) -> KtK u = -Gᵀ QA h0 (same for the jumps)
+            rh = -np.matmul(GQ, self.h0[g["idx"]][:, :, None])[:, :, 0]
+            Kts += np.bincount(g["cols"][g["mask"]], weights=rh[g["mask"]], minlength=self.nI)
         jb = (wL[:, None, None] * self.jvals[:, :, None] * self.jvals[:, None, :])
-        data = np.bincount(self.inv, weights=np.concatenate([blocks[self._vm], jb[self._jvm]]), minlength=self.nnz)
+        parts.append(jb[self._jvm])
+        data = np.bincount(self.inv, weights=np.concatenate(parts), minlength=self.nnz)
         KtK = sp.csr_matrix((data, self.indices, self.indptr), shape=(self.nI, self.nI))
-        # right-hand side: minimize (G u + h0)ᵀ QA (G u + h0) -> KtK u = -Gᵀ QA h0 (same for the jumps)
-        rh = -np.matmul(GQ, self.h0[:, :, None])[:, :, 0]
-        rj = -(wL * self.jn0)[:, None] * self.jvals
-        Kts = np.bincount(self.cols[self.mask], weights=rh[self.mask], minlength=self.nI)
         if len(wL):
+            rj = -(wL * self.jn0)[:, None] * self.jvals
             Kts += np.bincount(self.jcols[self.jmask], weights=rj[self.jmask], minlength=self.nI)
         h = self.hess(u)
         jmp = np.einsum("nk,nk->n", self.jvals, u[self.jcols]) + self.jn0 if len(wL) else np.zeros(0)

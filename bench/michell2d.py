@@ -1,0 +1,72 @@
+"""Convex optimum of the continuum target vs. ground-structure layout optimization, 2D load cases.
+
+Compared quantity (both sides, N*m): the Michell volume measure Σ|f|ℓ (= volume × allowable stress).
+Continuum: ∫|σ1|+|σ2| dA + Σ boundary members |jump|·length, at the optimum of the discretized SOCP
+(nodes/formstress/convex.py) on meshes of increasing size (<= ~10k vertices). Layout: minimum
+Σ ℓ|q| over all node pairs of a grid (HiGHS, member adding) at decreasing grid spacing.
+The gap is |convex(finest mesh) - layout(finest grid)| / layout(finest grid).
+Run: /work/main/.venv/bin/python bench/michell2d.py [--quick]
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(__file__))
+from _cases import michell_cases
+
+from nodes.airy import airy_strip
+from nodes.boundary import make_boundary, signed_area, triangulate_domain
+from nodes.formstress.convex import solve_plane_convex
+from nodes.formstress.plane import build_plane_problem
+from nodes.oracle.layout import layout_optimize
+
+MESHES = (1000, 3000, 7000)  # triangulate_domain segfaults above ~8.5k vertices here (reported)
+GRID_NODES = (150, 300, 550)
+
+
+def main(quick=False):
+    meshes = MESHES[:2] if quick else MESHES
+    grids = GRID_NODES[:2] if quick else GRID_NODES
+    results = []
+    for name, (P, f, known) in michell_cases().items():
+        P = np.asarray(P, float)
+        f = np.asarray(f, float)
+        b = make_boundary(P.tolist(), forces=f.tolist())
+        s = airy_strip(b["polygon"], b["forces"])
+        conv = []
+        for nv in meshes:
+            m = triangulate_domain(b, target_vertices=nv)
+            pb = build_plane_problem(m["V"], m["F"], m["boundary_vertex"], m["vertex_edge"], s)
+            t0 = time.perf_counter()
+            u, info = solve_plane_convex(pb)
+            conv.append((int(pb.n), info["target"] * pb.Fs * pb.L, time.perf_counter() - t0))
+            print(f"  {name}: convex {pb.n} vertices -> {conv[-1][1]:.5f} ({conv[-1][2]:.1f} s)", flush=True)
+        lay = []
+        area = signed_area(b["polygon"])
+        for nn in grids:
+            h = float(np.sqrt(area / nn))
+            r = layout_optimize(b["polygon"], b["forces"], h)
+            lay.append((h, r["n_nodes"], r["volume"], r["time_s"], r["converged"]))
+            print(f"  {name}: layout h={h:.4f} ({r['n_nodes']} nodes) -> {r['volume']:.5f} ({r['time_s']:.1f} s, "
+                  f"converged {r['converged']})", flush=True)
+        gap = abs(conv[-1][1] - lay[-1][2]) / lay[-1][2]
+        results.append({"case": name, "convex": conv, "layout": lay, "gap": gap, "known": known})
+    print()
+    print("| case | known | convex optimum (vertices: value) | layout optimum (grid h: nodes: value) | gap |")
+    print("|---|---|---|---|---|")
+    for r in results:
+        cs = ", ".join(f"{n}: {v:.4f}" for n, v, _ in r["convex"])
+        ls = ", ".join(f"{h:.3f}: {nn}: {v:.4f}" for h, nn, v, _, _ in r["layout"])
+        kn = f"{r['known']:.4f}" if r["known"] is not None else "-"
+        print(f"| {r['case']} | {kn} | {cs} | {ls} | {100 * r['gap']:.2f} % |")
+    print(f"(Σ|f|ℓ in N*m for unit loads; load average {os.getloadavg()[0]:.2f})")
+    print(json.dumps({"bench": "michell2d", "max_gap_convex_vs_layout": round(max(r["gap"] for r in results), 5)}))
+
+
+if __name__ == "__main__":
+    main(quick="--quick" in sys.argv)
