@@ -20,7 +20,27 @@ from scipy.optimize import linprog
 from nodegraph.errors import NodeError
 from nodegraph.node import Input, Node, Output, Param
 
-__all__ = ["equilibrium_operator", "min_volume_forces", "TrussLP"]
+__all__ = ["equilibrium_operator", "min_volume_forces", "cell_diagonals", "TrussLP"]
+
+
+def cell_diagonals(face_vertices: np.ndarray, face_offsets: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """The diagonals of every face (vertex pairs of a face that are not already members), (k, 2) int64."""
+    fv, fo = np.asarray(face_vertices, np.int64), np.asarray(face_offsets, np.int64)
+    sizes = np.diff(fo)
+    pairs = []
+    for k in np.unique(sizes):  # loop over face sizes (3, 4, 5...), vectorized over the faces of each size
+        if k < 4:
+            continue
+        idx = fo[:-1][sizes == k][:, None] + np.arange(k)
+        F = fv[idx]
+        i, j = np.triu_indices(k, 2)
+        keep = ~((i == 0) & (j == k - 1))
+        pairs.append(np.stack([F[:, i[keep]], F[:, j[keep]]], -1).reshape(-1, 2))
+    if not pairs:
+        return np.zeros((0, 2), np.int64)
+    D = np.unique(np.sort(np.vstack(pairs), axis=1), axis=0)
+    known = {tuple(e) for e in np.sort(np.asarray(edges, np.int64), axis=1).tolist()}
+    return np.array([d for d in D.tolist() if tuple(d) not in known], dtype=np.int64).reshape(-1, 2)
 
 
 def equilibrium_operator(V2: np.ndarray, edges: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
@@ -70,12 +90,19 @@ class TrussLP(Node):
     inputs = {"structure": Input("Structure", "a planar truss with vertex loads (Planarize in truss2d mode)")}
     outputs = {"structure": Output("Structure", "the same truss with the least-volume member forces")}
     params = {
+        "add_cell_diagonals": Param("bool", default=False,
+                                doc="also offer the diagonals of every face as members; the LP keeps those it needs "
+                                    "(the truss is then no longer a pure quad net, but follows the stress where the "
+                                    "net's isolines miss the loaded corners)"),
         "allowable_stress_pa": Param("float", default=235e6, min=1.0, unit="Pa",
                                      doc="limit stress |sigma_min| = |sigma_max| for the volume sum |f| l / sigma"),
     }
 
-    def run(self, ctx, structure, allowable_stress_pa):
+    def run(self, ctx, structure, add_cell_diagonals, allowable_stress_pa):
         V, E = structure["V"], structure["edges"]
+        n_quad_net = len(E)
+        if add_cell_diagonals:
+            E = np.r_[E, cell_diagonals(structure["face_vertices"], structure["face_offsets"], E)]
         if np.abs(V[:, 2]).max(initial=0.0) > 1e-9 * max(1.0, float(np.ptp(V[:, :2]))):
             raise NodeError("TrussLP needs a planar truss (z = 0); got a structure with heights", input="structure")
         loads = structure["vertex_load"][:, :2]
@@ -83,9 +110,14 @@ class TrussLP(Node):
             f, sum_fl, residual = min_volume_forces(V, E, loads)
         except ValueError as e:
             raise NodeError(str(e), input="structure") from None
+        ell0 = np.linalg.norm(V[structure["edges"][:, 1], :2] - V[structure["edges"][:, 0], :2], axis=1)
+        before = float(np.sum(np.abs(structure["axial_force"]) * ell0))
+        if add_cell_diagonals:  # keep the net's members and the diagonals the LP uses
+            keep = np.r_[np.ones(n_quad_net, bool), np.abs(f[n_quad_net:]) > 1e-9 * np.abs(f).max(initial=1e-300)]
+            E, f = E[keep], f[keep]
         ell = np.linalg.norm(V[E[:, 1], :2] - V[E[:, 0], :2], axis=1)
-        before = float(np.sum(np.abs(structure["axial_force"]) * ell))
         out = dict(structure)
+        out["edges"] = E
         out["axial_force"] = f
         out["force_density"] = f / ell
         B, _ = equilibrium_operator(V, E)
@@ -94,6 +126,7 @@ class TrussLP(Node):
         metrics = {
             "sum_abs_f_l_n_m": sum_fl, "sum_abs_f_l_before_n_m": before,
             "volume_m3": sum_fl / allowable_stress_pa, "n_members": int(len(E)),
+            "n_diagonals_used": int(len(E) - n_quad_net),
             "n_active_members": int(np.sum(np.abs(f) > 1e-9 * max(np.abs(f).max(initial=0.0), 1e-300))),
             "equilibrium_residual_max_n": residual, "equilibrium_residual_rel_max": residual / max(total, 1e-300),
         }

@@ -4,7 +4,7 @@ import pytest
 
 from nodegraph.errors import NodeError
 from nodegraph.testing import run_node
-from nodes.truss2d import TrussLP, equilibrium_operator, min_volume_forces
+from nodes.truss2d import TrussLP, cell_diagonals, equilibrium_operator, min_volume_forces
 
 
 def test_two_opposite_forces_one_bar():
@@ -77,3 +77,21 @@ def test_node_replaces_forces_and_reports_volume():
     s4 = dict(s, V=V[:2], edges=E[:1], vertex_load=np.array([[0, 1.0, 0], [0, -1.0, 0]]))
     with pytest.raises(NodeError, match="no member forces"):
         run_node(TrussLP, inputs={"structure": s4})
+
+
+def test_cell_diagonals_let_the_lp_take_the_direct_path():
+    # one unit quad cell in pure shear at its corners (tension along one diagonal, compression along the
+    # other): the four sides alone cannot carry it; with the cell's diagonals the optimum is the X, sum 2
+    V = np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]])
+    E = np.array([[0, 1], [1, 2], [2, 3], [3, 0]])
+    fv, fo = np.arange(4), np.array([0, 4])
+    assert np.array_equal(cell_diagonals(fv, fo, E), [[0, 2], [1, 3]])
+    loads = np.array([[-0.5, -0.5, 0], [-0.5, 0.5, 0], [0.5, 0.5, 0], [0.5, -0.5, 0]])
+    s = {"V": V, "edges": E, "axial_force": np.zeros(4), "vertex_load": loads, "face_vertices": fv, "face_offsets": fo}
+    with pytest.raises(NodeError, match="no member forces"):
+        run_node(TrussLP, inputs={"structure": s})
+    out, m = run_node(TrussLP, inputs={"structure": s}, params={"add_cell_diagonals": True})
+    assert m["sum_abs_f_l_n_m"] == pytest.approx(2.0)
+    assert m["n_diagonals_used"] == 2 and m["equilibrium_residual_rel_max"] < 1e-12
+    f = dict(zip(map(tuple, out["structure"]["edges"].tolist()), out["structure"]["axial_force"]))
+    assert f[(0, 2)] == pytest.approx(np.sqrt(0.5)) and f[(1, 3)] == pytest.approx(-np.sqrt(0.5))
