@@ -68,15 +68,17 @@ def min_volume_forces(V2: np.ndarray, edges: np.ndarray, loads: np.ndarray) -> t
     B, ell = equilibrium_operator(V2, edges)
     p = np.asarray(loads, dtype=np.float64)[:, :2].ravel()
     m = B.shape[1]
-    c, A = np.r_[ell, ell], sp.hstack([B, -B]).tocsr()
-    res = linprog(c, A_eq=A, b_eq=-p, bounds=(0, None), method="highs")
-    if res.status == 2:
-        # HiGHS' presolve can call a feasible but badly scaled problem (very short boundary members)
+    # solve in units of the largest load and the longest member (HiGHS' tolerances are absolute)
+    p_scale = max(float(np.abs(p).max(initial=0.0)), 1e-300)
+    c, A = np.r_[ell, ell] / ell.max(), sp.hstack([B, -B]).tocsr()
+    res = linprog(c, A_eq=A, b_eq=-p / p_scale, bounds=(0, None), method="highs")
+    if res.status != 0:
+        # HiGHS' presolve can call a feasible but badly conditioned problem (very short boundary members)
         # infeasible; the plain simplex decides it
-        res = linprog(c, A_eq=A, b_eq=-p, bounds=(0, None), method="highs", options={"presolve": False})
+        res = linprog(c, A_eq=A, b_eq=-p / p_scale, bounds=(0, None), method="highs", options={"presolve": False})
     if res.status != 0:
         raise ValueError(f"no member forces balance the loads on this truss (HiGHS: {res.message})")
-    f = res.x[:m] - res.x[m:]
+    f = (res.x[:m] - res.x[m:]) * p_scale
     residual = float(np.abs(B @ f + p).max(initial=0.0))
     return f, float(np.sum(np.abs(f) * ell)), residual
 
@@ -96,9 +98,11 @@ class TrussLP(Node):
                                     "net's isolines miss the loaded corners)"),
         "allowable_stress_pa": Param("float", default=235e6, min=1.0, unit="Pa",
                                      doc="limit stress |sigma_min| = |sigma_max| for the volume sum |f| l / sigma"),
+        "density_kg_per_m3": Param("float", default=7850.0, min=0.0, unit="kg/m^3",
+                                   doc="material density for the mass of the fully stressed truss"),
     }
 
-    def run(self, ctx, structure, add_cell_diagonals, allowable_stress_pa):
+    def run(self, ctx, structure, add_cell_diagonals, allowable_stress_pa, density_kg_per_m3):
         V, E = structure["V"], structure["edges"]
         n_quad_net = len(E)
         if add_cell_diagonals:
@@ -125,7 +129,8 @@ class TrussLP(Node):
         total = float(np.linalg.norm(loads, axis=1).sum())
         metrics = {
             "sum_abs_f_l_n_m": sum_fl, "sum_abs_f_l_before_n_m": before,
-            "volume_m3": sum_fl / allowable_stress_pa, "n_members": int(len(E)),
+            "volume_m3": sum_fl / allowable_stress_pa, "mass_kg": density_kg_per_m3 * sum_fl / allowable_stress_pa,
+            "n_members": int(len(E)),
             "n_diagonals_used": int(len(E) - n_quad_net),
             "n_active_members": int(np.sum(np.abs(f) > 1e-9 * max(np.abs(f).max(initial=0.0), 1e-300))),
             "equilibrium_residual_max_n": residual, "equilibrium_residual_rel_max": residual / max(total, 1e-300),
