@@ -55,7 +55,12 @@ def main(quick=False):
             print(f"  {name}: layout h={h:.4f} ({r['n_nodes']} nodes) -> {r['volume']:.5f} ({r['time_s']:.1f} s, "
                   f"converged {r['converged']})", flush=True)
         gap = abs(conv[-1][1] - lay[-1][2]) / lay[-1][2]
-        truss = truss_pipeline(name, P, f)
+        try:
+            truss = truss_pipeline(name, P, f)
+        except Exception as e:  # a failing case is reported in the table, the others go on
+            print(f"  {name}: truss pipeline FAILED: {type(e).__name__}: {e}", flush=True)
+            truss = {"faces": 0, "members": 0, "net": None, "with_diagonals": float("nan"), "diagonals_used": 0,
+                     "error": f"{type(e).__name__}: {e}"}
         results.append({"case": name, "convex": conv, "layout": lay, "gap": gap, "known": known, "truss": truss,
                         "truss_gap": truss["with_diagonals"] / lay[-1][2] - 1.0,
                         "net_gap": (truss["net"] / lay[-1][2] - 1.0) if truss["net"] is not None else None})
@@ -80,7 +85,8 @@ def main(quick=False):
         print(f"| {r['case']} | {t['faces']} ({t['members']}) | {net} | {t['with_diagonals']:.4f} ({t['diagonals_used']}) | "
               f"{r['layout'][-1][2]:.4f} | {gn} | {100 * r['truss_gap']:.1f} % |")
     print(json.dumps({"bench": "michell2d", "max_gap_convex_vs_layout": round(max(r["gap"] for r in results), 5),
-                      "max_gap_truss_vs_layout": round(max(r["truss_gap"] for r in results), 5)}))
+                      "max_gap_truss_vs_layout": (round(max(r["truss_gap"] for r in results), 5)
+                                                  if all(np.isfinite(r["truss_gap"]) for r in results) else None)}))
 
 
 def truss_pipeline(name, P, f, target_vertices=3000, cells_across=20):

@@ -266,7 +266,7 @@ def mesh_summary(mesh: dict) -> dict:
 
 class BoundaryInput(Node):
     type_id = "BoundaryInput"
-    version = 1
+    version = 2  # 2: triangulation in unit-scaled coordinates (meshes differ slightly from version 1)
     doc = """The boundary polygon with heights, support kinds (Fig. 10) and, for 2D trusses, boundary
     forces; plus a quality triangulation of the domain with boundary markers (libigl / Triangle).
     Clockwise polygons are reoriented counter-clockwise (vertex 0 stays first)."""

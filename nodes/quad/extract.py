@@ -114,7 +114,14 @@ def merge_small_boundary_cells(polys, polygon, edge_length, min_cell_area=0.25, 
         if shared.max() <= 0:
             break
         k = int(nb[np.argmax(shared)])
-        merged = shapely.union(arr[i], arr[k])
+        try:
+            merged = shapely.union(arr[i], arr[k])
+        except shapely.errors.GEOSException:
+            # nearly coincident vertices of the two cells: union them on a fine precision grid
+            try:
+                merged = shapely.union(arr[i], arr[k], grid_size=1e-9 * edge_length)
+            except shapely.errors.GEOSException:
+                break
         if merged.geom_type != "Polygon":
             break
         merged = shapely.Polygon(merged.exterior)
