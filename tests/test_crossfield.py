@@ -94,7 +94,9 @@ def test_smoothing_keeps_smooth_field_and_removes_noise():
     raw = _cf(noisy, smoothing=1e4)  # almost no smoothing: noise makes singularity dipoles
     sm = _cf(noisy, smoothing=0.05)
     assert len(raw["singular_index"]) > 20
-    assert int(raw["singular_index"].sum()) == 0  # dipoles: no net index inside
+    # mostly dipoles: the net index inside equals the field's winding along the (noisy) boundary, which the
+    # clean field has 0 of and the noise can shift by at most a quarter turn on this mesh
+    assert abs(int(raw["singular_index"].sum())) <= 1
     assert len(sm["singular_index"]) == 0
     # smoothed noisy field is close to the clean field (uniform noise of +-30 deg per vertex)
     d_sm = np.degrees(np.abs(wrap(4 * (sm["theta"] - cf["theta"]))) / 4)
