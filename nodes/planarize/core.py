@@ -472,25 +472,38 @@ def planarize(V, face_vertices, face_offsets, *, boundary_vertex=None, vertex_su
 
     if projection not in ("nearest", "gp"):
         raise PlanarizeError(f"projection must be 'nearest' or 'gp', got {projection!r}", "projection")
-    r1 = solve(var, cons, energies(1.0), X0=X0, max_iter=int(iterations), tol=tol, eps=eps, backend=backend,
-               callback=stall, progress=prog("planarize"))
-    X = r1.X
-    nearest_hist: list[float] = []
-    if projection == "nearest" and nearest_iterations > 0:
-        # least-distance projection to the INPUT (vertices weight 1, supported vertices
-        # support_metric, normals / force densities / auxiliaries aux_metric), then the GP polish
-        metric = np.full(N, float(aux_metric))
-        metric[iV.ravel()] = 1.0
-        metric[iV[supported].ravel()] = float(support_metric)
-        X, nearest_hist = least_distance_projection(cons, X, X0, metric, iterations=int(nearest_iterations),
-                                                    tol=max(float(nearest_tol), float(tol)), backend=backend)
-        if progress is not None:
-            progress("least-distance projection", rms_max=nearest_hist[-1])
-    r2 = None
-    if polish_iterations > 0:
-        r2 = solve(var, cons, energies(pf), X0=X, max_iter=int(polish_iterations), tol=tol, eps=eps,
-                   backend=backend, callback=feasible, progress=prog("polish"))
-        X = r2.X
+    def phases(proj: str, guided_iterations: int):
+        r1 = solve(var, cons, energies(1.0), X0=X0, max_iter=int(guided_iterations), tol=tol, eps=eps,
+                   backend=backend, callback=stall, progress=prog("planarize"))
+        X = r1.X
+        nearest_hist: list[float] = []
+        if proj == "nearest" and nearest_iterations > 0:
+            # least-distance projection to the INPUT (vertices weight 1, supported vertices
+            # support_metric, normals / force densities / auxiliaries aux_metric), then the GP polish
+            metric = np.full(N, float(aux_metric))
+            metric[iV.ravel()] = 1.0
+            metric[iV[supported].ravel()] = float(support_metric)
+            X, nearest_hist = least_distance_projection(cons, X, X0, metric, iterations=int(nearest_iterations),
+                                                        tol=max(float(nearest_tol), float(tol)), backend=backend)
+            if progress is not None:
+                progress("least-distance projection", rms_max=nearest_hist[-1])
+        r2 = None
+        if polish_iterations > 0:
+            r2 = solve(var, cons, energies(pf), X0=X, max_iter=int(polish_iterations), tol=tol, eps=eps,
+                       backend=backend, callback=feasible, progress=prog("polish"))
+            X = r2.X
+        worst = max(((r2 or r1).rms[c] for c in cnames), default=0.0)
+        return X, r1, r2, nearest_hist, worst
+
+    X, r1, r2, nearest_hist, worst = phases(projection, iterations)
+    used = projection
+    if projection == "nearest" and worst >= tol:
+        # the least-distance path did not reach the constraints (hard meshes): fall back to the guided
+        # path of Tang et al. from the input and keep whichever ends closer to feasible
+        alt = phases("gp", max(int(iterations), 10))
+        if alt[4] < worst:
+            X, r1, r2, nearest_hist, worst = alt
+            used = "gp (fallback)"
     t_gp = time.perf_counter() - t0
 
     # --- exact force densities at the final geometry ----------------------------------------------
@@ -536,7 +549,7 @@ def planarize(V, face_vertices, face_offsets, *, boundary_vertex=None, vertex_su
         "mean_movement_m": float(move.mean()), "max_movement_m": float(move.max()),
         "mean_movement_rel": float(move.mean() / L), "mean_edge_length_m": L,
         "iterations": int(r1.iterations + (r2.iterations if r2 else 0)),
-        "projection": projection, "nearest_iterations": max(len(nearest_hist) - 1, 0),
+        "projection": used, "nearest_iterations": max(len(nearest_hist) - 1, 0),
         "nearest_rms_history": [float(v) for v in nearest_hist],
         "mean_movement_supported_m": float(move[supported].mean()) if supported.any() else 0.0,
         "mean_movement_free_m": float(move[free].mean()),

@@ -15,7 +15,7 @@ __all__ = ["Planarize"]
 
 class Planarize(Node):
     type_id = "Planarize"
-    version = 2
+    version = 3  # 3: falls back to the guided path when the least-distance projection stalls
     doc = """
     Planar quad panels in equilibrium: the post-processing of Kilian et al. 2017, section 3.3 step 3
     (Fig. 6d), "exactly the problem solved by Tang et al. [2014]", with the guided projection solver.
