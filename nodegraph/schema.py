@@ -29,7 +29,7 @@ def parse_json_text(text: str, source: str) -> Any:
     try:
         return json.loads(text)
     except json.JSONDecodeError as e:
-        raise GraphError(f"{source}: malformed JSON at line {e.lineno}, column {e.colno}: {e.msg}", pointer="") from None
+        raise GraphError(f"{source}: malformed JSON at line {e.lineno}, column {e.colno}: {e.msg}") from None
 
 
 def load_document(path_or_dict: Any) -> tuple[dict, str | None]:
