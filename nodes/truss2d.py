@@ -10,6 +10,9 @@ subject to nodal equilibrium  Σ_{e ∋ i} f_e u_ie + p_i = 0  at every vertex, 
 vertex i along member e. With f = f⁺ - f⁻, f± ≥ 0, this is a linear program, solved with HiGHS (scipy).
 By Michell's theorem (Prop. 2) the optimal volume is Σ|f|ℓ / σ when every member is fully stressed at
 |σ^min| = |σ^max| = σ.
+
+The LP is kept apart from the layout-optimization oracle (nodes/oracle/layout.py) on purpose: the oracle
+checks this pipeline and must not share its code.
 """
 from __future__ import annotations
 
