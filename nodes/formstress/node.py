@@ -84,7 +84,7 @@ def optimize_plane(mesh: dict, boundary: dict, strip: dict, *, solver="guided_pr
 
 class FormStressOptimize(Node):
     type_id = "FormStressOptimize"
-    version = 1
+    version = 2  # 2: shell mode free-edge weight 10 (was 1) and the step_safeguard parameter
     doc = """Optimal Airy stress potential phi (and, in shell mode, design surface s) on the triangulated
     planform. Plane mode (2D trusses, paper sections 2.3 and 4.2): phi minimizing the total absolute
     curvature  integral |sigma_1| + |sigma_2| dA + boundary members (Prop. 4, Equ. (5), (6)), with

@@ -50,7 +50,7 @@ from nodes.geometry.derivatives import fit_operators
 from nodes.geometry.mesh import edges as mesh_edges
 from nodes.geometry.mesh import vertex_areas
 from nodes.records import SUPPORT_FIXED, SUPPORT_NONE
-from nodes.solver import Constraint, Energy, Variables, solve
+from nodes.solver import Constraint, Energy, Variables
 
 __all__ = ["PAPER_SETS", "SHELL_PARAMS", "G", "ShellProblem", "optimize_shell", "principal_frames"]
 
@@ -108,6 +108,10 @@ SHELL_PARAMS: dict[str, Param] = {
                          doc="... and the target (16) changed by less than target_rtol (relative) in the last step"),
     "damping": Param("float", default=1e-3, unit="1", min=1e-8,
                      doc="guided projection damping epsilon (the step minimizes ... + eps^2 |X - X_n|^2)"),
+    "step_safeguard": Param("bool", default=False, unit="",
+                            doc="reject a step that multiplies the weighted constraint residual sum_c w_c |phi_c|^2 "
+                                "by more than 4 and retry it with 4x the damping (Levenberg-Marquardt-type; "
+                                "docs/shell.md 'Free-edge weight and step control')"),
     "warmup_iterations": Param("int", default=0, unit="1", min=0, max=1000,
                                doc="first steps taken with the stronger damping warmup_damping"),
     "warmup_damping": Param("float", default=1e-2, unit="1", min=1e-8, doc="damping epsilon of the warm-up steps"),
@@ -115,7 +119,11 @@ SHELL_PARAMS: dict[str, Param] = {
 }
 
 DEFAULT_WEIGHTS = {"C1": 1.0, "C2": 1.0, "C4": 1.0, "C5": 1.0, "C6": 1.0, "C7": 1.0, "C7_boundary": 0.1,
-                   "C8": 1.0, "fixed_z": 10.0, "free_edge": 1.0, "pin_phi": 10.0}
+                   "C8": 1.0, "fixed_z": 10.0, "free_edge": 10.0, "pin_phi": 10.0}
+
+#: a guided projection step may increase the constraint merit sum_c w_c |phi_c|^2 by at most this factor before
+#: it is rejected and retried with 4x the damping (_run_phase)
+ACCEPT_RATIO = 4.0
 
 NAMES = ("s", "phi", "s_x", "s_y", "s_xx", "s_xy", "s_yy", "phi_xx", "phi_xy", "phi_yy", "delta",
          "lambda1", "lambda2", "sigma1", "sigma2", "a1_x", "a1_y", "a2_x", "a2_y")
@@ -187,7 +195,7 @@ class ShellProblem:
                  area_load_reference="plan", include_member_weight=True, steel_density_kg_per_m3=7850.0,
                  allowable_stress_pa=235e6, align_curvature=True, alignment_continuation=False, align_boundary=False, handles=None,
                  handle_weight=1.0, reference_weight=1e-4, target_weight=1e-3, smoothness_weight=1e-1,
-                 weights=None, initial_rise_m=None, irls_eps=1e-4, iterations=40, tol=1e-3, target_rtol=1e-3, damping=1e-3, warmup_iterations=0, warmup_damping=1e-2, fit_rings=2):
+                 weights=None, initial_rise_m=None, irls_eps=1e-4, iterations=40, tol=1e-3, target_rtol=1e-3, damping=1e-3, step_safeguard=False, warmup_iterations=0, warmup_damping=1e-2, fit_rings=2):
         V = np.asarray(mesh["V"], dtype=np.float64)
         F = np.asarray(mesh["F"], dtype=np.int64)
         self.n = len(V)
@@ -222,6 +230,7 @@ class ShellProblem:
         self.align_curvature, self.align_boundary = bool(align_curvature), bool(align_boundary)
         self.alignment_continuation = bool(alignment_continuation)
         self.damping = float(damping)
+        self.step_safeguard = bool(step_safeguard)
         self.warmup_iterations, self.warmup_damping = int(warmup_iterations), float(warmup_damping)
         self.reference_weight, self.target_weight = float(reference_weight), float(target_weight)
         self.smoothness_weight, self.handle_weight = float(smoothness_weight), float(handle_weight)
@@ -714,26 +723,91 @@ def _json_safe(v):
 
 
 def _run_phase(prob, var, cons, en, X0, progress, k0, max_iter, eps, stop_on=True):
-    """One guided projection run with the stacked families and the stopping rule of :func:`optimize_shell`."""
+    """One guided projection run with the stacked families and the stopping rule of :func:`optimize_shell`.
+
+    The step is the guided projection step of :func:`nodes.solver.solve` (normal equations of
+    sum_c w_c |H_c X - r_c|^2 + sum_e w_e |K_e X - s_e|^2 + mu^2 |X - X_n|^2) with an adaptive damping mu
+    (Levenberg-Marquardt-type safeguard on the constraints): a step that multiplies the constraint merit
+    m(X) = sum_c w_c |phi_c(X)|^2 by more than ACCEPT_RATIO (and leaves its RMS above ``tol``) is rejected and
+    retried from X_n with mu x 4 (at most up to 100); after a step accepted at the first try mu relaxes by 1/2
+    towards ``eps`` (only with ``step_safeguard``; otherwise every step is taken, as in :func:`nodes.solver.solve`).
+    The energies are not part of m: they only guide. When no step is rejected this is exactly the plain
+    iteration with damping ``eps``; on the free-form example it removes the jumps (C6 0.1 -> 1.5) and
+    the 2-cycles of the nearly undamped Gauss-Newton step that left C8 at 2.4e-2 (docs/shell.md)."""
+    from types import SimpleNamespace
+
+    from nodes.solver import make_backend
+
     comb_c, comb_e, hist = stacked_families(cons, en)
     cnames = [c.name for c in cons]
+    t0 = time.perf_counter()
+    N = var.size
+    X = np.array(var.x0 if X0 is None else X0, dtype=np.float64).ravel().copy()
+    be = make_backend("auto")
+    eye = sp.identity(N, format="csr")
 
-    def stop(k, X, _solver_hist):
+    def snapshot():
+        return {name: len(h) for name, h in hist.items()}
+
+    def rollback(lens):  # forget the history entries of a rejected trial point
+        for name, h in hist.items():
+            del h[lens[name]:]
+
+    def cfn(X):
+        phi, J = comb_c.fn(X)
+        return phi, J
+
+    def efn(X, k):
+        if not en:
+            return sp.csr_matrix((0, N)), np.zeros(0)
+        return comb_e.fn(X, k)
+
+    phi, J = cfn(X)
+    K, s = efn(X, 0)
+
+    def stop(k):
         """Stop when every constraint family is below tol and the target has settled (relative change)."""
         if not stop_on or k < 2 or any(hist[c][-1] >= prob.tol for c in cnames):
-            return True
-        if "target" not in hist:
             return False
+        if "target" not in hist:
+            return True
         t1, t0_ = hist["target"][-1], hist["target"][-2]
-        return abs(t1 * t1 - t0_ * t0_) > prob.target_rtol * t1 * t1
+        return abs(t1 * t1 - t0_ * t0_) <= prob.target_rtol * t1 * t1
 
-    def prog(k, info):
+    mu, mu_min, mu_max = float(eps), float(eps), 1e2
+    reason, k = "max_iter", 0
+    for k in range(1, max_iter + 1):
+        Jt = J.T.tocsr()
+        Kt = K.T.tocsr()
+        A0 = (Jt @ J + Kt @ K).tocsr()
+        b0 = Jt @ (J @ X - phi) + Kt @ s
+        m0 = float(phi @ phi)
+        lens = snapshot()
+        first = True
+        while True:
+            be.factorize((A0 + (mu * mu) * eye).tocsr().T)
+            Xn = be.solve(b0 + (mu * mu) * X)
+            if not np.all(np.isfinite(Xn)):
+                raise FloatingPointError(f"shell guided projection: non-finite iterate at step {k0 + k}")
+            rollback(lens)
+            phin, Jn = cfn(Xn)
+            m1 = float(phin @ phin)
+            if (not prob.step_safeguard or m1 <= ACCEPT_RATIO * m0 or m1 <= prob.tol ** 2 * phin.size
+                    or mu >= mu_max):
+                break
+            mu, first = min(4.0 * mu, mu_max), False
+        step = float(np.linalg.norm(Xn - X))
+        X, phi, J = Xn, phin, Jn
+        if first:
+            mu = max(mu_min, 0.5 * mu)
+        K, s = efn(X, k)
         if progress is not None:
-            progress(k0 + k, {"rms": {name: h[-1] for name, h in hist.items()}, "step": info.get("step"),
-                              "time_s": info.get("time_s")})
-
-    res = solve(var, [comb_c], [comb_e] if en else [], X0=X0, max_iter=max_iter, tol=0.0, step_tol=0.0, eps=eps,
-                progress=prog, callback=stop)
+            progress(k0 + k, {"rms": {name: h[-1] for name, h in hist.items()}, "step": step,
+                              "time_s": time.perf_counter() - t0, "damping": mu})
+        if stop(k):
+            reason = "callback"
+            break
+    res = SimpleNamespace(X=X, iterations=k, reason=reason, time_s=time.perf_counter() - t0, backend=be.name)
     return res, hist
 
 
