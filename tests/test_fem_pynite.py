@@ -190,3 +190,25 @@ def test_gridshell_matches_pynite():
     assert max(d.values()) < 1e-6, d
     r = frame_check(structure, sizing)
     assert r["axial_energy_fraction"] > 0.9
+
+
+def test_optimized_gridshell_from_the_pipeline_matches_pynite(tmp_path):
+    """The issue's 'optimized gridshell': the demo graph (form finding, quad extraction, planarization,
+    iterative sizing) at a coarse resolution, analysed by our solver and by PyNite."""
+    from pathlib import Path
+
+    import nodegraph
+
+    g = nodegraph.load_graph(Path(__file__).resolve().parents[1] / "graphs" / "demo.json")
+    r = nodegraph.run(g, overrides={"boundary.target_vertices": 500, "edge_length": 2.5},
+                      targets=["sizing.sizing"], cache_dir=tmp_path / "cache")
+    structure = r.node_outputs["planar"]["structure"]
+    sizing = r.node_outputs["sizing"]["sizing"]
+    V, edges = structure["V"], structure["edges"]
+    assert len(edges) > 100 and np.ptp(V[:, 2]) > 1.0  # a real curved gridshell
+    L = np.linalg.norm(V[edges[:, 1]] - V[edges[:, 0]], axis=1)
+    sec = frame_sections(sizing, L)
+    _names, P, q = structure_load_cases(structure, sec["mass_per_m"])
+    d = compare(V, edges, sec, support_dofs(structure), P[0], q[0])
+    assert max(d.values()) < 1e-6, d
+    assert frame_check(structure, sizing)["axial_energy_fraction"] > 0.9
