@@ -153,6 +153,13 @@ def copy_usd(result, dest: Path) -> Path:
         v = result.outputs[name]
         fname = str(v.get("name", ""))
         if v.get("media_type") == "model/vnd.usd" or fname.lower().endswith((".usda", ".usdc", ".usd", ".usdz")):
+            # USD tells text from binary by the extension: a .usda path must get a text layer, a .usdc path a
+            # crate file (".usd" takes either)
+            want, have = dest.suffix.lower(), Path(fname).suffix.lower()
+            if want in (".usda", ".usdc", ".usdz") and have in (".usda", ".usdc", ".usdz") and want != have:
+                raise UserError(f"--usd {dest}: the graph writes its scene as {fname} ({have}); the file would be "
+                                f"mislabelled as {want}",
+                                hint=f"ask for a {have} or .usd path, or set the export node's filename to *{want}")
             src = result.out_dir / o["file"] if result.out_dir else None
             dest.parent.mkdir(parents=True, exist_ok=True)
             tmp = dest.with_name(f".{dest.name}.tmp-{os.getpid()}")
@@ -224,8 +231,11 @@ def cmd_view(args) -> int:
                 if spec.type in companions and spec.type not in bundle and p in got:
                     bundle[spec.type] = got[p]
         value = bundle
-    paths = viewer.show(value, tname, title=f"{res.graph.name}: {nid}.{port}",
-                        screenshot=args.screenshot, html=args.html)
+    try:
+        paths = viewer.show(value, tname, title=f"{res.graph.name}: {nid}.{port}",
+                            screenshot=args.screenshot, html=args.html)
+    except getattr(viewer, "NoDisplayError", ()) as e:  # the machine, not a bug: no traceback
+        raise UserError(str(e)) from None
     if paths:
         for p in ([paths] if isinstance(paths, (str, os.PathLike)) else paths):
             print(f"wrote {p}")

@@ -93,6 +93,15 @@ def test_usd_missing_is_a_clear_error(tmp_path, cli_env):
     assert r.returncode == 2 and "no USD file output" in r.stderr
 
 
+def test_usd_extension_must_match_the_layer_format(tmp_path, cli_env):
+    p = write_graph(tmp_path)  # its File output is hello.usda (text)
+    r = cli(cli_env, "run", p, "--out", tmp_path / "o", "--usd", tmp_path / "x.usdc")
+    assert r.returncode == 2 and "mislabelled as .usdc" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "x.usdc").exists()
+    r = cli(cli_env, "run", p, "--out", tmp_path / "o", "--usd", tmp_path / "x.usd", "-q")
+    assert r.returncode == 0 and (tmp_path / "x.usd").read_text().startswith("#usda 1.0")
+
+
 def test_default_out_dir(tmp_path, cli_env):
     p = write_graph(tmp_path, name="dflt")
     r = cli(cli_env, "run", p, "-q", cwd=tmp_path)
@@ -200,3 +209,10 @@ def test_view_calls_viewer_show(tmp_path, cli_env):
     assert json.loads(shot.read_text()) == {"type": "array", "title": "toy: sc.y", "n": 20}
     r = cli(env, "view", p, "--node", "nope", cwd=tmp_path)
     assert r.returncode == 2 and "no such node" in r.stderr
+    # a machine without a display (the viewer's NoDisplayError) is the user's situation, not a bug
+    (fake / "__init__.py").write_text(
+        "class NoDisplayError(RuntimeError):\n    pass\n"
+        "def show(value, type_name, title=None, screenshot=None, html=None):\n"
+        "    raise NoDisplayError('no display; use --screenshot')\n")
+    r = cli(env, "view", p, "-q", cwd=tmp_path)
+    assert r.returncode == 2 and "no display; use --screenshot" in r.stderr and "internal error" not in r.stderr
