@@ -36,11 +36,13 @@ class NodeState:
     types: dict = field(default_factory=dict)
     metrics: dict = field(default_factory=dict)
     wall_s: float = 0.0
+    compute_s: float = 0.0  # the time the result took to compute (for a hit: when it was cached)
     notes: list = field(default_factory=list)
 
     def report(self) -> dict:
         d = {"type": self.type, "version": self.version, "key": self.key, "cache": self.status,
-             "hit": self.hit, "wall_s": round(self.wall_s, 6), "metrics": self.metrics,
+             "hit": self.hit, "wall_s": round(self.wall_s, 6), "compute_s": round(self.compute_s, 6),
+             "metrics": self.metrics,
              "outputs": dict(self.digests)}
         if self.notes:
             d["notes"] = list(self.notes)
@@ -109,6 +111,7 @@ class Runner:
             st.notes.append("recomputed value differs from the cached digest (non-deterministic node?)")
         st.values, st.types, st.digests, st.metrics = values, types, digests, metrics
         st.wall_s += wall
+        st.compute_s = wall
         if self.store is not None and cls.pure:
             entry = Entry(st.key, types, digests, metrics, wall, values)
             try:
@@ -151,6 +154,7 @@ class Runner:
                 st.digests, st.types, st.metrics = dict(entry.digests), dict(entry.types), dict(entry.metrics)
                 st.values = entry.values
                 st.wall_s = time.perf_counter() - t0
+                st.compute_s = float(entry.wall_s or 0.0)
                 self.events.emit("node_finished", i=i, n=self._n, node=nid, type=cls.type_id, status="hit",
                                  wall_s=st.wall_s)
             else:

@@ -97,7 +97,10 @@ def render_markdown(report: dict) -> str:
     lines += ["| node | type | cache | time (s) | metrics |", "|---|---|---|---|---|"]
     for nid, n in report["nodes"].items():
         m = ", ".join(f"{k}={_short(v)}" for k, v in (n.get("metrics") or {}).items())
-        lines.append(f"| {nid} | {n['type']} v{n['version']} | {n['cache']} | {n['wall_s']:.3f} | {m} |")
+        t = f"{n['wall_s']:.3f}"
+        if n.get("hit") and n.get("compute_s"):
+            t += f" (computed in {n['compute_s']:.3f})"
+        lines.append(f"| {nid} | {n['type']} v{n['version']} | {n['cache']} | {t} | {m} |")
     if report.get("outputs"):
         lines += ["", "| output | from | file |", "|---|---|---|"]
         for name, o in report["outputs"].items():

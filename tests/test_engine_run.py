@@ -253,3 +253,15 @@ def test_summary_resolves_metrics_and_validates_nodes(tmp_path, toy_registry):
     g["summary"] = {"bad": "nosuchnode.total"}
     errors = nodegraph.validate_graph(nodegraph.load_graph(g), registry=toy_registry)
     assert [(e.pointer, "nosuchnode" in e.message) for e in errors] == [("/summary/bad", True)]
+
+
+def test_hits_report_the_original_compute_time(tmp_path, toy_registry):
+    run(tmp_path, toy_registry)
+    cold = read_report(tmp_path)["nodes"]
+    nodegraph.cache.memory_for(tmp_path / "cache").clear()  # served from disk
+    run(tmp_path, toy_registry)
+    warm = read_report(tmp_path)["nodes"]
+    for nid, n in warm.items():
+        assert n["hit"] and n["compute_s"] == pytest.approx(cold[nid]["compute_s"], abs=1e-6)
+        assert cold[nid]["compute_s"] > 0
+    assert "(computed in " in (tmp_path / "out" / "report.md").read_text()
