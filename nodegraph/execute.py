@@ -76,9 +76,7 @@ class Runner:
             try:
                 return self.store.load(st.entry)
             except CorruptEntry as e:
-                self.warn(f"{e}; recomputing node {st.node!r}")
-                self.store.discard(st.key, e)
-                st.notes.append("corrupted cache entry recomputed")
+                self._discard_corrupt(st, e)
                 st.status, st.hit, st.entry = "miss", False, None
         self._compute(st, self._i.get(st.node, 0))
         return st.values
@@ -90,10 +88,13 @@ class Runner:
         try:
             return self.store.lookup(st.key)
         except CorruptEntry as e:
-            self.warn(f"{e}; recomputing node {st.node!r}")
-            self.store.discard(st.key, e)
-            st.notes.append("corrupted cache entry recomputed")
+            self._discard_corrupt(st, e)
             return None
+
+    def _discard_corrupt(self, st: NodeState, e: CorruptEntry) -> None:
+        self.warn(f"{e}; recomputing node {st.node!r}")
+        self.store.discard(st.key, e)
+        st.notes.append("corrupted cache entry recomputed")
 
     def _compute(self, st: NodeState, i: int) -> None:
         nid = st.node

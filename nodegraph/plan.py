@@ -121,33 +121,29 @@ def node_key(cls: type[Node], params: dict, input_digests: dict[str, str | None]
 def input_digests(res: Resolved, nid: str, upstream_digest) -> dict[str, str | None]:
     """Digest of every declared input of ``nid``; ``upstream_digest(PortRef)`` returns an upstream digest
     (or None if unknown yet). Absent optional inputs digest as None."""
-    cls = res.classes[nid]
-    inst = res.graph.nodes[nid]
-    out: dict[str, str | None] = {}
-    for port, spec in cls.inputs.items():
-        ref = inst.inputs.get(port)
-        if ref is None:
-            out[port] = None
-        elif isinstance(ref, PortRef):
-            out[port] = upstream_digest(ref)
-        else:
-            out[port] = param_input_digest(res.values[ref.name], spec.type, nid, port)
-    return out
+    return map_inputs(res, nid, upstream_digest,
+                      lambda value, spec, port: param_input_digest(value, spec.type, nid, port))
 
 
 def input_values(res: Resolved, nid: str, upstream_value) -> dict[str, Any]:
+    return map_inputs(res, nid, upstream_value, lambda value, spec, port: param_input_value(value, spec.type))
+
+
+def map_inputs(res: Resolved, nid: str, on_link, on_param) -> dict[str, Any]:
+    """For every declared input port of ``nid``: None if it is not connected, ``on_link(PortRef)`` for a
+    link, ``on_param(graph parameter value, port spec, port)`` for a graph parameter."""
     cls = res.classes[nid]
     inst = res.graph.nodes[nid]
-    out = {}
+    out: dict[str, Any] = {}
     for port, spec in cls.inputs.items():
         ref = inst.inputs.get(port)
         if ref is None:
             out[port] = None
         elif isinstance(ref, PortRef):
-            out[port] = upstream_value(ref)
+            out[port] = on_link(ref)
         else:
             assert isinstance(ref, ParamRef)
-            out[port] = param_input_value(res.values[ref.name], spec.type)
+            out[port] = on_param(res.values[ref.name], spec, port)
     return out
 
 
@@ -157,16 +153,8 @@ def recipe_key(res: Resolved, nid: str, memo: dict[str, str]) -> str:
     if nid in memo:
         return memo[nid]
     cls = res.classes[nid]
-    inst = res.graph.nodes[nid]
-    ins = {}
-    for port, spec in cls.inputs.items():
-        ref = inst.inputs.get(port)
-        if ref is None:
-            ins[port] = None
-        elif isinstance(ref, PortRef):
-            ins[port] = ["link", recipe_key(res, ref.node, memo), ref.port]
-        else:
-            ins[port] = ["value", param_input_digest(res.values[ref.name], spec.type, nid, port)]
+    ins = map_inputs(res, nid, lambda ref: ["link", recipe_key(res, ref.node, memo), ref.port],
+                     lambda value, spec, port: ["value", param_input_digest(value, spec.type, nid, port)])
     doc = {"scheme": "nodegraph-recipe-v1", "type": cls.type_id, "version": cls.version,
            "params": canonical_params(cls, res.params[nid]), "inputs": ins, "pure": bool(cls.pure)}
     memo[nid] = hashlib.sha256(canonical_json(doc).encode()).hexdigest()

@@ -27,8 +27,7 @@ from .cache import Store, default_cache_dir
 from .errors import UserError, ValidationErrors
 from .events import Events, TerminalPrinter
 from .executors import get_executor
-from .model import PortRef
-from .plan import needed_nodes, recipe_key, resolve_targets
+from .plan import map_inputs, needed_nodes, recipe_key, resolve_targets
 from .registry import Registry, default_registry
 from .report import encode_output_file, versions, write_output_folder
 from .tasks import TaskSpec, WorkerConfig
@@ -161,16 +160,8 @@ def build_tasks(graph, variants: list[Variant], base: dict, targets, registry: R
                 if rk in tasks:
                     continue
                 cls = res.classes[nid]
-                inst = res.graph.nodes[nid]
-                inputs = {}
-                for port, spec in cls.inputs.items():
-                    ref = inst.inputs.get(port)
-                    if ref is None:
-                        inputs[port] = None
-                    elif isinstance(ref, PortRef):
-                        inputs[port] = ("link", memo[ref.node], ref.port)
-                    else:
-                        inputs[port] = ("value", spec.type, res.values[ref.name])
+                inputs = map_inputs(res, nid, lambda ref: ("link", memo[ref.node], ref.port),
+                                    lambda value, spec, port: ("value", spec.type, value))
                 tasks[rk] = TaskSpec(rk, nid, cls.type_id, cls.version, dict(res.params[nid]), inputs, bool(cls.pure))
                 order.append(rk)
         except UserError as e:
