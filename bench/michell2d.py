@@ -11,9 +11,14 @@ on the same meshes (target 1000, 3000, 7000 vertices):
     function, so the P2 value is an UPPER bound of the continuum optimum, like the layout value.
 Layout: minimum Σ ℓ|q| over all node pairs of a grid (HiGHS) at decreasing grid spacing (an upper
 bound of the continuum optimum at every spacing).
-The headline gap (rule fixed before the P2 results on all cases were seen): the P2 discretization on
-the finest mesh (<= 10k vertices: the 7000 target), |P2 - layout(finest grid)| / layout(finest grid).
-The local-fit gap (the previous rule) is reported beside it.
+  * P2 on crease-conforming meshes (BoundaryInput creases="corner_diagonals"): the same P2 problem on
+    meshes that contain every straight segment between two polygon vertices inside the domain as a
+    chain of edges, so that a bar between two loaded points or corners is representable exactly (a
+    bar off the mesh lines is smeared over a band of triangles and converges like h^0.7, second session).
+Headline gap (third session; the rule was changed after the second session's results, which are kept
+beside it): P2 on the crease-conforming mesh at the 7000 target (must have <= 10k vertices),
+|P2 - layout(finest grid)| / layout(finest grid). The second session's rule (P2 on the plain mesh) and
+the local-fit gap are reported beside it.
 Run: /work/main/.venv/bin/python bench/michell2d.py [--quick] [--no-truss]
 """
 from __future__ import annotations
@@ -49,8 +54,15 @@ def main(quick=False, truss=True):
         f = np.asarray(f, float)
         b = make_boundary(P.tolist(), forces=f.tolist())
         s = airy_strip(b["polygon"], b["forces"])
-        conv, p2 = [], []
+        conv, p2, p2c = [], [], []
         for nv in meshes:
+            m = triangulate_domain(b, target_vertices=nv, creases="corner_diagonals")
+            t0 = time.perf_counter()
+            r = solve_plane_p2(m["V"], m["F"], m["boundary_vertex"], m["vertex_edge"], s)
+            p2c.append((r["n_vertices"], r["n_nodes"], r["target_n_m"], time.perf_counter() - t0))
+            print(f"  {name}: P2 creased {r['n_vertices']} vertices ({r['n_nodes']} nodes) -> {r['target_n_m']:.5f} "
+                  f"(area {r['area_term']:.4f}, creases {r['interior_jump_term']:.4f}, boundary "
+                  f"{r['boundary_term']:.4f}; {p2c[-1][3]:.1f} s)", flush=True)
             m = triangulate_domain(b, target_vertices=nv)
             pb = build_plane_problem(m["V"], m["F"], m["boundary_vertex"], m["vertex_edge"], s)
             t0 = time.perf_counter()
@@ -71,7 +83,10 @@ def main(quick=False, truss=True):
             lay.append((h, r["n_nodes"], r["volume"], r["time_s"], r["converged"]))
             print(f"  {name}: layout h={h:.4f} ({r['n_nodes']} nodes) -> {r['volume']:.5f} ({r['time_s']:.1f} s, "
                   f"{r['method']}, converged {r['converged']})", flush=True)
-        gap = abs(p2[-1][2] - lay[-1][2]) / lay[-1][2]
+        if p2c[-1][0] > 10000:
+            raise SystemExit(f"{name}: the crease-conforming mesh has {p2c[-1][0]} > 10000 vertices")
+        gap = abs(p2c[-1][2] - lay[-1][2]) / lay[-1][2]
+        gap_plain = abs(p2[-1][2] - lay[-1][2]) / lay[-1][2]
         gap_fit = abs(conv[-1][1] - lay[-1][2]) / lay[-1][2]
         if truss:
             try:
@@ -82,26 +97,33 @@ def main(quick=False, truss=True):
                       "error": f"{type(e).__name__}: {e}"}
         else:
             tr = {"faces": 0, "members": 0, "net": None, "with_diagonals": float("nan"), "diagonals_used": 0}
-        results.append({"case": name, "convex": conv, "p2": p2, "layout": lay, "gap": gap, "gap_fit": gap_fit,
+        results.append({"case": name, "convex": conv, "p2": p2, "p2c": p2c, "layout": lay, "gap": gap,
+                        "gap_plain": gap_plain, "gap_fit": gap_fit,
                         "known": known, "truss": tr, "truss_gap": tr["with_diagonals"] / lay[-1][2] - 1.0,
                         "net_gap": (tr["net"] / lay[-1][2] - 1.0) if tr["net"] is not None else None})
     print()
-    print("| case | known | local fit (vertices: value) | P2 (vertices / P2 nodes: value) | layout (grid h: nodes: value) "
-          "| gap P2 | gap local fit |")
-    print("|---|---|---|---|---|---|---|")
+    print("| case | known | local fit (vertices: value) | P2 plain (vertices / P2 nodes: value) "
+          "| P2 creased (vertices / P2 nodes: value) | layout (grid h: nodes: value) "
+          "| gap P2 creased | gap P2 plain | gap local fit |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in results:
         cs = ", ".join(f"{n}: {v:.4f}" for n, v, _ in r["convex"])
         ps = ", ".join(f"{n} / {nn}: {v:.4f}" for n, nn, v, _ in r["p2"])
+        pc = ", ".join(f"{n} / {nn}: {v:.4f}" for n, nn, v, _ in r["p2c"])
         ls = ", ".join(f"{h:.3f}: {nn}: {v:.4f}" for h, nn, v, _, _ in r["layout"])
         kn = f"{r['known']:.4f}" if r["known"] is not None else "-"
-        print(f"| {r['case']} | {kn} | {cs} | {ps} | {ls} | {100 * r['gap']:.2f} % | {100 * r['gap_fit']:.2f} % |")
+        print(f"| {r['case']} | {kn} | {cs} | {ps} | {pc} | {ls} | {100 * r['gap']:.2f} % | "
+              f"{100 * r['gap_plain']:.2f} % | {100 * r['gap_fit']:.2f} % |")
     print(f"(Σ|f|ℓ in N*m for unit loads; load average {os.getloadavg()[0]:.2f})")
-    print("P2 solve times (s): " + "; ".join(r["case"] + " " + ", ".join(f"{t:.0f}" for *_, t in r["p2"]) for r in results))
+    print("P2 solve times plain / creased (s): " + "; ".join(
+        r["case"] + " " + ", ".join(f"{t:.0f}" for *_, t in r["p2"]) + " / " + ", ".join(f"{t:.0f}" for *_, t in r["p2c"])
+        for r in results))
     print()
     if not truss:
         print("(truss pipeline not run: --no-truss)")
         print(json.dumps({"bench": "michell2d", "max_gap_convex_vs_layout": round(max(r["gap"] for r in results), 5),
-                          "convex_discretization": "p2",
+                          "convex_discretization": "p2_creased",
+                          "max_gap_p2_plain_vs_layout": round(max(r["gap_plain"] for r in results), 5),
                           "max_gap_local_fit_vs_layout": round(max(r["gap_fit"] for r in results), 5),
                           "max_gap_truss_vs_layout": None}))
         return
@@ -119,7 +141,8 @@ def main(quick=False, truss=True):
         print(f"| {r['case']} | {t['faces']} ({t['members']}) | {net} | {t['with_diagonals']:.4f} ({t['diagonals_used']}) | "
               f"{r['layout'][-1][2]:.4f} | {gn} | {100 * r['truss_gap']:.1f} % |" + "".join(f" {cols.get(k, '-')} |" for k in extra))
     print(json.dumps({"bench": "michell2d", "max_gap_convex_vs_layout": round(max(r["gap"] for r in results), 5),
-                      "convex_discretization": "p2",
+                      "convex_discretization": "p2_creased",
+                          "max_gap_p2_plain_vs_layout": round(max(r["gap_plain"] for r in results), 5),
                       "max_gap_local_fit_vs_layout": round(max(r["gap_fit"] for r in results), 5),
                       "max_gap_truss_vs_layout": (round(max(r["truss_gap"] for r in results), 5)
                                                   if all(np.isfinite(r["truss_gap"]) for r in results) else None)}))

@@ -180,13 +180,47 @@ def harmonic_extension(V2: np.ndarray, F: np.ndarray, fixed: np.ndarray, values:
     return out
 
 
+def corner_diagonals(P: np.ndarray) -> np.ndarray:
+    """Pairs (i, j) of polygon vertices whose straight segment lies inside the polygon (open segment in the
+    interior; edges and segments along the boundary excluded): the lines along which a 2D optimal truss
+    can carry a concentrated bar between two loaded points or corners (Michell trusses under point loads
+    at the corners). A mesh conforming to them lets a piecewise-polynomial Airy potential crease exactly
+    there (section 2.3: a crease of φ is a member), see :func:`triangulate_domain` ``creases``.
+    """
+    import shapely
+
+    P = np.asarray(P, float)
+    n = len(P)
+    i, j = np.triu_indices(n, 1)
+    keep = ((j - i) % n != 1) & ((i - j) % n != 1)
+    i, j = i[keep], j[keep]
+    if not len(i):
+        return np.zeros((0, 2), np.int64)
+    poly = shapely.Polygon(P)
+    # contains: no point outside and some interior point inside; a segment lying on the boundary is not
+    # contained, a segment crossing outside is not either
+    lines = shapely.linestrings(np.stack([P[i], P[j]], axis=1))
+    inside = shapely.contains(poly, lines)
+    # a segment touching the boundary between its ends (through a reflex vertex) would split the
+    # domain at a point: keep only those whose relative interior misses the boundary
+    touch = shapely.intersects(shapely.boundary(poly), shapely.linestrings(
+        np.stack([P[i] + 1e-9 * (P[j] - P[i]), P[j] - 1e-9 * (P[j] - P[i])], axis=1)))
+    ok = inside & ~touch
+    return np.c_[i[ok], j[ok]].astype(np.int64)
+
+
 def triangulate_domain(boundary: dict, edge_length: float | None = None, target_vertices: int | None = None,
-                       min_angle_deg: float = 30.0) -> dict:
+                       min_angle_deg: float = 30.0, creases=None) -> dict:
     """Quality triangulation of the boundary polygon (``TriMesh`` record, nodes/records.py).
 
     edge_length: target edge length (m); or target_vertices: approximate vertex count. The boundary is
     split evenly per polygon edge and Triangle may not add boundary points ("Y"), so every boundary
     vertex is known to lie on its polygon edge. Interior z is the harmonic extension of the boundary heights.
+    creases: optional (m, 2) pairs of polygon vertex indices, or "corner_diagonals"
+    (:func:`corner_diagonals`): straight segments between those vertices become chains of mesh edges
+    (Triangle constraint segments; crossings are split by Triangle), so that a potential that is
+    piecewise polynomial on the mesh can crease along them. They count in ``target_vertices`` only through
+    the same edge length.
     """
     import igl.triangle
 
@@ -205,6 +239,32 @@ def triangulate_domain(boundary: dict, edge_length: float | None = None, target_
     Pb, b_edge, b_corner = _subdivide_boundary(P, h)
     nb = len(Pb)
     E = np.c_[np.arange(nb), (np.arange(nb) + 1) % nb].astype(np.int64)
+    if creases is not None:
+        C = corner_diagonals(P) if isinstance(creases, str) and creases == "corner_diagonals" else creases
+        if isinstance(C, str):
+            raise BoundaryError(f"creases must be 'corner_diagonals' or a list of [i, j] polygon vertex pairs, "
+                                f"got {C!r}", "creases")
+        try:
+            C = np.asarray(C, dtype=np.int64).reshape(-1, 2)
+        except (TypeError, ValueError):
+            raise BoundaryError("creases must be 'corner_diagonals' or a list of [i, j] polygon vertex pairs",
+                                "creases") from None
+        if len(C) and (C.min() < 0 or C.max() >= len(P) or np.any(C[:, 0] == C[:, 1])):
+            raise BoundaryError(f"creases: polygon vertex indices must be distinct and in 0..{len(P) - 1}", "creases")
+        given = C.copy()
+        if not isinstance(creases, str) and boundary.get("reoriented"):
+            C = (-C) % len(P)  # indices of the polygon as given; make_boundary maps old vertex k to -k
+        if len(C):
+            import shapely
+
+            lines = shapely.linestrings(np.stack([P[C[:, 0]], P[C[:, 1]]], axis=1))
+            bad = ~shapely.covers(shapely.Polygon(P), lines)
+            if bad.any():
+                k = int(np.flatnonzero(bad)[0])
+                raise BoundaryError(f"creases[{k}]: the segment between polygon vertices {given[k].tolist()} leaves "
+                                    "the domain", "creases")
+        corner_node = np.flatnonzero(b_corner >= 0)[np.argsort(b_corner[b_corner >= 0])]
+        E = np.vstack([E, corner_node[C]])
     # Triangle keeps triangles well below the area bound; 1.6x calibrates the median edge to about h
     max_area = 1.6 * math.sqrt(3) / 4 * h * h
     # Triangle parses "a<area>" with digits and '.' only (an exponent would be read as further flags and
@@ -266,7 +326,7 @@ def mesh_summary(mesh: dict) -> dict:
 
 class BoundaryInput(Node):
     type_id = "BoundaryInput"
-    version = 2  # 2: triangulation in unit-scaled coordinates (meshes differ slightly from version 1)
+    version = 3  # 2: triangulation in unit-scaled coordinates (meshes differ slightly from version 1); 3: creases
     doc = """The boundary polygon with heights, support kinds (Fig. 10) and, for 2D trusses, boundary
     forces; plus a quality triangulation of the domain with boundary markers (libigl / Triangle).
     Clockwise polygons are reoriented counter-clockwise (vertex 0 stays first)."""
@@ -288,15 +348,20 @@ class BoundaryInput(Node):
                                  doc="approximate vertex count when edge_length is not given"),
         "min_angle_deg": Param("float", default=30.0, min=5.0, max=33.0, unit="deg",
                                doc="minimum triangle angle (Triangle's quality bound)"),
+        "creases": Param("json", default=None,
+                         doc="2D trusses: straight lines the mesh must contain as edge chains, so that the Airy "
+                             "potential can crease (carry a bar) exactly there: \"corner_diagonals\" (every "
+                             "segment between two polygon vertices inside the domain) or [[i, j], ...] polygon "
+                             "vertex pairs; default none"),
     }
 
-    def run(self, ctx, polygon, z, support, forces, edge_length, target_vertices, min_angle_deg):
+    def run(self, ctx, polygon, z, support, forces, edge_length, target_vertices, min_angle_deg, creases):
         try:
             boundary = make_boundary(polygon, z=z, support=support, forces=forces)
             if edge_length is not None and edge_length <= 0:
                 raise BoundaryError("edge_length must be positive", "edge_length")
             mesh = triangulate_domain(boundary, edge_length=edge_length, target_vertices=target_vertices,
-                                      min_angle_deg=min_angle_deg)
+                                      min_angle_deg=min_angle_deg, creases=creases)
         except BoundaryError as e:
             raise NodeError(str(e), param=e.field) from None
         metrics = mesh_summary(mesh)

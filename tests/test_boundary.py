@@ -137,3 +137,52 @@ def test_triangulation_is_scale_invariant(size):
     mesh = triangulate_domain(b, target_vertices=9000)
     assert 0.8 * 9000 < len(mesh["V"]) < 1.25 * 9000
     assert np.allclose(mesh["V"][mesh["boundary_loop"], :2].max(axis=0), [size, size])
+
+
+def test_corner_diagonals_inside_only():
+    """Segments between polygon vertices that lie inside: the two diagonals of a square; on an L-shaped
+    domain the ones through the notch are left out, and collinear boundary vertices give no segment
+    along the boundary."""
+    from nodes.boundary import corner_diagonals
+
+    assert sorted(map(tuple, corner_diagonals(np.array(RECT, float)).tolist())) == [(0, 2), (1, 3)]
+    L = np.array([[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2]], float)
+    got = {tuple(p) for p in corner_diagonals(L).tolist()}
+    assert (2, 4) not in got and (1, 4) not in got  # both leave the L through the notch
+    assert {(0, 2), (0, 3), (0, 4), (3, 5), (1, 3)} == got
+    beam = np.array([[0, 0], [2, 0], [4, 0], [4, 1], [0, 1]], float)
+    assert (0, 2) not in {tuple(p) for p in corner_diagonals(beam).tolist()}  # along the bottom edge
+
+
+@pytest.mark.parametrize("clockwise", [False, True])
+def test_creases_are_chains_of_mesh_edges(clockwise):
+    """Every crease becomes a chain of mesh edges from one polygon vertex to the other (points on the
+    segment, consecutive ones joined by an edge); indices refer to the polygon as given."""
+    P = [[0, 0], [10, 0], [10, 8], [0, 8]]
+    if clockwise:
+        P = P[::-1]  # given vertex k is (0,0), (0,8), (10,8), (10,0): the pair (0, 2) is still a diagonal
+    out, m = run(polygon=P, edge_length=0.7, creases=[[0, 2]])
+    V, F = out["mesh"]["V"][:, :2], out["mesh"]["F"]
+    a, b = np.array(P[0], float), np.array(P[2], float)
+    d = (b - a) / np.linalg.norm(b - a)
+    dist = np.abs((V - a) @ np.array([-d[1], d[0]]))
+    on = np.flatnonzero(dist < 1e-9 * 10)
+    t = (V[on] - a) @ d
+    chain = on[np.argsort(t)]
+    assert np.isclose(t.min(), 0) and np.isclose(t.max(), np.linalg.norm(b - a)) and len(chain) > 10
+    E = {tuple(sorted(e)) for e in np.r_[F[:, :2], F[:, 1:], F[:, [2, 0]]].tolist()}
+    assert all(tuple(sorted((int(p), int(q)))) in E for p, q in zip(chain[:-1], chain[1:]))
+    # Triangle's bound is not guaranteed next to constrained segments that Y keeps unsplit (the boundary)
+    assert m["min_angle_deg"] >= 20.0
+
+
+def test_crease_errors_name_the_parameter():
+    with pytest.raises(NodeError) as e:
+        run(polygon=[[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2]], creases=[[2, 4]])
+    assert e.value.param == "creases" and "leaves the domain" in str(e.value)
+    with pytest.raises(NodeError) as e:
+        run(polygon=RECT, creases=[[0, 7]])
+    assert e.value.param == "creases"
+    with pytest.raises(NodeError) as e:
+        run(polygon=RECT, creases="diagonals")
+    assert e.value.param == "creases"

@@ -196,6 +196,20 @@ def test_square_shear_exact_on_aligned_mesh_and_from_above_otherwise():
     assert vals[1] <= vals[0] + 1e-6
 
 
+def test_square_shear_exact_on_crease_conforming_unstructured_mesh():
+    """BoundaryInput's creases="corner_diagonals" puts the square's diagonals into an unstructured
+    Triangle mesh: the P2 space then holds the exact optimum (tie + strut), Σ|f|ℓ = 2 up to the conic
+    solver's tolerance, where the plain mesh of the same size is several % above."""
+    b = make_boundary(SQUARE_SHEAR[0], forces=SQUARE_SHEAR[1])
+    s = airy_strip(b["polygon"], b["forces"])
+    vals = {}
+    for cr in (None, "corner_diagonals"):
+        m = triangulate_domain(b, target_vertices=300, creases=cr)
+        vals[cr] = solve_plane_p2(m["V"], m["F"], m["boundary_vertex"], m["vertex_edge"], s)["target_n_m"]
+    assert abs(vals["corner_diagonals"] - 2.0) < 1e-5
+    assert vals[None] > 2.03
+
+
 def test_tie_sign_convention():
     """Two opposite forces pulling apart: one bar in tension along x, Σ|f|ℓ = 2; the faces near the axis
     carry sigma1 > 0 along x (dir = J e1 of the Hessian eigenvector), or the bar is a crease of jump
