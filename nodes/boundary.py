@@ -21,7 +21,7 @@ from nodegraph.node import Node, Output, Param
 
 from .records import SUPPORT_KINDS
 
-__all__ = ["BoundaryError", "make_boundary", "triangulate_domain", "equilibrium_residual", "BoundaryInput"]
+__all__ = ["BoundaryError", "BoundaryInput", "corner_diagonals", "equilibrium_residual", "make_boundary", "triangulate_domain"]
 
 
 class BoundaryError(ValueError):
