@@ -45,6 +45,17 @@ MESHES = (1000, 3000, 7000)
 GRID_NODES = (300, 1000, 2000)
 
 
+def _p2_row(label, m, s):
+    """Solve the P2 problem on mesh m; print and return (vertices, P2 nodes, target N*m, time s)."""
+    t0 = time.perf_counter()
+    r = solve_plane_p2(m["V"], m["F"], m["boundary_vertex"], m["vertex_edge"], s)
+    dt = time.perf_counter() - t0
+    print(f"  {label} {r['n_vertices']} vertices ({r['n_nodes']} nodes) -> {r['target_n_m']:.5f} "
+          f"(area {r['area_term']:.4f}, creases {r['interior_jump_term']:.4f}, boundary "
+          f"{r['boundary_term']:.4f}; {dt:.1f} s)", flush=True)
+    return r["n_vertices"], r["n_nodes"], r["target_n_m"], dt
+
+
 def main(quick=False, truss=True):
     meshes = MESHES[:2] if quick else MESHES
     grids = GRID_NODES[:2] if quick else GRID_NODES
@@ -56,25 +67,14 @@ def main(quick=False, truss=True):
         s = airy_strip(b["polygon"], b["forces"])
         conv, p2, p2c = [], [], []
         for nv in meshes:
-            m = triangulate_domain(b, target_vertices=nv, creases="corner_diagonals")
-            t0 = time.perf_counter()
-            r = solve_plane_p2(m["V"], m["F"], m["boundary_vertex"], m["vertex_edge"], s)
-            p2c.append((r["n_vertices"], r["n_nodes"], r["target_n_m"], time.perf_counter() - t0))
-            print(f"  {name}: P2 creased {r['n_vertices']} vertices ({r['n_nodes']} nodes) -> {r['target_n_m']:.5f} "
-                  f"(area {r['area_term']:.4f}, creases {r['interior_jump_term']:.4f}, boundary "
-                  f"{r['boundary_term']:.4f}; {p2c[-1][3]:.1f} s)", flush=True)
+            p2c.append(_p2_row(f"{name}: P2 creased", triangulate_domain(b, target_vertices=nv, creases="corner_diagonals"), s))
             m = triangulate_domain(b, target_vertices=nv)
             pb = build_plane_problem(m["V"], m["F"], m["boundary_vertex"], m["vertex_edge"], s)
             t0 = time.perf_counter()
-            u, info = solve_plane_convex(pb)
+            _, info = solve_plane_convex(pb)
             conv.append((int(pb.n), info["target"] * pb.Fs * pb.L, time.perf_counter() - t0))
             print(f"  {name}: local fit {pb.n} vertices -> {conv[-1][1]:.5f} ({conv[-1][2]:.1f} s)", flush=True)
-            t0 = time.perf_counter()
-            r = solve_plane_p2(m["V"], m["F"], m["boundary_vertex"], m["vertex_edge"], s)
-            p2.append((r["n_vertices"], r["n_nodes"], r["target_n_m"], time.perf_counter() - t0))
-            print(f"  {name}: P2 {r['n_vertices']} vertices ({r['n_nodes']} nodes) -> {r['target_n_m']:.5f} "
-                  f"(area {r['area_term']:.4f}, creases {r['interior_jump_term']:.4f}, boundary "
-                  f"{r['boundary_term']:.4f}; {p2[-1][3]:.1f} s)", flush=True)
+            p2.append(_p2_row(f"{name}: P2", m, s))
         lay = []
         area = signed_area(b["polygon"])
         for nn in grids:
