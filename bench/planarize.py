@@ -16,9 +16,12 @@ Cases (all perturbed so that they are neither planar nor in equilibrium):
 Shell example graphs (issue 6: "mean vertex movement under 2 % of the mean edge length for meshes from
 the optimized pipeline"): graphs/demo.json (= shell_square), shell_freeform, shell_handle and
 shell_rect_two_edges run up to Planarize (sizing, FEM, USD dropped; the engine's cache), Planarize's
-``mean_movement_rel`` reported with the default (quad panels everywhere) and with the default-off design
-option ``split_boundary_cells="supported"`` (first-row cells along the supports triangulated: extra
-members). ``PLANARIZE_BENCH_NO_GRAPHS=1`` skips them.
+``mean_movement_rel`` reported in three variants: ``graph`` = the Planarize parameters as the graphs set
+them (the headline: first row and the faces around the singular vertices triangulated, distance on the
+vertices only with the proximal step; docs/planarize.md "Mesh movement, third round"); ``node defaults`` =
+those five parameters removed (quad panels everywhere, the default projection); ``first row split`` = node
+defaults + ``split_boundary_cells="supported"`` (the second round's figure). ``PLANARIZE_BENCH_NO_GRAPHS=1``
+skips them.
 
 Planarity (ours and igl's, same metric: distance between the diagonal lines / mean edge length, over
 the quads) is printed for both; igl gets only the quads (V compacted, as the guide warns), 100
@@ -116,8 +119,16 @@ def run(case, load_model="direct", repeats=1):
 GRAPHS = ("demo", "shell_freeform", "shell_handle", "shell_rect_two_edges")
 
 
-def graph_movement(name, split="none"):
-    """Planarize's metrics on an example graph run up to Planarize (split_boundary_cells = ``split``)."""
+# the Planarize parameters of the graphs' mesh-movement configuration (docs/planarize.md, third round)
+MOVEMENT_PARAMS = ("split_boundary_cells", "split_singular_faces", "aux_metric", "nearest_proximal",
+                   "nearest_iterations")
+VARIANTS = ("graph", "node defaults", "first row split")
+
+
+def graph_movement(name, variant="graph"):
+    """Planarize's metrics on an example graph run up to Planarize; ``variant``: "graph" (its Planarize
+    parameters as they are), "node defaults" (MOVEMENT_PARAMS removed), "first row split" (removed, then
+    split_boundary_cells = "supported")."""
     import copy
 
     import nodegraph
@@ -129,9 +140,16 @@ def graph_movement(name, split="none"):
         g["nodes"].pop(k, None)
     g.pop("summary", None)
     g["outputs"] = {"structure": "planar.structure"}
-    r = nodegraph.run(g, overrides={"planar.split_boundary_cells": split})
+    pp = g["nodes"]["planar"].setdefault("params", {})
+    if variant != "graph":
+        for k in MOVEMENT_PARAMS:
+            pp.pop(k, None)
+    if variant == "first row split":
+        pp["split_boundary_cells"] = "supported"
+    split = pp.get("split_boundary_cells", "none") + ("+singular" if pp.get("split_singular_faces") else "")
+    r = nodegraph.run(g)
     pm, qm = r.report["nodes"]["planar"]["metrics"], r.report["nodes"]["quads"]["metrics"]
-    return {"name": name, "split": split, "move": pm["mean_movement_rel"], "plan": pm["planarity_max"],
+    return {"name": name, "variant": variant, "split": split, "move": pm["mean_movement_rel"], "plan": pm["planarity_max"],
             "plan_mean": pm["planarity_mean"],
             "res": pm["equilibrium_residual_rel_max"], "haus": pm["hausdorff_rel_span"],
             "members": pm["n_members"], "n_split": pm.get("n_split_faces", 0),
@@ -165,30 +183,33 @@ def main():
     grows = []
     if not os.environ.get("PLANARIZE_BENCH_NO_GRAPHS"):
         print("\nshell example graphs: Planarize's mean vertex movement / mean edge length (goal < 0.02)")
-        h2 = (f"{'graph':22s} {'split_boundary_cells':>20s} {'members':>7s} {'split':>5s} | {'input int. quads mean/max %':>27s} "
+        h2 = (f"{'graph':22s} {'variant':>15s} {'split':>18s} {'members':>7s} {'split':>5s} | {'input int. quads mean/max %':>27s} "
               f"{'misal.':>6s} | {'move/L':>7s} {'plan max %':>10s} {'eq.res/total':>12s} {'Haus/span':>9s} {'coll.':>5s} "
               f"{'t s':>5s}")
         print(h2)
         print("-" * len(h2))
         for name in GRAPHS:
-            for split in ("none", "supported"):
-                r = graph_movement(name, split)
+            for variant in VARIANTS:
+                r = graph_movement(name, variant)
                 grows.append(r)
-                print(f"{name:22s} {split:>20s} {r['members']:7d} {r['n_split']:5d} | {100 * r['in_plan'][0]:13.3f} "
+                print(f"{name:22s} {variant:>15s} {r['split']:>18s} {r['members']:7d} {r['n_split']:5d} | {100 * r['in_plan'][0]:13.3f} "
                       f"{100 * r['in_plan'][1]:13.3f} {r['mis']:6.2f} | {r['move']:7.4f} {100 * r['plan']:10.6f} "
                       f"{r['res']:12.2e} {r['haus']:9.2e} {r['collapsed']:5d} {r['t']:5.2f}")
         print("coll. = members collapsed by the planarization (< 1 % of the mean edge length, from at least that: "
               "gliding support vertices slid onto each other); t s = Planarize's time incl. the robust retries")
-    dflt = [r for r in grows if r["split"] == "none"]
-    spl = [r for r in grows if r["split"] == "supported"]
+    gr = [r for r in grows if r["variant"] == "graph"]
+    dflt = [r for r in grows if r["variant"] == "node defaults"]
+    spl = [r for r in grows if r["variant"] == "first row split"]
     print(json.dumps({
         "bench": "planarize",
         "planarity_max": float(max([r["ours"][0] for r in rows] + [r["plan"] for r in grows])),
         "planarity_mean": float(max([r["ours"][1] for r in rows] + [r["plan_mean"] for r in grows])),
         "equilibrium_residual_rel_max": float(max([r["res"] for r in rows] + [r["res"] for r in grows])),
         "time_s_2000": float(t2000),
-        "mean_movement_rel_max": float(max(r["move"] for r in dflt)) if dflt else None,
+        "mean_movement_rel_max": float(max(r["move"] for r in gr)) if gr else None,
+        "mean_movement_rel_node_defaults_max": float(max(r["move"] for r in dflt)) if dflt else None,
         "mean_movement_rel_split_supported_max": float(max(r["move"] for r in spl)) if spl else None,
+        "hausdorff_rel_span_graphs_max": float(max(r["haus"] for r in gr)) if gr else None,
     }))
 
 

@@ -271,3 +271,80 @@ def test_split_boundary_cells_supported_triangulates_the_first_row_and_stays_in_
     _check(out, out["face_vertices"], out["face_offsets"])
     with pytest.raises(ValueError):
         planarize(V, fv, fo, split_boundary_cells="all", **kw)
+
+
+# --- proximal refinement of the least-distance step; faces around singular vertices (third round) ---------
+
+def test_proximal_refinement_converges_to_the_weighted_projection():
+    # the refined step solves the same damped normal equations: in the directions J does not see, each
+    # refinement contracts y - y* by proximal / (damping w + proximal) (1 / (1 + w) for proximal = damping),
+    # so with a linear constraint one step reaches the closed-form weighted projection
+    # x0 + M^-1 a (b - a.x0) / (a^T M^-1 a) (up to the damping's O(damping) bias), from any start
+    rng = np.random.default_rng(1)
+    a, b = rng.normal(size=6), -0.4
+    x0, start = rng.normal(size=6), rng.normal(size=6)
+    w = rng.uniform(0.5, 2.0, size=6)
+    con = Constraint("lin", lambda X: (np.array([a @ X - b]), sp.csr_matrix(a[None])), 1.0)
+    expect = x0 + a / w * (b - a @ x0) / (a @ (a / w))
+    X, hist = least_distance_projection([con], start, x0, w, iterations=5, tol=1e-9, damping=1e-6,
+                                        proximal=1e-6, refinements=100)
+    assert np.allclose(X, expect, atol=1e-5) and hist[-1] < 1e-5
+    # few refinements: not the projection after one step (the proximal term keeps y near y_0 = start - x0) ...
+    X1, _ = least_distance_projection([con], start, x0, w, iterations=1, tol=0.0, damping=1e-10, proximal=1.0,
+                                      refinements=1)
+    assert np.linalg.norm(X1 - expect) > 1e-3
+    # ... but the same fixed point after more steps; and a zero weight is allowed with proximal > 0 (the
+    # proximal term makes the system definite): the constraint is met
+    w0 = w.copy()
+    w0[:2] = 0.0
+    X2, _ = least_distance_projection([con], start, x0, w0, iterations=30, tol=1e-12, damping=1e-10,
+                                       proximal=1e-3, refinements=20)
+    assert abs(a @ X2 - b) < 1e-9
+
+
+def test_vertex_only_distance_meets_the_targets_and_needs_the_proximal_step():
+    from nodes.planarize.core import PlanarizeError
+    V, fv, fo, kw = _case()
+    with pytest.raises(PlanarizeError):
+        planarize(V, fv, fo, aux_metric=0.0, **kw)
+    out = planarize(V, fv, fo, aux_metric=0.0, nearest_proximal=1e-6, nearest_iterations=40, **kw)
+    _check(out, fv, fo)
+    assert out["info"]["accepted"] and out["info"]["attempt_used"] == 1
+    assert out["info"]["nearest_rms_history"][-1] < 1e-5          # the projection itself reached the constraints
+    base = planarize(V, fv, fo, **kw)
+    # the distance without the force densities' share moves the vertices no more than the default
+    assert out["info"]["mean_movement_rel"] <= base["info"]["mean_movement_rel"] * 1.02
+
+
+def test_split_singular_faces_triangulates_the_star_of_the_singular_vertices():
+    from nodegraph.testing import run_node
+    from nodes.planarize import Planarize
+    from nodes.planarize.core import singular_faces_to_split
+    from nodes.planarize.synthetic import polymesh
+    V, fv, fo, bnd, vs, B = barrel_case(nx=6, bump=0.03)
+    sing = np.zeros(len(V), bool)
+    sing[3 * 7 + 3] = True                              # the centre vertex of the 6 x 6 grid (index j*7+i)
+    sel = singular_faces_to_split(fv, fo, sing)
+    faces = np.flatnonzero(sel)
+    assert len(faces) == 4 and all(3 * 7 + 3 in fv[fo[f]:fo[f + 1]] for f in faces)
+    assert not singular_faces_to_split(fv, fo, None).any()
+    kw = {"boundary_vertex": bnd, "vertex_support": vs, "polygon": B["polygon"], "polygon_z": B["z"]}
+    out = planarize(V, fv, fo, split_singular_faces=True, singular=sing, **kw)
+    info = out["info"]
+    assert info["n_split_faces"] == 4 and info["n_split_singular_faces"] == 4
+    fv2, fo2 = out["face_vertices"], out["face_offsets"]
+    assert len(fo2) - 1 == len(fo) - 1 + 4 and np.sum(np.diff(fo2) == 3) == 8
+    plain = planarize(V, fv, fo, **kw)
+    assert len(out["edges"]) == len(plain["edges"]) + 4  # one diagonal per quad
+    _check(out, fv2, fo2)
+    # together with the first-row split, faces counted once
+    both = planarize(V, fv, fo, split_singular_faces=True, singular=sing, split_boundary_cells="supported", **kw)
+    first_row = planarize(V, fv, fo, split_boundary_cells="supported", **kw)
+    assert both["info"]["n_split_faces"] == first_row["info"]["n_split_faces"] + 4
+    # the node reads the PolyMesh's `singular` field
+    mesh = dict(polymesh(V, fv, fo, bnd, vs), singular=sing)
+    outs, metrics = run_node(Planarize, inputs={"mesh": mesh, "boundary": B}, params={"split_singular_faces": True})
+    assert metrics["n_split_singular_faces"] == 4 and len(outs["structure"]["edges"]) == len(out["edges"])
+    from nodes.planarize.core import PlanarizeError
+    with pytest.raises(PlanarizeError):
+        planarize(V, fv, fo, split_singular_faces=True, singular=sing[:-1], **kw)

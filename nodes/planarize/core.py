@@ -51,6 +51,7 @@ __all__ = [
     "least_distance_projection",
     "planarize",
     "planarize_once",
+    "singular_faces_to_split",
     "support_plane_start",
 ]
 
@@ -114,7 +115,7 @@ def damped_least_squares(C: sp.spmatrix, rhs: np.ndarray, delta: float, refine: 
 
 def least_distance_projection(constraints, X, X_ref, metric, *, iterations: int = 8, tol: float = 1e-6,
                               damping: float = 1e-6, backend: str = "auto", line_search: bool = False,
-                              max_halvings: int = 6):
+                              max_halvings: int = 6, proximal: float = 0.0, refinements: int = 20):
     """Gauss-Newton projection onto the constraint manifold that minimizes the distance to ``X_ref``.
 
     Every step solves, at the current iterate X_n with phi = phi(X_n), J = J(X_n) (all families,
@@ -142,6 +143,20 @@ def least_distance_projection(constraints, X, X_ref, metric, *, iterations: int 
     steps, left the work to the GP polish and moved the pipeline meshes more (demo 5.9 -> 6.2 % L,
     shell_handle 8.1 -> 10.5 % L), hence off.
 
+    ``proximal`` > 0 (off by default): the system above is solved by proximal-point refinement instead
+    of one factorization: A' = J^T J + damping M + proximal I is factorized once per step and
+    y_{j+1} = A'^-1 (J^T r + proximal y_j), j = 1 .. ``refinements``, from y_0 = X_n - X_ref, each
+    iterate lowering |J y - r|^2 + damping y^T M y + proximal |y - y_j|^2; the fixed point is the
+    solution above. A' is positive definite even where M is 0 or tiny (``aux_metric`` -> 0: a distance
+    on the vertices only), where the single factorization of J^T J + damping M is ill-conditioned: with
+    aux_metric 1e-2..1e-4 the plain iteration stalled at a largest family RMS of 6e-4..1.3e-3 on the
+    shell graphs (equilibrium family) and left the rest to the GP polish (measured, docs/planarize.md
+    "Mesh movement, third round"). In directions that J does not determine, each refinement contracts
+    y towards the damped solution by the factor proximal / (damping m + proximal) per variable of
+    metric m: with proximal = damping (the graphs' 1e-6) the vertices (m = 1) converge by 2^-20 in 20
+    refinements, while variables of metric 0 (normals, force densities with aux_metric = 0) stay at
+    their current values: a trust region where the distance does not decide.
+
     Stops after ``iterations`` steps or when the largest family RMS is below ``tol``. Returns
     (X, list of the largest family RMS before each step and after the last).
     """
@@ -149,7 +164,8 @@ def least_distance_projection(constraints, X, X_ref, metric, *, iterations: int 
     w = np.asarray(metric, dtype=np.float64)
     X = np.array(X, dtype=np.float64)
     X_ref = np.asarray(X_ref, dtype=np.float64)
-    D = sp.diags(float(damping) * w, format="csr")
+    prox = float(proximal)
+    D = sp.diags(float(damping) * w + prox, format="csr")
     hist = []
 
     def merit(Y):
@@ -183,7 +199,14 @@ def least_distance_projection(constraints, X, X_ref, metric, *, iterations: int 
         Jt = J.T.tocsr()
         A = sp.csr_matrix(Jt @ J + D)
         be.factorize(A.T)                     # symmetric: the transpose of the CSR form is CSC
-        Xn = X_ref + be.solve(Jt @ r)
+        if prox > 0:
+            b = Jt @ r
+            y = X - X_ref
+            for _ in range(max(int(refinements), 1)):
+                y = be.solve(b + prox * y)
+            Xn = X_ref + y
+        else:
+            Xn = X_ref + be.solve(Jt @ r)
         if not np.all(np.isfinite(Xn)):
             raise FloatingPointError(f"least-distance projection: non-finite iterate at step {k + 1}")
         if line_search:
@@ -334,9 +357,22 @@ def boundary_cells_to_split(face_vertices, face_offsets, vertex_support, which: 
     return on & (deg >= (5 if which == "non_quads" else 4))
 
 
+def singular_faces_to_split(face_vertices, face_offsets, singular) -> np.ndarray:
+    """Faces with >= 4 vertices that have a vertex flagged ``singular`` (bool per vertex: QuadExtract's
+    PolyMesh field, the interior vertex nearest to a field singularity): the faces around the singular
+    vertices, which ``split_singular_faces`` fan-triangulates (bool per face)."""
+    fv = np.asarray(face_vertices, dtype=np.int64)
+    fo = np.asarray(face_offsets, dtype=np.int64)
+    deg = np.diff(fo)
+    if singular is None or len(fv) == 0:
+        return np.zeros(len(deg), bool)
+    sing = np.asarray(singular, dtype=bool)
+    return (np.add.reduceat(sing[fv].astype(np.int64), fo[:-1]) > 0) & (deg >= 4)
+
+
 def planarize(V, face_vertices, face_offsets, *, robust: bool = True, projection: str = "nearest",
-              support_plane: bool = False, iterations: int = 0, split_boundary_cells: str = "none", progress=None,
-              **kwargs) -> dict:
+              support_plane: bool = False, iterations: int = 0, split_boundary_cells: str = "none",
+              split_singular_faces: bool = False, singular=None, progress=None, **kwargs) -> dict:
     """Make the faces of a polygon mesh planar and put its members into equilibrium (module doc);
     see :func:`planarize_once` for the arguments and the result.
 
@@ -361,11 +397,28 @@ def planarize(V, face_vertices, face_offsets, *, robust: bool = True, projection
     boundary direction t is asymptotic (s_tt = 0), so where the surface twists there (s_tn != 0) no
     transversal direction is conjugate to it and a first-row quad with an edge on the support cannot
     be planar without changing the surface (docs/planarize.md, "Mesh movement").
+
+    ``split_singular_faces`` (default False; the same kind of design decision) also fan-triangulates the
+    faces around the vertices flagged in ``singular`` (bool per vertex, QuadExtract's ``singular``; see
+    :func:`singular_faces_to_split`). Measured on the shell graphs (docs/planarize.md "Mesh movement,
+    third round"): the movement concentrates at the singular vertices and their first ring (7-13 % of
+    L); freeing the singular vertex's position barely lowers the others' movement, triangulating the
+    faces around it halves the mean: the obstruction is the planarity of those faces (near the
+    singularity the cross turns by a quarter turn within one ring).
     """
     tol = float(kwargs.get("tol", 1e-6))
     n_split = 0
+    sel = np.zeros(len(face_offsets) - 1, bool)
     if split_boundary_cells != "none":
-        sel = boundary_cells_to_split(face_vertices, face_offsets, kwargs.get("vertex_support"), split_boundary_cells)
+        sel |= boundary_cells_to_split(face_vertices, face_offsets, kwargs.get("vertex_support"), split_boundary_cells)
+    n_sing_faces = 0
+    if split_singular_faces:
+        if singular is not None and len(singular) != len(V):
+            raise PlanarizeError(f"singular has {len(singular)} entries for {len(V)} vertices", "mesh")
+        ss = singular_faces_to_split(face_vertices, face_offsets, singular)
+        n_sing_faces = int((ss & ~sel).sum())
+        sel |= ss
+    if sel.any():
         face_vertices, face_offsets, n_split = split_faces(V, face_vertices, face_offsets, sel)
     first = (projection, bool(support_plane), int(iterations))
     tries = [first]
@@ -397,6 +450,7 @@ def planarize(V, face_vertices, face_offsets, *, robust: bool = True, projection
     best["info"]["attempt_used"] = pick + 1
     best["info"]["n_split_faces"] = int(n_split)
     best["info"]["split_boundary_cells"] = split_boundary_cells
+    best["info"]["n_split_singular_faces"] = n_sing_faces
     best["info"]["accepted"] = bool(ok)
     best["info"]["meets_targets"] = bool(num)
     best["info"]["time_total_s"] = float(sum(a["time_s"] for a in log))
@@ -415,7 +469,8 @@ def planarize_once(V, face_vertices, face_offsets, *, boundary_vertex=None, vert
               projection: str = "nearest", nearest_iterations: int = 8, nearest_tol: float = 1e-5,
               aux_metric: float = 1e-2,
               support_metric: float = 1.0, support_plane: bool = False, fallback: bool = True,
-              line_search: bool = False, boundary_spacing: float = 0.0, progress=None) -> dict:
+              line_search: bool = False, boundary_spacing: float = 0.0, nearest_proximal: float = 0.0,
+              nearest_refinements: int = 20, progress=None) -> dict:
     """One planarization from one start (:func:`planarize` tries several). Make the faces of a polygon mesh planar and put its members into equilibrium (module doc).
 
     V (n,3) m; faces in flat storage; boundary_vertex (n,) bool; vertex_support (n,) int8 (codes of
@@ -442,7 +497,9 @@ def planarize_once(V, face_vertices, face_offsets, *, boundary_vertex=None, vert
     off): every gliding boundary member keeps its input orientation and at least this fraction of its
     input length along it (:func:`nodes.planarize.families.spacing_family`, weight of ``glide``);
     without it two gliding vertices may slide onto each other (a collapsed member, counted in
-    ``info["n_collapsed_members"]``).
+    ``info["n_collapsed_members"]``). nearest_proximal / nearest_refinements: proximal refinement of
+    every least-distance step (:func:`least_distance_projection` ``proximal`` / ``refinements``; off by
+    default); needed for ``aux_metric`` = 0 (a distance on the vertices only).
 
     Returns a dict: V (n,3), edges (m,2), axial_force (m,) N, force_density (m,) N/m, vertex_load
     (n,3) N, residual (n,) N, reaction (n,3) N, planarity (nf,), free (n,) bool, supported (n,) bool,
@@ -456,6 +513,11 @@ def planarize_once(V, face_vertices, face_offsets, *, boundary_vertex=None, vert
         if unknown:
             raise PlanarizeError(f"unknown weights {sorted(unknown)}; known: {sorted(w)}", "weights")
         w.update({k: float(v) for k, v in weights.items()})
+    if not (aux_metric > 0 or nearest_proximal > 0):
+        raise PlanarizeError("aux_metric = 0 needs nearest_proximal > 0 (the projection's system is singular "
+                             "otherwise)", "aux_metric")
+    if aux_metric < 0 or nearest_proximal < 0 or support_metric <= 0:
+        raise PlanarizeError("aux_metric and nearest_proximal must be >= 0, support_metric > 0", "aux_metric")
     if compression_only and tension_only:
         raise PlanarizeError("compression_only and tension_only exclude each other", "compression_only")
     V = np.asarray(V, dtype=np.float64)
@@ -711,7 +773,8 @@ def planarize_once(V, face_vertices, face_offsets, *, boundary_vertex=None, vert
             metric[iV[supported].ravel()] = float(support_metric)
             X, nearest_hist = least_distance_projection(cons, X, X0, metric, iterations=int(nearest_iterations),
                                                         tol=max(float(nearest_tol), float(tol)), backend=backend,
-                                                        line_search=line_search)
+                                                        line_search=line_search, proximal=float(nearest_proximal),
+                                                        refinements=int(nearest_refinements))
             if progress is not None:
                 progress("least-distance projection", rms_max=nearest_hist[-1])
         r2 = None

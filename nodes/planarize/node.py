@@ -16,7 +16,7 @@ __all__ = ["Planarize"]
 
 class Planarize(Node):
     type_id = "Planarize"
-    version = 7  # 7: collapsed members welded (weld_collapsed); 6: robust cascade of starts (targets, collapsed members); split_boundary_cells, boundary_spacing
+    version = 8  # 8: split_singular_faces, nearest_proximal / nearest_refinements, aux_metric may be 0 (defaults unchanged); 7: collapsed members welded (weld_collapsed); 6: robust cascade of starts (targets, collapsed members); split_boundary_cells, boundary_spacing
     doc = """
     Planar quad panels in equilibrium: the post-processing of Kilian et al. 2017, section 3.3 step 3
     (Fig. 6d), "exactly the problem solved by Tang et al. [2014]", with the guided projection solver.
@@ -80,9 +80,16 @@ class Planarize(Node):
                                 "the last iterate; drifts along the constraint manifold, ~40 % more movement)"),
         "nearest_iterations": Param("int", default=8, min=0, max=1000,
                                     doc="steps of the least-distance projection (projection = nearest)"),
-        "aux_metric": Param("float", default=1e-2, unit="1", min=1e-12,
+        "aux_metric": Param("float", default=1e-2, unit="1", min=0.0,
                             doc="weight of the normals and force densities (scaled units) relative to the "
-                                "vertices (weight 1, in units of the mean edge length) in the projection's distance"),
+                                "vertices (weight 1, in units of the mean edge length) in the projection's distance; "
+                                "0 (a distance on the vertices only) needs nearest_proximal > 0"),
+        "nearest_proximal": Param("float", default=0.0, unit="1", min=0.0, max=1.0,
+                                  doc="off by default (0): proximal damping (scaled units) of every least-distance "
+                                      "step, solved by nearest_refinements proximal-point refinements from the current "
+                                      "iterate; keeps the step well-conditioned for small aux_metric"),
+        "nearest_refinements": Param("int", default=20, min=1, max=1000,
+                                     doc="proximal refinement solves per least-distance step (nearest_proximal > 0)"),
         "support_metric": Param("float", default=1.0, unit="1", min=1e-12,
                                 doc="weight of the supported vertices in the projection's distance (> 1 keeps "
                                     "them closer to their input positions)"),
@@ -92,6 +99,10 @@ class Planarize(Node):
                                           "triangles): non_quads = cells with >= 5 vertices touching a support; "
                                           "supported = every cell with >= 4 vertices touching a support (the first "
                                           "row, which cannot be planar where the surface twists at a straight support)"),
+        "split_singular_faces": Param("bool", default=False,
+                                      doc="design decision, off by default: also fan-triangulate the faces around the "
+                                          "mesh's singular vertices (PolyMesh 'singular'; each quad adds one member), "
+                                          "where the cross turns too fast for planar quads in equilibrium"),
         "boundary_spacing": Param("float", default=0.0, unit="1", min=0.0, max=1.0,
                                   doc="off by default (0): every gliding boundary member keeps its orientation and at "
                                       "least this fraction of its input length along the boundary (without it two "
@@ -113,8 +124,9 @@ class Planarize(Node):
 
     def run(self, ctx, mesh, boundary, field, mode, panel_load_n_per_m2, area_load_n_per_m2, member_weight_n_per_m,
             compression_only, tension_only, fixed_vertices, iterations, polish_iterations, polish_factor, tol,
-            weights, load_model, projection, nearest_iterations, aux_metric, support_metric, split_boundary_cells,
-            boundary_spacing, robust, weld_collapsed, backend):
+            weights, load_model, projection, nearest_iterations, aux_metric, nearest_proximal, nearest_refinements,
+            support_metric, split_boundary_cells, split_singular_faces, boundary_spacing, robust, weld_collapsed,
+            backend):
         dV = dF = None
         if field is not None:
             dV, dF = field["V"], field["F"]
@@ -135,6 +147,8 @@ class Planarize(Node):
                 tol=tol, load_model=load_model, backend=backend, projection=projection,
                 nearest_iterations=nearest_iterations, aux_metric=aux_metric, support_metric=support_metric, robust=robust,
                 split_boundary_cells=split_boundary_cells, boundary_spacing=boundary_spacing,
+                split_singular_faces=split_singular_faces, singular=mesh.get("singular"),
+                nearest_proximal=nearest_proximal, nearest_refinements=nearest_refinements,
                 progress=lambda msg, **kw: ctx.progress(msg, **kw))
         except PlanarizeError as e:
             field_name = e.field or "mesh"
