@@ -38,8 +38,8 @@ TRUSSES = ("truss2d_bridge", "truss2d_square_shear")
 HANDLE_VARIANTS = {"handle_free": ({"opt.handles": None}, "shell_handle_free", (900, 600)),
                    "handle_high": ({"opt.handles": [[12.0, 8.0, 3.5]]}, "shell_handle_high", (900, 600))}
 # runs quoted in the prose: (name, graph, overrides, run their percentages refer to)
-EXTRA = (("freeform_mw24", "shell_freeform", {"member_weight": 24.0}, "shell_freeform"),
-         ("freeform_1100", "shell_freeform", {"boundary.target_vertices": 1100}, "shell_freeform"),
+EXTRA = (("freeform_mw26", "shell_freeform", {"member_weight": 26.0}, "shell_freeform"),
+         ("freeform_700", "shell_freeform", {"boundary.target_vertices": 700, "member_weight": 30.0}, "shell_freeform"),
          ("handle_free_tw", "shell_handle", {"opt.handles": None, "opt.target_weight": 0.01}, "handle_free"),
          ("handle_2.5_tw", "shell_handle", {"opt.handles": [[12.0, 8.0, 2.5]], "opt.target_weight": 0.01},
           "handle_free_tw"),
