@@ -180,6 +180,20 @@ def harmonic_extension(V2: np.ndarray, F: np.ndarray, fixed: np.ndarray, values:
     return out
 
 
+def _segments_inside(P: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """Per pair (i[k], j[k]) of polygon vertices: does the open segment between them lie in the interior of
+    the polygon? ``contains`` rejects segments that leave the domain or lie on its boundary; a segment that
+    touches the boundary between its ends (through a reflex vertex) is rejected too."""
+    import shapely
+
+    poly = shapely.Polygon(P)
+    inside = shapely.contains(poly, shapely.linestrings(np.stack([P[i], P[j]], axis=1)))
+    d = P[j] - P[i]
+    touch = shapely.intersects(shapely.boundary(poly),
+                               shapely.linestrings(np.stack([P[i] + 1e-9 * d, P[j] - 1e-9 * d], axis=1)))
+    return inside & ~touch
+
+
 def corner_diagonals(P: np.ndarray) -> np.ndarray:
     """Pairs (i, j) of polygon vertices whose straight segment lies inside the polygon (open segment in the
     interior; edges and segments along the boundary excluded): the lines along which a 2D optimal truss
@@ -187,8 +201,6 @@ def corner_diagonals(P: np.ndarray) -> np.ndarray:
     at the corners). A mesh conforming to them lets a piecewise-polynomial Airy potential crease exactly
     there (section 2.3: a crease of φ is a member), see :func:`triangulate_domain` ``creases``.
     """
-    import shapely
-
     P = np.asarray(P, float)
     n = len(P)
     i, j = np.triu_indices(n, 1)
@@ -196,17 +208,34 @@ def corner_diagonals(P: np.ndarray) -> np.ndarray:
     i, j = i[keep], j[keep]
     if not len(i):
         return np.zeros((0, 2), np.int64)
-    poly = shapely.Polygon(P)
-    # contains: no point outside and some interior point inside; a segment lying on the boundary is not
-    # contained, a segment crossing outside is not either
-    lines = shapely.linestrings(np.stack([P[i], P[j]], axis=1))
-    inside = shapely.contains(poly, lines)
-    # a segment touching the boundary between its ends (through a reflex vertex) would split the
-    # domain at a point: keep only those whose relative interior misses the boundary
-    touch = shapely.intersects(shapely.boundary(poly), shapely.linestrings(
-        np.stack([P[i] + 1e-9 * (P[j] - P[i]), P[j] - 1e-9 * (P[j] - P[i])], axis=1)))
-    ok = inside & ~touch
+    ok = _segments_inside(P, i, j)
     return np.c_[i[ok], j[ok]].astype(np.int64)
+
+
+def _crease_pairs(creases, boundary: dict) -> np.ndarray:
+    """The ``creases`` argument of :func:`triangulate_domain` as (m, 2) vertex pairs of the (reoriented)
+    polygon, checked: indices of the polygon as given, every segment inside the domain."""
+    P = boundary["polygon"]
+    n = len(P)
+    if isinstance(creases, str):
+        if creases != "corner_diagonals":
+            raise BoundaryError(f"creases must be 'corner_diagonals' or a list of [i, j] polygon vertex pairs, "
+                                f"got {creases!r}", "creases")
+        return corner_diagonals(P)
+    try:
+        given = np.asarray(creases, dtype=np.int64).reshape(-1, 2)
+    except (TypeError, ValueError):
+        raise BoundaryError("creases must be 'corner_diagonals' or a list of [i, j] polygon vertex pairs",
+                            "creases") from None
+    if len(given) and (given.min() < 0 or given.max() >= n or np.any(given[:, 0] == given[:, 1])):
+        raise BoundaryError(f"creases: polygon vertex indices must be distinct and in 0..{n - 1}", "creases")
+    C = (-given) % n if boundary.get("reoriented") else given  # make_boundary maps old vertex k to -k
+    bad = ~_segments_inside(P, C[:, 0], C[:, 1]) if len(C) else np.zeros(0, bool)
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        raise BoundaryError(f"creases[{k}]: the segment between polygon vertices {given[k].tolist()} leaves the "
+                            "domain or runs along its boundary", "creases")
+    return C
 
 
 def triangulate_domain(boundary: dict, edge_length: float | None = None, target_vertices: int | None = None,
@@ -240,29 +269,7 @@ def triangulate_domain(boundary: dict, edge_length: float | None = None, target_
     nb = len(Pb)
     E = np.c_[np.arange(nb), (np.arange(nb) + 1) % nb].astype(np.int64)
     if creases is not None:
-        C = corner_diagonals(P) if isinstance(creases, str) and creases == "corner_diagonals" else creases
-        if isinstance(C, str):
-            raise BoundaryError(f"creases must be 'corner_diagonals' or a list of [i, j] polygon vertex pairs, "
-                                f"got {C!r}", "creases")
-        try:
-            C = np.asarray(C, dtype=np.int64).reshape(-1, 2)
-        except (TypeError, ValueError):
-            raise BoundaryError("creases must be 'corner_diagonals' or a list of [i, j] polygon vertex pairs",
-                                "creases") from None
-        if len(C) and (C.min() < 0 or C.max() >= len(P) or np.any(C[:, 0] == C[:, 1])):
-            raise BoundaryError(f"creases: polygon vertex indices must be distinct and in 0..{len(P) - 1}", "creases")
-        given = C.copy()
-        if not isinstance(creases, str) and boundary.get("reoriented"):
-            C = (-C) % len(P)  # indices of the polygon as given; make_boundary maps old vertex k to -k
-        if len(C):
-            import shapely
-
-            lines = shapely.linestrings(np.stack([P[C[:, 0]], P[C[:, 1]]], axis=1))
-            bad = ~shapely.covers(shapely.Polygon(P), lines)
-            if bad.any():
-                k = int(np.flatnonzero(bad)[0])
-                raise BoundaryError(f"creases[{k}]: the segment between polygon vertices {given[k].tolist()} leaves "
-                                    "the domain", "creases")
+        C = _crease_pairs(creases, boundary)
         corner_node = np.flatnonzero(b_corner >= 0)[np.argsort(b_corner[b_corner >= 0])]
         E = np.vstack([E, corner_node[C]])
     # Triangle keeps triangles well below the area bound; 1.6x calibrates the median edge to about h

@@ -180,6 +180,9 @@ def test_crease_errors_name_the_parameter():
     with pytest.raises(NodeError) as e:
         run(polygon=[[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2]], creases=[[2, 4]])
     assert e.value.param == "creases" and "leaves the domain" in str(e.value)
+    with pytest.raises(NodeError) as e:  # along the bottom edge, through the collinear vertex 1
+        run(polygon=[[0, 0], [2, 0], [4, 0], [4, 1], [0, 1]], creases=[[0, 2]])
+    assert e.value.param == "creases" and "along its boundary" in str(e.value)
     with pytest.raises(NodeError) as e:
         run(polygon=RECT, creases=[[0, 7]])
     assert e.value.param == "creases"
