@@ -98,16 +98,18 @@ def test_gp_families_jacobians():
         assert check_jacobian(c.fn, X) < 1e-6, c.name
 
 
-def test_local_quadratic_assembly_matches_sparse_products():
+@pytest.mark.parametrize("map_max_nnz", [6_000_000, 0])  # the precomputed linear map / the block products
+def test_local_quadratic_assembly_matches_sparse_products(map_max_nnz):
     b, m, s, pb = setup(*TIE, 0.15)
-    lq = LocalQuadratic(pb)
+    lq = LocalQuadratic(pb, map_max_nnz=map_max_nnz)
+    assert (lq.map is None) == (map_max_nnz == 0)
     n = pb.n
     rng = np.random.default_rng(1)
     R = rng.normal(size=(n, 3, 3))
     Q = R @ R.transpose(0, 2, 1)
     wL = rng.uniform(0.5, 2, size=len(pb.jlen))
     u = rng.normal(size=len(pb.interior))
-    ne = lq.assemble(u, Q, wL)
+    ne = lq.assemble(u, lq.coefficients(Q), wL)
     D = [pb.Dxx, pb.Dxy, pb.Dyy]
     h0 = [pb.hxx0, pb.hxy0, pb.hyy0]
     KtK = sum(D[p].T @ sp.diags(Q[:, p, q]) @ D[q] for p in range(3) for q in range(3)) + pb.Jn.T @ sp.diags(wL) @ pb.Jn
@@ -117,6 +119,30 @@ def test_local_quadratic_assembly_matches_sparse_products():
     h = np.stack(pb.hessian(u), 1)
     j = pb.jumps(u)
     assert np.isclose(ne.sq, np.einsum("ni,nij,nj->", h, Q, h) + wL @ (j * j))
+
+
+@pytest.mark.parametrize("map_max_nnz", [6_000_000, 0])
+def test_local_quadratic_trace_basis_is_tr_HWH(map_max_nnz):
+    """The IRLS energy Σ A_v tr(H_v W_v H_v) (Equ. (15)) in the three-coefficient basis equals the general
+    assembly of its 3×3 form, and hᵀQh is tr(HWH) computed from the 2×2 matrices."""
+    b, m, s, pb = setup(*TIE, 0.15)
+    lq = LocalQuadratic(pb, basis="trace", map_max_nnz=map_max_nnz)
+    gen = LocalQuadratic(pb)
+    rng = np.random.default_rng(2)
+    n = pb.n
+    w = rng.normal(size=(n, 2, 2))
+    W = w @ w.transpose(0, 2, 1)
+    C = np.stack([W[:, 0, 0], W[:, 1, 1], W[:, 0, 1]], axis=1)
+    QA = np.einsum("nt,tij->nij", C, LocalQuadratic.BASIS_TRACE)
+    wL = rng.uniform(0.5, 2, size=len(pb.jlen))
+    u = rng.normal(size=len(pb.interior))
+    ne, ref = lq.assemble(u, C, wL), gen.assemble(u, gen.coefficients(QA), wL)
+    assert abs(ne.KtK - ref.KtK).max() < 1e-12 * abs(ref.KtK).max()
+    assert np.abs(ne.Kts - ref.Kts).max() < 1e-12 * np.abs(ref.Kts).max()
+    a, bb, c = pb.hessian(u)
+    H = np.stack([np.stack([a, bb], -1), np.stack([bb, c], -1)], -2)
+    j = pb.jumps(u)
+    assert np.isclose(ne.sq, np.einsum("nij,njk,nki->", H, W, H) + wL @ (j * j))
 
 
 def test_node_plane_mode_and_errors():

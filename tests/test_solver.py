@@ -12,7 +12,7 @@ from nodes.solver import (
     make_backend,
     solve,
 )
-from nodes.solver.linalg import cholmod_available
+from nodes.solver.linalg import AutoBackend, BandedBackend, cholmod_available
 
 
 def circle_problem(n=40, seed=1):
@@ -115,7 +115,7 @@ def _spd(n=300, seed=0):
     return (J.T @ J + 1e-6 * sp.identity(n)).tocsc(), rng.normal(size=n)
 
 
-@pytest.mark.parametrize("name", ["splu"] + (["cholmod"] if cholmod_available() else []))
+@pytest.mark.parametrize("name", ["splu", "banded", "auto"] + (["cholmod"] if cholmod_available() else []))
 def test_backends_solve_and_reuse_analysis(name):
     A, b = _spd()
     be = make_backend(name)
@@ -127,8 +127,46 @@ def test_backends_solve_and_reuse_analysis(name):
     be.factorize(A2)
     x2 = be.solve(b)
     assert np.linalg.norm(A2 @ x2 - b) / np.linalg.norm(b) < 1e-8
-    if name == "cholmod":
+    if name in ("cholmod", "banded"):
         assert be.n_analyze == 1 and be.n_factor == 2
+
+
+def test_banded_backend_errors_and_multiple_rhs():
+    A, b = _spd(200)
+    be = make_backend("banded")
+    be.factorize(A)
+    B = np.c_[b, 2 * b]
+    X = be.solve(B)
+    assert np.linalg.norm(A @ X - B) / np.linalg.norm(B) < 1e-8
+    assert 0 < be.bandwidth < 200
+    # not positive definite: a clear LinAlgError, as from CHOLMOD
+    with pytest.raises(np.linalg.LinAlgError, match="not positive definite"):
+        be.factorize(A - 10 * sp.identity(200, format="csc") * abs(A).max())
+    with pytest.raises(MemoryError, match="band storage"):
+        BandedBackend(max_band_bytes=1e3).factorize(A)
+
+
+def test_auto_backend_compares_once_per_pattern():
+    """One-shot use never touches the banded backend; from the second factorization of a pattern the
+    faster of the two is used, and both solve the same system (agreement to rounding)."""
+    A, b = _spd(400, seed=3)
+    be = AutoBackend()
+    be.factorize(A)
+    x1 = be.solve(b)
+    assert be.banded.n_analyze == 0 and be.choice is be.sparse
+    be.factorize(A)
+    assert be.banded.n_factor == 1 and set(be.timings) == {"sparse_s", "banded_s"}
+    assert be.name == f"auto:{be.choice.name}"
+    x2 = be.solve(b)
+    xb = be.banded.solve(b)
+    assert np.abs(x2 - x1).max() < 1e-9 * np.abs(x1).max() and np.abs(xb - x1).max() < 1e-9 * np.abs(x1).max()
+    be.factorize(A)  # third: only the chosen backend
+    assert be.banded.n_factor + be.sparse.n_factor == 4
+    # a new pattern starts over with the sparse backend
+    A2 = (A + sp.random(400, 400, density=0.01, random_state=1) * 0).tocsc() + sp.diags(np.ones(399), 1) * 1e-3
+    A2 = ((A2 + A2.T) / 2).tocsc()
+    be.factorize(A2)
+    assert be.choice is be.sparse
 
 
 def test_backends_agree_on_gp():

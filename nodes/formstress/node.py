@@ -5,6 +5,7 @@ import numpy as np
 
 from nodegraph.errors import NodeError
 from nodegraph.node import Input, Node, Output, Param
+from nodes.solver import BACKENDS
 
 from .plane import (
     PLANE_FORMULATIONS,
@@ -48,7 +49,7 @@ PLANE_PARAMS: dict[str, Param] = {
     "boundary_members": Param("bool", default=True,
                               doc="(plane mode) allow a normal-derivative jump of phi along boundary edges: a "
                                   "boundary member, counted as |jump| x length in the target"),
-    "linear_solver": Param("str", default="auto", choices=("auto", "cholmod", "splu"),
+    "linear_solver": Param("str", default="auto", choices=BACKENDS,
                            doc="(plane mode) sparse SPD backend of the guided projection steps"),
 }
 

@@ -213,9 +213,29 @@ class LocalQuadratic:
     Hessian at vertex v (its fit touches only the neighbours N(v)) and j_k = g_k u + jn0_k the boundary
     jumps. The matrix Σ G_vᵀ (A_v Q_v) G_v + Σ L w g gᵀ is scattered into a CSR pattern computed once,
     so each iteration costs one batched 3×3 product and one ``bincount``.
+
+    Q_v = Σ_t C_vt B_t in a basis B_t of symmetric 3×3 matrices (``basis``: the six unit matrices by
+    default; "trace" for the IRLS form tr(H W H) of Equ. (15), whose Q has only three free entries). The
+    matrix entries and the right-hand side are linear in the coefficients C (and in the jump weights):
+    when that map has at most ``map_max_nnz`` entries it is built once as a sparse matrix (``self.map``),
+    and an assembly is one sparse matrix-vector product. Measured on the 1502-unknown systems of
+    bench/fig14.py, inside the solver loop (caches cold after each factorization): 5.4 ms with the block
+    products, 3.8 ms with the six-entry map (1.8 M entries, 22 MB), 1.7 ms with the trace map (0.9 M).
+    Larger problems keep the block products.
     """
 
-    def __init__(self, pb: PlaneProblem):
+    # the six unit symmetric matrices, and the basis of tr(H W H) = hᵀ Q h with h = (a, b, c),
+    # H = [[a, b], [b, c]], W = [[w00, w01], [w01, w11]]: Q = w00 B0 + w11 B1 + w01 B2
+    BASIS_GENERAL = np.array([[[1, 0, 0], [0, 0, 0], [0, 0, 0]], [[0, 1, 0], [1, 0, 0], [0, 0, 0]],
+                              [[0, 0, 1], [0, 0, 0], [1, 0, 0]], [[0, 0, 0], [0, 1, 0], [0, 0, 0]],
+                              [[0, 0, 0], [0, 0, 1], [0, 1, 0]], [[0, 0, 0], [0, 0, 0], [0, 0, 1]]], float)
+    BASIS_TRACE = np.array([[[1, 0, 0], [0, 1, 0], [0, 0, 0]], [[0, 0, 0], [0, 1, 0], [0, 0, 1]],
+                            [[0, 1, 0], [1, 0, 1], [0, 1, 0]]], float)
+
+    def __init__(self, pb: PlaneProblem, basis: str = "general", map_max_nnz: int = 6_000_000):
+        if basis not in ("general", "trace"):
+            raise ValueError(f"basis must be 'general' or 'trace', got {basis!r}")
+        self.basis = self.BASIS_GENERAL if basis == "general" else self.BASIS_TRACE
         nI = len(pb.interior)
         self.nI = nI
         S = (abs(pb.Dxx) + abs(pb.Dxy) + abs(pb.Dyy)).tocsr()
@@ -270,6 +290,63 @@ class LocalQuadratic:
         self.nnz = len(order)
         self.indices = cf[order].astype(np.int32)
         self.indptr = np.r_[0, np.cumsum(np.bincount(rf, minlength=nI))].astype(np.int32)
+        T = len(self.basis)
+        est = T * sum(len(g["flat"]) for g in self.groups) + len(self._jflat)
+        self.map = self._linear_map() if est <= map_max_nnz else None
+
+    def _linear_map(self):
+        """Sparse (M, R) with data_upper = M q and Kᵀs = R q for q = (C_vt for every v and t, then
+        L_k w_k): the assembly of ``assemble`` as one linear map (class docstring)."""
+        n, nI, T = self.n, self.nI, len(self.basis)
+        rows, cols, vals, rrows, rcols, rvals = [], [], [], [], [], []
+        off = 0
+        for g in self.groups:
+            m, K = g["cols"].shape
+            G, flat = g["G"], g["flat"]
+            v, i, j = flat // (K * K), (flat // K) % K, flat % K
+            vid = g["idx"][v]
+            Gk = g["Gt"].reshape(m * K, 3)  # row v K + k: the three operator rows at column k of vertex v
+            Gv_i, Gv_j = Gk[v * K + i], Gk[v * K + j]  # (F, 3)
+            h0 = self.h0[g["idx"]]  # (m, 3)
+            for t, B in enumerate(self.basis):
+                # block entry (i, j) of G_vᵀ B G_v, and the right-hand side -G_vᵀ B h0_v, summed over the
+                # nonzero entries of B (explicit products: einsum took 0.1 s per setup here)
+                c = np.zeros(len(flat))
+                rc = np.zeros(G.shape[::2])
+                for a, b in zip(*np.nonzero(B)):
+                    c += B[a, b] * Gv_i[:, a] * Gv_j[:, b]
+                    rc += B[a, b] * G[:, a, :] * h0[:, b, None]
+                rows.append(self.inv[off:off + len(flat)])
+                cols.append(T * vid + t)
+                vals.append(c)
+                rrows.append(g["cols"][g["mask"]])
+                rcols.append(np.broadcast_to((T * g["idx"] + t)[:, None], g["mask"].shape)[g["mask"]])
+                rvals.append(-rc[g["mask"]])
+            off += len(flat)
+        nj = len(self.jn0)
+        if nj:
+            jv = self.jvals
+            jb = (jv[:, :, None] * jv[:, None, :]).ravel()[self._jflat]
+            kk = np.broadcast_to(np.arange(nj)[:, None, None], (nj,) + jv.shape[1:] * 2).ravel()[self._jflat]
+            rows.append(self.inv[off:])
+            cols.append(T * n + kk)
+            vals.append(jb)
+            rrows.append(self._jcm)
+            rcols.append(np.broadcast_to(T * n + np.arange(nj)[:, None], self.jmask.shape)[self.jmask])
+            rvals.append(-(self.jn0[:, None] * jv)[self.jmask])
+        shape = (self.nnz_upper, T * n + nj)
+        M = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=shape)
+        R = sp.csr_matrix((np.concatenate(rvals), (np.concatenate(rrows), np.concatenate(rcols))),
+                          shape=(nI, T * n + nj))
+        M.eliminate_zeros()
+        return M, R
+
+    def coefficients(self, QA):
+        """C (n, T) of symmetric QA (n, 3, 3) in the general basis."""
+        if len(self.basis) != 6:
+            raise ValueError("coefficients() needs the general basis")
+        QA = np.asarray(QA, dtype=np.float64)
+        return QA[:, [0, 0, 0, 1, 1, 2], [0, 1, 2, 1, 2, 2]]
 
     def hess(self, u):
         out = np.empty((self.n, 3))
@@ -277,9 +354,35 @@ class LocalQuadratic:
             out[g["idx"]] = np.matmul(g["G"], u[g["cols"]][:, :, None])[:, :, 0]
         return out + self.h0
 
-    def assemble(self, u, QA, wL, h=None):
-        """QA: (n,3,3) = A_v Q_v; wL: (nj,) = L_k w_k; h: the Hessian at u if already known (else computed).
+    def assemble(self, u, C, wL, h=None):
+        """C: (n, T) coefficients of A_v Q_v in the basis (for the general basis, ``coefficients(QA)``);
+        wL: (nj,) = L_k w_k; h: the Hessian at u if already known (else computed).
         Returns NormalEquations of the energy."""
+        C = np.asarray(C, dtype=np.float64)
+        wL = np.asarray(wL, dtype=np.float64)
+        if self.map is not None:
+            M, R = self.map
+            q = np.concatenate([C.ravel(), wL])
+            data_u, Kts = M @ q, R @ q
+            QA = None
+        else:
+            QA = np.einsum("nt,tij->nij", C, self.basis)
+            data_u, Kts = self._assemble_blocks(QA, wL)
+        KtK = sp.csr_matrix((data_u[self.src], self.indices, self.indptr), shape=(self.nI, self.nI))
+        if h is None:
+            h = self.hess(u)
+        jmp = np.einsum("nk,nk->n", self.jvals, u[self.jcols]) + self.jn0 if len(wL) else np.zeros(0)
+        # Σ_v hᵀ Q_v h = Σ_v Σ_t C_vt hᵀ B_t h
+        if self.basis is self.BASIS_TRACE:
+            a, b, c = h[:, 0], h[:, 1], h[:, 2]
+            hBh = np.stack([a * a + b * b, b * b + c * c, 2.0 * b * (a + c)], axis=1)
+        else:
+            hBh = np.einsum("na,tab,nb->nt", h, self.basis, h)
+        sq = float(np.sum(C * hBh) + wL @ (jmp * jmp))
+        return NormalEquations(KtK, Kts, sq, rows=4 * len(h) + len(wL))
+
+    def _assemble_blocks(self, QA, wL):
+        """(upper data, Kᵀs) from the per-vertex block products (no precomputed map)."""
         parts = []
         Kts = np.zeros(self.nI)
         for g in self.groups:
@@ -294,12 +397,7 @@ class LocalQuadratic:
             rj = (wL * self.jn0)[:, None] * self.jvals
             Kts -= np.bincount(self._jcm, weights=rj[self.jmask], minlength=self.nI)
         data_u = np.bincount(self.inv, weights=np.concatenate(parts), minlength=self.nnz_upper)
-        KtK = sp.csr_matrix((data_u[self.src], self.indices, self.indptr), shape=(self.nI, self.nI))
-        if h is None:
-            h = self.hess(u)
-        jmp = np.einsum("nk,nk->n", self.jvals, u[self.jcols]) + self.jn0 if len(wL) else np.zeros(0)
-        sq = float(np.einsum("ni,nij,nj->", h, QA, h) + wL @ (jmp * jmp))
-        return NormalEquations(KtK, Kts, sq, rows=4 * len(h) + len(wL))
+        return data_u, Kts
 
 
 def principal(a, b, c):
@@ -354,7 +452,7 @@ def build_plane_gp(pb: PlaneProblem, *, formulation: str = "nuclear", irls_eps: 
 
     constraints = []
     if formulation == "nuclear":
-        lq = LocalQuadratic(pb)
+        lq = LocalQuadratic(pb, basis="trace")
 
         def energy(X, k):
             u = X[iu]
@@ -371,14 +469,9 @@ def build_plane_gp(pb: PlaneProblem, *, formulation: str = "nuclear", irls_eps: 
                 w01 = q1 * e1[:, 0] * e1[:, 1] + q2 * e2[:, 0] * e2[:, 1]
                 w11 = q1 * e1[:, 1] ** 2 + q2 * e2[:, 1] ** 2
                 wj = _irls_weight(pb.jumps(u), e) if nj else np.zeros(0)
-            # tr(H W H) = hᵀ Q h for h = (a, b, c)
-            Q = np.zeros((n, 3, 3))
-            Q[:, 0, 0] = w00
-            Q[:, 0, 1] = Q[:, 1, 0] = w01
-            Q[:, 1, 1] = w00 + w11
-            Q[:, 1, 2] = Q[:, 2, 1] = w01
-            Q[:, 2, 2] = w11
-            return lq.assemble(u, Q * A[:, None, None], pb.jlen * wj, h=h)
+            # tr(H W H) = hᵀ Q h for h = (a, b, c), Q = w00 B0 + w11 B1 + w01 B2 (LocalQuadratic.BASIS_TRACE)
+            C = np.stack([w00, w11, w01], axis=1) * A[:, None]
+            return lq.assemble(u, C, pb.jlen * wj, h=h)
     else:
         il = var.indices("lam")
         trace_ops = (Dxx + Dyy).tocsr()
@@ -437,16 +530,17 @@ def solve_plane_gp(pb: PlaneProblem, *, iterations: int = 10, formulation: str =
     setup = time.perf_counter() - t0
     nI = len(pb.interior)
     iu = slice(0, nI)
-    targets = []
+    iterates = []  # the targets are evaluated after the rounds, outside the solver's clock
 
     def cb(k, X, history):
-        targets.append(pb.target(X[iu]))
+        iterates.append(X[iu].copy())
         return True
 
     t0 = time.perf_counter()
     res = solve(var, constraints, energies, max_iter=iterations, tol=0.0, step_tol=0.0, eps=gp_eps,
                 backend=backend, callback=cb, progress=progress)
-    info = {"targets": targets, "time_s": time.perf_counter() - t0, "setup_s": setup}
+    elapsed = time.perf_counter() - t0
+    info = {"targets": [pb.target(x) for x in iterates], "time_s": elapsed, "setup_s": setup}
     return res.X[iu].copy(), res, info
 
 

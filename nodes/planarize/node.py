@@ -5,6 +5,7 @@ import numpy as np
 
 from nodegraph.errors import NodeError
 from nodegraph.node import Input, Node, Output, Param
+from nodes.solver import BACKENDS
 
 from .. import planarize_check as chk
 from .core import DEFAULT_WEIGHTS, PlanarizeError, planarize
@@ -118,7 +119,7 @@ class Planarize(Node):
                                     "zero length (< 1e-4 of the mean edge length; two gliding boundary vertices slid "
                                     "onto each other): the member is removed, duplicates merged, equilibrium and "
                                     "planarity re-verified (metric n_welded_members)"),
-        "backend": Param("str", default="auto", choices=("auto", "cholmod", "splu"),
+        "backend": Param("str", default="auto", choices=BACKENDS,
                          doc="sparse Cholesky backend of the solver"),
     }
 

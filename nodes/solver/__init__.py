@@ -9,9 +9,10 @@ from .gp import (
            coo_jacobian,
            solve,
 )
-from .linalg import Backend, make_backend
+from .linalg import BACKENDS, Backend, make_backend
 
 __all__ = [
+           "BACKENDS",
            "Backend",
            "Constraint",
            "Energy",

@@ -188,16 +188,23 @@ class GPResult:
     cpu_s: float = 0.0  # process CPU time of the run (with one BLAS thread ~ wall time on an idle machine)
 
 
-def _sum_plus_diag(terms: list, eps2: float, I: sp.csr_matrix) -> sp.csr_matrix:
+def _sum_plus_diag(terms: list, eps2: float, I: sp.csr_matrix, cache: dict | None = None) -> sp.csr_matrix:
     """Σ terms + ε² I. A single term whose pattern holds the whole diagonal (the usual case of an energy
-    assembled on a fixed pattern) gets ε² added in place (the terms are fresh products, not user data)."""
+    assembled on a fixed pattern) gets ε² added in place (the terms are fresh products, not user data).
+    ``cache`` keeps the diagonal positions while the term keeps its sparsity pattern."""
     if len(terms) == 1:
         M = sp.csr_matrix(terms[0])
         n = M.shape[0]
+        if (cache is not None and "pos" in cache and np.array_equal(cache["indptr"], M.indptr)
+                and np.array_equal(cache["indices"], M.indices)):
+            M.data[cache["pos"]] += eps2
+            return M
         if M.has_canonical_format:
             rows = np.repeat(np.arange(n), np.diff(M.indptr))
             pos = np.flatnonzero(M.indices == rows)
             if pos.size == n:
+                if cache is not None:
+                    cache.update(indices=M.indices.copy(), indptr=M.indptr.copy(), pos=pos)
                 M.data[pos] += eps2
                 return M
     A = I.copy()
@@ -247,6 +254,7 @@ def solve(variables: Variables, constraints: list[Constraint], energies=(), *, X
         history[e.name].append(r)
 
     steps: list[float] = []
+    diag_cache: dict = {}
     reason, converged, k = "max_iter", False, 0
     if callback is not None and callback(0, X, history) is False:
         reason = "callback"
@@ -268,7 +276,7 @@ def solve(variables: Variables, constraints: list[Constraint], energies=(), *, X
                 continue
             terms.append(w * KtK)
             b = b + w * Kts
-        A = _sum_plus_diag(terms, eps2, I)
+        A = _sum_plus_diag(terms, eps2, I, diag_cache)
         # A is symmetric: the transpose of its CSR form is the CSC form, without a conversion
         be.factorize(sp.csr_matrix(A).T)
         Xn = be.solve(b)

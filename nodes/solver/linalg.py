@@ -12,19 +12,26 @@ Backends (measured figures in ``/work/shared/guides/structural.md`` section 2):
 * ``"splu"``: scipy's SuperLU in symmetric mode (``permc_spec="MMD_AT_PLUS_A"``,
   ``diag_pivot_thresh=0``, ``SymmetricMode=True``): pip-only fallback, 1.5-5x slower. SuperLU has
   no separate symbolic phase in scipy, so every factorization is complete.
-* ``"auto"``: ``cholmod`` if importable, else ``splu``.
+* ``"banded"``: LAPACK's banded Cholesky (``scipy.linalg.cholesky_banded``, ``?pbtrf``) after a reverse
+  Cuthill-McKee ordering computed once per pattern. More flops than a sparse factorization, but dense
+  blocked kernels: on the 2D Airy systems (2-ring fits, bandwidth ~ 4 sqrt(n)) 2-5x faster than CHOLMOD
+  up to 12k unknowns (measured table in ``BandedBackend``); hopeless for wide bands (3D shells).
+* ``"auto"``: :class:`AutoBackend`: ``cholmod`` if importable, else ``splu``; from the second
+  factorization of a pattern on, ``banded`` instead if one trial factorization of it was faster.
 
 Plain ``scipy.sparse.linalg.spsolve`` is never used: it took hundreds of seconds on such systems.
 """
 from __future__ import annotations
 
+import time
 from contextlib import contextmanager
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-__all__ = ["Backend", "CholmodBackend", "SpluBackend", "cholmod_available", "make_backend"]
+__all__ = ["AutoBackend", "Backend", "BandedBackend", "CholmodBackend", "SpluBackend", "cholmod_available",
+           "make_backend"]
 
 
 def cholmod_available() -> bool:
@@ -86,34 +93,43 @@ class CholmodBackend(Backend):
 
     Matrices with fewer than ``single_thread_below`` rows are factorized with the system OpenBLAS
     limited to one thread: their supernodes are small, and on a shared 2-core machine threaded BLAS
-    made such refactorizations 2-3x slower (measured: 16 ms vs 42 ms at 1.5k unknowns, load 6)."""
+    made such refactorizations 2-3x slower (measured: 16 ms vs 42 ms at 1.5k unknowns, load 6).
+
+    ``mode="auto"`` uses CHOLMOD's simplicial (left-looking, no BLAS) factorization below
+    ``simplicial_below`` rows and the supernodal one above. CHOLMOD's own switch (flops / nnz(L) >= 40)
+    picks supernodal for the 2D Airy systems, whose supernodes are too small for BLAS to pay off with one
+    thread. Measured on the 2D systems of bench/fig14.py (2-ring cubic fits, 61 entries per row; best of 7,
+    one BLAS thread, 15 Dec): 737 rows 5.6 ms supernodal / 3.3 ms simplicial, 1502 rows 17.7 / 12.5,
+    3080 rows 42 / 54, 6152 rows 105 / 187. Both give the same factor up to rounding."""
 
     name = "cholmod"
 
-    def __init__(self, ordering_method: str = "default", single_thread_below: int = 20000) -> None:
+    def __init__(self, ordering_method: str = "default", single_thread_below: int = 20000,
+                 mode: str = "auto", simplicial_below: int = 2000) -> None:
         super().__init__()
         from sksparse import cholmod
 
+        if mode not in ("auto", "simplicial", "supernodal"):
+            raise ValueError(f"CHOLMOD mode must be 'auto', 'simplicial' or 'supernodal', got {mode!r}")
         self._cholmod = cholmod
         self._blas = _system_openblas()
         self._single_below = int(single_thread_below)
         self._ordering = ordering_method
+        self._mode = mode
+        self._simplicial_below = int(simplicial_below)
+        self.mode_used = ""
         self._factor = None
         self._indptr = None
         self._indices = None
 
     def factorize(self, A) -> None:
         A = _as_csc(A)
-        same = (
-            self._factor is not None
-            and self._indptr is not None
-            and self._indptr.shape == A.indptr.shape
-            and self._indices.shape == A.indices.shape
-            and np.array_equal(self._indptr, A.indptr)
-            and np.array_equal(self._indices, A.indices)
-        )
-        if not same:
-            self._factor = self._cholmod.analyze(A, mode="auto", ordering_method=self._ordering)
+        if self._factor is None or not _same_pattern(self._indptr, self._indices, A):
+            mode = self._mode
+            if mode == "auto":
+                mode = "simplicial" if A.shape[0] < self._simplicial_below else "supernodal"
+            self._factor = self._cholmod.analyze(A, mode=mode, ordering_method=self._ordering)
+            self.mode_used = mode
             self._indptr = A.indptr.copy()
             self._indices = A.indices.copy()
             self.n_analyze += 1
@@ -168,17 +184,177 @@ class SpluBackend(Backend):
         return self._lu.solve(np.asarray(b, dtype=np.float64))
 
 
+def _same_pattern(indptr, indices, A) -> bool:
+    return (indptr is not None and indptr.shape == A.indptr.shape and indices.shape == A.indices.shape
+            and np.array_equal(indptr, A.indptr) and np.array_equal(indices, A.indices))
+
+
+class BandedBackend(Backend):
+    """LAPACK banded Cholesky (``scipy.linalg.cholesky_banded``) in a reverse Cuthill-McKee ordering.
+
+    The ordering, the bandwidth and the scatter of A's entries into LAPACK's lower band storage are
+    computed once per sparsity pattern; a refactorization is one scatter and one ``?pbtrf`` (dense
+    blocked kernels, so it runs near BLAS speed although it does more flops than a sparse Cholesky).
+    Small systems use one BLAS thread (as :class:`CholmodBackend`). Measured on the 2D Airy systems of
+    bench/fig14.py (one thread, best of 5, 15 Dec): 737 unknowns, bandwidth 147: 0.8 ms (CHOLMOD simplicial
+    3.5); 1502 / 200: 3.4 ms (13.9); 3080 / 295: 10 ms (48 supernodal); 6152 / 415: 35 ms (117);
+    12447 / 586: 135 ms (275). On a 3D shell system of the demo (1807 unknowns, bandwidth 459) 10 ms
+    against CHOLMOD's 6.5 ms: :class:`AutoBackend` decides per pattern.
+
+    ``max_band_bytes`` bounds the band storage ((bandwidth + 1) x n doubles)."""
+
+    name = "banded"
+
+    def __init__(self, max_band_bytes: float = 256e6, single_thread_below: int = 20000) -> None:
+        super().__init__()
+        self.max_band_bytes = float(max_band_bytes)
+        self._single_below = int(single_thread_below)
+        self._indptr = self._indices = None
+        self._c = None
+        self.bandwidth = -1
+
+    def analyze(self, A) -> None:
+        """Ordering and scatter map of A's pattern (A: CSC, canonical)."""
+        from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+        n = A.shape[0]
+        perm = reverse_cuthill_mckee(A.tocsr(), symmetric_mode=True)
+        inv = np.empty(n, dtype=np.int64)
+        inv[perm] = np.arange(n)
+        col = np.repeat(np.arange(n), np.diff(A.indptr))
+        r, c = inv[A.indices], inv[col]  # permuted coordinates of every stored entry
+        low = r >= c
+        bw = int((r - c)[low].max(initial=0))
+        if (bw + 1) * n * 8 > self.max_band_bytes:
+            raise MemoryError(f"banded backend: bandwidth {bw} at {n} unknowns needs "
+                              f"{(bw + 1) * n * 8 / 1e6:.0f} MB of band storage (limit {self.max_band_bytes / 1e6:.0f} MB)")
+        self._perm, self._src = perm, np.flatnonzero(low)
+        self._dst = (r - c)[low] * n + c[low]  # row (r - c), column c of the (bw + 1, n) lower band
+        self._shape = (bw + 1, n)
+        self.bandwidth = bw
+        self._indptr, self._indices = A.indptr.copy(), A.indices.copy()
+        self.n_analyze += 1
+
+    def factorize(self, A) -> None:
+        import scipy.linalg as sl
+
+        A = _as_csc(A)
+        if not _same_pattern(self._indptr, self._indices, A):
+            self.analyze(A)
+        ab = np.zeros(self._shape)
+        ab.ravel()[self._dst] = A.data[self._src]
+        with _blas_limit(A.shape[0] < self._single_below):
+            try:
+                self._c = sl.cholesky_banded(ab, lower=True, overwrite_ab=True, check_finite=False)
+            except np.linalg.LinAlgError as e:
+                raise np.linalg.LinAlgError(f"banded Cholesky: matrix not positive definite ({e})") from None
+        self.n_factor += 1
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        import scipy.linalg as sl
+
+        if self._c is None:
+            raise RuntimeError("factorize() must be called before solve()")
+        b = np.asarray(b, dtype=np.float64)
+        x = np.empty_like(b)
+        with _blas_limit(b.shape[0] < self._single_below):
+            x[self._perm] = sl.cho_solve_banded((self._c, True), b[self._perm], check_finite=False)
+        return x
+
+
+@contextmanager
+def _blas_limit(single: bool):
+    """One thread for the BLAS behind scipy's LAPACK (threadpoolctl) while ``single``."""
+    if not single:
+        yield
+        return
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        yield
+
+
+class AutoBackend(Backend):
+    """The default: a sparse backend (``cholmod`` if scikit-sparse imports, else ``splu``), and per
+    sparsity pattern a one-time comparison with :class:`BandedBackend`.
+
+    The first factorization of a pattern uses the sparse backend (a one-shot solve pays nothing extra).
+    At the second one the sparse factorization is timed, then the band is analysed and, unless even a
+    banded factorization at 50 GFLOP/s would take twice as long or the band does not fit in
+    ``BandedBackend.max_band_bytes``, one banded factorization of the same matrix is timed too. The faster
+    one factorizes the pattern from then on (``choice``); ``name`` says which ("auto:cholmod",
+    "auto:banded", ...). Both are Cholesky factorizations: solutions agree to rounding (tested)."""
+
+    def __init__(self, sparse: Backend | None = None, banded: BandedBackend | None = None) -> None:
+        super().__init__()
+        self.sparse = sparse if sparse is not None else (CholmodBackend() if cholmod_available() else SpluBackend())
+        self.banded = banded if banded is not None else BandedBackend()
+        self.choice: Backend = self.sparse
+        self.timings: dict = {}
+        self._indptr = self._indices = None
+        self._seen = 0
+
+    @property
+    def name(self) -> str:
+        return f"auto:{self.choice.name}"
+
+    def factorize(self, A) -> None:
+        A = _as_csc(A)
+        if not _same_pattern(self._indptr, self._indices, A):
+            self._indptr, self._indices = A.indptr.copy(), A.indices.copy()
+            self._seen = 0
+            self.choice = self.sparse
+        self._seen += 1
+        if self._seen != 2:
+            self.choice.factorize(A)
+        else:
+            self._compare(A)
+        self.n_analyze = self.sparse.n_analyze + self.banded.n_analyze
+        self.n_factor = self.sparse.n_factor + self.banded.n_factor
+
+    def _compare(self, A) -> None:
+        t0 = time.perf_counter()
+        self.sparse.factorize(A)
+        ts = time.perf_counter() - t0
+        self.choice = self.sparse
+        self.timings = {"sparse_s": ts}
+        try:
+            self.banded.analyze(A)
+        except MemoryError:
+            return
+        n, bw = A.shape[0], self.banded.bandwidth
+        if n * (bw + 1) ** 2 / 5e10 > 2.0 * ts:
+            return
+        t0 = time.perf_counter()
+        try:
+            self.banded.factorize(A)
+        except np.linalg.LinAlgError:
+            return
+        tb = time.perf_counter() - t0
+        self.timings["banded_s"] = tb
+        if tb < ts:
+            self.choice = self.banded
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        return self.choice.solve(b)
+
+
+BACKENDS = ("auto", "cholmod", "splu", "banded")
+
+
 def make_backend(name: str = "auto") -> Backend:
-    """``"cholmod"``, ``"splu"`` or ``"auto"`` (cholmod if scikit-sparse imports, else splu)."""
+    """``"auto"`` (:class:`AutoBackend`), ``"cholmod"``, ``"splu"`` or ``"banded"``; a Backend is returned as is."""
     if isinstance(name, Backend):
         return name
     if name == "auto":
-        return CholmodBackend() if cholmod_available() else SpluBackend()
+        return AutoBackend()
     if name == "cholmod":
         if not cholmod_available():
             raise ImportError("backend 'cholmod' needs scikit-sparse==0.4.16 (with libsuitesparse-dev); "
-                              "use backend='splu' or 'auto'")
+                              "use backend='splu', 'banded' or 'auto'")
         return CholmodBackend()
     if name == "splu":
         return SpluBackend()
-    raise ValueError(f"unknown linear solver backend {name!r}; use 'auto', 'cholmod' or 'splu'")
+    if name == "banded":
+        return BandedBackend()
+    raise ValueError(f"unknown linear solver backend {name!r}; use one of {', '.join(BACKENDS)}")
