@@ -74,6 +74,7 @@ from nodes.oracle.baseline import (
     thin_plate_energy,
 )
 from nodes.planarize.core import planarize
+from nodes.planarize_check import load_path
 from nodes.quad import metrics as QM
 from nodes.quad.crossfield import cross_field
 from nodes.quad.extract import lift_to_surface
@@ -138,8 +139,11 @@ def independent_checks(p, w):
     load = np.abs(vertex_area_loads(V, fv, fo, PANEL + AREA)) + np.bincount(E.ravel(), np.repeat(0.5 * w * ell, 2), n)
     free = ~np.asarray(p["supported"], bool)
     res = np.linalg.norm(R, axis=1)[free].max() / load.sum()
+    P = np.zeros((n, 3))
+    P[:, 2] = vertex_area_loads(V, fv, fo, PANEL + AREA) - np.bincount(E.ravel(), np.repeat(0.5 * w * ell, 2), n)
     return {"planarity_max": float(pl.max()), "planarity_mean": float(pl.mean()), "eq_res_rel": float(res),
-            "sum_fl": float(np.sum(np.abs(N) * ell)), "length": float(ell.sum())}
+            "sum_fl": float(np.sum(np.abs(N) * ell)), "length": float(ell.sum()),
+            "load_path": load_path(V, E, N, P, p["supported"])}
 
 
 CASE = ""
@@ -205,6 +209,9 @@ def evaluate(label, mesh, boundary, design, cross):
            "plan_max_planarize": info["planarity_max"], "eq_res_planarize": info["equilibrium_residual_rel_max"],
            "input_plan_max": info["planarity_input_max"], "movement_max_m": info["max_movement_m"],
            "sum_fl": chk["sum_fl"], "total_load_kn": info["total_load_n"] / 1e3,
+           "lp_tension": chk["load_path"]["tension_fl_n_m"], "lp_load": chk["load_path"]["load_term_n_m"],
+           "lp_reaction": chk["load_path"]["reaction_term_n_m"],
+           "lp_residual": chk["load_path"]["identity_residual_n_m"],
            "max_compression_kn": info["max_compression_n"] / 1e3, "max_tension_kn": info["max_tension_n"] / 1e3,
            "mass_stress": st["total_mass_kg"], "mass_disp": sd["total_mass_kg"],
            "mass_stress_nb": nb_st["total_mass_kg"], "mass_disp_nb": nb_sd["total_mass_kg"],
@@ -324,6 +331,10 @@ def print_table(rows):
         f"{100 * r['buckling_mass_share']:.0f} %, mass-weighted chi {r['chi_mass_mean']:.2f}, corner ears cut "
         f"{r['n_corner_ears']}, continuous mass {r['continuous_mass']:.0f} kg, converged {r['converged']}"
         for r in rows))
+    # Maxwell's load-path theorem (nodes.planarize_check.load_path): sum |f| l = 2 sum_T f l + load term + thrust
+    print("   load path (MN m): sum|f|l = 2 x tension + loads x height + reactions' thrust (identity residual): " + "; ".join(
+        f"{r['mesh']}: {r['sum_fl'] / 1e6:.2f} = 2 x {r['lp_tension'] / 1e6:.2f} + {r['lp_load'] / 1e6:.2f} + "
+        f"{r['lp_reaction'] / 1e6:.2f} ({r['lp_residual'] / 1e6:.0e})" for r in rows))
 
 
 def main(argv=None):
@@ -371,6 +382,18 @@ def main(argv=None):
             counted.append(r)
     for case, label, err in failed:
         print(f"   {case:22s} {label:16s} not counted: failed ({err})")
+    print("\n## where B's extra sum|f|l comes from (Maxwell's load-path theorem, nodes.planarize_check.load_path):\n"
+          "   sum|f|l(B) - sum|f|l(A) = 2 (tension B - tension A) + (load term B - A) + (thrust term B - A), "
+          "as fractions of sum|f|l(A)")
+    for r in out:
+        if not r["mesh"].startswith("B"):
+            continue
+        _, a = ratio(r, "sum_fl")
+        S = a["sum_fl"]
+        print(f"   {r['case']:22s} {r['mesh']:17s} {(r['sum_fl'] - S) / S:+6.2f} = "
+              f"{2 * (r['lp_tension'] - a['lp_tension']) / S:+6.2f} (tension) {(r['lp_load'] - a['lp_load']) / S:+6.2f} "
+              f"(loads x height) {(r['lp_reaction'] - a['lp_reaction']) / S:+6.2f} (thrust)"
+              f"{'' if r in counted else '   [not counted]'}")
     for grp, rows in (("all structures", out), ("the counted comparison (A and counted B)",
                                                 [r for r in out if r["mesh"].startswith("A") or r in counted])):
         ok_pl = all(r["plan_max"] < 5e-3 and r["plan_mean"] < 1e-3 for r in rows)

@@ -14,12 +14,16 @@ axial forces, so that a bug in the optimizer's constraint families cannot hide i
 * :func:`equilibrium_residuals` — at every vertex, ``sum_e N_e * u_e + P`` with ``u_e`` the unit
   vector from the vertex along member ``e`` and ``N_e`` the axial force (tension positive), so a
   member in tension pulls its end vertices towards each other. Its norm (N) per vertex.
+* :func:`load_path` — Maxwell's load-path theorem: Σ_T fℓ − Σ_C |f|ℓ = Σ_i F_i · x_i for the external
+  forces F (loads and reactions), split into the tension and compression parts and the load and
+  reaction terms.
 """
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["equilibrium_residuals", "face_planarity", "hausdorff_distance", "lumped_loads", "polygon_faces"]
+__all__ = ["equilibrium_residuals", "face_planarity", "hausdorff_distance", "load_path", "lumped_loads",
+           "polygon_faces"]
 
 
 def polygon_faces(face_vertices: np.ndarray, face_offsets: np.ndarray) -> list[np.ndarray]:
@@ -107,6 +111,46 @@ def equilibrium_residuals(V: np.ndarray, edges: np.ndarray, axial_force: np.ndar
     np.add.at(R, E[:, 0], f)       # tension pulls vertex 0 towards vertex 1
     np.subtract.at(R, E[:, 1], f)
     return R
+
+
+def load_path(V: np.ndarray, edges: np.ndarray, axial_force: np.ndarray, vertex_load: np.ndarray,
+              supported: np.ndarray) -> dict:
+    """Maxwell's load-path theorem (Maxwell 1870; the paper's § 2 uses it through Equ. (11)):
+
+        Σ_e f_e ℓ_e = Σ_i F_i · x_i     (f tension positive, F_i the external force at vertex i)
+
+    Derivation: vertex i in equilibrium, Σ_{e=(i,j)} f_e (x_j − x_i)/ℓ_e + F_i = 0; dot with x_i and sum
+    over i: each member contributes f_e/ℓ_e ((x_j − x_i)·x_i + (x_i − x_j)·x_j) = −f_e ℓ_e. The right side
+    does not depend on the origin when Σ F_i = 0. So Σ|f|ℓ = 2 Σ_T fℓ − Σ F·x: a structure without
+    tension has the same Σ|f|ℓ for every layout that carries the same loads to the same reactions.
+
+    The reactions are taken as minus the residual at the ``supported`` vertices (equilibrium_residuals);
+    residuals at free vertices are not forces and are reported in ``identity_residual_n_m``. Origin: the
+    centroid of the supported vertices, so that with vertical loads ``load_term_n_m`` = −Σ P·(x − x₀)
+    = Σ w (z − z₀) is the loads times their height above the supports and ``reaction_term_n_m`` =
+    −Σ R·(x − x₀) is the reactions' part (the thrust: positive when they push inwards).
+    Returns N·m: tension_fl_n_m (Σ_T fℓ ≥ 0), compression_fl_n_m (Σ_C |f|ℓ ≥ 0), sum_abs_fl_n_m, load_term_n_m,
+    reaction_term_n_m and identity_residual_n_m = Σ|f|ℓ − (2 Σ_T fℓ + load_term + reaction_term)."""
+    V = np.asarray(V, dtype=np.float64)
+    if V.shape[1] == 2:
+        V = np.c_[V, np.zeros(len(V))]
+    E = np.asarray(edges, dtype=np.int64)
+    f = np.asarray(axial_force, dtype=np.float64)
+    P = np.asarray(vertex_load, dtype=np.float64).reshape(len(V), 3)
+    sup = np.asarray(supported, dtype=bool)
+    L = np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1)
+    R = np.zeros_like(P)
+    R[sup] = -equilibrium_residuals(V, E, f, P)[sup]  # reactions
+    x0 = V[sup].mean(axis=0) if sup.any() else V.mean(axis=0)
+    X = V - x0
+    fl = f * L
+    T = float(fl[f > 0].sum())
+    C = float(-fl[f < 0].sum())
+    load_term = float(-np.einsum("ij,ij->", P, X))
+    reaction_term = float(-np.einsum("ij,ij->", R, X))
+    return {"tension_fl_n_m": T, "compression_fl_n_m": C, "sum_abs_fl_n_m": T + C, "load_term_n_m": load_term,
+            "reaction_term_n_m": reaction_term,
+            "identity_residual_n_m": (T + C) - (2.0 * T + load_term + reaction_term)}
 
 
 def hausdorff_distance(VA: np.ndarray, FA: np.ndarray, VB: np.ndarray, FB: np.ndarray, samples: int = 20000) -> float:

@@ -351,3 +351,28 @@ def test_quadextract_mesh_with_boundary_polygons():
     assert np.allclose(S["V"][pc >= 0, :2], boundary["polygon"][pc[pc >= 0]], atol=1e-6)
     xy = S["V"][mesh["boundary_vertex"], :2]
     assert np.allclose(np.abs(xy).max(axis=1), 2.0, atol=1e-6)          # the square [-2, 2]^2
+
+
+@pytest.mark.parametrize("h", [2.0, -1.5])  # an arch (compression) and a hanging cable (tension)
+def test_load_path_theorem_on_two_bars(h):
+    """Maxwell: Σ fℓ = Σ F·x. Two bars from supports (±a, 0, 0) to (0, 0, h) under a load P at the apex:
+    |f| = P ℓ / (2|h|) each, so Σ|f|ℓ = P (a² + h²)/|h|; with the origin at the supports' centroid the load
+    term is P h and the reactions' term (thrust H = P a / (2h) per support) is P a²/h."""
+    from nodes.planarize_check import load_path
+
+    a, P = 3.0, 1000.0
+    V = np.array([[-a, 0, 0], [a, 0, 0], [0, 0, h]])
+    E = np.array([[0, 2], [1, 2]])
+    ell = np.hypot(a, h)
+    f = np.full(2, -P * ell / (2 * h))  # tension positive: compression for h > 0
+    load = np.zeros((3, 3))
+    load[2, 2] = -P
+    out = load_path(V, E, f, load, np.array([True, True, False]))
+    assert np.isclose(out["sum_abs_fl_n_m"], P * (a * a + h * h) / abs(h))
+    assert np.isclose(out["load_term_n_m"], P * h)
+    assert np.isclose(out["reaction_term_n_m"], P * a * a / h)
+    assert np.isclose(out["tension_fl_n_m"], 0.0 if h > 0 else out["sum_abs_fl_n_m"])
+    assert abs(out["identity_residual_n_m"]) < 1e-9 * out["sum_abs_fl_n_m"]
+    # wrong forces leave a residual at the free vertex, and the identity no longer closes
+    bad = load_path(V, E, 1.1 * f, load, np.array([True, True, False]))
+    assert abs(bad["identity_residual_n_m"]) > 1e-3 * bad["sum_abs_fl_n_m"]

@@ -12,7 +12,7 @@ from nodes.solver import (
     make_backend,
     solve,
 )
-from nodes.solver.linalg import AutoBackend, BandedBackend, cholmod_available
+from nodes.solver.linalg import BandedBackend, cholmod_available
 
 
 def circle_problem(n=40, seed=1):
@@ -146,27 +146,21 @@ def test_banded_backend_errors_and_multiple_rhs():
         BandedBackend(max_band_bytes=1e3).factorize(A)
 
 
-def test_auto_backend_compares_once_per_pattern():
-    """One-shot use never touches the banded backend; from the second factorization of a pattern the
-    faster of the two is used, and both solve the same system (agreement to rounding)."""
-    A, b = _spd(400, seed=3)
-    be = AutoBackend()
+def test_banded_backend_falls_back_when_the_band_is_too_wide():
+    """A pattern over the band limits goes to the fallback (deterministically, named in ``name``), and a
+    new pattern within them goes back to the band."""
+    A, b = _spd(300, seed=3)
+    be = BandedBackend(max_band_flops=10.0, fallback=make_backend("splu"))
     be.factorize(A)
-    x1 = be.solve(b)
-    assert be.banded.n_analyze == 0 and be.choice is be.sparse
-    be.factorize(A)
-    assert be.banded.n_factor == 1 and set(be.timings) == {"sparse_s", "banded_s"}
-    assert be.name == f"auto:{be.choice.name}"
-    x2 = be.solve(b)
-    xb = be.banded.solve(b)
-    assert np.abs(x2 - x1).max() < 1e-9 * np.abs(x1).max() and np.abs(xb - x1).max() < 1e-9 * np.abs(x1).max()
-    be.factorize(A)  # third: only the chosen backend
-    assert be.banded.n_factor + be.sparse.n_factor == 4
-    # a new pattern starts over with the sparse backend
-    A2 = (A + sp.random(400, 400, density=0.01, random_state=1) * 0).tocsc() + sp.diags(np.ones(399), 1) * 1e-3
-    A2 = ((A2 + A2.T) / 2).tocsc()
+    x = be.solve(b)
+    assert be.name.startswith("banded (band too wide") and np.linalg.norm(A @ x - b) / np.linalg.norm(b) < 1e-8
+    ref = make_backend("banded")
+    ref.factorize(A)
+    assert ref.name == "banded" and np.abs(ref.solve(b) - x).max() < 1e-9 * np.abs(x).max()
+    be.max_band_flops = 1e12
+    A2 = (A + sp.diags(np.ones(299), 1) * 1e-3 + sp.diags(np.ones(299), -1) * 1e-3).tocsc()
     be.factorize(A2)
-    assert be.choice is be.sparse
+    assert be.name == "banded" and np.linalg.norm(A2 @ be.solve(b) - b) / np.linalg.norm(b) < 1e-8
 
 
 def test_backends_agree_on_gp():

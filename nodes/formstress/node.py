@@ -50,7 +50,9 @@ PLANE_PARAMS: dict[str, Param] = {
                               doc="(plane mode) allow a normal-derivative jump of phi along boundary edges: a "
                                   "boundary member, counted as |jump| x length in the target"),
     "linear_solver": Param("str", default="auto", choices=BACKENDS,
-                           doc="(plane mode) sparse SPD backend of the guided projection steps"),
+                           doc="(plane mode) SPD backend of the guided projection steps: 'auto' = 'banded' (LAPACK "
+                               "banded Cholesky in RCM order, the sparse default where the band is too wide), "
+                               "'cholmod', 'splu' (docs/solver.md)"),
 }
 
 

@@ -50,7 +50,7 @@ from ..airy import J as JROT
 from ..airy import strip_boundary_data
 from ..geometry.derivatives import fit_operators
 from ..geometry.mesh import vertex_areas
-from ..solver import Constraint, Energy, NormalEquations, Variables, coo_jacobian, solve
+from ..solver import Constraint, Energy, NormalEquations, Variables, coo_jacobian, make_backend, solve
 
 __all__ = [
     "PLANE_FORMULATIONS",
@@ -536,9 +536,13 @@ def solve_plane_gp(pb: PlaneProblem, *, iterations: int = 10, formulation: str =
         iterates.append(X[iu].copy())
         return True
 
+    # "auto" here is the banded Cholesky: the 2D systems have a narrow band in RCM order, and LAPACK's banded
+    # factorization is 2-5x faster than CHOLMOD on them (nodes/solver/linalg.py, BandedBackend); a band too
+    # wide for it falls back to the sparse default
+    be = make_backend("banded" if backend == "auto" else backend)
     t0 = time.perf_counter()
     res = solve(var, constraints, energies, max_iter=iterations, tol=0.0, step_tol=0.0, eps=gp_eps,
-                backend=backend, callback=cb, progress=progress)
+                backend=be, callback=cb, progress=progress)
     elapsed = time.perf_counter() - t0
     info = {"targets": [pb.target(x) for x in iterates], "time_s": elapsed, "setup_s": setup}
     return res.X[iu].copy(), res, info

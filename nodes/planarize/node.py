@@ -120,7 +120,8 @@ class Planarize(Node):
                                     "onto each other): the member is removed, duplicates merged, equilibrium and "
                                     "planarity re-verified (metric n_welded_members)"),
         "backend": Param("str", default="auto", choices=BACKENDS,
-                         doc="sparse Cholesky backend of the solver"),
+                         doc="Cholesky backend of the solver: 'auto' (cholmod, else splu), 'cholmod', 'splu', "
+                             "'banded' (docs/solver.md)"),
     }
 
     def run(self, ctx, mesh, boundary, field, mode, panel_load_n_per_m2, area_load_n_per_m2, member_weight_n_per_m,

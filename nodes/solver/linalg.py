@@ -16,21 +16,21 @@ Backends (measured figures in ``/work/shared/guides/structural.md`` section 2):
   Cuthill-McKee ordering computed once per pattern. More flops than a sparse factorization, but dense
   blocked kernels: on the 2D Airy systems (2-ring fits, bandwidth ~ 4 sqrt(n)) 2-5x faster than CHOLMOD
   up to 12k unknowns (measured table in ``BandedBackend``); hopeless for wide bands (3D shells).
-* ``"auto"``: :class:`AutoBackend`: ``cholmod`` if importable, else ``splu``; from the second
-  factorization of a pattern on, ``banded`` instead if one trial factorization of it was faster.
+* ``"auto"``: ``cholmod`` if importable, else ``splu``. Callers that know their systems have a narrow
+  band ask for ``"banded"`` (the 2D guided projection does: ``solve_plane_gp``).
+The choice is deterministic (never by timing), so a run gives the same numbers every time.
 
 Plain ``scipy.sparse.linalg.spsolve`` is never used: it took hundreds of seconds on such systems.
 """
 from __future__ import annotations
 
-import time
 from contextlib import contextmanager
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-__all__ = ["AutoBackend", "Backend", "BandedBackend", "CholmodBackend", "SpluBackend", "cholmod_available",
+__all__ = ["Backend", "BandedBackend", "CholmodBackend", "SpluBackend", "cholmod_available",
            "make_backend"]
 
 
@@ -199,19 +199,27 @@ class BandedBackend(Backend):
     bench/fig14.py (one thread, best of 5, 15 Dec): 737 unknowns, bandwidth 147: 0.8 ms (CHOLMOD simplicial
     3.5); 1502 / 200: 3.4 ms (13.9); 3080 / 295: 10 ms (48 supernodal); 6152 / 415: 35 ms (117);
     12447 / 586: 135 ms (275). On a 3D shell system of the demo (1807 unknowns, bandwidth 459) 10 ms
-    against CHOLMOD's 6.5 ms: :class:`AutoBackend` decides per pattern.
+    against CHOLMOD's 6.5 ms, and hopeless on the 21774-unknown shell systems (bandwidth 3878).
 
-    ``max_band_bytes`` bounds the band storage ((bandwidth + 1) x n doubles)."""
+    A pattern whose band needs more than ``max_band_bytes`` of storage ((bandwidth + 1) x n doubles) or more
+    than ``max_band_flops`` (n (bandwidth + 1)², ~1 s at the measured 20-40 GFLOP/s) is factorized by
+    ``fallback`` instead (``name`` then says so); without a fallback that is a MemoryError."""
 
-    name = "banded"
-
-    def __init__(self, max_band_bytes: float = 256e6, single_thread_below: int = 20000) -> None:
+    def __init__(self, max_band_bytes: float = 256e6, max_band_flops: float = 2e10,
+                 single_thread_below: int = 20000, fallback: Backend | None = None) -> None:
         super().__init__()
         self.max_band_bytes = float(max_band_bytes)
+        self.max_band_flops = float(max_band_flops)
         self._single_below = int(single_thread_below)
+        self.fallback = fallback
+        self._use_fallback = False
         self._indptr = self._indices = None
         self._c = None
         self.bandwidth = -1
+
+    @property
+    def name(self) -> str:
+        return f"banded (band too wide: {self.fallback.name})" if self._use_fallback else "banded"
 
     def analyze(self, A) -> None:
         """Ordering and scatter map of A's pattern (A: CSC, canonical)."""
@@ -225,15 +233,20 @@ class BandedBackend(Backend):
         r, c = inv[A.indices], inv[col]  # permuted coordinates of every stored entry
         low = r >= c
         bw = int((r - c)[low].max(initial=0))
-        if (bw + 1) * n * 8 > self.max_band_bytes:
-            raise MemoryError(f"banded backend: bandwidth {bw} at {n} unknowns needs "
-                              f"{(bw + 1) * n * 8 / 1e6:.0f} MB of band storage (limit {self.max_band_bytes / 1e6:.0f} MB)")
-        self._perm, self._src = perm, np.flatnonzero(low)
-        self._dst = (r - c)[low] * n + c[low]  # row (r - c), column c of the (bw + 1, n) lower band
-        self._shape = (bw + 1, n)
         self.bandwidth = bw
         self._indptr, self._indices = A.indptr.copy(), A.indices.copy()
         self.n_analyze += 1
+        self._use_fallback = False
+        if (bw + 1) * n * 8 > self.max_band_bytes or n * (bw + 1) ** 2 > self.max_band_flops:
+            if self.fallback is None:
+                raise MemoryError(f"banded backend: bandwidth {bw} at {n} unknowns needs "
+                                  f"{(bw + 1) * n * 8 / 1e6:.0f} MB of band storage and {n * (bw + 1) ** 2:.1e} "
+                                  f"flops (limits {self.max_band_bytes / 1e6:.0f} MB, {self.max_band_flops:.0e})")
+            self._use_fallback = True
+            return
+        self._perm, self._src = perm, np.flatnonzero(low)
+        self._dst = (r - c)[low] * n + c[low]  # row (r - c), column c of the (bw + 1, n) lower band
+        self._shape = (bw + 1, n)
 
     def factorize(self, A) -> None:
         import scipy.linalg as sl
@@ -241,6 +254,10 @@ class BandedBackend(Backend):
         A = _as_csc(A)
         if not _same_pattern(self._indptr, self._indices, A):
             self.analyze(A)
+        if self._use_fallback:
+            self.fallback.factorize(A)
+            self.n_factor += 1
+            return
         ab = np.zeros(self._shape)
         ab.ravel()[self._dst] = A.data[self._src]
         with _blas_limit(A.shape[0] < self._single_below):
@@ -253,6 +270,8 @@ class BandedBackend(Backend):
     def solve(self, b: np.ndarray) -> np.ndarray:
         import scipy.linalg as sl
 
+        if self._use_fallback:
+            return self.fallback.solve(b)
         if self._c is None:
             raise RuntimeError("factorize() must be called before solve()")
         b = np.asarray(b, dtype=np.float64)
@@ -274,80 +293,21 @@ def _blas_limit(single: bool):
         yield
 
 
-class AutoBackend(Backend):
-    """The default: a sparse backend (``cholmod`` if scikit-sparse imports, else ``splu``), and per
-    sparsity pattern a one-time comparison with :class:`BandedBackend`.
-
-    The first factorization of a pattern uses the sparse backend (a one-shot solve pays nothing extra).
-    At the second one the sparse factorization is timed, then the band is analysed and, unless even a
-    banded factorization at 50 GFLOP/s would take twice as long or the band does not fit in
-    ``BandedBackend.max_band_bytes``, one banded factorization of the same matrix is timed too. The faster
-    one factorizes the pattern from then on (``choice``); ``name`` says which ("auto:cholmod",
-    "auto:banded", ...). Both are Cholesky factorizations: solutions agree to rounding (tested)."""
-
-    def __init__(self, sparse: Backend | None = None, banded: BandedBackend | None = None) -> None:
-        super().__init__()
-        self.sparse = sparse if sparse is not None else (CholmodBackend() if cholmod_available() else SpluBackend())
-        self.banded = banded if banded is not None else BandedBackend()
-        self.choice: Backend = self.sparse
-        self.timings: dict = {}
-        self._indptr = self._indices = None
-        self._seen = 0
-
-    @property
-    def name(self) -> str:
-        return f"auto:{self.choice.name}"
-
-    def factorize(self, A) -> None:
-        A = _as_csc(A)
-        if not _same_pattern(self._indptr, self._indices, A):
-            self._indptr, self._indices = A.indptr.copy(), A.indices.copy()
-            self._seen = 0
-            self.choice = self.sparse
-        self._seen += 1
-        if self._seen != 2:
-            self.choice.factorize(A)
-        else:
-            self._compare(A)
-        self.n_analyze = self.sparse.n_analyze + self.banded.n_analyze
-        self.n_factor = self.sparse.n_factor + self.banded.n_factor
-
-    def _compare(self, A) -> None:
-        t0 = time.perf_counter()
-        self.sparse.factorize(A)
-        ts = time.perf_counter() - t0
-        self.choice = self.sparse
-        self.timings = {"sparse_s": ts}
-        try:
-            self.banded.analyze(A)
-        except MemoryError:
-            return
-        n, bw = A.shape[0], self.banded.bandwidth
-        if n * (bw + 1) ** 2 / 5e10 > 2.0 * ts:
-            return
-        t0 = time.perf_counter()
-        try:
-            self.banded.factorize(A)
-        except np.linalg.LinAlgError:
-            return
-        tb = time.perf_counter() - t0
-        self.timings["banded_s"] = tb
-        if tb < ts:
-            self.choice = self.banded
-
-    def solve(self, b: np.ndarray) -> np.ndarray:
-        return self.choice.solve(b)
-
-
 BACKENDS = ("auto", "cholmod", "splu", "banded")
 
 
+def _sparse_default() -> Backend:
+    return CholmodBackend() if cholmod_available() else SpluBackend()
+
+
 def make_backend(name: str = "auto") -> Backend:
-    """``"auto"`` (:class:`AutoBackend`), ``"cholmod"``, ``"splu"`` or ``"banded"``; a Backend is returned as is."""
+    """``"auto"`` (cholmod if scikit-sparse imports, else splu), ``"cholmod"``, ``"splu"`` or ``"banded"``
+    (:class:`BandedBackend`, with the auto backend for patterns whose band is too wide); a Backend is
+    returned as is."""
     if isinstance(name, Backend):
         return name
     if name == "auto":
-        return AutoBackend()
+        return _sparse_default()
     if name == "cholmod":
         if not cholmod_available():
             raise ImportError("backend 'cholmod' needs scikit-sparse==0.4.16 (with libsuitesparse-dev); "
@@ -356,5 +316,5 @@ def make_backend(name: str = "auto") -> Backend:
     if name == "splu":
         return SpluBackend()
     if name == "banded":
-        return BandedBackend()
+        return BandedBackend(fallback=_sparse_default())
     raise ValueError(f"unknown linear solver backend {name!r}; use one of {', '.join(BACKENDS)}")
