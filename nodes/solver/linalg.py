@@ -281,15 +281,24 @@ class BandedBackend(Backend):
         return x
 
 
+_CONTROLLER = None
+
+
 @contextmanager
 def _blas_limit(single: bool):
-    """One thread for the BLAS behind scipy's LAPACK (threadpoolctl) while ``single``."""
+    """One thread for the BLAS behind scipy's LAPACK (threadpoolctl) while ``single``. The controller (which
+    finds the loaded BLAS libraries: 0.55 ms per ``threadpool_limits`` call) is made once, after scipy.linalg
+    is loaded; a limit through it costs 0.01 ms."""
+    global _CONTROLLER
     if not single:
         yield
         return
-    from threadpoolctl import threadpool_limits
+    if _CONTROLLER is None:
+        import scipy.linalg  # noqa: F401  (its BLAS must be loaded before the controller looks)
+        from threadpoolctl import ThreadpoolController
 
-    with threadpool_limits(limits=1, user_api="blas"):
+        _CONTROLLER = ThreadpoolController()
+    with _CONTROLLER.limit(limits=1, user_api="blas"):
         yield
 
 
