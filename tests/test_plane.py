@@ -76,6 +76,17 @@ def test_target_equals_truss_volume_measure_uniform_tension():
     assert abs(area_term - sigma * W * H) < 1e-9
 
 
+def test_plane_gp_default_backend_is_banded_and_agrees_with_superlu():
+    """The 2D guided projection's default linear solver (banded LAPACK Cholesky in RCM order) gives the
+    iterates of an independent factorization (SuperLU) to rounding, round by round."""
+    b, m, s, pb = setup(*TIE, 0.08)
+    u_b, res_b, info_b = solve_plane_gp(pb, iterations=10)
+    u_s, res_s, info_s = solve_plane_gp(pb, iterations=10, backend="splu")
+    assert res_b.backend == "banded" and res_s.backend == "splu"
+    assert np.abs(u_b - u_s).max() < 1e-8 * np.abs(u_s).max()
+    assert np.allclose(info_b["targets"], info_s["targets"], rtol=1e-9)
+
+
 @pytest.mark.parametrize("formulation", ["nuclear", "eigen"])
 def test_gp_vs_convex(formulation):
     b, m, s, pb = setup(*TIE, 0.08)

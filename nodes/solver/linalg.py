@@ -95,7 +95,7 @@ class CholmodBackend(Backend):
     limited to one thread: their supernodes are small, and on a shared 2-core machine threaded BLAS
     made such refactorizations 2-3x slower (measured: 16 ms vs 42 ms at 1.5k unknowns, load 6).
 
-    ``mode="auto"`` uses CHOLMOD's simplicial (left-looking, no BLAS) factorization below
+    ``mode="auto"`` uses CHOLMOD's simplicial (column-by-column, no BLAS) factorization below
     ``simplicial_below`` rows and the supernodal one above. CHOLMOD's own switch (flops / nnz(L) >= 40)
     picks supernodal for the 2D Airy systems, whose supernodes are too small for BLAS to pay off with one
     thread. Measured on the 2D systems of bench/fig14.py (2-ring cubic fits, 61 entries per row; best of 7,
@@ -222,7 +222,9 @@ class BandedBackend(Backend):
         return f"banded (band too wide: {self.fallback.name})" if self._use_fallback else "banded"
 
     def analyze(self, A) -> None:
-        """Ordering and scatter map of A's pattern (A: CSC, canonical)."""
+        """Ordering and scatter map of A's pattern (A: CSC, canonical, symmetric with both triangles
+        stored, as the solver assembles it; the entries on and below the diagonal of the reordered
+        matrix are used)."""
         from scipy.sparse.csgraph import reverse_cuthill_mckee
 
         n = A.shape[0]
@@ -239,6 +241,7 @@ class BandedBackend(Backend):
         self._use_fallback = False
         if (bw + 1) * n * 8 > self.max_band_bytes or n * (bw + 1) ** 2 > self.max_band_flops:
             if self.fallback is None:
+                self._indptr = self._indices = None  # not analysed: the next call tries again
                 raise MemoryError(f"banded backend: bandwidth {bw} at {n} unknowns needs "
                                   f"{(bw + 1) * n * 8 / 1e6:.0f} MB of band storage and {n * (bw + 1) ** 2:.1e} "
                                   f"flops (limits {self.max_band_bytes / 1e6:.0f} MB, {self.max_band_flops:.0e})")
