@@ -254,6 +254,9 @@ def test_truss2d_self_equilibrated_corner_forces():
     corners = [0, 6, 48, 42]
     assert np.allclose(S["vertex_load"][corners, :2], forces)
     assert np.allclose(S["V"][corners, :2], V[corners, :2], atol=1e-6)  # corners stay (rigid-body modes pinned)
+    # Maxwell: Σ fℓ = Σ F·x; each corner force f√2 points away from the centre at distance 5√2 m: 10 f per corner
+    T, C = metrics["load_path_tension_n_m"], metrics["load_path_compression_n_m"]
+    assert abs((T - C) - 40 * f) < 1e-6 * 40 * f
 
 
 def test_node_outputs_structure_record_and_metrics():
@@ -273,6 +276,10 @@ def test_node_outputs_structure_record_and_metrics():
     assert np.allclose(S["vertex_load"], P)
     assert np.all(S["residual"][S["supported"]] == 0.0)
     assert metrics["planarity_max"] < 5e-3 and metrics["equilibrium_residual_rel_max"] < 1e-6
+    # load-path metrics: Σ|f|ℓ = 2 Σ_T fℓ + loads x height + thrust, closing with the structure's own forces
+    lp = [metrics[f"load_path_{k}_n_m"] for k in ("tension", "compression", "loads", "thrust")]
+    assert np.isclose(lp[0] + lp[1], np.sum(np.abs(S["axial_force"]) * L))
+    assert abs((lp[0] + lp[1]) - (2 * lp[0] + lp[2] + lp[3])) < 1e-6 * (lp[0] + lp[1])
     assert 0 < metrics["hausdorff_rel_span"] < 0.01
     assert np.allclose(S["planarity"], face_planarity(S["V"], S["face_vertices"], S["face_offsets"]))
 

@@ -17,7 +17,7 @@ __all__ = ["Planarize"]
 
 class Planarize(Node):
     type_id = "Planarize"
-    version = 8  # 8: split_singular_faces, nearest_proximal / nearest_refinements, aux_metric may be 0 (defaults unchanged); 7: collapsed members welded (weld_collapsed); 6: robust cascade of starts (targets, collapsed members); split_boundary_cells, boundary_spacing
+    version = 9  # 9: load-path metrics (Maxwell: tension / compression / loads x height / thrust); 8: split_singular_faces, nearest_proximal / nearest_refinements, aux_metric may be 0 (defaults unchanged); 7: collapsed members welded (weld_collapsed); 6: robust cascade of starts (targets, collapsed members); split_boundary_cells, boundary_spacing
     doc = """
     Planar quad panels in equilibrium: the post-processing of Kilian et al. 2017, section 3.3 step 3
     (Fig. 6d), "exactly the problem solved by Tang et al. [2014]", with the guided projection solver.
@@ -181,6 +181,11 @@ class Planarize(Node):
             "boundary_vertex": bv,
         }
         metrics = {k: v for k, v in info.items()}
+        # Maxwell's load-path theorem: sum |f| l = 2 x tension + loads x height + thrust (planarize_check.load_path)
+        lp = chk.load_path(V, out["edges"], out["axial_force"], out["vertex_load"], out["supported"])
+        metrics.update({"load_path_tension_n_m": lp["tension_fl_n_m"],
+                        "load_path_compression_n_m": lp["compression_fl_n_m"],
+                        "load_path_loads_n_m": lp["load_term_n_m"], "load_path_thrust_n_m": lp["reaction_term_n_m"]})
         span = float(boundary.get("span", np.ptp(V[:, :2], axis=0).max()))
         if info["mode"] == "shell":
             top = poly_topology(out["face_vertices"], out["face_offsets"], len(V))
