@@ -115,7 +115,7 @@ def equilibrium_residuals(V: np.ndarray, edges: np.ndarray, axial_force: np.ndar
 
 def load_path(V: np.ndarray, edges: np.ndarray, axial_force: np.ndarray, vertex_load: np.ndarray,
               supported: np.ndarray) -> dict:
-    """Maxwell's load-path theorem (Maxwell 1870; the paper's § 2 uses it through Equ. (11)):
+    """Maxwell's load-path theorem (the paper's Prop. 1, § 2.1, [Maxwell 1872]; its Scenario 2 rests on it):
 
         Σ_e f_e ℓ_e = Σ_i F_i · x_i     (f tension positive, F_i the external force at vertex i)
 
