@@ -123,9 +123,9 @@ def independent_checks(p, w):
     deg = np.diff(fo)
     plan = QM.planarity(V, fv, fo)
     for f in np.flatnonzero(deg >= 5):
-        P = V[fv[fo[f]:fo[f + 1]]]
-        C = P - P.mean(0)
-        plan[f] = np.abs(C @ np.linalg.svd(C)[2][-1]).max() / np.linalg.norm(np.roll(P, -1, 0) - P, axis=1).mean()
+        Pf = V[fv[fo[f]:fo[f + 1]]]
+        C = Pf - Pf.mean(0)
+        plan[f] = np.abs(C @ np.linalg.svd(C)[2][-1]).max() / np.linalg.norm(np.roll(Pf, -1, 0) - Pf, axis=1).mean()
     pl = plan[deg >= 4]
     n = len(V)
     d = V[E[:, 1]] - V[E[:, 0]]
@@ -134,13 +134,13 @@ def independent_checks(p, w):
     R = np.zeros((n, 3))
     for c in range(3):   # member forces on their ends (tension pulls the ends together)
         R[:, c] += np.bincount(E[:, 0], N * u[:, c], n) - np.bincount(E[:, 1], N * u[:, c], n)
-    R[:, 2] += vertex_area_loads(V, fv, fo, PANEL + AREA)
-    R[:, 2] -= np.bincount(E.ravel(), np.repeat(0.5 * w * ell, 2), n)
-    load = np.abs(vertex_area_loads(V, fv, fo, PANEL + AREA)) + np.bincount(E.ravel(), np.repeat(0.5 * w * ell, 2), n)
-    free = ~np.asarray(p["supported"], bool)
-    res = np.linalg.norm(R, axis=1)[free].max() / load.sum()
+    area_z = vertex_area_loads(V, fv, fo, PANEL + AREA)               # N, vertical (negative: downwards)
+    weight = np.bincount(E.ravel(), np.repeat(0.5 * w * ell, 2), n)    # N, members' self-weight per vertex
     P = np.zeros((n, 3))
-    P[:, 2] = vertex_area_loads(V, fv, fo, PANEL + AREA) - np.bincount(E.ravel(), np.repeat(0.5 * w * ell, 2), n)
+    P[:, 2] = area_z - weight
+    R += P
+    free = ~np.asarray(p["supported"], bool)
+    res = np.linalg.norm(R, axis=1)[free].max() / (np.abs(area_z) + weight).sum()
     return {"planarity_max": float(pl.max()), "planarity_mean": float(pl.mean()), "eq_res_rel": float(res),
             "sum_fl": float(np.sum(np.abs(N) * ell)), "length": float(ell.sum()),
             "load_path": load_path(V, E, N, P, p["supported"])}

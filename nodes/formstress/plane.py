@@ -211,8 +211,8 @@ class LocalQuadratic:
 
     Energy  Σ_v A_v h_vᵀ Q_v h_v + Σ_k L_k w_k j_k²  with h_v = (a, b, c)_v = G_v u_{N(v)} + h0_v the
     Hessian at vertex v (its fit touches only the neighbours N(v)) and j_k = g_k u + jn0_k the boundary
-    jumps. The matrix Σ G_vᵀ (A_v Q_v) G_v + Σ L w g gᵀ is scattered into a CSR pattern computed once,
-    so each iteration costs one batched 3×3 product and one ``bincount``.
+    jumps. The matrix Σ G_vᵀ (A_v Q_v) G_v + Σ L w g gᵀ is scattered into a CSR pattern computed once
+    (only its upper triangle is computed; the lower half is a gather of it).
 
     Q_v = Σ_t C_vt B_t in a basis B_t of symmetric 3×3 matrices (``basis``: the six unit matrices by
     default; "trace" for the IRLS form tr(H W H) of Equ. (15), whose Q has only three free entries). The
@@ -287,7 +287,6 @@ class LocalQuadratic:
         src = np.r_[np.arange(len(uniq)), np.flatnonzero(off)]
         order = np.argsort(rf * nI + cf, kind="stable")
         self.src = src[order]
-        self.nnz = len(order)
         self.indices = cf[order].astype(np.int32)
         self.indptr = np.r_[0, np.cumsum(np.bincount(rf, minlength=nI))].astype(np.int32)
         T = len(self.basis)
@@ -364,7 +363,6 @@ class LocalQuadratic:
             M, R = self.map
             q = np.concatenate([C.ravel(), wL])
             data_u, Kts = M @ q, R @ q
-            QA = None
         else:
             QA = np.einsum("nt,tij->nij", C, self.basis)
             data_u, Kts = self._assemble_blocks(QA, wL)
