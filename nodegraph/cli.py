@@ -1,7 +1,8 @@
 """``nodegraph`` command line: nodes, validate, plan, run, view, sweep, cache.
 
 Exit codes: 0 ok; 1 internal error (a bug in a node or the engine; traceback written to a file, or shown
-with --debug); 2 invalid graph / usage / user error; 3 a node reported a failure (NodeError); 130 interrupted.
+with --debug); 2 invalid graph / usage / user error; 3 a node reported a failure (NodeError); 4 the run
+finished but a node warned and ``run --strict`` was given; 130 interrupted.
 """
 from __future__ import annotations
 
@@ -142,7 +143,14 @@ def cmd_run(args) -> int:
                  use_cache=not args.no_cache, quiet=args.quiet)
     if args.usd:
         copy_usd(result, Path(args.usd))
+    # each warning was printed on stderr as it came (events.TerminalPrinter), and is in the reports
+    if args.strict and result.report.get("warnings"):
+        return EXIT_WARNINGS
     return 0
+
+
+#: exit code of ``run --strict`` when the run finished with warnings
+EXIT_WARNINGS = 4
 
 
 def copy_usd(result, dest: Path) -> Path:
@@ -273,6 +281,9 @@ def cmd_sweep(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="nodegraph", description="Headless node-graph engine.")
     p.add_argument("--debug", action="store_true", help="show full tracebacks of internal errors")
+    from . import __version__
+
+    p.add_argument("--version", action="version", version=f"nodegraph {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     def graph_opts(sp, targets=True, cache=True):
@@ -307,6 +318,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", metavar="DIR", help="output folder (default out/<graph name>/)")
     sp.add_argument("--usd", metavar="PATH", help="after the run, copy the graph's USD file output to PATH")
     sp.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
+    sp.add_argument("--strict", action="store_true",
+                    help=f"exit {EXIT_WARNINGS} if any node warned (an optimizer that did not converge, a check that failed)")
     sp.set_defaults(func=cmd_run)
 
     sp = sub.add_parser("view", help="run what is needed and show one node output in the viewer")

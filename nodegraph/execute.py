@@ -122,6 +122,12 @@ class Runner:
             st.entry = entry.without_values()
         self.events.emit("node_finished", i=i, n=self._n, node=nid, type=cls.type_id, status=st.status,
                          wall_s=wall)
+        self._node_warnings(st)
+
+    def _node_warnings(self, st: NodeState) -> None:
+        """A node's own warnings (``metrics["warnings"]``, cached with its result) join the run's."""
+        for w in (st.metrics or {}).get("warnings") or []:
+            self.warn(f"node {st.node!r}: {w}")
 
     def run(self, targets: list[Target]) -> dict[str, NodeState]:
         res = self.res
@@ -158,6 +164,7 @@ class Runner:
                 st.compute_s = float(entry.wall_s or 0.0)
                 self.events.emit("node_finished", i=i, n=self._n, node=nid, type=cls.type_id, status="hit",
                                  wall_s=st.wall_s)
+                self._node_warnings(st)
             else:
                 st.status = "miss" if cls.pure else "impure"
                 if self.store is None:

@@ -44,6 +44,7 @@ def invoke(cls: type[Node], node_id: str, params: dict, inputs: dict, on_progres
             raise RuntimeError(f"metrics must be a dict, got {type(metrics).__name__}")
         check_outputs(cls, outputs, node_id)
         outputs = {k: outputs[k] for k in cls.outputs}
+        metrics = with_warnings(metrics, ctx.warnings)
     except NodeError as e:
         e.node = node_id
         if e.pointer is None:
@@ -63,6 +64,19 @@ def invoke(cls: type[Node], node_id: str, params: dict, inputs: dict, on_progres
         path = write_traceback(node_id, text)
         raise InternalNodeError(node_id, cls.type_id, f"{type(e).__name__}: {e}", path, text) from e
     return outputs, metrics, time.perf_counter() - t0
+
+
+def with_warnings(metrics: dict, warnings: list[str]) -> dict:
+    """``metrics`` with the node's warnings (from ``ctx.warn`` and any ``metrics["warnings"]`` the node
+    set itself) as one list of strings under ``"warnings"``; no key when there are none."""
+    own = metrics.get("warnings") or []
+    if isinstance(own, str):
+        own = [own]
+    merged = [str(w) for w in list(own) + list(warnings)]
+    out = {k: v for k, v in metrics.items() if k != "warnings"}
+    if merged:
+        out["warnings"] = list(dict.fromkeys(merged))
+    return out
 
 
 def digests_of(cls: type[Node], values: dict, node_id: str) -> tuple[dict, dict]:

@@ -101,12 +101,20 @@ class Param:
 
 
 class Context:
-    """What a running node may use from the engine: progress, cancellation, its own id."""
+    """What a running node may use from the engine: progress, cancellation, warnings, its own id.
+
+    A warning (``ctx.warn``) says that a result stopped short (an optimizer at its iteration limit, a
+    check that failed). It is stored with the node's metrics (``metrics["warnings"]``), so a cache hit
+    repeats it; the engine puts it into report.json ``warnings``, the top of report.md and stderr."""
 
     def __init__(self, node_id: str = "<test>", on_progress=None, cancel_event=None):
         self.node_id = node_id
         self._on_progress = on_progress
         self._cancel = cancel_event
+        self.warnings: list[str] = []
+
+    def warn(self, message: str) -> None:
+        self.warnings.append(str(message))
 
     def progress(self, message: str, **fields: Any) -> None:
         if self._on_progress is not None:

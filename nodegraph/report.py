@@ -90,6 +90,9 @@ def render_markdown(report: dict) -> str:
              f"- overrides: `{json.dumps(report.get('overrides') or {})}`", ""]
     if report.get("error"):
         lines += [f"**error**: {report['error'].get('message')}", ""]
+    if report.get("warnings"):
+        lines += [f"**{len(report['warnings'])} warning(s)** (listed at the end): "
+                  f"{report['warnings'][0]}", ""]
     if report.get("summary"):
         lines += ["| summary | value |", "|---|---|"]
         lines += [f"| {k} | {_short(v) if v is not None else 'n/a'} |" for k, v in report["summary"].items()]

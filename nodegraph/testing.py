@@ -22,9 +22,12 @@ def run_node(node_cls: type[Node], inputs: dict[str, Any] | None = None, params:
                 raise TypeError(f"{node_cls.type_id}: missing required input {name!r}")
             inputs[name] = None
     resolved = resolve_params(node_cls, dict(params or {}), node_id=node_id)
-    outputs, metrics = node_cls().run(Context(node_id), **inputs, **resolved)
+    ctx = Context(node_id)
+    outputs, metrics = node_cls().run(ctx, **inputs, **resolved)
     check_outputs(node_cls, outputs, node_id)
-    return outputs, metrics
+    from .invoke import with_warnings
+
+    return outputs, with_warnings(metrics or {}, ctx.warnings)
 
 
 def check_outputs(node_cls: type[Node], outputs: dict, node_id: str) -> None:
