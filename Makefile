@@ -1,17 +1,23 @@
 # Two commands for a new user:  `make demo` (runs the default example end to end) and `make test`.
-# Both create the virtual environment in .venv and install what is needed on first use.
+# Both create the virtual environment in .venv and install what is needed on first use, with the exact
+# versions of requirements.lock (pip constraints), so a new machine gets what the tests last passed with.
+#   make lock         refresh requirements.lock from pyproject.toml's ranges (newest allowed releases)
+#   make test-latest  run the tests against the newest allowed releases, in .venv-latest, ignoring the lock
 PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
+LOCK   := requirements.lock
+EXTRAS := test,dask,html
 GRAPH  ?= graphs/demo.json
 
-.PHONY: demo test install fast-path clean-cache
+.PHONY: demo test install fast-path clean-cache lock test-latest
 
-$(STAMP): pyproject.toml
+# PIP_CONSTRAINT also pins the build tools (setuptools) of the project's own isolated build
+$(STAMP): pyproject.toml $(LOCK)
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e ".[test,dask,html]"
+	PIP_CONSTRAINT=$(CURDIR)/$(LOCK) $(BIN)/python -m pip install -q --upgrade pip setuptools
+	PIP_CONSTRAINT=$(CURDIR)/$(LOCK) $(BIN)/python -m pip install -q -e ".[$(EXTRAS)]"
 	-@scripts/install-fast-path.sh $(BIN)/python
 	@touch $(STAMP)
 
@@ -31,6 +37,12 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+lock:
+	PYTHON=$(PYTHON) EXTRAS=$(EXTRAS) scripts/lock.sh
+
+test-latest:
+	PYTHON=$(PYTHON) EXTRAS=$(EXTRAS) scripts/test-latest.sh
 
 clean-cache: $(STAMP)
 	$(BIN)/nodegraph cache clear

@@ -1,6 +1,6 @@
 """FEMCheck benchmark: our rigid-jointed frame solver against PyNite (accuracy) and its time on 5000+ members.
 
-Run from /work/main:  .venv/bin/python bench/fem.py [--structure saved_structure.npz ...]
+Run from the repository root:  .venv/bin/python bench/fem.py [--structure saved_structure.npz ...]
 Prints a table, then one JSON line {"bench": "fem", "time_s_5000": ..., "max_rel_diff_vs_pynite": ...}.
 
 * accuracy: three frames (skew space frame with distributed loads, flat beam grid on fixed edges, a

@@ -2,7 +2,7 @@
 the same design surface ("the difference in these meshes is mainly the combinatorics, not the geometric shape").
 Prints max |dz| / span per example and the stress/curvature misalignment without the constraint (Fig. 11d).
 
-Run from /work/main:  .venv/bin/python bench/fig11.py
+Run from the repository root:  .venv/bin/python bench/fig11.py
 """
 import json
 import os

@@ -1,7 +1,7 @@
 """Fig. 12 of Kilian et al. 2017 ("Effectiveness"): structures from stress-optimized meshes (A) against
 structures from meshes obtained another way (B), same boundary, same loads, same sizing rules.
 
-    /work/main/.venv/bin/python bench/fig12.py [--cases shell_square,rect_fixed,...] [--angles 0,30,45]
+    .venv/bin/python bench/fig12.py   (from the repository root) [--cases shell_square,rect_fixed,...] [--angles 0,30,45]
                                                [--no-remesh] [--no-curvature] [--dump DIR]
 
 Boundaries: graphs/<case>.json (polygon, heights, supports, target_vertices) or EXTRA_CASES below

@@ -2,7 +2,7 @@
 time and the RMS residual per constraint set C1..C8, plus the independent weak-form equilibrium error and the
 stress/curvature alignment. Paper: 16-338 s for 678-2003 vertices (Intel i5-6500); goal here: < 10 s at 1100.
 
-Run from /work/main:  .venv/bin/python bench/fig13.py
+Run from the repository root:  .venv/bin/python bench/fig13.py
 """
 import json
 import os

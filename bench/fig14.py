@@ -2,7 +2,7 @@
 against the true optimum of the same discretization (convex SOCP, Clarabel).
 
 Paper: 0.14-0.18 s (Intel i5-6500), target 10-12 % above IPOPT. Goal here: < 0.2 s, within 5 %.
-Run: /work/main/.venv/bin/python bench/fig14.py
+Run from the repository root: .venv/bin/python bench/fig14.py
 """
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Benchmark of Planarize (issue 6) against ``igl.planarize_quad_mesh`` (planarity only).
 
-Run from the repository root: ``/work/main/.venv/bin/python bench/planarize.py``.
+Run from the repository root: ``.venv/bin/python bench/planarize.py``.
 
 Cases (all perturbed so that they are neither planar nor in equilibrium):
 

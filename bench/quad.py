@@ -1,6 +1,6 @@
 """Benchmark of CrossField + QuadExtract on a 10k-vertex input mesh (issue 5).
 
-Run from the repository root: ``/work/main/.venv/bin/python bench/quad.py``. Prints one table row per
+Run from the repository root: ``.venv/bin/python bench/quad.py``. Prints one table row per
 case, then one JSON line with the figures of the main case (an L-shaped shell, saddle-shaped design
 surface, Hessian field with a star isotropic point, edge length 0.1 m = about 40 quads across).
 """

@@ -112,7 +112,7 @@ def analytic_assumptions(V, edges, radius, R_node) -> dict:
 
 def structure_solid(V, edges, radius, *, segments: int = 16, node_sphere_factor: float = 1.5):
     """Union of member cylinders and node spheres with manifold3d. Returns ``(manifold, R_node)``."""
-    from manifold3d import Manifold, OpType
+    from manifold3d import Error, Manifold, OpType
 
     V = np.asarray(V, float)
     E = np.asarray(edges, np.int64)
@@ -126,17 +126,18 @@ def structure_solid(V, edges, radius, *, segments: int = 16, node_sphere_factor:
         raise ValueError(f"{int(np.sum(L <= 0))} member(s) have zero length")
     R = _rot_z_to(axis / L[:, None])
     M = np.concatenate([R * np.c_[r, r, L][:, None, :], a[:, :, None]], axis=2)  # (m,3,4): R diag(r,r,L) | a
-    unit_cyl = Manifold.cylinder(1.0, 1.0, circular_segments=int(segments))
+    # segments passed by position: manifold3d 3.x calls the argument circular_segments, 4.x quality
+    unit_cyl = Manifold.cylinder(1.0, 1.0, 1.0, int(segments))
     parts = [unit_cyl.transform(Mi) for Mi in M]
     Rn = node_radii(len(V), E, r, node_sphere_factor)
-    unit_sphere = Manifold.sphere(1.0, circular_segments=int(segments))
+    unit_sphere = Manifold.sphere(1.0, int(segments))
     used = np.flatnonzero(Rn > 0)
     for v in used:
         S = np.c_[np.eye(3) * Rn[v], V[v]]
         parts.append(unit_sphere.transform(S))
     U = Manifold.batch_boolean(parts, OpType.Add)
     status = U.status()
-    if str(status).split(".")[-1] != "NoError":
+    if status != Error.NoError:
         raise RuntimeError(f"manifold union failed: {status}")
     return U, Rn
 

@@ -5,7 +5,7 @@ and solves with it. The symbolic analysis (fill-reducing ordering, elimination t
 reused as long as the sparsity pattern of ``A`` does not change, so that every later iteration only
 pays the numeric refactorization.
 
-Backends (measured figures in ``/work/shared/guides/structural.md`` section 2):
+Backends (measured figures: docs/solver.md and docs/benchmarks.md):
 
 * ``"cholmod"``: CHOLMOD supernodal Cholesky through scikit-sparse 0.4.16 (``sksparse.cholmod``).
   ``analyze`` once per pattern, then ``Factor.cholesky_inplace`` per iteration. The fast path.
