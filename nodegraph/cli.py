@@ -143,6 +143,8 @@ def cmd_run(args) -> int:
                  use_cache=not args.no_cache, quiet=args.quiet)
     if args.usd:
         copy_usd(result, Path(args.usd))
+    if getattr(args, "rhino_3dm", None):
+        copy_3dm(result, Path(args.rhino_3dm))
     # each warning was printed on stderr as it came (events.TerminalPrinter), and is in the reports
     if args.strict and result.report.get("warnings"):
         return EXIT_WARNINGS
@@ -182,6 +184,33 @@ def copy_usd(result, dest: Path) -> Path:
             return dest
     raise UserError("--usd: the graph produced no USD file output (a File with media_type model/vnd.usd or a "
                     ".usda/.usdc/.usd name)", hint="add a USD export node to the graph's outputs, or use --target")
+
+
+def copy_3dm(result, dest: Path) -> Path:
+    """Copy the graph's .3dm File output to ``dest``; provenance the export node did not get (graph name
+    and hash "unknown") is filled in from the run's report."""
+    for name, o in result.report["outputs"].items():
+        v = result.outputs[name]
+        if o.get("type") != "File" or not (v.get("media_type") == "model/vnd.3dm"
+                                           or str(v.get("name", "")).lower().endswith(".3dm")):
+            continue
+        import numpy as np
+        import rhino3dm
+
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        tmp = dest.with_name(f".{dest.name}.tmp-{os.getpid()}")
+        tmp.write_bytes(np.asarray(v["data"], dtype=np.uint8).tobytes())
+        model = rhino3dm.File3dm.Read(str(tmp))
+        if model is not None and model.Strings["graph_hash"] in ("", "unknown"):
+            model.Strings["graph_hash"] = result.report["graph_hash"]
+            if model.Strings["graph_name"] in ("", "unknown"):
+                model.Strings["graph_name"] = str(result.report["graph"])
+            model.Write(str(tmp), 8)
+        os.replace(tmp, dest)
+        print(f"wrote {dest}", file=sys.stderr)
+        return dest
+    raise UserError("--3dm: the graph produced no .3dm file output", hint="add an ExportRhino node to the graph's "
+                    "outputs, or use --target")
 
 
 _NOT_VIEWABLE = {"float", "int", "bool", "str", "json", "File"}
@@ -317,6 +346,8 @@ def build_parser() -> argparse.ArgumentParser:
     graph_opts(sp)
     sp.add_argument("--out", metavar="DIR", help="output folder (default out/<graph name>/)")
     sp.add_argument("--usd", metavar="PATH", help="after the run, copy the graph's USD file output to PATH")
+    sp.add_argument("--3dm", dest="rhino_3dm", metavar="PATH",
+                    help="after the run, copy the graph's Rhino .3dm file output (ExportRhino) to PATH")
     sp.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
     sp.add_argument("--strict", action="store_true",
                     help=f"exit {EXIT_WARNINGS} if any node warned (an optimizer that did not converge, a check that failed)")

@@ -38,7 +38,7 @@ class _Required:
 
 REQUIRED: Any = _Required()
 
-PARAM_TYPES = ("float", "int", "bool", "str", "array", "json", "number_or_array")
+PARAM_TYPES = ("float", "int", "bool", "str", "array", "json", "number_or_array", "path")
 
 
 @dataclass(frozen=True)
@@ -64,7 +64,10 @@ class Param:
 
     type: one of ``float, int, bool, str, array, json, number_or_array``.
       ``array`` is a (nested) JSON list of numbers or strings; ``json`` any JSON value;
-      ``number_or_array`` a number or a list of numbers (e.g. one height or one per vertex).
+      ``number_or_array`` a number or a list of numbers (e.g. one height or one per vertex);
+      ``path`` a file path relative to the graph file's folder: the engine refuses paths leaving that
+      folder (also through symlinks) and hands ``run`` ``{"path": as given, "file": absolute path,
+      "sha256": content digest}``, so the file's content is part of the node's cache key.
     default: the default value, or ``REQUIRED``; ``None`` means "optional, absent".
     unit: SI unit of the value ("m", "N", "Pa", "kg", "N/m^2", "1" for dimensionless).
     min, max: inclusive numeric bounds (checked for numbers and every number of an array).

@@ -35,7 +35,7 @@ def check_param(spec: Param, value: Any) -> str | None:
     elif t == "bool":
         if not isinstance(value, bool):
             return f"must be true or false, got {value!r}"
-    elif t == "str":
+    elif t in ("str", "path"):
         if not isinstance(value, str):
             return f"must be a string, got {value!r}"
     elif t == "array":
@@ -63,8 +63,34 @@ def check_param(spec: Param, value: Any) -> str | None:
     return None
 
 
-def resolve_params(node_cls: type[Node], given: dict[str, Any], node_id: str, pointer_base: str | None = None) -> dict:
-    """Validate ``given`` against ``node_cls.params`` and fill defaults. Raises ValidationErrors."""
+def resolve_path(value: str, base_dir: str) -> dict:
+    """A ``path`` parameter: ``value`` relative to ``base_dir``, which it may not leave (``..``, absolute
+    paths, symlinks pointing out); returns ``{"path", "file", "sha256"}``. Raises ValueError."""
+    import hashlib
+    import os
+
+    if not value or os.path.isabs(value) or os.path.splitdrive(value)[0]:
+        raise ValueError(f"must be a path relative to the graph file's folder, got {value!r}")
+    base = os.path.realpath(base_dir)
+    real = os.path.realpath(os.path.join(base, value))
+    if os.path.commonpath([base, real]) != base:
+        raise ValueError(f"{value!r} leads outside the graph file's folder {base} (paths with '..' or symlinks "
+                         "leaving it are refused)")
+    if not os.path.isfile(real):
+        raise ValueError(f"file {value!r} not found in {base}")
+    h = hashlib.sha256()
+    with open(real, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return {"path": value, "file": real, "sha256": h.hexdigest()}
+
+
+def resolve_params(node_cls: type[Node], given: dict[str, Any], node_id: str, pointer_base: str | None = None,
+                   base_dir: str | None = None) -> dict:
+    """Validate ``given`` against ``node_cls.params`` and fill defaults. Raises ValidationErrors.
+
+    ``path`` parameters are resolved against ``base_dir`` (the graph file's folder; default the current
+    directory) by :func:`resolve_path`, so their file digests enter the cache key."""
     base = pointer_base if pointer_base is not None else f"/nodes/{node_id}/params"
     errors: list[GraphError] = []
     out: dict[str, Any] = {}
@@ -79,6 +105,13 @@ def resolve_params(node_cls: type[Node], given: dict[str, Any], node_id: str, po
             if msg:
                 errors.append(GraphError(f"parameter {name!r} {msg}", node=node_id, pointer=f"{base}/{name}"))
             out[name] = given[name]
+            if spec.type == "path" and isinstance(given[name], str) and not msg:
+                import os
+
+                try:
+                    out[name] = resolve_path(given[name], base_dir or os.getcwd())
+                except (ValueError, OSError) as e:
+                    errors.append(GraphError(f"parameter {name!r} {e}", node=node_id, pointer=f"{base}/{name}"))
         elif spec.required:
             errors.append(GraphError(f"missing required parameter {name!r} ({spec.doc})", node=node_id, pointer=f"{base}/{name}"))
         else:

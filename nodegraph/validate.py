@@ -30,6 +30,13 @@ def graph_param_spec(spec: dict) -> Param:
                  min=spec.get("min"), max=spec.get("max"), choices=tuple(choices) if choices is not None else None)
 
 
+def graph_dir(graph: Graph) -> str:
+    """The folder ``path`` parameters are relative to: the graph file's, else the current directory."""
+    import os
+
+    return os.path.dirname(os.path.abspath(graph.source)) if graph.source else os.getcwd()
+
+
 @dataclass
 class Resolved:
     """A validated graph: node classes, the final parameter values, the graph parameter values."""
@@ -161,7 +168,7 @@ def validate(graph: Graph, registry: Registry | None = None, values: dict | None
             else:
                 given[pname] = v
         try:
-            res.params[nid] = resolve_params(cls, given, node_id=nid)
+            res.params[nid] = resolve_params(cls, given, node_id=nid, base_dir=graph_dir(graph))
         except ValidationErrors as e:
             errors.extend(e.errors)
         # inputs

@@ -15,5 +15,6 @@ NODE_MODULES = [
     "nodes.fem",
     "nodes.sizing",
     "nodes.export_usd",
+    "nodes.export_rhino",
     "nodes.solids",
 ]

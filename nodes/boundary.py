@@ -333,7 +333,7 @@ def mesh_summary(mesh: dict) -> dict:
 
 class BoundaryInput(Node):
     type_id = "BoundaryInput"
-    version = 3  # 2: triangulation in unit-scaled coordinates (meshes differ slightly from version 1); 3: creases
+    version = 4
     doc = """The boundary polygon with heights, support kinds (Fig. 10) and, for 2D trusses, boundary
     forces; plus a quality triangulation of the domain with boundary markers (libigl / Triangle).
     Clockwise polygons are reoriented counter-clockwise (vertex 0 stays first)."""
@@ -342,7 +342,8 @@ class BoundaryInput(Node):
         "mesh": Output("TriMesh", "quality triangulation of the planar domain with boundary markers"),
     }
     params = {
-        "polygon": Param("array", unit="m", doc="polygon vertices [[x, y], ...], at least 3, not self-intersecting"),
+        "polygon": Param("array", default=None, unit="m",
+                         doc="polygon vertices [[x, y], ...], at least 3, not self-intersecting (or give source)"),
         "z": Param("number_or_array", default=0.0, unit="m", doc="boundary height: one number or one per polygon vertex"),
         "support": Param("json", default="fixed", choices=SUPPORT_KINDS,
                          doc="support kind: one of fixed (supported, z fixed), free_z (supported, z free), none "
@@ -360,9 +361,20 @@ class BoundaryInput(Node):
                              "potential can crease (carry a bar) exactly there: \"corner_diagonals\" (every "
                              "segment between two polygon vertices inside the domain) or [[i, j], ...] polygon "
                              "vertex pairs; default none"),
+        "source": Param("path", default=None,
+                        doc="a .3dm or .geojson file (relative to the graph file) giving polygon, z and the edge "
+                            "supports instead of those parameters (docs/rhino.md); z and support keep their "
+                            "values where the file gives none"),
+        "source_layer": Param("str", default=None,
+                              doc="with source: the .3dm layer of the boundary polyline (default \"Boundary\") or "
+                                  "the GeoJSON feature name"),
     }
 
-    def run(self, ctx, polygon, z, support, forces, edge_length, target_vertices, min_angle_deg, creases):
+    def run(self, ctx, polygon, z, support, forces, edge_length, target_vertices, min_angle_deg, creases,
+            source=None, source_layer=None):
+        from .rhino_io import boundary_params_from_source
+
+        polygon, z, support = boundary_params_from_source(source, source_layer, polygon, z, support)
         try:
             boundary = make_boundary(polygon, z=z, support=support, forces=forces)
             if edge_length is not None and edge_length <= 0:
