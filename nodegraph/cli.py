@@ -1,4 +1,4 @@
-"""``nodegraph`` command line: nodes, validate, plan, run, view, sweep, cache.
+"""``nodegraph`` command line: nodes, validate, plan, run, view, sweep, serve, cache.
 
 Exit codes: 0 ok; 1 internal error (a bug in a node or the engine; traceback written to a file, or shown
 with --debug); 2 invalid graph / usage / user error; 3 a node reported a failure (NodeError); 4 the run
@@ -299,6 +299,12 @@ def cmd_cache(args) -> int:
     return 0
 
 
+def cmd_serve(args) -> int:
+    from .hops import serve
+
+    return serve(args.graph, host=args.host, port=args.port, cache_dir=args.cache_dir, use_cache=not args.no_cache)
+
+
 def cmd_sweep(args) -> int:
     from .sweep import main as sweep_main
 
@@ -367,6 +373,14 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--cache-dir", metavar="DIR")
     sp.add_argument("--json", action="store_true")
     sp.set_defaults(func=cmd_cache)
+
+    sp = sub.add_parser("serve", help="serve graphs as Grasshopper Hops components (localhost by default)")
+    sp.add_argument("graph", nargs="+", metavar="GRAPH", help="graph files (JSON), one component each")
+    sp.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine only)")
+    sp.add_argument("--port", type=int, default=5000, help="TCP port (default 5000)")
+    sp.add_argument("--cache-dir", metavar="DIR", help="disk cache (default $NODEGRAPH_CACHE_DIR or ~/.cache/nodegraph)")
+    sp.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
+    sp.set_defaults(func=cmd_serve)
 
     sp = sub.add_parser("sweep", help="run parameter variants, sharing common upstream results")
     graph_opts(sp, targets=True)

@@ -8,6 +8,7 @@ The engine never imports a node library by name. Tests may ``register`` classes 
 from __future__ import annotations
 
 import difflib
+import functools
 import hashlib
 import importlib
 import inspect
@@ -139,9 +140,12 @@ def _code_modules(module, top: str, seen: dict) -> None:
             _code_modules(sys.modules.get(name), top, seen)
 
 
+@functools.lru_cache(maxsize=None)
 def source_hash(cls: type[Node]) -> str | None:
     """A fingerprint of the node's code: its module and every module of the same top-level package it
-    uses, so that an edit to a numeric function the node calls is noticed too, not only an edit of the class."""
+    uses, so that an edit to a numeric function the node calls is noticed too, not only an edit of the class.
+    Computed once per class and process (the code a process runs does not change; a server's repeated runs
+    would otherwise re-read and re-parse the sources every time)."""
     top = cls.__module__.split(".")[0]
     mods: dict = {}
     _code_modules(sys.modules.get(cls.__module__), top, mods)

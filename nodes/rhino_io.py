@@ -42,11 +42,14 @@ __all__ = [
     "MEMBER_KEYS",
     "RhinoIOError",
     "build_3dm",
+    "curve_points",
     "file3dm_bytes",
     "member_values",
+    "panel_faces",
     "read_3dm_boundary",
     "read_boundary_source",
     "read_geojson_boundary",
+    "rhino_mesh",
     "stress_colors",
     "write_3dm_boundary",
 ]
@@ -157,12 +160,13 @@ def _attrs(layer_index: int, name: str | None = None, strings: dict | None = Non
     return a
 
 
-def _mesh(points: np.ndarray, faces, colors: np.ndarray | None = None):
-    """A rhino3dm Mesh from (n,3) points and faces (lists of 3 or 4 vertex indices)."""
+def rhino_mesh(points: np.ndarray, faces, colors: np.ndarray | None = None):
+    """A rhino3dm Mesh from (n,3) points (kept in double precision) and faces (lists of 3 or 4 vertex
+    indices), with optional (n,3) uint8 vertex colours."""
     rh = _rhino()
     mesh = rh.Mesh()
     for p in np.asarray(points, float):
-        mesh.Vertices.Add(float(p[0]), float(p[1]), float(p[2]))
+        mesh.Vertices.AddPoint3d(float(p[0]), float(p[1]), float(p[2]))  # double precision (Add is float32)
     for f in faces:
         mesh.Faces.AddFace(*map(int, f))
     if colors is not None:
@@ -172,7 +176,7 @@ def _mesh(points: np.ndarray, faces, colors: np.ndarray | None = None):
     return mesh
 
 
-def _panel_faces(k: int):
+def panel_faces(k: int):
     """Faces of one k-gon on its own vertices 0..k-1: the face itself for k = 3, 4, else a fan."""
     if k in (3, 4):
         return [list(range(k))]
@@ -200,7 +204,7 @@ def _tube(a: np.ndarray, b: np.ndarray, r: float, segments: int):
 
 
 def _fmt(x: float) -> str:
-    return f"{float(x):.6g}"
+    return f"{float(x):.9g}"
 
 
 def build_3dm(structure: dict, sizing: dict | None = None, fem: dict | None = None, field: dict | None = None,
@@ -242,7 +246,7 @@ def build_3dm(structure: dict, sizing: dict | None = None, fem: dict | None = No
     if field is not None:
         li = _layer(model, "Design surface", color=_COLORS["Design surface"])
         colors, scale = (stress_colors(field["sigma1"], field["sigma2"]) if "sigma1" in field else (None, None))
-        mesh = _mesh(field["V"], np.asarray(field["F"], np.int64).tolist(), colors)
+        mesh = rhino_mesh(field["V"], np.asarray(field["F"], np.int64).tolist(), colors)
         strings = {} if scale is None else {"stress_scale_n_per_m": _fmt(scale),
                                             "colours": "dominant principal stress: red tension, blue compression"}
         model.Objects.AddMesh(mesh, _attrs(li, "design surface", strings))
@@ -258,7 +262,7 @@ def build_3dm(structure: dict, sizing: dict | None = None, fem: dict | None = No
             strings = {"panel_id": f, "vertices": " ".join(map(str, ids.tolist()))}
             if plan is not None:
                 strings["planarity"] = _fmt(plan[f])
-            model.Objects.AddMesh(_mesh(V[ids], _panel_faces(len(ids))), _attrs(li, f"P{f:05d}", strings))
+            model.Objects.AddMesh(rhino_mesh(V[ids], panel_faces(len(ids))), _attrs(li, f"P{f:05d}", strings))
         counts["Panels"] = len(fo) - 1
 
     radius = (0.5 * vals["outer_diameter"]) if "outer_diameter" in vals else np.full(m, float(default_radius))
@@ -283,7 +287,7 @@ def build_3dm(structure: dict, sizing: dict | None = None, fem: dict | None = No
                               _attrs(sub[("Members", section[i])], f"M{i:05d}", strings))
         if pipes:
             pts, faces = _tube(a, b, float(radius[i]), int(pipe_segments))
-            model.Objects.AddMesh(_mesh(pts, faces), _attrs(sub[("Member pipes", section[i])], f"M{i:05d}", strings))
+            model.Objects.AddMesh(rhino_mesh(pts, faces), _attrs(sub[("Member pipes", section[i])], f"M{i:05d}", strings))
     counts["Members"] = m
     if pipes:
         counts["Member pipes"] = m
@@ -374,7 +378,7 @@ def _kinds_from_text(text: str, n: int, where: str) -> list[str]:
     return items
 
 
-def _curve_points(geom) -> np.ndarray | None:
+def curve_points(geom) -> np.ndarray | None:
     """Vertices (k,3) of a polyline-like curve (PolylineCurve, LineCurve, NURBS of degree 1), or None."""
     rh = _rhino()
     if isinstance(geom, rh.LineCurve):
@@ -420,7 +424,7 @@ def read_3dm_boundary(path, layer: str = "Boundary") -> dict:
         raise RhinoIOError(f"no layer {layer!r} in the file (layers: {', '.join(names) or 'none'})", "source_layer")
     loops, others = [], []
     for obj in model.Objects:
-        pts = _curve_points(obj.Geometry)
+        pts = curve_points(obj.Geometry)
         if pts is None:
             continue
         closed = len(pts) >= 4 and np.allclose(pts[0], pts[-1], rtol=0, atol=1e-9 * max(1.0, np.ptp(pts)))
