@@ -55,6 +55,13 @@ def _error_text(e: UserError) -> str:
     return str(e)
 
 
+class _Encoded:
+    """Output items already in Hops' ``{"type", "data"}`` form."""
+
+    def __init__(self, items: list):
+        self.items = items
+
+
 class _Line:
     """A line as Hops serializes ``Rhino.Geometry.Line``: ``{"From": {X, Y, Z}, "To": {X, Y, Z}}``."""
 
@@ -138,6 +145,7 @@ class GraphComponent:
         #: output name per summary label (a label that collides with another name gets " (summary)")
         self.summary_names = {k: (f"{k} (summary)" if k in taken else k) for k in self.summary}
         self.params = dict(self.graph.params)
+        self._geometry: dict = {}  # structure digest -> encoded members, panels, forces (insertion ordered)
 
     @staticmethod
     def _find_structure(res) -> str | None:
@@ -264,16 +272,24 @@ class GraphComponent:
 
         result = run(self.path, overrides=overrides, targets=self.targets(), out_dir=None, cache_dir=self.cache_dir,
                      use_cache=self.use_cache, events=events)
-        s = result.outputs[self.structure_ref] if self.structure_ref in result.outputs else \
-            result.node_outputs[self.structure_ref.split(".")[0]][self.structure_ref.split(".")[1]]
-        V = np.asarray(s["V"], float)
-        E = np.asarray(s["edges"], np.int64)
-        lines = [_Line(V[i], V[j]) for i, j in E]
-        panels = self.panel_meshes(s)
-        axial = (np.asarray(s.get("axial_force", np.zeros(len(E))), float) / 1e3).tolist()
+        node, port = self.structure_ref.split(".", 1)
+        digest = result.report["nodes"][node]["outputs"][port]
+        geometry = self._geometry.get(digest)
+        if geometry is None:  # encoded once per structure (content digest): a cached solve reuses it
+            s = result.node_outputs[node][port]
+            V = np.asarray(s["V"], float)
+            E = np.asarray(s["edges"], np.int64)
+            lines = [_Line(V[i], V[j]) for i, j in E]
+            axial = (np.asarray(s.get("axial_force", np.zeros(len(E))), float) / 1e3).tolist()
+            geometry = [_Encoded([_encode_item(x, "line") for x in lines]),
+                        _Encoded([_encode_item(x, "mesh") for x in self.panel_meshes(s)]),
+                        _Encoded([_encode_item(x, "number") for x in axial])]
+            self._geometry[digest] = geometry
+            while len(self._geometry) > 8:
+                self._geometry.pop(next(iter(self._geometry)))
         summary = result.report.get("summary") or {}
         nums = [float(summary[k]) if isinstance(summary.get(k), (int, float)) else float("nan") for k in self.summary]
-        return [lines, panels, axial] + nums, result.report
+        return geometry + nums, result.report
 
     @staticmethod
     def panel_meshes(structure: dict) -> list:
@@ -324,8 +340,11 @@ def encode_outputs(description: dict, values: list) -> list:
     out = []
     for spec, value in zip(description["Outputs"], values):
         kind = kinds[spec["ParamType"]]
-        items = value if isinstance(value, list) else [value]
-        out.append({"ParamName": spec["Name"], "InnerTree": {"{0}": [_encode_item(v, kind) for v in items]}})
+        if isinstance(value, _Encoded):
+            encoded = value.items
+        else:
+            encoded = [_encode_item(v, kind) for v in (value if isinstance(value, list) else [value])]
+        out.append({"ParamName": spec["Name"], "InnerTree": {"{0}": encoded}})
     return out
 
 
