@@ -141,7 +141,9 @@ class GraphComponent:
         if self.structure_ref is None:
             raise UserError(f"{self.path}: the graph has no Structure output to serve (members and panels)")
         self.summary = dict(self.graph.doc.get("summary") or {})
-        taken = {"members", "panels", "axial_force_kN", BOUNDARY_INPUT, *self.graph.params}
+        #: name of the polyline input (``boundary``, or ``boundary_curve`` if a graph parameter is so named)
+        self.curve_input = BOUNDARY_INPUT if BOUNDARY_INPUT not in self.graph.params else f"{BOUNDARY_INPUT}_curve"
+        taken = {"members", "panels", "axial_force_kN", self.curve_input, *self.graph.params}
         #: output name per summary label (a label that collides with another name gets " (summary)")
         self.summary_names = {k: (f"{k} (summary)" if k in taken else k) for k in self.summary}
         self.params = dict(self.graph.params)
@@ -163,7 +165,7 @@ class GraphComponent:
         kinds = {"float": "number", "int": "integer", "bool": "boolean"}
         out = [(name, kinds.get(spec.get("type"), "text")) for name, spec in self.params.items()]
         if self.boundary_node is not None:
-            out.append((BOUNDARY_INPUT, "curve"))
+            out.append((self.curve_input, "curve"))
         return out
 
     def output_names(self) -> list[str]:
@@ -246,12 +248,12 @@ class GraphComponent:
         from nodes.rhino_io import curve_points
 
         if len(curves) != 1:
-            raise UserError(f"input {BOUNDARY_INPUT!r} takes one closed polyline, got {len(curves)} curves")
+            raise UserError(f"input {self.curve_input!r} takes one closed polyline, got {len(curves)} curves")
         pts = curve_points(curves[0])
         if pts is None:
-            raise UserError(f"input {BOUNDARY_INPUT!r} must be a polyline (a curve of straight segments)")
+            raise UserError(f"input {self.curve_input!r} must be a polyline (a curve of straight segments)")
         if len(pts) < 4 or not all(abs(a - b) <= 1e-9 * max(1.0, abs(a)) for a, b in zip(pts[0], pts[-1])):
-            raise UserError(f"input {BOUNDARY_INPUT!r} must be a closed polyline with at least 3 vertices")
+            raise UserError(f"input {self.curve_input!r} must be a closed polyline with at least 3 vertices")
         P = pts[:-1]
         b = self.boundary_node
         return {f"{b}.polygon": P[:, :2].tolist(), f"{b}.z": P[:, 2].tolist(), f"{b}.source": None}
@@ -352,6 +354,10 @@ class HopsApp:
     """The served components: descriptions and solves (HTTP-free, so that tests can call it directly)."""
 
     def __init__(self, graphs: list, cache_dir=None, use_cache: bool = True):
+        try:
+            import rhino3dm  # noqa: F401  (curves in, meshes out)
+        except ImportError:
+            raise UserError("nodegraph serve needs the rhino3dm package", hint="pip install rhino3dm") from None
         self.components: dict[str, GraphComponent] = {}
         self.lock = threading.Lock()  # one solve at a time: the cores and the cache are shared
         for g in graphs:
@@ -453,7 +459,11 @@ def make_server(app: HopsApp, host: str = "127.0.0.1", port: int = 5000) -> Thre
 
 def serve(graphs: list, host: str = "127.0.0.1", port: int = 5000, cache_dir=None, use_cache: bool = True) -> int:
     app = HopsApp(graphs, cache_dir, use_cache)
-    httpd = make_server(app, host, port)
+    try:
+        httpd = make_server(app, host, port)
+    except OSError as e:
+        raise UserError(f"cannot listen on {host}:{port}: {e.strerror or e}",
+                        hint="is another server on that port? choose one with --port") from None
     h, p = httpd.server_address[:2]
     where = "localhost only" if h in ("127.0.0.1", "::1", "localhost") else "ALL interfaces the address reaches"
     _log(f"serving {len(app.components)} graph(s) as Hops components on http://{h}:{p}/ ({where})")
