@@ -117,8 +117,14 @@ def _tree_items(entry: dict) -> list:
     tree = entry.get("InnerTree") or {}
     if not isinstance(tree, dict):
         raise ValueError("InnerTree must be an object of branches")
+    def path(key: str):  # "{0;2}" -> (0, 2): numeric order of Grasshopper paths
+        try:
+            return tuple(int(x) for x in str(key).strip("{}").split(";") if x != "")
+        except ValueError:
+            return (float("inf"), str(key))
+
     out = []
-    for key in sorted(tree):
+    for key in sorted(tree, key=path):
         out.extend(tree[key] or [])
     return out
 

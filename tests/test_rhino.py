@@ -15,7 +15,7 @@ from nodegraph.errors import NodeError, ValidationErrors  # noqa: E402
 from nodegraph.testing import run_node  # noqa: E402
 from nodes.export_rhino import ExportRhino  # noqa: E402
 from nodes.records import SUPPORT_KINDS  # noqa: E402
-from nodes.rhino_io import read_geojson_boundary, stress_colors  # noqa: E402
+from nodes.rhino_io import read_3dm_boundary, read_geojson_boundary, stress_colors  # noqa: E402
 
 # a non-convex hexagon drawn CLOCKWISE (BoundaryInput reorients it), with heights and mixed supports
 POLY = [[0.0, 0.0], [0.0, 8.0], [5.0, 6.0], [10.0, 9.0], [12.0, 0.0], [6.0, 2.0]]
@@ -275,6 +275,9 @@ def test_export_layers_counts_units_and_user_strings(tmp_path):
     sup = sorted(int(o.Attributes.GetUserString("vertex_id")) for o in by["Supports"])
     assert sup == [0, 2, 3, 5]
     assert by["Boundary"][0].Attributes.GetUserString("support") == "fixed,none,fixed,free_z"
+    # and the exported file is a valid boundary source again (member lines on the edges are ignored)
+    back = read_3dm_boundary(tmp_path / "roof.3dm")
+    assert np.allclose(back["polygon"], b["polygon"]) and back["support"] == ["fixed", "none", "fixed", "free_z"]
     # panels: one face each on the panel's corners
     for o in by["Panels"]:
         f = int(o.Attributes.GetUserString("panel_id"))
