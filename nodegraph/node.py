@@ -62,7 +62,7 @@ class Output:
 class Param:
     """A literal parameter of a node.
 
-    type: one of ``float, int, bool, str, array, json, number_or_array``.
+    type: one of ``float, int, bool, str, array, json, number_or_array, path``.
       ``array`` is a (nested) JSON list of numbers or strings; ``json`` any JSON value;
       ``number_or_array`` a number or a list of numbers (e.g. one height or one per vertex);
       ``path`` a file path relative to the graph file's folder: the engine refuses paths leaving that
