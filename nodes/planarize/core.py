@@ -53,6 +53,7 @@ __all__ = [
     "planarize_once",
     "singular_faces_to_split",
     "support_plane_start",
+    "target_shortfalls",
 ]
 
 
@@ -336,6 +337,21 @@ def _acceptance_score(info: dict, tol: float) -> float:
     return float(max(r))
 
 
+def target_shortfalls(info: dict, tol: float) -> list[str]:
+    """What a result misses of :data:`ACCEPT`, of ``tol`` (the largest constraint family RMS) and of "no
+    collapsed member", one phrase per target with its value and limit (empty when everything is met)."""
+    out = [f"{k} {info[k]:.3g} > {v:g}" for k, v in ACCEPT.items() if info[k] > v]
+    rms = {k: v for k, v in info.get("gp_rms", {}).items() if k in info.get("constraint_families", ())}
+    if rms:
+        worst = max(rms, key=rms.get)
+        if rms[worst] > tol:
+            out.append(f"constraint RMS of family {worst!r} {rms[worst]:.3g} > tol {tol:g}")
+    nc = int(info.get("n_collapsed_members", 0))
+    if nc:
+        out.append(f"{nc} collapsed member(s) (< {COLLAPSED_MEMBER:g} of the mean edge length)")
+    return out
+
+
 SPLIT_CHOICES = ("none", "non_quads", "supported")
 
 
@@ -400,8 +416,8 @@ def planarize(V, face_vertices, face_offsets, *, robust: bool = True, projection
 
     ``split_singular_faces`` (default False; the same kind of design decision) also fan-triangulates the
     faces around the vertices flagged in ``singular`` (bool per vertex, QuadExtract's ``singular``; see
-    :func:`singular_faces_to_split`). Measured on the shell graphs (docs/planarize.md "Mesh movement,
-    third round"): the movement concentrates at the singular vertices and their first ring (7-13 % of
+    :func:`singular_faces_to_split`). Measured on the shell graphs (docs/planarize.md "Design options:
+    triangulated cells"): the movement concentrates at the singular vertices and their first ring (7-13 % of
     L); freeing the singular vertex's position barely lowers the others' movement, triangulating the
     faces around it halves the mean: the obstruction is the planarity of those faces (near the
     singularity the cross turns by a quarter turn within one ring).

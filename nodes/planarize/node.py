@@ -8,7 +8,7 @@ from nodegraph.node import Input, Node, Output, Param
 from nodes.solver import BACKENDS
 
 from .. import planarize_check as chk
-from .core import DEFAULT_WEIGHTS, PlanarizeError, planarize
+from .core import DEFAULT_WEIGHTS, PlanarizeError, planarize, target_shortfalls
 from .topology import fan_triangulate, poly_topology
 from .weld import weld_collapsed_members
 
@@ -17,7 +17,7 @@ __all__ = ["Planarize"]
 
 class Planarize(Node):
     type_id = "Planarize"
-    version = 9  # 9: load-path metrics (Maxwell: tension / compression / loads x height / thrust); 8: split_singular_faces, nearest_proximal / nearest_refinements, aux_metric may be 0 (defaults unchanged); 7: collapsed members welded (weld_collapsed); 6: robust cascade of starts (targets, collapsed members); split_boundary_cells, boundary_spacing
+    version = 10
     doc = """
     Planar quad panels in equilibrium: the post-processing of Kilian et al. 2017, section 3.3 step 3
     (Fig. 6d), "exactly the problem solved by Tang et al. [2014]", with the guided projection solver.
@@ -32,7 +32,11 @@ class Planarize(Node):
     when the Boundary has forces): z = 0, loads are the boundary forces at the polygon corners, every
     vertex is balanced in x, y, no planarity. After the iteration the force densities are solved
     exactly (sparse least squares) at the final geometry and the equilibrium residual is verified by
-    separate code (nodes/planarize_check.py).
+    separate code (nodes/planarize_check.py). The deviation from the design surface is reported as the
+    symmetric Hausdorff distance (hausdorff_m, and hausdorff_rel_span over the Boundary's span; to the
+    input mesh when no field is connected). All faces stay as they come (quads) unless
+    split_boundary_cells / split_singular_faces triangulate some. A result that is not accepted
+    (planarity, equilibrium, constraint RMS or collapsed members) warns, naming what was missed.
     """
     inputs = {
         "mesh": Input("PolyMesh", doc="quad-dominant mesh from QuadExtract (nearly planar, nearly in equilibrium)"),
@@ -158,6 +162,7 @@ class Planarize(Node):
                 raise NodeError(str(e), input=field_name) from None
             raise NodeError(str(e), param=field_name if field_name in self.params else None) from None
         n_in = len(out["V"])
+        n_collapsed_kept = int(out["info"]["n_collapsed_members"])
         if weld_collapsed:
             out = weld_collapsed_members(out)
         info = out["info"]
@@ -192,8 +197,28 @@ class Planarize(Node):
             T = fan_triangulate(top)
             if field is not None:
                 h = chk.hausdorff_distance(V, T, field["V"], field["F"])
-            else:
-                h = chk.hausdorff_distance(V, T, np.asarray(mesh["V"], dtype=np.float64), T)
+            else:  # the input mesh with its own faces and numbering (welding renumbers the output's vertices)
+                T_in = fan_triangulate(poly_topology(mesh["face_vertices"], mesh["face_offsets"], len(mesh["V"])))
+                h = chk.hausdorff_distance(V, T, np.asarray(mesh["V"], dtype=np.float64), T_in)
             metrics["hausdorff_m"] = h
             metrics["hausdorff_rel_span"] = h / span if span > 0 else 0.0
+        if not (info["accepted"] and info["meets_targets"]):
+            self._warn_not_accepted(ctx, info, float(tol), n_collapsed_kept)
         return {"structure": structure}, metrics
+
+    @staticmethod
+    def _warn_not_accepted(ctx, info: dict, tol: float, n_collapsed_kept: int) -> None:
+        """One warning naming every missed target with its value and limit (after welding), the collapsed
+        members of the kept attempt and the attempts tried."""
+        missed = target_shortfalls(info, tol)
+        if n_collapsed_kept and not info.get("n_collapsed_members"):
+            missed.append(f"{n_collapsed_kept} collapsed member(s) in the kept attempt "
+                          f"({info.get('n_welded_members', 0)} welded)")
+        tried = len(info.get("attempts", [])) or 1
+        if not missed:
+            kept = (info.get("attempts") or [{}])[int(info.get("attempt_used", 1)) - 1]
+            missed.append(f"the kept attempt scored {kept.get('score', float('nan')):.3g} (largest value / limit "
+                          "before welding)")
+        ctx.warn(f"Planarize ended with accepted={str(bool(info['accepted'])).lower()}, "
+                 f"meets_targets={str(bool(info['meets_targets'])).lower()}: " + "; ".join(missed)
+                 + f" (attempt {info.get('attempt_used', 1)} of {tried} kept)")
