@@ -13,12 +13,22 @@ Stage layout (Z up, metres; ``docs/usd.md`` has the full description)::
       Supports                PointInstancer of pyramids at supported vertices
       Deformed                (variant fem=deformed only) PointInstancer of the displaced members
       DeformedPanels          (variant fem=deformed only) the panels on the displaced vertices
+      BucklingMode            (variant fem=buckling only) PointInstancer of the members on the first
+                              buckling mode, nodegraph:alphaCr its elastic critical load factor
+      BucklingPanels          (variant fem=buckling only) the panels on the buckling mode
 
 Member ``i`` of the instancer is the unit tube (axis +Z, radius 1, length 1, centred) scaled by
 ``(r_i, r_i, l_i)``, rotated by the unit quaternion taking +Z to the member direction and moved to
 the member midpoint; its per-instance primvars (interpolation ``vertex``) carry the axial force
 (N, tension positive), section name, utilization and length. Points are float32 relative to the
 site origin (a double translate on /World), so that site coordinates keep their precision.
+
+Colour (the prototype, red tension / blue compression) follows the sign of the FEM's axial force of
+each member's governing combination (FEMResult ``axial_force_governing``), else the FEM's
+``axial_force``, else (no FEM) Planarize's equilibrium force; ``/World/Members``'s
+``nodegraph:colourForce`` names the source. The FEM's buckling mode (``buckling_mode``, max norm 1)
+is drawn with amplitude ``buckling_scale_rel_span`` x span (the xy bounding-box diagonal of the
+vertices), in metres.
 
 Nodes are pure: :func:`build_stage` builds an in-memory stage, :func:`stage_bytes` serializes it,
 and :class:`ExportUSD` returns the bytes as a ``File`` record; the engine writes the file.
@@ -37,6 +47,7 @@ __all__ = [
     "MATERIALS",
     "ExportUSD",
     "build_stage",
+    "fem_member_fields",
     "member_frames",
     "quat_z_to",
     "stage_bytes",
@@ -52,6 +63,7 @@ MATERIALS = {
     "Boundary": ((0.10, 0.10, 0.10), 0.6, 0.0, 1.0),
     "Support": ((0.95, 0.65, 0.10), 0.5, 0.0, 1.0),
     "Deformed": ((0.10, 0.65, 0.25), 0.4, 0.3, 1.0),
+    "Buckling": ((0.55, 0.15, 0.70), 0.4, 0.3, 1.0),
 }
 
 
@@ -254,6 +266,11 @@ def _member_primvars(inst, data: dict):
         _primvar(inst, "femAxialForce", data["fem_axial_force"], "double", vtx, Sdf.ValueTypeNames.DoubleArray)
     if data.get("fem_utilization") is not None:
         _primvar(inst, "femUtilization", data["fem_utilization"], "float", vtx, Sdf.ValueTypeNames.FloatArray)
+    if data.get("governing_force") is not None:
+        _primvar(inst, "governingAxialForce", data["governing_force"], "double", vtx, Sdf.ValueTypeNames.DoubleArray)
+    if data.get("governing_index") is not None:
+        _primvar(inst, "governingCombination", data["governing_index"], "int", vtx, Sdf.ValueTypeNames.IntArray)
+        _string_primvar(inst, "governingCombinationName", data["governing_name"], vtx)
 
 
 def _member_prims_sdf(layer, parent_path, mats, data, mid, quats, radius, length):
@@ -262,7 +279,7 @@ def _member_prims_sdf(layer, parent_path, mats, data, mid, quats, radius, length
 
     T = Sdf.ValueTypeNames
     parent = layer.GetPrimAtPath(parent_path)
-    tension = data["axial_force"] >= 0
+    tension = data["colour_force"] >= 0
     mat_paths = {True: mats["Tension"].GetPath(), False: mats["Compression"].GetPath()}
     section = data.get("section")
     util = data.get("utilization")
@@ -294,18 +311,105 @@ def _member_prims_sdf(layer, parent_path, mats, data, mid, quats, radius, length
                 attr("userProperties:section", T.String, str(section[i]))
             if util is not None:
                 attr("userProperties:utilization", T.Double, float(util[i]))
+            if data.get("fem_axial_force") is not None:
+                attr("userProperties:femAxialForce", T.Double, float(data["fem_axial_force"][i]))
+            if data.get("governing_force") is not None:
+                attr("userProperties:governingAxialForce", T.Double, float(data["governing_force"][i]))
+            if data.get("governing_index") is not None:
+                attr("userProperties:governingCombination", T.Int, int(data["governing_index"][i]))
+                attr("userProperties:governingCombinationName", T.String, str(data["governing_name"][i]))
             rel = Sdf.RelationshipSpec(p, "material:binding", False)
             rel.targetPathList.Append(mat_paths[bool(tension[i])])
 
 
+def fem_member_fields(fem: dict | None, structure_force: np.ndarray, n_vertices: int) -> dict:
+    """The FEM fields the scene shows, validated against the structure (m members, n_vertices vertices).
+
+    Returns ``colour_force`` (m,) N, tension positive, whose sign colours the members, and
+    ``colour_source``: ``"fem_governing"`` (FEMResult ``axial_force_governing``: each member's axial force in
+    its governing combination), ``"fem"`` (FEMResult ``axial_force``) or ``"planarize"`` (no FEM: the
+    structure's equilibrium force). Also, where the FEMResult has them: ``governing_force``,
+    ``governing_index`` (m,) int and ``governing_name`` (m,) str (from ``governing_combination`` and
+    ``combination_names``), ``combination_names`` and ``alpha_cr`` (per combination), ``buckling_mode``
+    (nv,3) and ``buckling_alpha_cr``; None where absent."""
+    m = len(structure_force)
+    out = {"colour_force": np.asarray(structure_force, float), "colour_source": "planarize", "fem_axial_force": None,
+           "governing_force": None, "governing_index": None, "governing_name": None, "combination_names": None,
+           "alpha_cr": None, "buckling_mode": None, "buckling_alpha_cr": None}
+    if fem is None:
+        return out
+
+    def per_member(name, dtype):
+        a = np.asarray(fem[name], dtype)
+        if a.shape != (m,):
+            raise ValueError(f"FEMResult {name} has shape {a.shape}, the structure has {m} members")
+        return a
+
+    if fem.get("axial_force") is not None:
+        out["fem_axial_force"] = per_member("axial_force", float)
+        out.update(colour_force=out["fem_axial_force"], colour_source="fem")
+    if fem.get("axial_force_governing") is not None:
+        out["governing_force"] = per_member("axial_force_governing", float)
+        out.update(colour_force=out["governing_force"], colour_source="fem_governing")
+    names = fem.get("combination_names")
+    if names is not None:
+        out["combination_names"] = [str(x) for x in np.asarray(names).reshape(-1)]
+    if fem.get("alpha_cr") is not None:
+        out["alpha_cr"] = np.asarray(fem["alpha_cr"], float).reshape(-1)
+        if names is not None and len(out["alpha_cr"]) != len(out["combination_names"]):
+            raise ValueError(f"FEMResult alpha_cr has {len(out['alpha_cr'])} values for "
+                             f"{len(out['combination_names'])} combination_names")
+    if fem.get("governing_combination") is not None:
+        gi = per_member("governing_combination", np.int64)
+        k = len(out["combination_names"]) if names is not None else None
+        if k is not None and len(gi) and (gi.min() < 0 or gi.max() >= k):
+            raise ValueError(f"FEMResult governing_combination indexes combination {int(gi.max())} of {k}")
+        out["governing_index"] = gi
+        out["governing_name"] = (np.asarray(out["combination_names"], dtype=object)[gi] if k is not None
+                                 else np.array([f"combination {i}" for i in gi], dtype=object))
+    if fem.get("buckling_mode") is not None:
+        phi = np.asarray(fem["buckling_mode"], float)
+        if phi.shape != (n_vertices, 3):
+            raise ValueError(f"FEMResult buckling_mode has shape {phi.shape}, the structure's vertices "
+                             f"({n_vertices}, 3)")
+        out["buckling_mode"] = phi
+        a = fem.get("buckling_alpha_cr")
+        out["buckling_alpha_cr"] = float(a) if a is not None else (
+            float(np.min(out["alpha_cr"])) if out["alpha_cr"] is not None and len(out["alpha_cr"]) else None)
+    return out
+
+
+def _shape_variant(stage, W, mats, tube, name, panels_name, material, Vs, E, radius, fv, fo, doc):
+    """Members (PointInstancer of tubes) and panels on displaced vertices ``Vs``; hides the design ones."""
+    from pxr import UsdGeom
+
+    m = len(E)
+    smid, sq, sscales, _ = member_frames(Vs, E, radius)
+    inst = _define_instancer(stage, W.AppendChild(name), mats, {"Tube": (*tube, material)}, np.zeros(m), smid, sq,
+                             sscales)
+    inst.GetPrim().SetDocumentation(doc)
+    if len(fo) > 1:  # the panels follow their corner vertices (the same magnification)
+        pan = _define_mesh(stage, W.AppendChild(panels_name), Vs[fv], np.diff(fo), np.arange(len(fv)),
+                           double_sided=True)
+        _bind(pan.GetPrim(), mats["Glass"])
+    for hide in ("Members", "Panels"):
+        p = stage.GetPrimAtPath(W.AppendChild(hide))
+        if p:
+            UsdGeom.Imageable(p).CreateVisibilityAttr(UsdGeom.Tokens.invisible)
+    return inst
+
+
 def build_stage(structure: dict, sizing: dict | None = None, fem: dict | None = None, field: dict | None = None,
                 boundary: dict | None = None, *, member_mode: str = "instancer", deformed_scale: float = 1.0,
-                default_radius: float = 0.03, segments: int = 16, provenance: dict | None = None):
+                buckling_scale_rel_span: float = 0.05, default_radius: float = 0.03, segments: int = 16,
+                provenance: dict | None = None):
     """Build an in-memory ``Usd.Stage`` of the structure (see the module doc for the layout).
 
     structure, sizing, fem, field, boundary: records of ``nodes/records.py`` (all but structure optional).
     member_mode: ``"instancer"`` (one PointInstancer, fast) or ``"prims"`` (one Cylinder prim per member).
     deformed_scale: magnification of the FEM displacements in the ``fem=deformed`` variant (1).
+    buckling_scale_rel_span: amplitude of the first buckling mode (max norm 1) in the ``fem=buckling``
+    variant, as a fraction of the span (the xy bounding-box diagonal of the vertices; 0.05).
     default_radius: member radius when there is no sizing (m).
     provenance: extra ``customLayerData`` entries (graph name/hash, versions, run time).
     """
@@ -318,6 +422,7 @@ def build_stage(structure: dict, sizing: dict | None = None, fem: dict | None = 
     m = len(E)
     radius = _member_radius(structure, sizing, default_radius)
     axial = np.asarray(structure.get("axial_force", np.zeros(m)), float)
+    femf = fem_member_fields(fem, axial, len(V))
     origin = np.round(0.5 * (V.min(axis=0) + V.max(axis=0)))  # whole metres: float32 points stay local
     Vl = V - origin
     mid, quats, scales, length = member_frames(Vl, E, radius)
@@ -333,6 +438,9 @@ def build_stage(structure: dict, sizing: dict | None = None, fem: dict | None = 
     info = {"generator": "nodegraph ExportUSD", "units": "SI: m, N, Pa; axial force tension positive",
             "siteOrigin": Gf.Vec3d(*map(float, origin))}
     info.update({k: v for k, v in (provenance or {}).items() if v is not None})
+    info["memberColourForce"] = femf["colour_source"]
+    if femf["buckling_alpha_cr"] is not None:
+        info["bucklingAlphaCr"] = femf["buckling_alpha_cr"]
     layer.customLayerData = info
     mats = _make_materials(stage, root.GetPath())
     W = root.GetPath()
@@ -386,14 +494,23 @@ def build_stage(structure: dict, sizing: dict | None = None, fem: dict | None = 
     data = {"axial_force": axial, "length": length, "radius": radius,
             "utilization": None if sizing is None else sizing.get("utilization"),
             "section": None if sizing is None else sizing.get("section"),
-            "fem_axial_force": None if fem is None else fem.get("axial_force"),
-            "fem_utilization": None if fem is None else fem.get("utilization")}
+            "fem_axial_force": femf["fem_axial_force"],
+            "fem_utilization": None if fem is None else fem.get("utilization"),
+            "colour_force": femf["colour_force"], "governing_force": femf["governing_force"],
+            "governing_index": femf["governing_index"], "governing_name": femf["governing_name"]}
     members = UsdGeom.Xform.Define(stage, W.AppendChild("Members"))
     Usd.ModelAPI(members.GetPrim()).SetKind(Kind.Tokens.component)
-    members.GetPrim().CreateAttribute("nodegraph:memberCount", Sdf.ValueTypeNames.Int).Set(int(m))
+    mp = members.GetPrim()
+    mp.CreateAttribute("nodegraph:memberCount", Sdf.ValueTypeNames.Int).Set(int(m))
+    mp.CreateAttribute("nodegraph:colourForce", Sdf.ValueTypeNames.Token).Set(femf["colour_source"])
+    if femf["combination_names"] is not None:
+        mp.CreateAttribute("nodegraph:combinationNames", Sdf.ValueTypeNames.StringArray).Set(
+            femf["combination_names"])
+    if femf["alpha_cr"] is not None:
+        mp.CreateAttribute("nodegraph:alphaCr", Sdf.ValueTypeNames.DoubleArray).Set(_vt(femf["alpha_cr"], "double"))
     tube = unit_tube(segments)
     protos = {"Compression": (*tube, "Compression"), "Tension": (*tube, "Tension")}
-    sign_index = (axial >= 0).astype(np.int32)  # 0 compression, 1 tension
+    sign_index = (femf["colour_force"] >= 0).astype(np.int32)  # 0 compression, 1 tension
     if member_mode == "instancer":
         inst = _define_instancer(stage, members.GetPath().AppendChild("Instancer"), mats, protos, sign_index,
                                  mid, quats, scales)
@@ -423,25 +540,37 @@ def build_stage(structure: dict, sizing: dict | None = None, fem: dict | None = 
         vset.AddVariant("deformed")
         vset.SetVariantSelection("deformed")
         with vset.GetVariantEditContext():
-            Vd = Vl + float(deformed_scale) * u
-            dmid, dq, dscales, _ = member_frames(Vd, E, radius)
-            dpath = W.AppendChild("Deformed")
-            dinst = _define_instancer(stage, dpath, mats, {"Tube": (*tube, "Deformed")}, np.zeros(m), dmid, dq,
-                                      dscales)
+            dinst = _shape_variant(stage, W, mats, tube, "Deformed", "DeformedPanels", "Deformed", Vl + float(deformed_scale) * u,
+                                   E, radius, fv, fo, f"FEM displacements magnified {float(deformed_scale):g} times")
             umid = 0.5 * (u[E[:, 0]] + u[E[:, 1]])
             _primvar(dinst, "displacement", np.linalg.norm(umid, axis=1), "double", UsdGeom.Tokens.vertex,
                      Sdf.ValueTypeNames.DoubleArray)
             dinst.GetPrim().CreateAttribute("nodegraph:deformedScale", Sdf.ValueTypeNames.Double).Set(
                 float(deformed_scale))
-            dinst.GetPrim().SetDocumentation(f"FEM displacements magnified {float(deformed_scale):g} times")
-            if len(fo) > 1:  # the panels follow their corner vertices (the same magnification)
-                dpan = _define_mesh(stage, W.AppendChild("DeformedPanels"), Vd[fv], np.diff(fo), np.arange(len(fv)),
-                                    double_sided=True)
-                _bind(dpan.GetPrim(), mats["Glass"])
-            for hide in ("Members", "Panels"):
-                p = stage.GetPrimAtPath(W.AppendChild(hide))
-                if p:
-                    UsdGeom.Imageable(p).CreateVisibilityAttr(UsdGeom.Tokens.invisible)
+        phi = femf["buckling_mode"]
+        if phi is not None:
+            span = float(np.linalg.norm(np.ptp(V[:, :2], axis=0)))
+            amp = float(buckling_scale_rel_span) * span
+            nmax = float(np.linalg.norm(phi, axis=1).max()) if len(phi) else 0.0
+            phi1 = phi / nmax if nmax > 0 else phi  # max norm 1 (as the FEMResult contract says), re-normalized
+            a_cr = femf["buckling_alpha_cr"]
+            vset.AddVariant("buckling")
+            vset.SetVariantSelection("buckling")
+            with vset.GetVariantEditContext():
+                txt = (f"first buckling mode (max norm 1) drawn with amplitude {amp:.4g} m = "
+                       f"{float(buckling_scale_rel_span):g} x span" + ("" if a_cr is None else f"; alpha_cr {a_cr:.4g}"))
+                binst = _shape_variant(stage, W, mats, tube, "BucklingMode", "BucklingPanels", "Buckling", Vl + amp * phi1, E,
+                                       radius, fv, fo, txt)
+                bp = binst.GetPrim()
+                pmid = 0.5 * (phi1[E[:, 0]] + phi1[E[:, 1]])
+                _primvar(binst, "modeAmplitude", np.linalg.norm(pmid, axis=1), "double", UsdGeom.Tokens.vertex,
+                         Sdf.ValueTypeNames.DoubleArray)
+                bp.CreateAttribute("nodegraph:bucklingAmplitude", Sdf.ValueTypeNames.Double).Set(amp)
+                bp.CreateAttribute("nodegraph:bucklingScaleRelSpan", Sdf.ValueTypeNames.Double).Set(
+                    float(buckling_scale_rel_span))
+                if a_cr is not None:
+                    bp.CreateAttribute("nodegraph:alphaCr", Sdf.ValueTypeNames.Double).Set(a_cr)
+                    bp.SetCustomDataByKey("alphaCr", a_cr)
         vset.SetVariantSelection("design")
     return stage
 
@@ -466,15 +595,18 @@ def stage_bytes(stage, filename: str) -> bytes:
 # ------------------------------------------------------------------------------------------------
 class ExportUSD(Node):
     type_id = "ExportUSD"
-    version = 2  # 2: the deformed variant carries the displaced panels too
+    version = 3
     doc = """Export the structure as a USD stage (Z up, metres): boundary, design surface with principal
     stress primvars, glass panels with planarity, members as tubes sized by their sections (force,
-    section, utilization, length per member; red tension, blue compression), supports, and the FEM
-    deformed shape as the variant fem=deformed of /World."""
+    section, utilization, length, governing combination per member; red tension, blue compression by
+    the FEM's axial force of the governing combination, else the FEM's axial force, else Planarize's),
+    supports, the FEM deformed shape as the variant fem=deformed of /World and the first buckling mode
+    (with its alpha_cr) as fem=buckling."""
     inputs = {
         "structure": Input("Structure", doc="members, panels, supports, axial forces"),
         "sizing": Input("Sizing", doc="sections: member radius = outer_diameter / 2", required=False),
-        "fem": Input("FEMResult", doc="displacements for the deformed-shape variant", required=False),
+        "fem": Input("FEMResult", doc="member forces (colour), governing combinations, displacements and the first "
+                                      "buckling mode for the variants", required=False),
         "field": Input("StressField", doc="design surface and principal stresses", required=False),
         "boundary": Input("Boundary", doc="boundary polygon", required=False),
     }
@@ -485,6 +617,9 @@ class ExportUSD(Node):
                              doc="members as one PointInstancer (fast) or one Cylinder prim each (inspection)"),
         "deformed_scale": Param("float", default=1.0, unit="1", min=0.0,
                                 doc="magnification of the FEM displacements in the deformed variant"),
+        "buckling_scale_rel_span": Param("float", default=0.05, unit="1", min=0.0,
+                                         doc="amplitude of the first buckling mode (max norm 1) in the buckling "
+                                             "variant, as a fraction of the span (xy bounding-box diagonal)"),
         "default_radius": Param("float", default=0.03, unit="m", min=1e-6,
                                 doc="member radius when no sizing is given"),
         "segments": Param("int", default=16, unit="1", min=3, max=128, doc="sides of the unit tube"),
@@ -494,7 +629,7 @@ class ExportUSD(Node):
     }
 
     def run(self, ctx, structure, sizing, fem, field, boundary, filename, member_mode, deformed_scale,
-            default_radius, segments, graph_name, graph_hash, run_time):
+            buckling_scale_rel_span, default_radius, segments, graph_name, graph_hash, run_time):
         import nodegraph
 
         if os.path.basename(filename) != filename or os.path.splitext(filename)[1].lower() not in (
@@ -505,7 +640,8 @@ class ExportUSD(Node):
                 "nodegraphVersion": nodegraph.__version__, "runTime": run_time or "unknown"}
         try:
             stage = build_stage(structure, sizing, fem, field, boundary, member_mode=member_mode,
-                                deformed_scale=deformed_scale, default_radius=default_radius,
+                                deformed_scale=deformed_scale, buckling_scale_rel_span=buckling_scale_rel_span,
+                                default_radius=default_radius,
                                 segments=segments, provenance=prov)
         except ValueError as e:
             raise NodeError(str(e)) from None
@@ -517,5 +653,14 @@ class ExportUSD(Node):
                    "radius_max_m": float(radius.max()) if len(E) else 0.0,
                    "panels": int(len(structure.get("face_offsets", [0])) - 1),
                    "has_fem_variant": fem is not None}
+        axial = np.asarray(structure.get("axial_force", np.zeros(len(E))), float)
+        femf = fem_member_fields(fem, axial, len(structure["V"]))
+        metrics["colour_force"] = femf["colour_source"]
+        metrics["has_buckling_variant"] = femf["buckling_mode"] is not None
+        if femf["buckling_alpha_cr"] is not None:
+            metrics["buckling_alpha_cr"] = femf["buckling_alpha_cr"]
+        if femf["colour_source"] != "planarize" and len(E):
+            # members whose colour (FEM sign) differs from the sign of Planarize's equilibrium force
+            metrics["sign_differs_from_planarize_fraction"] = float(np.mean((femf["colour_force"] >= 0) != (axial >= 0)))
         return {"usd": {"name": filename, "data": np.frombuffer(data, np.uint8).copy(),
                         "media_type": "model/vnd.usd"}}, metrics

@@ -258,3 +258,129 @@ def test_member_frames_reject_zero_length():
     V = np.zeros((2, 3))
     with pytest.raises(ValueError):
         member_frames(V, np.array([[0, 1]]), np.array([0.1]))
+
+
+# ------------------------------------------------------------------------------------------------
+# FEM colours, governing combinations and the buckling-mode variant (FEMResult with stability fields)
+@pytest.fixture(scope="module")
+def stability_records(records):
+    s, z, _, fld, b = records
+    f = samples.sample_fem(s, stability=True)
+    return s, z, f, fld, b
+
+
+def _proto_sign(stage, inst):
+    """+1 (tension material, red) or -1 (compression, blue) per instance, read from the bound materials."""
+    sign = []
+    for target in inst.GetPrototypesRel().GetTargets():
+        mat, _ = UsdShade.MaterialBindingAPI(stage.GetPrimAtPath(target)).ComputeBoundMaterial()
+        rgb = np.array(UsdShade.Shader(stage.GetPrimAtPath(mat.GetPath().AppendChild("PreviewSurface")))
+                       .GetInput("diffuseColor").Get())
+        sign.append(1 if rgb[0] > rgb[2] else -1)
+    return np.array(sign)[np.array(inst.GetProtoIndicesAttr().Get())]
+
+
+def test_member_colours_follow_the_fem_governing_force(tmp_path, stability_records):
+    s, _, f, _, _ = stability_records
+    stage, metrics, _ = _export(tmp_path, stability_records)
+    assert _validation_errors(stage) == []
+    inst = UsdGeom.PointInstancer(stage.GetPrimAtPath("/World/Members/Instancer"))
+    colour = _proto_sign(stage, inst)
+    gov = f["axial_force_governing"]
+    # the sample is built so that a part of the members changes sign between Planarize and the FEM
+    differs = (gov >= 0) != (s["axial_force"] >= 0)
+    assert 0.1 < differs.mean() < 0.9
+    assert np.array_equal(colour, np.where(gov >= 0, 1, -1))
+    assert metrics["colour_force"] == "fem_governing"
+    assert metrics["sign_differs_from_planarize_fraction"] == pytest.approx(differs.mean())
+    assert stage.GetPrimAtPath("/World/Members").GetAttribute("nodegraph:colourForce").Get() == "fem_governing"
+    pv = UsdGeom.PrimvarsAPI(inst.GetPrim())
+    assert np.array_equal(np.array(pv.GetPrimvar("governingAxialForce").Get()), gov)
+    assert np.array_equal(np.array(pv.GetPrimvar("axialForce").Get()), s["axial_force"])  # Planarize's, kept
+    assert np.array_equal(np.array(pv.GetPrimvar("governingCombination").Get()), f["governing_combination"])
+    names = list(pv.GetPrimvar("governingCombinationName").ComputeFlattened())
+    assert names == [f["combination_names"][k] for k in f["governing_combination"]]
+    assert pv.GetPrimvar("governingCombination").GetInterpolation() == UsdGeom.Tokens.vertex
+    members = stage.GetPrimAtPath("/World/Members")
+    assert list(members.GetAttribute("nodegraph:combinationNames").Get()) == f["combination_names"]
+    assert np.allclose(np.array(members.GetAttribute("nodegraph:alphaCr").Get()), f["alpha_cr"])
+
+
+def test_without_governing_fields_colours_follow_the_fem_axial_force(tmp_path, records):
+    s, z, f, fld, b = records
+    f2 = dict(f, axial_force=-f["axial_force"])  # a FEM that disagrees with Planarize on every member
+    out, metrics = run_node(ExportUSD, inputs={"structure": s, "sizing": z, "fem": f2}, params={})
+    path = tmp_path / "s.usdc"
+    path.write_bytes(out["usd"]["data"].tobytes())
+    stage = Usd.Stage.Open(str(path))
+    colour = _proto_sign(stage, UsdGeom.PointInstancer(stage.GetPrimAtPath("/World/Members/Instancer")))
+    assert np.array_equal(colour, np.where(f2["axial_force"] >= 0, 1, -1))
+    assert metrics["colour_force"] == "fem" and not metrics["has_buckling_variant"]
+    # no FEM: Planarize's sign
+    out, metrics = run_node(ExportUSD, inputs={"structure": s}, params={})
+    path = tmp_path / "no_fem.usdc"  # a new file: the stage above still holds the first one open
+    path.write_bytes(out["usd"]["data"].tobytes())
+    stage = Usd.Stage.Open(str(path))
+    colour = _proto_sign(stage, UsdGeom.PointInstancer(stage.GetPrimAtPath("/World/Members/Instancer")))
+    assert np.array_equal(colour, np.where(s["axial_force"] >= 0, 1, -1)) and metrics["colour_force"] == "planarize"
+
+
+def test_buckling_mode_variant(tmp_path, stability_records):
+    s, _, f, _, _ = stability_records
+    k = 0.08
+    stage, metrics, _ = _export(tmp_path, stability_records, "scene.usda", buckling_scale_rel_span=k)
+    assert metrics["has_buckling_variant"] and metrics["buckling_alpha_cr"] == 4.2
+    world = stage.GetPrimAtPath("/World")
+    vset = world.GetVariantSets().GetVariantSet("fem")
+    assert set(vset.GetVariantNames()) == {"design", "deformed", "buckling"}
+    assert vset.GetVariantSelection() == "design" and not stage.GetPrimAtPath("/World/BucklingMode")
+    assert stage.GetRootLayer().customLayerData["bucklingAlphaCr"] == 4.2
+    vset.SetVariantSelection("buckling")
+    assert _validation_errors(stage) == []
+    bp = stage.GetPrimAtPath("/World/BucklingMode")
+    assert bp and not stage.GetPrimAtPath("/World/Deformed")
+    assert bp.GetAttribute("nodegraph:alphaCr").Get() == 4.2 and bp.GetCustomDataByKey("alphaCr") == 4.2
+    span = np.linalg.norm(np.ptp(s["V"][:, :2], axis=0))
+    amp = bp.GetAttribute("nodegraph:bucklingAmplitude").Get()
+    assert amp == pytest.approx(k * span) and bp.GetAttribute("nodegraph:bucklingScaleRelSpan").Get() == k
+    assert UsdGeom.Imageable(stage.GetPrimAtPath("/World/Members")).ComputeVisibility() == UsdGeom.Tokens.invisible
+    # the members' ends are the vertices moved by amp x mode (max norm 1)
+    inst = UsdGeom.PointInstancer(bp)
+    t = Usd.TimeCode.Default()
+    xf = np.array([np.array(x) for x in inst.ComputeInstanceTransformsAtTime(t, t)]) @ np.array(
+        inst.ComputeLocalToWorldTransform(t))
+    m = len(s["edges"])
+    Vb = s["V"] + amp * f["buckling_mode"]
+    top = _endpoints_world(xf, np.tile([0, 0, 0.5], (m, 1)))
+    bot = _endpoints_world(xf, np.tile([0, 0, -0.5], (m, 1)))
+    assert np.abs(top - Vb[s["edges"][:, 1]]).max() < 1e-3 and np.abs(bot - Vb[s["edges"][:, 0]]).max() < 1e-3
+    assert np.abs(top - s["V"][s["edges"][:, 1]]).max() > 0.5 * amp
+    pan = UsdGeom.Mesh(stage.GetPrimAtPath("/World/BucklingPanels"))
+    M = np.array(pan.ComputeLocalToWorldTransform(t))
+    P = np.array(pan.GetPointsAttr().Get()) @ M[:3, :3] + M[3, :3]
+    assert np.abs(P - Vb[s["face_vertices"]]).max() < 1e-3
+    vset.SetVariantSelection("deformed")
+    assert stage.GetPrimAtPath("/World/Deformed") and not stage.GetPrimAtPath("/World/BucklingMode")
+
+
+def test_prims_mode_colours_and_governing_properties(tmp_path, stability_records):
+    s, _, f, _, _ = stability_records
+    stage, _, _ = _export(tmp_path, stability_records, "scene.usda", member_mode="prims")
+    cyl = [p for p in stage.GetPrimAtPath("/World/Members").GetChildren() if p.IsA(UsdGeom.Cylinder)]
+    gov = f["axial_force_governing"]
+    for i, p in enumerate(cyl):
+        mat, _ = UsdShade.MaterialBindingAPI(p).ComputeBoundMaterial()
+        assert mat.GetPath().name == ("Tension" if gov[i] >= 0 else "Compression")
+        assert p.GetAttribute("userProperties:governingAxialForce").Get() == gov[i]
+        assert p.GetAttribute("userProperties:governingCombinationName").Get() == \
+            f["combination_names"][f["governing_combination"][i]]
+
+
+def test_bad_fem_stability_fields_are_node_errors(records):
+    s, z, _, _, _ = records
+    f = samples.sample_fem(s, stability=True)
+    for bad in ({"axial_force_governing": f["axial_force_governing"][:-1]},
+                {"governing_combination": np.full(len(s["edges"]), 7, np.int64)},
+                {"buckling_mode": f["buckling_mode"][:-1]}):
+        with pytest.raises(NodeError, match="FEMResult"):
+            run_node(ExportUSD, inputs={"structure": s, "fem": dict(f, **bad)})

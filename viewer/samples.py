@@ -115,8 +115,12 @@ def sample_sizing(structure: dict, f_y: float = 355e6, density: float = 7850.0) 
     }
 
 
-def sample_fem(structure: dict, max_displacement: float = 0.02) -> dict:
-    """A FEMResult record: a downward bump vanishing at the supports (made up, not solved)."""
+def sample_fem(structure: dict, max_displacement: float = 0.02, stability: bool = False) -> dict:
+    """A FEMResult record: a downward bump vanishing at the supports (made up, not solved).
+
+    ``stability``: also the fields of load combinations and buckling (made up): three combinations with
+    their alpha_cr, a governing combination per member, the governing axial force (the Planarize force
+    shifted, so that some members change sign) and a first buckling mode (antisymmetric, max norm 1)."""
     V = structure["V"]
     a = np.abs(V[:, :2]).max()
     bump = np.cos(0.5 * np.pi * V[:, 0] / a) * np.cos(0.5 * np.pi * V[:, 1] / a)
@@ -127,7 +131,7 @@ def sample_fem(structure: dict, max_displacement: float = 0.02) -> dict:
     axial = structure["axial_force"] * 1.05
     end_forces = np.zeros((m, 12))
     end_forces[:, 0], end_forces[:, 6] = -axial, axial
-    return {
+    out = {
         "displacement": u,
         "rotation": np.zeros_like(V),
         "end_forces": end_forces,
@@ -137,6 +141,23 @@ def sample_fem(structure: dict, max_displacement: float = 0.02) -> dict:
         "max_displacement": float(np.linalg.norm(u, axis=1).max()),
         "displacement_limit": 2 * a / 300,
     }
+    if stability:
+        E = np.asarray(structure["edges"])
+        mid = 0.5 * (V[E[:, 0]] + V[E[:, 1]])
+        shift = 0.25 * float(np.abs(axial).max())
+        phi = np.zeros_like(V)
+        phi[:, 2] = np.sin(np.pi * V[:, 0] / a) * bump  # antisymmetric in x, zero at the rim
+        phi /= np.linalg.norm(phi, axis=1).max()
+        out.update({
+            "combination_names": ["ULS 1.35G+1.5Q", "ULS 1.35G+1.5Q x>0", "ULS 1.35G+1.5Q x<0"],
+            "alpha_cr": [4.2, 5.1, 5.3],
+            "governing_combination": np.where(mid[:, 0] > 0.1 * a, 1, np.where(mid[:, 0] < -0.1 * a, 2, 0)
+                                              ).astype(np.int64),
+            "axial_force_governing": axial - shift,
+            "buckling_mode": phi,
+            "buckling_alpha_cr": 4.2,
+        })
+    return out
 
 
 def _grid_triangles(n: int) -> np.ndarray:
