@@ -187,3 +187,66 @@ def test_probe_uses_egl_without_display(monkeypatch):
     viewer._select_gl_backend()
     if viewer.sys.platform.startswith("linux"):
         assert os.environ["VTK_DEFAULT_OPENGL_WINDOW"] == "vtkEGLRenderWindow"
+
+
+# ------------------------------------------------------------------------------------------------
+# FEM colours and the buckling mode (FEMResult with load-combination and buckling fields)
+def _purple(a):  # plasma's low and middle range (blue-violet to magenta): the buckling-mode colour map
+    return ((a[..., 0] > 90) & (a[..., 2] > 110) & (a[..., 1] < 90)).sum()
+
+
+def test_buckling_mode_is_a_third_subplot_in_the_screenshot(gl, tmp_path):
+    s = samples.sample_structure(7)
+    bundle = {"Structure": s, "Sizing": samples.sample_sizing(s), "FEMResult": samples.sample_fem(s, stability=True)}
+    png = tmp_path / "buckling.png"
+    viewer.show(bundle, "bundle", screenshot=str(png), window_size=(1200, 400), deformed_scale=50.0)
+    img = _image(png)
+    cols = [img[:, :400], img[:, 400:800], img[:, 800:]]
+    for c in cols:
+        _assert_not_blank(c)
+    assert _purple(cols[2]) > 200 and _purple(cols[2]) > 5 * max(_purple(cols[0]), _purple(cols[1]), 1)
+    # the headless path of `nodegraph view` (no buckling argument): the environment chooses the mode alone
+    png2 = tmp_path / "only.png"
+    os.environ["NODEGRAPH_VIEW_BUCKLING"] = "only"
+    try:
+        viewer.show(bundle, "bundle", screenshot=str(png2), window_size=(600, 400))
+    finally:
+        del os.environ["NODEGRAPH_VIEW_BUCKLING"]
+    only = _image(png2)
+    _assert_not_blank(only)
+    assert _purple(only) > 200
+
+
+def test_buckling_plan_columns_and_amplitude():
+    s = samples.sample_structure(5)
+    f = samples.sample_fem(s, stability=True)
+    assert presets.plan({"Structure": s, "FEMResult": f})[0] == 3
+    assert presets.plan({"Structure": s, "FEMResult": f}, buckling="off")[0] == 2
+    assert presets.plan({"Structure": s, "FEMResult": f}, buckling="only")[0] == 1
+    assert presets.plan({"Structure": s, "FEMResult": samples.sample_fem(s)})[0] == 2
+    with pytest.raises(ValueError, match="buckling_mode"):
+        presets.plan({"Structure": s, "FEMResult": samples.sample_fem(s)}, buckling="only")
+    with pytest.raises(ValueError, match="buckling_mode"):
+        presets.plan({"Structure": s, "FEMResult": dict(f, buckling_mode=f["buckling_mode"][:-1])})
+    phi = presets.unit_mode(3.0 * f["buckling_mode"])
+    assert np.linalg.norm(phi, axis=1).max() == pytest.approx(1.0)
+    assert presets.plan_span(np.array([[0, 0, 5.0], [3.0, 4.0, 0]])) == pytest.approx(5.0)
+
+
+def test_member_colours_follow_the_fem_force(gl, tmp_path):
+    s = samples.sample_structure(7)
+    s["axial_force"] = -np.abs(s["axial_force"]) - 1e3          # Planarize: every member in compression (blue)
+    z = samples.sample_sizing(s)
+    f = samples.sample_fem(s, stability=True)
+    f["axial_force_governing"] = np.abs(s["axial_force"])        # the FEM's governing combination: all in tension
+    assert presets.member_force({"Structure": s, "FEMResult": f})[1] == "FEM, governing combination"
+    g = {k: v for k, v in f.items() if k != "axial_force_governing"}
+    assert np.array_equal(presets.member_force({"Structure": s, "FEMResult": g})[0], f["axial_force"])
+    assert np.array_equal(presets.member_force({"Structure": s})[0], s["axial_force"])
+    png = tmp_path / "fem_colours.png"
+    viewer.show({"Structure": s, "Sizing": z, "FEMResult": f}, "bundle", screenshot=str(png), window_size=(1200, 400),
+                buckling="off")
+    left = _image(png)[:340, :600]  # above the colour bar (which has both colours)
+    red = (left[..., 0] - left[..., 2] > 80).sum()
+    blue = (left[..., 2] - left[..., 0] > 80).sum()
+    assert red > 200 and red > 10 * max(blue, 1), (red, blue)

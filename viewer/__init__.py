@@ -6,8 +6,9 @@
 
 ``show`` picks a *preset* by record type (see :mod:`viewer.presets`): stress fields on the surface
 with a diverging colour map, cross fields with their singularities, quad meshes coloured by
-planarity, members as tubes coloured by axial force with radius by section, and the FEM deformed
-shape (scaled, the scale in the legend). A dict of several records keyed by type name shows them
+planarity, members as tubes coloured by axial force (the FEM's, of the governing combination, when a
+FEMResult is given) with radius by section, the FEM deformed shape (scaled, the scale in the legend)
+and the FEM's first buckling mode with its alpha_cr (when the FEMResult has one). A dict of several records keyed by type name shows them
 together (a Structure with its Sizing and FEMResult).
 
 VTK crashes the process (segfault, no exception) when no OpenGL can be loaded, so before the first
@@ -116,7 +117,8 @@ COMPANIONS = {
 
 
 def render(value, type_name: str | None = None, *, title: str | None = None, off_screen: bool = True,
-           window_size=(1600, 1000), deformed_scale: float | None = None):
+           window_size=(1600, 1000), deformed_scale: float | None = None, buckling_scale: float | None = None,
+           buckling: str = "auto"):
     """Build and return a ``pyvista.Plotter`` showing ``value`` with the preset of ``type_name``.
 
     Does not run the GL probe: call :func:`gl_probe` first (``show`` does)."""
@@ -124,7 +126,8 @@ def render(value, type_name: str | None = None, *, title: str | None = None, off
 
     pv = _pyvista()
     bundle = presets.as_bundle(value, type_name)
-    ncols, draw = presets.plan(bundle, deformed_scale=deformed_scale)
+    ncols, draw = presets.plan(bundle, deformed_scale=deformed_scale, buckling_scale=buckling_scale,
+                               buckling=buckling)
     pl = pv.Plotter(off_screen=off_screen, window_size=tuple(window_size), shape=(1, ncols), border=False)
     draw(pl, pv)
     if title:
@@ -134,13 +137,20 @@ def render(value, type_name: str | None = None, *, title: str | None = None, off
 
 
 def show(value, type_name: str | None = None, *, title: str | None = None, screenshot: str | None = None,
-         html: str | None = None, window_size=(1600, 1000), deformed_scale: float | None = None) -> list[str]:
+         html: str | None = None, window_size=(1600, 1000), deformed_scale: float | None = None,
+         buckling_scale: float | None = None, buckling: str | None = None) -> list[str]:
     """Show a record (or a dict of records keyed by type name) and return the paths written.
 
     screenshot: write an off-screen PNG; html: write a standalone vtk.js page (needs trame-pyvista).
     With neither, an interactive window opens if a display exists, else :class:`NoDisplayError`.
     deformed_scale: magnification of FEM displacements (default: max displacement = 5 % of the span).
+    buckling_scale: amplitude of the FEM's first buckling mode as a fraction of the span (default 0.05).
+    buckling: "auto" (default: a buckling-mode subplot when the FEMResult has a mode), "only", "off";
+    the environment variable ``NODEGRAPH_VIEW_BUCKLING`` sets the default (so that ``nodegraph view``
+    can be asked for it).
     """
+    if buckling is None:
+        buckling = os.environ.get("NODEGRAPH_VIEW_BUCKLING", "auto")
     interactive = screenshot is None and html is None
     if interactive and not has_display():
         raise NoDisplayError("no display to open a window on (DISPLAY is not set); "
@@ -149,7 +159,7 @@ def show(value, type_name: str | None = None, *, title: str | None = None, scree
     if not ok:
         raise NoDisplayError(msg)
     pl = render(value, type_name, title=title, off_screen=not interactive, window_size=window_size,
-                deformed_scale=deformed_scale)
+                deformed_scale=deformed_scale, buckling_scale=buckling_scale, buckling=buckling)
     written: list[str] = []
     try:
         if screenshot is not None:

@@ -120,6 +120,30 @@ def nice_scale_up(x: float) -> float:
     return float((1 if m <= 1 else 2 if m <= 2 else 5 if m <= 5 else 10) * 10**e)
 
 
+def plan_span(V: np.ndarray) -> float:
+    """Diagonal of the xy bounding box (m): the span the buckling-mode amplitude refers to (as in ExportUSD)."""
+    V = np.asarray(V, float)
+    return float(np.linalg.norm(np.ptp(V[:, :2], axis=0))) or 1.0
+
+
+def unit_mode(phi: np.ndarray) -> np.ndarray:
+    """A mode shape scaled to max vertex norm 1 (the FEMResult contract; re-normalized here)."""
+    phi = np.asarray(phi, float)
+    n = float(np.linalg.norm(phi, axis=1).max()) if len(phi) else 0.0
+    return phi / n if n > 0 else phi
+
+
+def member_force(bundle) -> tuple[np.ndarray, str]:
+    """Axial force per member (N, tension +) for the colours and its source: the FEM's force in each member's
+    governing combination, else the FEM's axial force, else the Structure's (Planarize's equilibrium)."""
+    s, fem = bundle["Structure"], bundle.get("FEMResult")
+    m = len(s["edges"])
+    for key, label in (("axial_force_governing", "FEM, governing combination"), ("axial_force", "FEM")):
+        if fem is not None and fem.get(key) is not None and np.shape(fem[key]) == (m,):
+            return np.asarray(fem[key], float), label
+    return np.asarray(s.get("axial_force", np.zeros(m)), float), "Planarize equilibrium"
+
+
 def auto_deformed_scale(V: np.ndarray, u: np.ndarray, fraction: float = 0.05) -> float:
     """Magnification so that the largest displacement shows as ``fraction`` of the span (>= 1)."""
     umax = float(np.linalg.norm(u, axis=1).max()) if len(u) else 0.0
@@ -185,7 +209,7 @@ def _member_radius(bundle, V, m) -> tuple[np.ndarray, str]:
     return np.full(m, visible / 1.6), "uniform radius (no sizing)"
 
 
-def _draw_structure(pl, pv, bundle, col, *, deformed=False, scale=1.0):
+def _draw_structure(pl, pv, bundle, col, *, deformed=False, scale=1.0, buckling=False):
     s = bundle["Structure"]
     V = np.asarray(s["V"], float)
     E = np.asarray(s["edges"], np.int64)
@@ -193,7 +217,27 @@ def _draw_structure(pl, pv, bundle, col, *, deformed=False, scale=1.0):
     r, how = _member_radius(bundle, V, m)
     fem = bundle.get("FEMResult")
     pl.subplot(0, col)
-    if deformed:
+    if buckling:
+        phi = unit_mode(fem["buckling_mode"])
+        amp = scale * plan_span(V)
+        Vb = V + amp * phi
+        ghost = pv.PolyData(V, lines=np.c_[np.full(m, 2), E].ravel())
+        pl.add_mesh(ghost, color="gray", opacity=0.5, line_width=1, label="undeformed")
+        pts, faces = tube_arrays(Vb[E[:, 0]], Vb[E[:, 1]], r)
+        tubes = pv.PolyData(pts, faces)
+        label = "mode amplitude [1]"
+        n_sides = len(pts) // (2 * m) if m else 1
+        a = np.linalg.norm(phi, axis=1)
+        tubes.point_data[label] = np.repeat(np.c_[a[E[:, 0]], a[E[:, 1]]], n_sides, axis=1).ravel()
+        pl.add_mesh(tubes, scalars=label, cmap="plasma", clim=(0.0, 1.0), smooth_shading=True,
+                    scalar_bar_args=_bar("buckling mode amplitude [1] (max 1)"))
+        a_cr = fem.get("buckling_alpha_cr")
+        if a_cr is None and fem.get("alpha_cr") is not None and len(fem["alpha_cr"]):
+            a_cr = float(np.min(fem["alpha_cr"]))
+        txt = "" if a_cr is None else f", alpha_cr = {float(a_cr):.3g}"
+        pl.add_text(f"\n\nfirst buckling mode{txt}\namplitude {amp:.3g} m = {scale:g} x span",
+                    position="upper_right", font_size=11, color="black")
+    elif deformed:
         u = np.asarray(fem["displacement"], float)
         Vd = V + scale * u
         ghost = pv.PolyData(V, lines=np.c_[np.full(m, 2), E].ravel())
@@ -214,7 +258,8 @@ def _draw_structure(pl, pv, bundle, col, *, deformed=False, scale=1.0):
     else:
         pts, faces = tube_arrays(V[E[:, 0]], V[E[:, 1]], r)
         tubes = pv.PolyData(pts, faces)
-        N = np.asarray(s.get("axial_force", np.zeros(m)), float) / 1e3  # kN
+        N, source = member_force(bundle)
+        N = N / 1e3  # kN
         n_sides = len(faces) // (5 * m) if m else 1
         tubes.cell_data["axial force [kN]"] = np.repeat(N, n_sides)
         pl.add_mesh(tubes, scalars="axial force [kN]", cmap=DIVERGING, clim=_symmetric(N), smooth_shading=True,
@@ -224,10 +269,10 @@ def _draw_structure(pl, pv, bundle, col, *, deformed=False, scale=1.0):
             panels = pv.PolyData(V, polygon_faces(s["face_vertices"], fo))
             pl.add_mesh(panels, color="lightblue", opacity=0.25, show_edges=False)
         sizing = bundle.get("Sizing")
-        note = how
+        note = f"colour: axial force, {source}\n{how}"
         if sizing is not None and "total_mass_kg" in sizing:
             note += f"; steel mass {float(sizing['total_mass_kg']):.4g} kg"
-        pl.add_text(f"\n\nmembers: {m}, {note}", position="upper_right", font_size=11, color="black")
+        pl.add_text(f"\n\nmembers: {m}\n{note}", position="upper_right", font_size=11, color="black")
     sup = np.flatnonzero(np.asarray(s.get("supported", np.zeros(len(V), bool)), bool))
     if len(sup):
         size = 12 if len(sup) <= 60 else 7 if len(sup) <= 300 else 4
@@ -349,8 +394,21 @@ def _draw_boundary(pl, pv, b, col, alone=True):
         pl.add_mesh(pv.PolyData(P, lines=seg), color="black", line_width=3)
 
 
-def plan(bundle: dict, deformed_scale: float | None = None):
-    """Choose the subplots for a bundle of records: ``(ncols, draw(pl, pv))``."""
+#: default amplitude of the buckling mode, as a fraction of the span (ExportUSD's buckling_scale_rel_span)
+BUCKLING_SCALE = 0.05
+
+
+def plan(bundle: dict, deformed_scale: float | None = None, buckling_scale: float | None = None,
+         buckling: str = "auto"):
+    """Choose the subplots for a bundle of records: ``(ncols, draw(pl, pv))``.
+
+    A Structure with a FEMResult shows the members coloured by the FEM's axial force (governing
+    combination where given) and the deformed shape; when the FEMResult has a ``buckling_mode``, a third
+    subplot shows it with amplitude ``buckling_scale`` x span (xy bounding-box diagonal; default
+    :data:`BUCKLING_SCALE`). ``buckling``: "auto" (that third subplot when there is a mode), "only"
+    (the buckling mode alone), "off"."""
+    if buckling not in ("auto", "only", "off"):
+        raise ValueError(f"buckling must be 'auto', 'only' or 'off', got {buckling!r}")
     if "Structure" in bundle:
         fem = bundle.get("FEMResult")
         if fem is not None:
@@ -359,15 +417,27 @@ def plan(bundle: dict, deformed_scale: float | None = None):
             if u.shape != V.shape:
                 raise ValueError(f"FEMResult displacement {u.shape} does not match the structure's vertices {V.shape}")
             k = float(deformed_scale) if deformed_scale is not None else auto_deformed_scale(V, u)
+            has_mode = fem.get("buckling_mode") is not None
+            if has_mode and np.shape(fem["buckling_mode"]) != V.shape:
+                raise ValueError(f"FEMResult buckling_mode {np.shape(fem['buckling_mode'])} does not match the "
+                                 f"structure's vertices {V.shape}")
+            if buckling == "only" and not has_mode:
+                raise ValueError("the FEMResult has no buckling_mode (FEMCheck without a buckling analysis)")
+            b = float(buckling_scale) if buckling_scale is not None else BUCKLING_SCALE
+            panels = []
+            if buckling != "only":
+                panels += [dict(), dict(deformed=True, scale=k)]
+            if has_mode and buckling != "off":
+                panels.append(dict(buckling=True, scale=b))
 
             def draw(pl, pv):
-                _draw_structure(pl, pv, bundle, 0)
-                _draw_structure(pl, pv, bundle, 1, deformed=True, scale=k)
-                if "Boundary" in bundle:
-                    for c in (0, 1):
+                for c, kw in enumerate(panels):
+                    _draw_structure(pl, pv, bundle, c, **kw)
+                    if "Boundary" in bundle:
                         _draw_boundary(pl, pv, bundle["Boundary"], c, alone=False)
-                pl.link_views()
-            return 2, draw
+                if len(panels) > 1:
+                    pl.link_views()
+            return len(panels), draw
 
         def draw(pl, pv):
             _draw_structure(pl, pv, bundle, 0)
