@@ -38,8 +38,11 @@ TRUSSES = ("truss2d_bridge", "truss2d_square_shear")
 HANDLE_VARIANTS = {"handle_free": ({"opt.handles": None}, "shell_handle_free", (900, 600)),
                    "handle_high": ({"opt.handles": [[12.0, 8.0, 3.5]]}, "shell_handle_high", (900, 600))}
 # runs quoted in the prose: (name, graph, overrides, run their percentages refer to)
-EXTRA = (("freeform_mw26", "shell_freeform", {"member_weight": 26.0}, "shell_freeform"),
-         ("freeform_700", "shell_freeform", {"boundary.target_vertices": 700, "member_weight": 30.0}, "shell_freeform"),
+SPLIT = {"planar.split_boundary_cells": "supported", "planar.split_singular_faces": True}
+EXTRA = (("square_split", "shell_square", SPLIT, "shell_square"),
+         ("freeform_split", "shell_freeform", SPLIT, "shell_freeform"),
+         ("handle_split", "shell_handle", SPLIT, "shell_handle"),
+         ("freeform_mw26", "shell_freeform", {"member_weight": 26.0}, "shell_freeform"),
          ("handle_free_tw", "shell_handle", {"opt.handles": None, "opt.target_weight": 0.01}, "handle_free"),
          ("handle_2.5_tw", "shell_handle", {"opt.handles": [[12.0, 8.0, 2.5]], "opt.target_weight": 0.01},
           "handle_free_tw"),
@@ -166,11 +169,24 @@ def shell_rows(run):
                                                  f"(input max {p['planarity_input_max']:.1e})")),
         ("equilibrium residual", (f"{p['equilibrium_residual_max_n']:.2g} N max = "
                                  f"{p['equilibrium_residual_rel_max']:.1e} of the total load")),
-        ("Hausdorff / span", f"{p['hausdorff_m']:.3f} m = {100 * p['hausdorff_rel_span']:.2f} %"),
+        ("Hausdorff distance to the optimized surface / span", (f"{100 * p['hausdorff_rel_span']:.2f} % "
+                                                                 f"({p['hausdorff_m']:.3f} m)")),
+        ("Planarize accepted", accepted_cell(run)),
         ("mean vertex movement", (f"{p['mean_movement_m']:.3f} m = {100 * p['mean_movement_rel']:.1f} % of the "
                                  f"mean edge length")),
         ("node times (s)", f"{node_times(run)}; total {run.report['wall_s']:.1f}"),
     ]
+
+
+def accepted_cell(run):
+    """Planarize's acceptance (targets met, no collapsed member) and the welded members, from the metrics."""
+    p = run.m("planar")
+    weld = p.get("n_welded_members", 0)
+    if p["accepted"]:
+        return "yes (attempt 1)" if p.get("attempt_used", 1) == 1 else f"yes (attempt {p['attempt_used']})"
+    why = "targets met, " if p["meets_targets"] else "**targets missed**, "
+    return (f"no: {why}{plural(weld, 'collapsed member')} welded (attempt {p.get('attempt_used', 1)} of "
+            f"{len(p.get('attempts', [])) or 1} kept; the run warns)")
 
 
 def shell_notes(run):
@@ -227,12 +243,14 @@ def handle_comparison(lower, free, high):
             f"{s['displacement_rounds']}, {s['max_utilization']:.3f}", f"{s['n_members']}",
             f"{f['axial_energy_fraction']:.3f}",
             f"{f['max_displacement_m']:.3f} / {f['displacement_limit_m']:.3f}",
+            f"{100 * r.m('planar')['hausdorff_rel_span']:.2f} %",
             f"{100 * r.m('planar')['mean_movement_rel']:.1f} %"])
     labels = ("handle target z / reached z (m)", "FormStressOptimize", "target v_total (N·m)",
               "Σ\\|N\\|ℓ of the final structure (N·m)", "Σ\\|N\\|ℓ, FEM axial forces (N·m)",
               "continuous mass, FormStressOptimize (kg)", "sized mass (kg)",
               "sizing: displacement rounds, max utilization", "members", "axial energy fraction",
-              "max displacement / limit (m)", "mean vertex movement (Planarize)")
+              "max displacement / limit (m)", "Hausdorff distance to the optimized surface / span",
+              "mean vertex movement (Planarize)")
     rows = [(lab, *(c[k] for c in cols)) for k, lab in enumerate(labels)]
     z_free, vxy = handle_z(free, xy)
     notes = [(f"handle vertex nearest to {xy[:2]}: ({vxy[0]:.2f}, {vxy[1]:.2f}); free surface there {z_free:.2f} m, "
@@ -260,17 +278,18 @@ def shell_summary(runs):
                     f"criteria not met)")
         ok = s["converged"] and f["max_utilization"] <= 1 + 1e-9 and f["displacement_ratio"] <= 1 + 1e-9
         gov = " (displacement-governed)" if s["displacement_rounds"] else ""
-        mv = 100 * p["mean_movement_rel"]
+        hd = 100 * p["hausdorff_rel_span"]
         L = lengths(r.out["structure"]).sum()
         cells[n] = [f"{r.report['wall_s']:.1f}", conv, f"{f['axial_energy_fraction']:.3f}",
                     ("yes" if ok else "**no**") + gov, f"{p['planarity_max']:.0e}",
                     f"{p['equilibrium_residual_rel_max']:.0e}",
-                    f"{mv:.1f} % (yes)" if mv < 2 else f"**{mv:.1f} % (no)**",
+                    f"{hd:.2f} % (yes)" if hd <= 0.5 else f"**{hd:.2f} % (no)**",
+                    accepted_cell(r), f"{p['n_quads']} of {p['n_faces']}",
                     f"{s['total_mass_kg'] * G_ACC / L:.1f}"]
     labels = ("full graph run time (s, `--no-cache`)", "form optimization converged", "axial energy fraction ≥ 90 %",
               "utilization ≤ 1, displacement ≤ span/300", "planarity max after Planarize",
-              "equilibrium residual / total load", "mean vertex movement < 2 % of the edge length",
-              "sized member weight 10–25 N/m")
+              "equilibrium residual / total load", "Hausdorff distance to the optimized surface ≤ 0.5 % of the span",
+              "Planarize accepted", "faces that are quads", "sized member weight 10–25 N/m")
     rows = [(lab, *(cells[n][k] for n in SHELLS)) for k, lab in enumerate(labels)]
     return table(rows, ("", "square", "rect_two_edges", "freeform", "handle"))
 
@@ -325,7 +344,11 @@ def extra_line(r, ref):
             f"({pct(s['total_mass_kg'], m_ref, 2)}) = {s['total_mass_kg'] * G_ACC / L.sum():.1f} N/m, max utilization "
             f"{f['max_utilization']:.2f}, displacement {f['max_displacement_m']:.3f} / {f['displacement_limit_m']:.3f} m "
             f"({f['displacement_ratio']:.2f}, {plural(s['displacement_rounds'], 'displacement round')}), axial energy "
-            f"fraction {f['axial_energy_fraction']:.3f}, mean vertex movement {100 * p['mean_movement_rel']:.1f} %")
+            f"fraction {f['axial_energy_fraction']:.3f}; {p['n_quads']} quads of {p['n_faces']} faces, "
+            f"{p['n_members']} members; Hausdorff / span {100 * p['hausdorff_rel_span']:.2f} % "
+            f"({pct(p['hausdorff_rel_span'], ref.m('planar')['hausdorff_rel_span'])}), mean vertex movement "
+            f"{100 * p['mean_movement_rel']:.1f} %; Planarize accepted {str(p['accepted']).lower()} "
+            f"({p.get('n_welded_members', 0)} welded)")
 
 
 # ------------------------------------------------------------------------------------------------ images
@@ -354,7 +377,8 @@ def main(argv=None):
     ap.add_argument("--images", nargs="*", metavar="GRAPH", help="render docs/img/<graph>.png (all, or these graphs; "
                     "shell_handle includes its two variants)")
     ap.add_argument("--extra", action="store_true", help="also the variant runs quoted in the prose")
-    ap.add_argument("--out", default="/tmp/examples_tables", help="folder for the runs' outputs and report.json")
+    ap.add_argument("--out", default=str(ROOT / "out" / "examples_tables"),
+                    help="folder for the runs' outputs and report.json (default out/examples_tables)")
     args = ap.parse_args(argv)
     img = set(SHELLS + TRUSSES) if args.images == [] else set(args.images or ())
 
