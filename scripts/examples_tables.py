@@ -377,8 +377,7 @@ def main(argv=None):
     ap.add_argument("--images", nargs="*", metavar="GRAPH", help="render docs/img/<graph>.png (all, or these graphs; "
                     "shell_handle includes its two variants)")
     ap.add_argument("--extra", action="store_true", help="also the variant runs quoted in the prose")
-    ap.add_argument("--out", default=str(ROOT / "out" / "examples_tables"),
-                    help="folder for the runs' outputs and report.json (default out/examples_tables)")
+    ap.add_argument("--out", default="out/examples_tables", help="folder for the runs' outputs and report.json")
     args = ap.parse_args(argv)
     img = set(SHELLS + TRUSSES) if args.images == [] else set(args.images or ())
 
