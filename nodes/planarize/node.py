@@ -17,7 +17,7 @@ __all__ = ["Planarize"]
 
 class Planarize(Node):
     type_id = "Planarize"
-    version = 10
+    version = 11
     doc = """
     Planar quad panels in equilibrium: the post-processing of Kilian et al. 2017, section 3.3 step 3
     (Fig. 6d), "exactly the problem solved by Tang et al. [2014]", with the guided projection solver.
@@ -202,6 +202,12 @@ class Planarize(Node):
                 h = chk.hausdorff_distance(V, T, np.asarray(mesh["V"], dtype=np.float64), T_in)
             metrics["hausdorff_m"] = h
             metrics["hausdorff_rel_span"] = h / span if span > 0 else 0.0
+        # the delivered structure (after welding collapsed members, re-verified by weld_collapsed_members)
+        # is accepted when it meets every target; welded members are reported, not warned about
+        info["accepted_before_weld"] = metrics["accepted_before_weld"] = bool(info["accepted"])
+        if weld_collapsed and info.get("n_welded_members") and info["meets_targets"]:
+            info["accepted"] = not target_shortfalls(info, float(tol))
+            metrics["accepted"] = info["accepted"]
         if not (info["accepted"] and info["meets_targets"]):
             self._warn_not_accepted(ctx, info, float(tol), n_collapsed_kept)
         return {"structure": structure}, metrics
