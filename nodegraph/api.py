@@ -15,7 +15,8 @@ from .execute import NodeState, Runner
 from .model import Graph, PortRef
 from .plan import Target, input_digests, needed_nodes, node_key, resolve_targets
 from .registry import Registry, default_registry
-from .report import encode_output_file, render_markdown, versions, write_failed_report, write_output_folder
+from .report import (check_output_folder, encode_output_file, render_markdown, report_json, versions,
+                     write_failed_report, write_output_folder)
 from .schema import load_graph as _load_graph
 from .validate import Resolved, apply_overrides, check, validate
 
@@ -132,14 +133,18 @@ def default_out_dir(graph_name: str) -> Path:
 
 def run(graph: Any, overrides: dict | None = None, targets: list[str] | None = None, out_dir=None,
         cache_dir=None, use_cache: bool = True, *, registry: Registry | None = None, events: Events | None = None,
-        quiet: bool = True, cancel_event: threading.Event | None = None) -> RunResult:
+        quiet: bool = True, cancel_event: threading.Event | None = None, force: bool = False) -> RunResult:
     """Run a graph (path, dict or Graph). Only what ``targets`` need is computed (default: all named outputs).
 
     overrides: ``{"node.param": value, "graph_param": value}``; out_dir: where to write outputs and
-    report.json/report.md (None: write nothing); cache_dir: disk cache root (None: the default location).
+    report.json/report.md (None: write nothing; a folder that is neither new, empty nor written by nodegraph
+    before is refused with UserError unless ``force``, and then only nodegraph's files in it are replaced,
+    see :func:`nodegraph.report.check_output_folder`); cache_dir: disk cache root (None: the default location).
     Returns ``RunResult(outputs by target name, report dict, node_outputs[node][port], out_dir)``.
     """
     t_start = time.time()
+    if out_dir is not None:
+        check_output_folder(out_dir, force)  # before any work: a refused folder costs nothing
     g0 = load_graph(graph)
     res = prepare(g0, overrides, registry)
     tgts = resolve_targets(res, targets)
@@ -179,11 +184,9 @@ def run(graph: Any, overrides: dict | None = None, targets: list[str] | None = N
     report["started"] = t_start
     out_path = None
     if out_dir is not None:
-        import json
-
-        files["report.json"] = (json.dumps(report, indent=2, default=str) + "\n").encode()
+        files["report.json"] = report_json(report)
         files["report.md"] = render_markdown(report).encode()
-        out_path = write_output_folder(out_dir, files)
+        out_path = write_output_folder(out_dir, files, force=force)
     events.emit("run_finished", status="ok", wall_s=report["wall_s"], out_dir=str(out_path) if out_path else None)
     return RunResult(outputs, report, NodeOutputs(states, store), out_path)
 

@@ -137,10 +137,12 @@ def cmd_plan(args) -> int:
 def cmd_run(args) -> int:
     from .api import default_out_dir, load_graph, run
 
+    if args.usd:
+        check_usd_dest(Path(args.usd))
     g = load_graph(args.graph)
     out_dir = Path(args.out) if args.out else default_out_dir(g.name)
     result = run(g, overrides=parse_sets(args.set), targets=args.target, out_dir=out_dir, cache_dir=args.cache_dir,
-                 use_cache=not args.no_cache, quiet=args.quiet)
+                 use_cache=not args.no_cache, quiet=args.quiet, force=args.force)
     if args.usd:
         copy_usd(result, Path(args.usd))
     # each warning was printed on stderr as it came (events.TerminalPrinter), and is in the reports
@@ -151,6 +153,15 @@ def cmd_run(args) -> int:
 
 #: exit code of ``run --strict`` when the run finished with warnings
 EXIT_WARNINGS = 4
+
+
+def check_usd_dest(dest: Path) -> None:
+    """--usd must name a file (new, or an existing regular file to replace), checked before the run."""
+    if dest.is_dir() or (dest.is_symlink() and not dest.exists()):
+        raise UserError(f"--usd {dest}: is a folder (or a dangling link), not a file path",
+                        hint="give the path of the .usda/.usdc/.usd file to write")
+    if dest.exists() and not dest.is_file():
+        raise UserError(f"--usd {dest}: exists and is not a regular file")
 
 
 def copy_usd(result, dest: Path) -> Path:
@@ -170,14 +181,24 @@ def copy_usd(result, dest: Path) -> Path:
                                 hint=f"ask for a {have} or .usd path, or set the export node's filename to *{want}")
             src = result.out_dir / o["file"] if result.out_dir else None
             dest.parent.mkdir(parents=True, exist_ok=True)
+            check_usd_dest(dest)
             tmp = dest.with_name(f".{dest.name}.tmp-{os.getpid()}")
-            if src is not None and src.exists():
-                shutil.copyfile(src, tmp)
-            else:
-                import numpy as np
+            try:
+                if src is not None and src.exists():
+                    shutil.copyfile(src, tmp)
+                else:
+                    import numpy as np
 
-                tmp.write_bytes(np.asarray(v["data"], dtype=np.uint8).tobytes())
-            os.replace(tmp, dest)
+                    tmp.write_bytes(np.asarray(v["data"], dtype=np.uint8).tobytes())
+                os.replace(tmp, dest)
+            except OSError as e:
+                raise UserError(f"--usd {dest}: cannot write the file: {e}") from None
+            finally:
+                if tmp.exists():
+                    try:
+                        os.unlink(tmp)
+                    except OSError:
+                        pass
             print(f"wrote {dest}", file=sys.stderr)
             return dest
     raise UserError("--usd: the graph produced no USD file output (a File with media_type model/vnd.usd or a "
@@ -317,6 +338,9 @@ def build_parser() -> argparse.ArgumentParser:
     graph_opts(sp)
     sp.add_argument("--out", metavar="DIR", help="output folder (default out/<graph name>/)")
     sp.add_argument("--usd", metavar="PATH", help="after the run, copy the graph's USD file output to PATH")
+    sp.add_argument("--force", action="store_true",
+                    help="write into an --out folder that holds files nodegraph did not write (only nodegraph's "
+                         "own files there are replaced)")
     sp.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
     sp.add_argument("--strict", action="store_true",
                     help=f"exit {EXIT_WARNINGS} if any node warned (an optimizer that did not converge, a check that failed)")
@@ -350,6 +374,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--workers", type=int, metavar="N", help="worker processes (pool, LocalCluster)")
     sp.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler address (default: a LocalCluster)")
     sp.add_argument("--out", metavar="DIR", help="output folder (default out/<graph name>-sweep/)")
+    sp.add_argument("--force", action="store_true",
+                    help="write into an --out folder that holds files nodegraph did not write (only nodegraph's "
+                         "own files there are replaced)")
     sp.add_argument("--quiet", "-q", action="store_true")
     sp.set_defaults(func=cmd_sweep)
     return p

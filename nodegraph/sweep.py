@@ -29,7 +29,7 @@ from .events import Events, TerminalPrinter
 from .executors import get_executor
 from .plan import map_inputs, needed_nodes, recipe_key, resolve_targets
 from .registry import Registry, default_registry
-from .report import encode_output_file, versions, write_output_folder
+from .report import check_output_folder, encode_output_file, report_json, versions, write_output_folder
 from .tasks import TaskSpec, WorkerConfig
 
 
@@ -175,7 +175,7 @@ def sweep(graph: Any, grid: dict[str, list], *, samples: int | None = None, seed
           executor: str = "pool", workers: int | None = None, scheduler: str | None = None,
           cache_dir=None, use_cache: bool = True, out_dir=None, registry: Registry | None = None,
           events: Events | None = None, quiet: bool = True, cancel_event: threading.Event | None = None,
-          dask_processes: bool = True) -> SweepResult:
+          dask_processes: bool = True, force: bool = False) -> SweepResult:
     """Run the variants of ``graph`` given by ``grid`` ({"NODE.PARAM" | "graph_param": [values] | Range}).
 
     Returns a SweepResult whose ``rows`` (one per variant) hold the variant's values, ``status``, ``error``
@@ -183,6 +183,8 @@ def sweep(graph: Any, grid: dict[str, list], *, samples: int | None = None, seed
     from .api import load_graph
 
     t0 = time.perf_counter()
+    if out_dir is not None:
+        check_output_folder(out_dir, force)
     registry = registry or default_registry()
     g = load_graph(graph)
     base = dict(overrides or {})
@@ -222,7 +224,7 @@ def sweep(graph: Any, grid: dict[str, list], *, samples: int | None = None, seed
                   "cache_dir": str(cdir) if use_cache else None, "versions": versions()}
         result = SweepResult(columns, rows, variants, evaluations, len(order), hits, report, None, results)
         if out_dir is not None:
-            result.out_dir = write_sweep_folder(out_dir, result, Store.open(cdir))
+            result.out_dir = write_sweep_folder(out_dir, result, Store.open(cdir), force=force)
         events.emit("run_finished", status=f"sweep of {len(variants)} variant(s) "
                     f"({sum(v.status == 'ok' for v in variants)} ok)", wall_s=report["wall_s"],
                     out_dir=str(result.out_dir) if result.out_dir else None)
@@ -259,7 +261,7 @@ def make_table(variants, grid, results, tasks, metrics):
     return cols + metric_cols, rows
 
 
-def write_sweep_folder(out_dir, result: SweepResult, store: Store) -> Path:
+def write_sweep_folder(out_dir, result: SweepResult, store: Store, force: bool = False) -> Path:
     files: dict[str, bytes] = {}
     files["table.csv"] = result.table_csv().encode()
     files["table.json"] = (json.dumps({"columns": result.columns, "rows": result.rows}, indent=2,
@@ -286,9 +288,8 @@ def write_sweep_folder(out_dir, result: SweepResult, store: Store) -> Path:
                 vm["outputs"][t.name] = {"from": str(t.ref), "file": f"{d}/{name}", "digest": r.digests[t.ref.port]}
         files[f"{d}/variant.json"] = (json.dumps(vm, indent=2, default=str) + "\n").encode()
         variants_meta.append(vm)
-    files["report.json"] = (json.dumps(dict(result.report, variants_detail=variants_meta), indent=2,
-                                       default=str) + "\n").encode()
-    return write_output_folder(out_dir, files)
+    files["report.json"] = report_json(dict(result.report, variants_detail=variants_meta))
+    return write_output_folder(out_dir, files, force=force)
 
 
 def main(args) -> int:
@@ -303,7 +304,8 @@ def main(args) -> int:
     out_dir = Path(args.out) if args.out else Path("out") / f"{graph_slug(g.name)}-sweep"
     res = sweep(g, grid, samples=args.samples, seed=args.seed, overrides=parse_sets(args.set), targets=args.target,
                 metrics=args.metric, executor=args.executor, workers=args.workers, scheduler=args.scheduler,
-                cache_dir=args.cache_dir, use_cache=not args.no_cache, out_dir=out_dir, quiet=args.quiet)
+                cache_dir=args.cache_dir, use_cache=not args.no_cache, out_dir=out_dir, quiet=args.quiet,
+                force=args.force)
     print(res.table_csv(), end="")
     print(f"{len(res.variants)} variant(s), {res.evaluations} node evaluations, {res.tasks} distinct, "
           f"{res.shared_evaluations} shared, {res.hits} cache hit(s); table in {res.out_dir}", file=sys.stderr)
