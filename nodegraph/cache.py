@@ -6,21 +6,35 @@ Disk layout (``<root>`` = ``--cache-dir``, else ``$NODEGRAPH_CACHE_DIR``, else
     <root>/entries/<k[:2]>/<key>.json    metadata of one node result: output types, digests, codec meta,
                                          metrics, the blob each output's arrays live in, and a checksum
     <root>/blobs/<s[:2]>/<sha256>.npz    the arrays of one output value; named by the SHA-256 of the file
-    <root>/types/<type_id>@<version>.json  source hash of a node class (warns on change without bump)
 
 Every file is written to a temporary name in its final directory and ``os.replace``-d into place, so a reader
 never sees a partial file and two runs sharing a directory can only race to write identical content (a blob
 name is its own checksum; an entry for a key is equivalent whichever writer wins). A corrupted or truncated
 entry or blob is detected by its checksum, reported as a warning, removed and recomputed. Only ``.npz``
 (loaded with ``allow_pickle=False``) and JSON are ever read: a cache from someone else cannot run code.
+
+File names are never taken from file contents: keys and blob names must be 64 lowercase hex digits (an entry
+naming a blob ``../x`` is a corrupted entry), no file is opened through a symbolic link and a folder of the
+cache that is a symbolic link is refused (CacheError), so nothing outside the cache folder is read, written or
+removed. Files are created with the permissions the umask allows (a group can share a cache folder).
+An entry's last use is its file's modification time (touched on every hit): :meth:`DiskStore.prune`
+removes the least recently used entries, and blobs no entry refers to.
+
+Trust: the checksums detect accidents (truncation, bit rot, a half-copied folder), not a forger who can write
+the folder: anyone who can write a shared cache decides what its readers get. With
+``$NODEGRAPH_CACHE_SECRET`` set, entry checksums are HMAC-SHA256 under that secret, and an entry written
+without it (or with another) is treated as corrupted and recomputed.
 """
 from __future__ import annotations
 
 import hashlib
+import hmac
 import io
 import json
 import os
+import re
 import shutil
+import stat
 import tempfile
 import threading
 import time
@@ -32,6 +46,7 @@ from typing import Any
 
 import numpy as np
 
+from .errors import CacheError
 from .types import canonical_json, get_type
 
 ENTRY_FORMAT = "nodegraph-cache-entry"
@@ -67,10 +82,27 @@ def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
     return buf.getvalue()
 
 
+_UMASK: int | None = None
+
+
+def file_mode() -> int:
+    """0o666 minus the process umask (what ``open()`` would create; mkstemp alone gives 0600)."""
+    global _UMASK
+    if _UMASK is None:
+        old = os.umask(0o022)
+        os.umask(old)
+        _UMASK = old
+    return 0o666 & ~_UMASK
+
+
 def atomic_write_bytes(path: Path, data: bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=".tmp-", dir=path.parent)
     try:
+        try:
+            os.fchmod(fd, file_mode())
+        except OSError:
+            pass
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
@@ -173,16 +205,78 @@ def memory_for(root: Path) -> MemoryStore:
     return _MEMORY[k]
 
 
+_HEX64 = re.compile(r"[0-9a-f]{64}")
+#: temp files and trash folders older than this are leftovers of interrupted processes
+STALE_S = 15 * 60
+_CLEANED: set[str] = set()
+
+
+def is_digest(name: Any) -> bool:
+    """Is ``name`` a SHA-256 hex digest (the only form of cache keys and blob names)?"""
+    return isinstance(name, str) and _HEX64.fullmatch(name) is not None
+
+
+def _secret() -> bytes | None:
+    s = os.environ.get("NODEGRAPH_CACHE_SECRET")
+    return s.encode() if s else None
+
+
+def entry_checksum(body: dict) -> str:
+    """SHA-256 of the canonical body, or HMAC-SHA256 under ``$NODEGRAPH_CACHE_SECRET`` when it is set."""
+    text = canonical_json(body).encode()
+    key = _secret()
+    if key is None:
+        return hashlib.sha256(text).hexdigest()
+    return "hmac-sha256:" + hmac.new(key, text, hashlib.sha256).hexdigest()
+
+
+def _read_nofollow(path: Path) -> bytes:
+    """Read a regular file, refusing a symbolic link (O_NOFOLLOW)."""
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise OSError(f"{path} is not a regular file")
+        chunks = []
+        while True:
+            b = os.read(fd, 1 << 22)
+            if not b:
+                break
+            chunks.append(b)
+        return b"".join(chunks)
+    finally:
+        os.close(fd)
+
+
 class DiskStore:
     def __init__(self, root: str | os.PathLike | None = None):
         self.root = Path(root).expanduser() if root is not None else default_cache_dir()
 
     # -- paths ------------------------------------------------------------------------------
+    def _dir(self, sub: str, two: str) -> Path:
+        """``<root>/<sub>/<two>``, refusing symbolic links on the way (CacheError)."""
+        d = self.root / sub
+        for p in (d, d / two):
+            if p.is_symlink():
+                raise CacheError(f"cache folder {p} is a symbolic link; refusing to use it (it could make the "
+                                 "cache read or write outside its folder)",
+                                 hint=f"remove the link, or point --cache-dir / $NODEGRAPH_CACHE_DIR elsewhere")
+        return d / two
+
     def entry_path(self, key: str) -> Path:
-        return self.root / "entries" / key[:2] / f"{key}.json"
+        if not is_digest(key):
+            raise ValueError(f"cache key {key!r:.80} is not a SHA-256 hex digest")
+        return self._dir("entries", key[:2]) / f"{key}.json"
 
     def blob_path(self, sha: str) -> Path:
-        return self.root / "blobs" / sha[:2] / f"{sha}.npz"
+        if not is_digest(sha):
+            raise ValueError(f"blob name {sha!r:.80} is not a SHA-256 hex digest")
+        return self._dir("blobs", sha[:2]) / f"{sha}.npz"
+
+    def check_layout(self) -> None:
+        """CacheError if a top folder of the cache is a symbolic link."""
+        for sub in ("entries", "blobs"):
+            if (self.root / sub).is_symlink():
+                self._dir(sub, "00")
 
     # -- read -------------------------------------------------------------------------------
     def lookup(self, key: str) -> Entry | None:
@@ -190,33 +284,46 @@ class DiskStore:
         Raises CorruptEntry if the entry file is damaged."""
         path = self.entry_path(key)
         try:
-            raw = path.read_bytes()
+            raw = _read_nofollow(path)
         except FileNotFoundError:
             return None
         except OSError as e:
-            raise CorruptEntry(f"cache entry {path} unreadable: {e}") from None
+            raise CorruptEntry(f"cache entry {path} unreadable: {e}", [path]) from None
         try:
             doc = json.loads(raw.decode("utf-8"))
             body = {k: v for k, v in doc.items() if k != "checksum"}
-            ok = doc.get("checksum") == hashlib.sha256(canonical_json(body).encode()).hexdigest()
-        except (ValueError, UnicodeDecodeError, AttributeError, TypeError):
+            ok = hmac.compare_digest(str(doc.get("checksum")), entry_checksum(body))
+        except (ValueError, UnicodeDecodeError, AttributeError, TypeError, RecursionError):
             ok = False
         if not ok:
             raise CorruptEntry(f"cache entry {path} is corrupted or truncated (checksum mismatch)", [path])
-        if doc.get("format") != ENTRY_FORMAT or doc.get("version") != ENTRY_VERSION or doc.get("key") != key:
+        if doc.get("format") != ENTRY_FORMAT or doc.get("version") != ENTRY_VERSION or doc.get("key") != key \
+                or not isinstance(doc.get("outputs"), dict):
             raise CorruptEntry(f"cache entry {path} has an unexpected format", [path])
-        for port, o in doc["outputs"].items():
-            if o.get("blob"):
-                bp = self.blob_path(o["blob"])
-                try:
-                    size = bp.stat().st_size
-                except OSError:
-                    raise CorruptEntry(f"cache blob {bp} of entry {key[:12]} is missing") from None
-                if size != o.get("blob_size"):
-                    raise CorruptEntry(f"cache blob {bp} is truncated ({size} of {o.get('blob_size')} bytes)", [bp])
-        return Entry(key, {p: o["type"] for p, o in doc["outputs"].items()},
-                     {p: o["digest"] for p, o in doc["outputs"].items()}, doc.get("metrics", {}),
-                     doc.get("wall_s", 0.0), None, doc, "disk")
+        try:
+            for port, o in doc["outputs"].items():
+                if o.get("blob"):
+                    if not is_digest(o["blob"]):
+                        raise CorruptEntry(f"cache entry {path} names an invalid blob {str(o['blob'])[:80]!r}",
+                                           [path])
+                    bp = self.blob_path(o["blob"])
+                    try:
+                        st = os.lstat(bp)
+                    except OSError:
+                        raise CorruptEntry(f"cache blob {bp} of entry {key[:12]} is missing") from None
+                    if not stat.S_ISREG(st.st_mode) or st.st_size != o.get("blob_size"):
+                        raise CorruptEntry(f"cache blob {bp} is truncated or not a file ({st.st_size} of "
+                                           f"{o.get('blob_size')} bytes)", [bp])
+            entry = Entry(key, {p: o["type"] for p, o in doc["outputs"].items()},
+                          {p: o["digest"] for p, o in doc["outputs"].items()}, doc.get("metrics", {}),
+                          doc.get("wall_s", 0.0), None, doc, "disk")
+        except (AttributeError, KeyError, TypeError) as e:
+            raise CorruptEntry(f"cache entry {path} has an unexpected format ({type(e).__name__})", [path]) from None
+        try:
+            os.utime(path)  # the entry's last use, for prune (least recently used first)
+        except OSError:
+            pass
+        return entry
 
     def load_values(self, entry: Entry) -> dict:
         """Read and verify every output value of ``entry``. Raises CorruptEntry."""
@@ -224,11 +331,13 @@ class DiskStore:
         for port, o in entry.meta["outputs"].items():
             arrays: dict[str, np.ndarray] = {}
             if o.get("blob"):
+                if not is_digest(o["blob"]):
+                    raise CorruptEntry(f"cache entry {entry.key[:12]} names an invalid blob")
                 bp = self.blob_path(o["blob"])
                 try:
-                    data = bp.read_bytes()
+                    data = _read_nofollow(bp)
                 except OSError:
-                    raise CorruptEntry(f"cache blob {bp} is missing") from None
+                    raise CorruptEntry(f"cache blob {bp} is missing or not a file") from None
                 if hashlib.sha256(data).hexdigest() != o["blob"]:
                     raise CorruptEntry(f"cache blob {bp} is corrupted (checksum mismatch)", [bp])
                 try:
@@ -261,44 +370,85 @@ class DiskStore:
         body = {"format": ENTRY_FORMAT, "version": ENTRY_VERSION, "key": key, "outputs": outputs,
                 "metrics": json.loads(canonical_json(_jsonable_metrics(metrics))), "wall_s": wall_s,
                 "created": time.time(), **({"info": info} if info else {})}
-        body["checksum"] = hashlib.sha256(canonical_json({k: v for k, v in body.items()}).encode()).hexdigest()
-        atomic_write_bytes(self.entry_path(key), json.dumps(body, sort_keys=True).encode())
+        body["checksum"] = entry_checksum(body)
+        atomic_write_bytes(self.entry_path(key), canonical_json(body).encode())
         return body
 
-    def discard(self, key: str) -> None:
+    def discard(self, key: str, also: list | tuple = ()) -> None:
+        """Remove the entry of ``key`` and the damaged files ``also`` (inside the cache), then every blob the
+        entry named that no other entry refers to (no orphans)."""
+        path = self.entry_path(key)
+        blobs: list[str] = []
         try:
-            os.unlink(self.entry_path(key))
-        except OSError:
+            doc = json.loads(_read_nofollow(path).decode("utf-8", "replace"))
+            blobs = [o.get("blob") for o in doc.get("outputs", {}).values() if isinstance(o, dict)]
+        except (OSError, ValueError, AttributeError, TypeError, RecursionError):
             pass
+        for p in [path, *also]:
+            p = Path(p)
+            if self._inside(p):
+                try:
+                    os.unlink(p)
+                except OSError:
+                    pass
+        blobs = [b for b in dict.fromkeys(blobs) if is_digest(b)]
+        if blobs:
+            used = self._referenced(set(blobs))
+            for b in blobs:
+                if b not in used:
+                    try:
+                        os.unlink(self.blob_path(b))
+                    except OSError:
+                        pass
 
-    # -- source hashes ----------------------------------------------------------------------
-    def check_source(self, type_id: str, version: int, src_hash: str | None) -> str | None:
-        """Remember a node class's source hash; return a warning if it changed without a version bump."""
-        if not src_hash:
-            return None
-        safe = "".join(c if c.isalnum() or c in "._-" else "_" for c in type_id)
-        p = self.root / "types" / f"{safe}@{version}.json"
+    def _inside(self, p: Path) -> bool:
+        """Is ``p`` a file name inside ``<root>/entries`` or ``<root>/blobs`` (no link, no "..")?"""
         try:
-            old = json.loads(p.read_text()).get("source_hash")
-        except (OSError, ValueError, AttributeError):
-            old = None
-        if old == src_hash:
-            return None
+            rel = Path(os.path.abspath(p)).relative_to(Path(os.path.abspath(self.root)))
+        except ValueError:
+            return False
+        parts = rel.parts
+        if len(parts) != 3 or parts[0] not in ("entries", "blobs") or ".." in parts:
+            return False
         try:
-            atomic_write_bytes(p, json.dumps({"type": type_id, "version": version, "source_hash": src_hash}).encode())
-        except OSError:
-            pass
-        if old is not None:
-            return (f"the source of node type {type_id!r} changed but its version is still {version}: "
-                    f"cached results may be stale (bump `version` if the results change)")
-        return None
+            self._dir(parts[0], parts[1])
+        except CacheError:
+            return False
+        return True
+
+    def _entry_files(self):
+        d = self.root / "entries"
+        if not d.is_dir() or d.is_symlink():
+            return
+        for sub in os.scandir(d):
+            if not sub.is_dir(follow_symlinks=False):
+                continue
+            for f in os.scandir(sub.path):
+                if f.name.endswith(".json") and not f.name.startswith(".") and f.is_file(follow_symlinks=False):
+                    yield f
+
+    def _referenced(self, blobs: set[str]) -> set[str]:
+        """Which of ``blobs`` some entry file mentions (a byte search, no parsing)."""
+        found: set[str] = set()
+        want = {b: b.encode() for b in blobs}
+        for f in self._entry_files():
+            try:
+                raw = _read_nofollow(Path(f.path))
+            except OSError:
+                continue
+            for b, bb in want.items():
+                if b not in found and bb in raw:
+                    found.add(b)
+            if len(found) == len(want):
+                break
+        return found
 
     # -- maintenance ------------------------------------------------------------------------
     def info(self) -> dict:
         out = {"path": str(self.root), "entries": 0, "blobs": 0, "bytes": 0}
         for sub, k in (("entries", "entries"), ("blobs", "blobs")):
             d = self.root / sub
-            if not d.is_dir():
+            if not d.is_dir() or d.is_symlink():
                 continue
             for dirpath, _, files in os.walk(d):
                 for fn in files:
@@ -306,7 +456,7 @@ class DiskStore:
                         continue
                     out[k] += 1
                     try:
-                        out["bytes"] += os.path.getsize(os.path.join(dirpath, fn))
+                        out["bytes"] += os.lstat(os.path.join(dirpath, fn)).st_size
                     except OSError:
                         pass
         return out
@@ -315,7 +465,9 @@ class DiskStore:
         info = self.info()
         for sub in ("entries", "blobs", "types"):
             d = self.root / sub
-            if d.is_dir():
+            if d.is_symlink():
+                os.unlink(d)  # the link only, never what it points to
+            elif d.is_dir():
                 trash = self.root / f".trash-{sub}-{os.getpid()}-{time.time_ns()}"
                 try:
                     os.replace(d, trash)
@@ -323,6 +475,130 @@ class DiskStore:
                     continue
                 shutil.rmtree(trash, ignore_errors=True)
         return info
+
+    def clean_stale(self, max_age_s: float = STALE_S, force: bool = False) -> int:
+        """Remove leftovers of interrupted processes: ``.tmp-*`` files and ``.trash-*`` folders older than
+        ``max_age_s``, and the ``types/`` folder of older versions. Done at most once an hour per cache
+        (``<root>/.last-clean``) unless ``force``. Returns the number of items removed."""
+        stamp = self.root / ".last-clean"
+        now = time.time()
+        if not force:
+            try:
+                if now - os.lstat(stamp).st_mtime < 3600:
+                    return 0
+            except OSError:
+                pass
+            if not self.root.is_dir():
+                return 0
+        removed = 0
+        for p in list(self.root.glob(".trash-*")):
+            try:
+                if now - os.lstat(p).st_mtime > max_age_s:
+                    shutil.rmtree(p, ignore_errors=True) if p.is_dir() and not p.is_symlink() else os.unlink(p)
+                    removed += 1
+            except OSError:
+                pass
+        if (self.root / "types").is_dir() and not (self.root / "types").is_symlink():
+            shutil.rmtree(self.root / "types", ignore_errors=True)
+        for sub in ("entries", "blobs"):
+            d = self.root / sub
+            if not d.is_dir() or d.is_symlink():
+                continue
+            for two in [d, *(Path(e.path) for e in os.scandir(d) if e.is_dir(follow_symlinks=False))]:
+                for f in os.scandir(two):
+                    if f.name.startswith(".tmp-"):
+                        try:
+                            if now - f.stat(follow_symlinks=False).st_mtime > max_age_s:
+                                os.unlink(f.path)
+                                removed += 1
+                        except OSError:
+                            pass
+        try:
+            self.root.mkdir(parents=True, exist_ok=True)
+            stamp.touch()
+        except OSError:
+            pass
+        return removed
+
+    def prune(self, max_bytes: int | None = None, older_than_s: float | None = None, grace_s: float = STALE_S,
+              dry_run: bool = False) -> dict:
+        """Remove entries unused for ``older_than_s`` seconds, then the least recently used entries until the
+        cache holds at most ``max_bytes``, then every blob no remaining entry refers to (orphans; blobs younger
+        than ``grace_s`` are kept, a running process may be about to write their entry), damaged entries and
+        leftovers of interrupted processes. Blobs of the removed entries go at once. Returns counts and sizes
+        before and after."""
+        now = time.time()
+        entries = []  # (mtime, path, size, blobs)
+        removed_entries = removed_blobs = freed = 0
+        for f in self._entry_files():
+            try:
+                st = f.stat(follow_symlinks=False)
+                doc = json.loads(_read_nofollow(Path(f.path)).decode("utf-8"))
+                blobs = tuple(dict.fromkeys(o["blob"] for o in doc["outputs"].values() if o.get("blob")))
+                if not all(is_digest(b) for b in blobs) or not is_digest(f.name[:-5]):
+                    raise ValueError("invalid blob name")
+            except (OSError, ValueError, KeyError, TypeError, AttributeError, RecursionError):
+                if not dry_run:
+                    try:
+                        os.unlink(f.path)
+                    except OSError:
+                        pass
+                removed_entries += 1
+                continue
+            entries.append((st.st_mtime, f.path, st.st_size, blobs))
+        blob_files: dict[str, tuple[str, int, float]] = {}
+        d = self.root / "blobs"
+        if d.is_dir() and not d.is_symlink():
+            for two in os.scandir(d):
+                if not two.is_dir(follow_symlinks=False):
+                    continue
+                for f in os.scandir(two.path):
+                    if f.name.endswith(".npz") and is_digest(f.name[:-4]) and f.is_file(follow_symlinks=False):
+                        st = f.stat(follow_symlinks=False)
+                        blob_files[f.name[:-4]] = (f.path, st.st_size, st.st_mtime)
+        refs: dict[str, int] = {}
+        for _, _, _, blobs in entries:
+            for b in blobs:
+                refs[b] = refs.get(b, 0) + 1
+        before = sum(e[2] for e in entries) + sum(v[1] for v in blob_files.values())
+        n_before = (len(entries), len(blob_files))
+        total = sum(e[2] for e in entries) + sum(blob_files[b][1] for b in refs if b in blob_files)
+        entries.sort()
+        keep = []
+        for e in entries:
+            mtime, path, size, blobs = e
+            too_old = older_than_s is not None and now - mtime > older_than_s
+            broken = any(b not in blob_files for b in blobs)
+            if too_old or broken or (max_bytes is not None and total > max_bytes):
+                if not dry_run:
+                    try:
+                        os.unlink(path)
+                    except OSError:
+                        pass
+                removed_entries += 1
+                freed += size
+                total -= size
+                for b in blobs:
+                    refs[b] -= 1
+                    if refs[b] == 0 and b in blob_files:
+                        total -= blob_files[b][1]
+            else:
+                keep.append(e)
+        for b, (path, size, mtime) in blob_files.items():
+            # a blob no entry referred to at the scan may belong to an entry being written: keep it a while
+            if refs.get(b, 0) == 0 and (b in refs or now - mtime > grace_s):
+                if not dry_run:
+                    try:
+                        os.unlink(path)
+                    except OSError:
+                        pass
+                removed_blobs += 1
+                freed += size
+        stale = 0 if dry_run else self.clean_stale(grace_s, force=True)
+        return {"path": str(self.root), "entries_before": n_before[0], "blobs_before": n_before[1],
+                "bytes_before": before, "removed_entries": removed_entries, "removed_blobs": removed_blobs,
+                "removed_temp_files": stale, "bytes_freed": freed, "entries": len(keep),
+                "bytes": before - freed}
 
 
 def _jsonable_metrics(m: Any) -> Any:
@@ -343,6 +619,11 @@ class Store:
         if not use_cache:
             return None
         disk = DiskStore(cache_dir)
+        disk.check_layout()
+        root = str(disk.root.absolute())
+        if root not in _CLEANED:
+            _CLEANED.add(root)
+            disk.clean_stale()
         return cls(disk, memory_for(disk.root) if memory else None)
 
     def lookup(self, key: str) -> Entry | None:
@@ -378,12 +659,7 @@ class Store:
 
     def discard(self, key: str, error: CorruptEntry | None = None) -> None:
         if self.disk is not None:
-            self.disk.discard(key)
-            for p in (error.paths if error is not None else []):
-                try:
-                    os.unlink(p)
-                except OSError:
-                    pass
+            self.disk.discard(key, error.paths if error is not None else ())
         if self.memory is not None:
             with self.memory._lock:
                 item = self.memory._d.pop(key, None)

@@ -18,7 +18,6 @@ from .events import Events
 from .invoke import digests_of, invoke
 from .model import PortRef
 from .plan import Target, input_digests, input_values, needed_nodes, node_key
-from .registry import source_hash
 from .validate import Resolved
 
 
@@ -139,11 +138,6 @@ class Runner:
         for nid in order:
             for up in res.graph.upstream(nid):
                 consumers[up] += 1
-        if self.store is not None and self.store.disk is not None:
-            for cls in {res.classes[n] for n in order}:
-                w = self.store.disk.check_source(cls.type_id, cls.version, source_hash(cls))
-                if w:
-                    self.warn(w)
         self.events.emit("run_started", n=len(order), graph=res.graph.name)
         for i, nid in enumerate(order, 1):
             if self.cancel is not None and self.cancel.is_set():

@@ -1,7 +1,9 @@
 """Targets, pruning, topological order and cache keys.
 
-Cache key of a node = SHA-256 over its type id, its declared version, its canonical parameters and the
-digests of its input values (upstream output digests, or digests of the graph parameters feeding it).
+Cache key of a node = SHA-256 over its type id, its declared version, its canonical parameters, the
+digests of its input values (upstream output digests, or digests of the graph parameters feeding it), the
+fingerprint of the code computing it and the environment fingerprints that concern it
+(:mod:`nodegraph.fingerprint`).
 Because keys are built from *digests* rather than upstream keys, an upstream node that reruns and
 reproduces its output lets its consumers hit ("early cutoff").
 """
@@ -19,7 +21,7 @@ from .node import Node
 from .types import canonical_json, get_type, _to_jsonable
 from .validate import Resolved
 
-KEY_SCHEME = "nodegraph-key-v1"
+KEY_SCHEME = "nodegraph-key-v2"
 
 
 @dataclass(frozen=True)
@@ -108,8 +110,11 @@ def param_input_digest(value: Any, port_type: str, node: str, port: str) -> str:
 
 
 def node_key(cls: type[Node], params: dict, input_digests: dict[str, str | None], node: str) -> str:
+    from .fingerprint import code_fingerprint, environment_fingerprint
+
     doc = {"scheme": KEY_SCHEME, "type": cls.type_id, "version": cls.version,
-           "params": canonical_params(cls, params), "inputs": input_digests}
+           "params": canonical_params(cls, params), "inputs": input_digests,
+           "code": code_fingerprint(cls), "env": environment_fingerprint(cls)}
     try:
         text = canonical_json(doc)
     except (TypeError, ValueError) as e:

@@ -8,11 +8,9 @@ The engine never imports a node library by name. Tests may ``register`` classes 
 from __future__ import annotations
 
 import difflib
-import hashlib
 import importlib
 import inspect
 import os
-import sys
 import warnings
 from importlib.metadata import entry_points
 
@@ -125,34 +123,6 @@ class Registry:
     def types(self) -> dict[str, type[Node]]:
         self._ensure()
         return dict(sorted(self._types.items()))
-
-
-def _code_modules(module, top: str, seen: dict) -> None:
-    """The modules of package ``top`` that ``module`` uses (transitively): those it imports and those the
-    functions and classes it imports come from."""
-    if module is None or module.__name__ in seen:
-        return
-    seen[module.__name__] = module
-    for v in list(vars(module).values()):
-        name = v.__name__ if inspect.ismodule(v) else getattr(v, "__module__", None)
-        if isinstance(name, str) and (name == top or name.startswith(top + ".")):
-            _code_modules(sys.modules.get(name), top, seen)
-
-
-def source_hash(cls: type[Node]) -> str | None:
-    """A fingerprint of the node's code: its module and every module of the same top-level package it
-    uses, so that an edit to a numeric function the node calls is noticed too, not only an edit of the class."""
-    top = cls.__module__.split(".")[0]
-    mods: dict = {}
-    _code_modules(sys.modules.get(cls.__module__), top, mods)
-    h = hashlib.sha256()
-    try:
-        h.update(inspect.getsource(cls).encode() + b"\0")
-        for name in sorted(mods):
-            h.update(name.encode() + b"\0" + inspect.getsource(mods[name]).encode() + b"\0")
-    except (OSError, TypeError):
-        return None
-    return h.hexdigest()[:16]
 
 
 _default: Registry | None = None

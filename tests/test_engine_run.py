@@ -214,32 +214,6 @@ def test_cancel_event_stops_the_run(tmp_path, toy_registry):
         run(tmp_path, toy_registry, cancel_event=ev)
 
 
-def test_source_change_without_version_bump_warns(tmp_path):
-    from nodegraph.node import Node, Output
-
-    class A(Node):
-        type_id = "toy.Changing"
-        outputs = {"v": Output("int")}
-
-        def run(self, ctx):
-            return {"v": 1}, {}
-
-    class B(Node):
-        type_id = "toy.Changing"
-        outputs = {"v": Output("int")}
-
-        def run(self, ctx):
-            return {"v": 2}, {}  # changed behaviour, same version
-
-    g = {"format": "nodegraph", "format_version": 1, "name": "chg", "nodes": {"c": {"type": "toy.Changing"}},
-         "outputs": {"v": "c.v"}}
-    for cls in (A, B):
-        reg = nodegraph.Registry(discover=False)
-        reg.register(cls)
-        r = nodegraph.run(g, registry=reg, cache_dir=tmp_path / "cache")
-    assert any("changed but its version is still 1" in w for w in r.report["warnings"])
-
-
 def test_summary_resolves_metrics_and_validates_nodes(tmp_path, toy_registry):
     g = graph()
     g["summary"] = {"the total": "sum.total", "missing metric": "sum.no_such_metric"}

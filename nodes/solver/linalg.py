@@ -29,6 +29,7 @@ from contextlib import contextmanager
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from nodegraph.fingerprint import register_environment
 
 __all__ = ["Backend", "BandedBackend", "CholmodBackend", "SpluBackend", "cholmod_available",
            "make_backend"]
@@ -40,6 +41,24 @@ def cholmod_available() -> bool:
     except ImportError:
         return False
     return True
+
+
+def backend_fingerprint() -> str:
+    """The sparse factorization ``"auto"`` picks on this machine and the library versions: CHOLMOD and
+    SuperLU results differ in the last digits, so this enters the cache keys of the nodes using them."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    def v(dist: str) -> str:
+        try:
+            return version(dist)
+        except PackageNotFoundError:
+            return "absent"
+
+    return f"{'cholmod' if cholmod_available() else 'splu'}; scikit-sparse {v('scikit-sparse')}; scipy {v('scipy')}"
+
+
+# it enters the keys of the nodes whose code uses this module or nodes.fem (which picks CHOLMOD alike)
+register_environment("sparse_backend", backend_fingerprint, used_by=(__name__, "nodes.fem"))
 
 
 def _as_csc(A) -> sp.csc_matrix:
