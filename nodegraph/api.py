@@ -154,6 +154,9 @@ def run(graph: Any, overrides: dict | None = None, targets: list[str] | None = N
     runner = Runner(res, store, events, cancel_event)
     report = base_report(res, overrides, tgts, store)
     t0 = time.perf_counter()
+    from .invoke import TRACEBACK_DIR
+
+    token = TRACEBACK_DIR.set(str(Path(out_dir).absolute()) if out_dir is not None else None)
     try:
         states = runner.run(tgts)
         outputs = {t.name: runner.value(t.ref) for t in tgts}
@@ -167,6 +170,8 @@ def run(graph: Any, overrides: dict | None = None, targets: list[str] | None = N
             except OSError:
                 pass
         raise
+    finally:
+        TRACEBACK_DIR.reset(token)
     report.update(status="ok", wall_s=time.perf_counter() - t0, warnings=runner.warnings,
                   nodes={n: s.report() for n, s in states.items()},
                   skipped=[n for n in res.order if n not in states])

@@ -7,6 +7,7 @@ import os
 import tempfile
 import time
 import traceback
+from contextvars import ContextVar
 
 from .errors import InternalNodeError, NodeError, UserError
 from .node import Context, Node
@@ -14,16 +15,29 @@ from .testing import check_outputs
 from .types import get_type
 
 
-def write_traceback(node: str, text: str) -> str | None:
-    try:
-        d = os.path.join(tempfile.gettempdir(), "nodegraph-tracebacks")
-        os.makedirs(d, exist_ok=True)
-        fd, path = tempfile.mkstemp(prefix=f"{time.strftime('%Y%m%d-%H%M%S')}-{node}-", suffix=".txt", dir=d)
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        return path
-    except OSError:
-        return None
+#: where tracebacks of internal errors go: the run's output folder (set by ``nodegraph.run`` while it runs)
+TRACEBACK_DIR: ContextVar[str | None] = ContextVar("nodegraph_traceback_dir", default=None)
+
+
+def write_traceback(node: str, text: str, directory: str | os.PathLike | None = None) -> str | None:
+    """Write ``text`` to ``traceback-<node>-<time>.txt`` in ``directory``, else in the running graph's output
+    folder (beside its report), else (no output folder: the Python API without ``out_dir``, a sweep worker)
+    in ``<system temp>/nodegraph-tracebacks``. Returns the path, or None if nothing could be written."""
+    safe = "".join(c if c.isalnum() or c in "._-" else "_" for c in str(node))[:60] or "node"
+    candidates = [directory, TRACEBACK_DIR.get(), os.path.join(tempfile.gettempdir(), "nodegraph-tracebacks")]
+    for d in candidates:
+        if d is None:
+            continue
+        try:
+            os.makedirs(d, exist_ok=True)
+            fd, path = tempfile.mkstemp(prefix=f"traceback-{safe}-{time.strftime('%Y%m%d-%H%M%S')}-",
+                                        suffix=".txt", dir=d)
+            with os.fdopen(fd, "w", encoding="utf-8", errors="backslashreplace") as f:
+                f.write(text)
+            return path
+        except OSError:
+            continue
+    return None
 
 
 def invoke(cls: type[Node], node_id: str, params: dict, inputs: dict, on_progress=None,
@@ -44,6 +58,7 @@ def invoke(cls: type[Node], node_id: str, params: dict, inputs: dict, on_progres
             raise RuntimeError(f"metrics must be a dict, got {type(metrics).__name__}")
         check_outputs(cls, outputs, node_id)
         outputs = {k: outputs[k] for k in cls.outputs}
+        check_finite(cls, outputs)
         metrics = with_warnings(metrics, ctx.warnings)
     except NodeError as e:
         e.node = node_id
@@ -64,6 +79,27 @@ def invoke(cls: type[Node], node_id: str, params: dict, inputs: dict, on_progres
         path = write_traceback(node_id, text)
         raise InternalNodeError(node_id, cls.type_id, f"{type(e).__name__}: {e}", path, text) from e
     return outputs, metrics, time.perf_counter() - t0
+
+
+def check_finite(cls: type[Node], outputs: dict) -> None:
+    """NodeError if an output holds NaN or infinite floats where the node did not declare them
+    (``Node.allow_nonfinite``): an overflow upstream (forces of 1e308, say) must not pass as a result."""
+    from .types import nonfinite
+
+    allowed = tuple(cls.allow_nonfinite or ())
+
+    def skip(place: str) -> bool:
+        return place in allowed
+
+    for port, value in outputs.items():
+        bad = nonfinite(value, port, skip)
+        if bad:
+            place, count, size = bad[0]
+            more = f" (and {len(bad) - 1} more place(s): {', '.join(b[0] for b in bad[1:4])})" if len(bad) > 1 else ""
+            what = f"{count} of {size} values are" if size > 1 else "the value is"
+            raise NodeError(f"output {place!r}: {what} NaN or infinite{more}; the inputs are probably out of the "
+                            "range this node can compute in floating point (huge forces or lengths?)",
+                            hint="check the magnitudes of the parameters and inputs")
 
 
 def with_warnings(metrics: dict, warnings: list[str]) -> dict:

@@ -138,6 +138,17 @@ class Node:
     params: ClassVar[dict[str, Param]] = {}
     #: pure nodes are cached; an impure node (reads a clock, a file by name...) always reruns
     pure: ClassVar[bool] = True
+    #: outputs that may hold NaN or infinite floats by design ("port" or "port.field", e.g. a utilization
+    #: that is inf for an inadmissible section); any other non-finite output value fails the node
+    allow_nonfinite: ClassVar[tuple[str, ...]] = ()
+
+    @classmethod
+    def check_params(cls, params: dict) -> list:
+        """Checks of the resolved parameters (defaults filled in) that need no computation, run by
+        ``nodegraph validate`` and before every run: a list of ``NodeError(message, param=name)`` (or
+        strings), empty if the parameters are fine. Override in a node type; keep it cheap (no meshing,
+        no solving): bounds that depend on several parameters, list lengths, estimated work."""
+        return []
 
     def run(self, ctx: Context, **kwargs: Any) -> tuple[dict, dict]:  # pragma: no cover
         raise NotImplementedError

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from .cache import atomic_write_bytes
-from .types import _to_jsonable, canonical_json, get_type
+from .types import canonical_json, get_type
 
 MAIN_DEPENDENCIES = ("numpy", "scipy", "jsonschema")
 
@@ -75,7 +75,7 @@ def encode_output_file(name: str, type_name: str, value: Any) -> tuple[str, byte
         data = value["data"]
         return _safe_name(value.get("name") or name), np.asarray(data, dtype=np.uint8).tobytes()
     if t.kind == "json":
-        return f"{name}.json", (json.dumps(_to_jsonable(value), indent=2, sort_keys=True) + "\n").encode()
+        return f"{name}.json", (json.dumps(json_safe(value), indent=2, sort_keys=True, allow_nan=False) + "\n").encode()
     arrays, meta = t.encode(value)
     from .cache import npz_bytes
 

@@ -67,6 +67,73 @@ def _from_jsonable(v: Any) -> Any:
     return v
 
 
+#: single-key dicts the store uses to encode values JSON cannot hold (a user dict of this shape is refused)
+_MARKERS = ("__float__", "__tuple__", "__array__")
+
+
+def _store_json(v: Any, where: str, arrays: dict[str, np.ndarray], depth: int = 0) -> Any:
+    """``v`` as the store keeps it: JSON data, with non-finite floats, tuples and numpy arrays nested in lists
+    or dicts as ``{"__float__": "nan"}``, ``{"__tuple__": [...]}`` and ``{"__array__": name}`` (the array in
+    ``arrays``); numpy scalars become Python numbers. Exactly what :func:`_load_json` turns back into the
+    same value. Raises TypeError naming ``where`` for anything else."""
+    if depth > 100:
+        raise TypeError(f"{where}: nested more than 100 levels deep")
+    if v is None or isinstance(v, (bool, str)):
+        if isinstance(v, str):
+            try:
+                v.encode("utf-8")
+            except UnicodeEncodeError:
+                raise TypeError(f"{where}: a string that is not valid Unicode (lone surrogate)") from None
+        return v
+    if isinstance(v, np.generic) and not isinstance(v, np.ndarray):
+        if v.dtype.kind not in "biuf":
+            raise TypeError(f"{where}: numpy scalars of dtype {v.dtype} cannot be stored")
+        return _store_json(v.item(), where, arrays, depth)
+    if isinstance(v, int):
+        return int(v)
+    if isinstance(v, float):
+        return float(v) if math.isfinite(v) else {"__float__": repr(float(v))}
+    if isinstance(v, np.ndarray):
+        _check_array(where, v)
+        name = f"__nested_{len(arrays)}"
+        arrays[name] = np.ascontiguousarray(v)
+        return {"__array__": name}
+    if isinstance(v, tuple):
+        return {"__tuple__": [_store_json(x, f"{where}[{i}]", arrays, depth + 1) for i, x in enumerate(v)]}
+    if isinstance(v, list):
+        return [_store_json(x, f"{where}[{i}]", arrays, depth + 1) for i, x in enumerate(v)]
+    if isinstance(v, dict):
+        out = {}
+        if not all(isinstance(k, str) for k in v):
+            k = next(k for k in v if not isinstance(k, str))
+            raise TypeError(f"{where}: dict keys must be strings, got {type(k).__name__} {str(k)[:40]!r}")
+        for k, x in sorted(v.items()):  # sorted: nested arrays are numbered alike for equal values
+            if not isinstance(k, str):
+                raise TypeError(f"{where}: dict keys must be strings, got {type(k).__name__} {str(k)[:40]!r}")
+            out[k] = _store_json(x, f"{where}[{k[:40]!r}]", arrays, depth + 1)
+        if len(out) == 1 and next(iter(out)) in _MARKERS:
+            raise TypeError(f"{where}: a dict whose only key is {next(iter(out))!r} is reserved by the store")
+        return out
+    raise TypeError(f"{where}: values of type {type(v).__name__} cannot be stored (JSON data, numpy arrays, "
+                    "tuples and numbers only)")
+
+
+def _load_json(v: Any, arrays: dict[str, np.ndarray]) -> Any:
+    if isinstance(v, dict):
+        if len(v) == 1:
+            (k, x), = v.items()
+            if k == "__float__":
+                return float(x)
+            if k == "__tuple__":
+                return tuple(_load_json(e, arrays) for e in x)
+            if k == "__array__":
+                return arrays[x]
+        return {k: _load_json(x, arrays) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_load_json(x, arrays) for x in v]
+    return v
+
+
 def _check_array(name: str, a: np.ndarray) -> None:
     if a.dtype.kind not in "biufcUSM" and a.dtype != np.bool_:
         raise TypeError(f"field {name!r}: arrays of dtype {a.dtype} cannot be stored safely (no pickle)")
@@ -82,12 +149,13 @@ class PortType:
 
     # -- checking ---------------------------------------------------------------------------
     def check(self, value: Any) -> None:
+        """TypeError unless ``value`` is of this type *and* the store can encode it exactly (what ``check``
+        accepts, :meth:`encode` and :meth:`decode` round-trip, so a cache hit gives the value a run gave)."""
         if self.kind == "json":
             if self.python_types and not isinstance(value, self.python_types):
                 raise TypeError(f"expected {self.name}, got {type(value).__name__}")
             if isinstance(value, bool) and self.name in ("int", "float"):
                 raise TypeError(f"expected {self.name}, got bool")
-            canonical_json(_to_jsonable(value))
         elif self.kind == "array":
             if not isinstance(value, np.ndarray):
                 raise TypeError(f"expected a numpy array, got {type(value).__name__}")
@@ -95,38 +163,38 @@ class PortType:
         else:
             if not isinstance(value, dict):
                 raise TypeError(f"expected a {self.name} record (dict), got {type(value).__name__}")
-            for k, v in value.items():
+            for k in value:
                 if not isinstance(k, str):
-                    raise TypeError(f"{self.name}: field names must be strings, got {k!r}")
-                if isinstance(v, np.ndarray):
-                    _check_array(k, v)
-                else:
-                    try:
-                        canonical_json(_to_jsonable(v))
-                    except (TypeError, ValueError) as e:
-                        raise TypeError(f"{self.name} field {k!r}: {e}") from None
+                    raise TypeError(f"{self.name}: field names must be strings, got {str(k)[:40]!r}")
+                if k.startswith("__nested_"):
+                    raise TypeError(f"{self.name}: field name {k!r} is reserved by the store")
+        arrays, meta = self.encode(value)
+        canonical_json(meta)
 
     # -- codec ------------------------------------------------------------------------------
     def encode(self, value: Any) -> tuple[dict[str, np.ndarray], Any]:
         if self.kind == "json":
-            return {}, {"value": _to_jsonable(value)}
+            arrays: dict[str, np.ndarray] = {}
+            return arrays, {"value": _store_json(value, self.name, arrays)}
         if self.kind == "array":
+            _check_array("<array>", value)
             return {"value": np.ascontiguousarray(value)}, {"array": True}
-        arrays: dict[str, np.ndarray] = {}
+        arrays = {}
         meta: dict[str, Any] = {}
-        for k, v in value.items():
+        for k, v in sorted(value.items()):
             if isinstance(v, np.ndarray):
+                _check_array(k, v)
                 arrays[k] = np.ascontiguousarray(v)
             else:
-                meta[k] = _to_jsonable(v)
-        return arrays, {"fields": meta, "arrays": sorted(arrays)}
+                meta[k] = _store_json(v, f"field {k!r}", arrays)
+        return arrays, {"fields": meta, "arrays": sorted(a for a in arrays if a in value)}
 
     def decode(self, arrays: dict[str, np.ndarray], meta: Any) -> Any:
         if self.kind == "json":
-            return _from_jsonable(meta["value"])
+            return _load_json(meta["value"], arrays)
         if self.kind == "array":
             return arrays["value"]
-        out = {k: _from_jsonable(v) for k, v in meta["fields"].items()}
+        out = {k: _load_json(v, arrays) for k, v in meta["fields"].items()}
         for k in meta["arrays"]:
             out[k] = arrays[k]
         return out
@@ -146,6 +214,32 @@ def digest_encoded(type_name: str, arrays: dict[str, np.ndarray], meta: Any) -> 
         h.update(f"{k}|{a.dtype.str}|{a.shape}\0".encode())
         h.update(a.tobytes())
     return h.hexdigest()
+
+
+def nonfinite(value: Any, where: str = "", skip=lambda where: False, depth: int = 0) -> list[tuple[str, int, int]]:
+    """Where ``value`` holds NaN or infinite floats: a list of (place, count, size) for float scalars,
+    floating/complex numpy arrays and floats nested in lists, tuples and dicts (a record's fields are
+    places ``.field``). ``skip(place)`` exempts a place (and everything inside it)."""
+    if skip(where) or depth > 100:
+        return []
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind in "fc" and value.size:
+            bad = int(value.size - np.count_nonzero(np.isfinite(value)))
+            return [(where, bad, int(value.size))] if bad else []
+        return []
+    if isinstance(value, (float, np.floating)):
+        return [] if math.isfinite(value) else [(where, 1, 1)]
+    if isinstance(value, dict):
+        out = []
+        for k, v in value.items():
+            out += nonfinite(v, f"{where}.{k}", skip, depth + 1)
+        return out
+    if isinstance(value, (list, tuple)):
+        out = []
+        for i, v in enumerate(value):
+            out += nonfinite(v, f"{where}[{i}]", skip, depth + 1)
+        return out
+    return []
 
 
 TYPES: dict[str, PortType] = {}

@@ -557,6 +557,8 @@ LOAD_CASES_DOC = ("list of load cases, each a dict with optional keys name, self
 class FEMCheck(Node):
     type_id = "FEMCheck"
     version = 1
+    allow_nonfinite = ("result.utilization", "result.utilization_cases", "result.axial_energy_fraction",
+                       "result.case_axial_energy_fraction")  # inf: class-4 section; nan: a case without energy
     doc = """Linear-elastic rigid-jointed 3D frame analysis of the structure with the chosen sections
     (paper section 3.3 step 3 and section 5: >90% of the elastic energy axial in the basic load case).
     12-DOF Euler-Bernoulli beams, supported vertices pinned (or fixed), self-weight of the sections as

@@ -140,6 +140,7 @@ def _optimize_plane_p2(mesh: dict, strip: dict):
 class FormStressOptimize(Node):
     type_id = "FormStressOptimize"
     version = 4  # 4: plane mode solves on the banded Cholesky by default (linear_solver "auto"; iterates equal to rounding); 3: plane-mode option discretization ("p2"); 2: shell free-edge weight 10, step_safeguard
+    allow_nonfinite = ("history",)  # nan where a residual family is not evaluated (C7 without alignment)
     doc = """Optimal Airy stress potential phi (and, in shell mode, design surface s) on the triangulated
     planform. Plane mode (2D trusses, paper sections 2.3 and 4.2): phi minimizing the total absolute
     curvature  integral |sigma_1| + |sigma_2| dA + boundary members (Prop. 4, Equ. (5), (6)), with
