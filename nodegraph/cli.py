@@ -20,11 +20,21 @@ from .errors import InternalNodeError, UserError, ValidationErrors
 
 
 def parse_value(text: str) -> Any:
-    """--set VALUE: JSON if it parses, else the string itself."""
+    """--set VALUE: JSON if it parses, else the string itself. NaN/Infinity, duplicate keys and absurd
+    nesting are errors (exit 2)."""
+    from .errors import GraphError
+    from .schema import document_errors, parse_json
+
     try:
-        return json.loads(text)
-    except ValueError:
+        value, dups = parse_json(text, "--set")
+    except GraphError:
         return text
+    errors = document_errors(value, dups)
+    if errors:
+        e = errors[0]
+        raise UserError(f"--set value {text[:60]!r}{'...' if len(text) > 60 else ''}: {e.message}"
+                        + (f" (at {e.pointer})" if e.pointer else ""))
+    return value
 
 
 def parse_sets(items: list[str] | None) -> dict:
@@ -271,10 +281,37 @@ def cmd_view(args) -> int:
     return 0
 
 
+def parse_size(text: str) -> int:
+    """``--max-size``: bytes, or a number with a unit K, M, G, T (powers of 1024; KB/KiB/MB... alike)."""
+    import re
+
+    m = re.fullmatch(r"\s*([0-9]+(?:\.[0-9]*)?)\s*([kKmMgGtT]?)(?:i?[bB])?\s*", text or "")
+    if not m:
+        raise UserError(f"--max-size {text[:40]!r}: expected a size such as 500M, 2G or 1073741824")
+    return int(float(m.group(1)) * 1024 ** " KMGT".index((m.group(2) or " ").upper()))
+
+
 def cmd_cache(args) -> int:
     from .cache import DiskStore
 
     store = DiskStore(args.cache_dir)
+    if args.action != "prune" and (args.max_size is not None or args.older_than is not None):
+        raise UserError("--max-size and --older-than go with `nodegraph cache prune`")
+    if args.action == "prune":
+        older = None
+        if args.older_than is not None:
+            if not (args.older_than >= 0 and args.older_than < 1e6):
+                raise UserError(f"--older-than {args.older_than}: expected a number of days >= 0")
+            older = args.older_than * 86400.0
+        store.check_layout()
+        info = store.prune(parse_size(args.max_size) if args.max_size is not None else None, older)
+        if args.json:
+            print(json.dumps(info, indent=2))
+        else:
+            print(f"pruned {info['path']}: removed {info['removed_entries']} entries, {info['removed_blobs']} blobs, "
+                  f"{info['removed_temp_files']} temporary files ({info['bytes_freed'] / 2**20:.1f} MiB); "
+                  f"{info['entries']} entries, {info['bytes'] / 2**20:.1f} MiB left")
+        return 0
     if args.action == "info":
         info = store.info()
     else:
@@ -355,9 +392,12 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--quiet", "-q", action="store_true")
     sp.set_defaults(func=cmd_view)
 
-    sp = sub.add_parser("cache", help="inspect or clear the disk cache")
-    sp.add_argument("action", choices=["info", "clear"])
+    sp = sub.add_parser("cache", help="inspect, prune or clear the disk cache")
+    sp.add_argument("action", choices=["info", "prune", "clear"])
     sp.add_argument("--cache-dir", metavar="DIR")
+    sp.add_argument("--max-size", metavar="SIZE",
+                    help="prune: remove least recently used entries until the cache is at most SIZE (500M, 2G)")
+    sp.add_argument("--older-than", type=float, metavar="DAYS", help="prune: remove entries unused for DAYS days")
     sp.add_argument("--json", action="store_true")
     sp.set_defaults(func=cmd_cache)
 
@@ -382,9 +422,79 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM: stops a run like SIGINT does (outputs and cache stay consistent: every file is renamed into
+    place whole)."""
+
+
+#: exit code after SIGTERM (128 + 15)
+EXIT_TERMINATED = 143
+
+_WATCHDOG = r"""
+import os, signal, sys, time
+signal.signal(signal.SIGINT, signal.SIG_IGN)
+signal.signal(signal.SIGTERM, signal.SIG_IGN)
+parent, grace = int(sys.argv[1]), float(sys.argv[2])
+def alive():
+    try:
+        os.kill(parent, 0)
+    except OSError:
+        return False
+    return os.getppid() == parent
+while True:
+    b = os.read(0, 64)
+    if not b:
+        sys.exit(0)
+    if signal.SIGTERM in b:
+        t = time.monotonic() + grace
+        while time.monotonic() < t:
+            if not alive():
+                sys.exit(0)
+            time.sleep(0.05)
+        if alive():
+            os.kill(parent, signal.SIGKILL)
+        sys.exit(0)
+"""
+
+
+def install_sigterm(watchdog: bool) -> None:
+    """SIGTERM raises :class:`Terminated` (a KeyboardInterrupt) in the main thread; a second SIGTERM kills at
+    once. Python runs signal handlers between bytecodes only, so a long C call holding the GIL (a sparse
+    factorization, say) would delay it: with ``watchdog``, a tiny helper process (fed by the signal wakeup fd,
+    which is written by the C-level handler at once) kills this process with SIGKILL if it is still alive
+    $NODEGRAPH_TERM_GRACE_S (default 2) seconds after the SIGTERM. Files are always renamed into place whole,
+    so even then the cache and the output folder stay consistent."""
+    import signal
+
+    def on_term(signum, frame):
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        raise Terminated()
+
+    try:
+        signal.signal(signal.SIGTERM, on_term)
+    except ValueError:  # not the main thread (an embedding application)
+        return
+    if not watchdog or os.environ.get("NODEGRAPH_TERM_GRACE_S") == "off":
+        return
+    try:
+        grace = float(os.environ.get("NODEGRAPH_TERM_GRACE_S", "2"))
+        import subprocess
+
+        r, w = os.pipe()
+        os.set_blocking(w, False)
+        subprocess.Popen([sys.executable, "-I", "-S", "-c", _WATCHDOG, str(os.getpid()), str(grace)], stdin=r,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        os.close(r)
+        signal.set_wakeup_fd(w, warn_on_full_buffer=False)
+    except (OSError, ValueError):
+        pass
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.command in ("run", "view", "sweep") and argv is None:  # a process of its own, not a test calling main
+        install_sigterm(watchdog=args.command != "sweep")
     if not args.debug:
         import warnings
 
@@ -401,6 +511,9 @@ def main(argv: list[str] | None = None) -> int:
         elif e.traceback_path:
             print(f"  the full traceback is in {e.traceback_path} (or rerun with --debug)", file=sys.stderr)
         return 1
+    except Terminated:
+        print("terminated", file=sys.stderr)
+        return EXIT_TERMINATED
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

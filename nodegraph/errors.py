@@ -11,7 +11,15 @@ class UserError(Exception):
 
     exit_code = 2
 
+    #: longest message kept (a node echoing a 10 MB input is cut, not printed whole)
+    MAX_MESSAGE = 2000
+
     def __init__(self, message: str, *, node: str | None = None, pointer: str | None = None, hint: str | None = None):
+        message = str(message)
+        if len(message) > self.MAX_MESSAGE:
+            message = message[:self.MAX_MESSAGE] + f"... (message cut, {len(message)} characters)"
+        if hint is not None and len(str(hint)) > self.MAX_MESSAGE:
+            hint = str(hint)[:self.MAX_MESSAGE] + "..."
         super().__init__(message)
         self.message = message
         self.node = node

@@ -10,15 +10,41 @@ from .node import Node, Param
 
 
 def _is_number(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(float(v))
+    """A finite int or float that converts to a float (an integer of 400 digits does not)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    try:
+        return math.isfinite(float(v))
+    except OverflowError:
+        return False
+
+
+def short(v: Any, limit: int = 80) -> str:
+    """``repr(v)`` cut to about ``limit`` characters (error messages never echo a 10 MB value)."""
+    if isinstance(v, int) and not isinstance(v, bool) and v.bit_length() > 200:
+        return f"<an integer of about {int(v.bit_length() * 0.30103) + 1} digits>"
+    if isinstance(v, (list, tuple, dict, str)) and len(v) > limit:
+        kind = {list: "list", tuple: "tuple", dict: "object", str: "string"}[type(v)] if type(v) in (list, tuple, dict, str) else type(v).__name__
+        try:
+            head = repr(v[:20] if not isinstance(v, dict) else dict(list(v.items())[:5]))
+        except (TypeError, ValueError, RecursionError):
+            head = ""
+        return head[:limit] + f"... (a {kind} of {len(v)} items)"
+    try:
+        r = repr(v)
+    except (ValueError, RecursionError):
+        return f"<a {type(v).__name__}>"
+    return r if len(r) <= limit else r[:limit] + f"... ({len(r)} characters)"
 
 
 def _flatten(v: Any):
-    if isinstance(v, (list, tuple)):
-        for x in v:
-            yield from _flatten(x)
-    else:
-        yield v
+    stack = [v]
+    while stack:  # iterative: a deeply nested list cannot overflow the stack
+        x = stack.pop()
+        if isinstance(x, (list, tuple)):
+            stack.extend(reversed(x))
+        else:
+            yield x
 
 
 def check_param(spec: Param, value: Any) -> str | None:
@@ -28,38 +54,40 @@ def check_param(spec: Param, value: Any) -> str | None:
         return None if spec.default is None else f"must be a {t}, got null"
     if t == "float":
         if not _is_number(value):
-            return f"must be a number, got {value!r}"
+            return f"must be a number, got {short(value)}"
     elif t == "int":
         if not (isinstance(value, int) and not isinstance(value, bool)):
-            return f"must be an integer, got {value!r}"
+            return f"must be an integer, got {short(value)}"
+        if not _is_number(value):
+            return f"must be an integer of at most 308 digits, got {short(value)}"
     elif t == "bool":
         if not isinstance(value, bool):
-            return f"must be true or false, got {value!r}"
+            return f"must be true or false, got {short(value)}"
     elif t == "str":
         if not isinstance(value, str):
-            return f"must be a string, got {value!r}"
+            return f"must be a string, got {short(value)}"
     elif t == "array":
         if not isinstance(value, list):
-            return f"must be a list, got {value!r}"
+            return f"must be a list, got {short(value)}"
         for x in _flatten(value):
             if not (_is_number(x) or isinstance(x, str)):
-                return f"must contain only numbers or strings, got {x!r}"
+                return f"must contain only numbers or strings, got {short(x)}"
     elif t == "number_or_array":
         if not (_is_number(value) or (isinstance(value, list) and all(_is_number(x) for x in _flatten(value)))):
-            return f"must be a number or a list of numbers, got {value!r}"
+            return f"must be a number or a list of numbers, got {short(value)}"
     nums = [x for x in _flatten(value) if _is_number(x)] if t in ("float", "int", "array", "number_or_array") else []
     for x in nums:
         if spec.min is not None and x < spec.min:
-            return f"must be >= {spec.min}, got {x!r}"
+            return f"must be >= {spec.min}, got {short(x)}"
         if spec.max is not None and x > spec.max:
-            return f"must be <= {spec.max}, got {x!r}"
+            return f"must be <= {spec.max}, got {short(x)}"
     if spec.choices is not None:
         items = [x for x in _flatten(value) if isinstance(x, str)] if t in ("array", "json") else [value]
         for x in items:
             if x not in spec.choices:
                 close = difflib.get_close_matches(str(x), [str(c) for c in spec.choices], n=1)
                 hint = f" (did you mean {close[0]!r}?)" if close else ""
-                return f"must be one of {list(spec.choices)}, got {x!r}{hint}"
+                return f"must be one of {list(spec.choices)}, got {short(x)}{hint}"
     return None
 
 

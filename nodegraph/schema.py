@@ -6,6 +6,7 @@ The schema is ``graph.schema.json`` in this package (format_version 1). Every er
 from __future__ import annotations
 
 import json
+import math
 import os
 from functools import lru_cache
 from importlib import resources
@@ -21,21 +22,114 @@ def graph_schema() -> dict:
 
 
 def pointer(path) -> str:
-    """JSON pointer (RFC 6901) of a sequence of keys."""
-    return "".join("/" + str(p).replace("~", "~0").replace("/", "~1") for p in path)
+    """JSON pointer (RFC 6901) of a sequence of keys (each cut to 80 characters)."""
+    return "".join("/" + _cut(p, 80).replace("~", "~0").replace("/", "~1") for p in path)
+
+
+#: deepest nesting of lists and objects a graph document may have (a polygon is 3 levels inside a node)
+MAX_DEPTH = 32
+
+
+class _NonJSON:
+    """What ``NaN``, ``Infinity`` and ``-Infinity`` parse to: they are not JSON (JSON.parse rejects them)."""
+
+    def __init__(self, text: str):
+        self.text = text
+
+
+def _pairs_hook(dups: list):
+    def hook(pairs):
+        d = dict(pairs)
+        if len(d) != len(pairs):
+            seen: set = set()
+            keys = [k for k, _ in pairs if k in seen or seen.add(k)]
+            dups.append((d, list(dict.fromkeys(keys))))
+        return d
+    return hook
+
+
+def parse_json(text: str, source: str) -> tuple[Any, list]:
+    """``json.loads`` that records duplicate keys (returned as [(object, [keys])]) and parses NaN/Infinity
+    into markers instead of floats. Raises GraphError for malformed or unparseable text."""
+    dups: list = []
+    try:
+        return json.loads(text, object_pairs_hook=_pairs_hook(dups), parse_constant=_NonJSON), dups
+    except json.JSONDecodeError as e:
+        raise GraphError(f"{source}: malformed JSON at line {e.lineno}, column {e.colno}: {e.msg}") from None
+    except RecursionError:
+        raise GraphError(f"{source}: JSON nested too deeply (more than {MAX_DEPTH} levels are never needed)") \
+            from None
+    except ValueError as e:  # e.g. an integer of more than 4300 digits
+        raise GraphError(f"{source}: JSON value cannot be read: {str(e)[:200]}") from None
+
+
+def document_errors(doc: Any, dups: list = (), base: tuple = (), max_depth: int = MAX_DEPTH) -> list[GraphError]:
+    """Errors of a parsed document that JSON Schema cannot see, each with its JSON pointer: duplicate keys,
+    NaN/Infinity (literals, or non-finite floats in a dict given from Python), strings that are not valid
+    Unicode (lone surrogates), nesting deeper than ``max_depth``. Iterative: any depth is safe."""
+    errors: list[GraphError] = []
+    dup_of = {id(d): keys for d, keys in dups}
+    stack = [(doc, list(base))]
+    while stack and len(errors) < 20:
+        v, path = stack.pop()
+        if len(path) - len(base) > max_depth:
+            errors.append(_err(f"nested more than {max_depth} levels deep", path))
+            continue
+        if isinstance(v, dict):
+            for k in dup_of.get(id(v), ()):
+                errors.append(_err(f"duplicate key {_cut(k)!r} (JSON objects must not repeat a key; the "
+                                   "file is ambiguous)", path + [k]))
+            for k, x in v.items():
+                if isinstance(k, str) and not _unicode_ok(k):
+                    errors.append(_err("a key is not valid Unicode (lone surrogate escape)", path))
+                    continue
+                stack.append((x, path + [k]))
+        elif isinstance(v, list):
+            stack.extend((x, path + [i]) for i, x in enumerate(v))
+        elif isinstance(v, _NonJSON):
+            errors.append(_err(f"{v.text} is not a JSON number (use a finite number, or null)", path))
+        elif isinstance(v, float) and not math.isfinite(v):
+            errors.append(_err(f"{v!r} is not a JSON number (use a finite number, or null)", path))
+        elif isinstance(v, str) and not _unicode_ok(v):
+            errors.append(_err("a string that is not valid Unicode (lone surrogate escape)", path))
+        elif not (v is None or isinstance(v, (bool, int, float, str))):
+            errors.append(_err(f"a value of type {type(v).__name__} is not JSON data", path))
+    return sorted(errors, key=lambda e: e.pointer or "")
+
+
+def _unicode_ok(s: str) -> bool:
+    try:
+        s.encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+    return True
+
+
+def _cut(s: Any, n: int = 60) -> str:
+    s = str(s)
+    return s if len(s) <= n else s[:n] + f"... ({len(s)} characters)"
+
+
+def _err(msg: str, path: list) -> GraphError:
+    node = str(path[1]) if len(path) >= 2 and path[0] == "nodes" else None
+    return GraphError(msg, node=node, pointer=pointer(path))
 
 
 def parse_json_text(text: str, source: str) -> Any:
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError as e:
-        raise GraphError(f"{source}: malformed JSON at line {e.lineno}, column {e.colno}: {e.msg}") from None
+    doc, dups = parse_json(text, source)
+    errors = document_errors(doc, dups)
+    if errors:
+        raise ValidationErrors(errors)
+    return doc
 
 
 def load_document(path_or_dict: Any) -> tuple[dict, str | None]:
     if isinstance(path_or_dict, dict):
         return path_or_dict, None
-    path = os.fspath(path_or_dict)
+    try:
+        path = os.fspath(path_or_dict)
+    except TypeError:
+        raise GraphError(f"a graph is a file path or a dict, got {type(path_or_dict).__name__}") from None
     try:
         with open(path, encoding="utf-8") as f:
             text = f.read()
@@ -50,6 +144,9 @@ def schema_errors(doc: Any) -> list[GraphError]:
     """Format checks and JSON Schema errors, each with its JSON pointer."""
     if not isinstance(doc, dict):
         return [GraphError(f"a graph file must be a JSON object, got {type(doc).__name__}", pointer="")]
+    errors = document_errors(doc)
+    if errors:
+        return errors
     if doc.get("format") != FORMAT:
         return [GraphError(f'not a nodegraph file: "format" must be "{FORMAT}", got {doc.get("format")!r}',
                            pointer="/format")]
@@ -70,7 +167,7 @@ def schema_errors(doc: Any) -> list[GraphError]:
                    f"{{\"param\": \"<name>\"}} (literal values go in \"params\"), got {json.dumps(err.instance)}")
         elif err.validator == "pattern" and path and path[-1] == "from":
             msg = f"a link must look like \"<node id>.<output port>\", got {err.instance!r}"
-        errors.append(GraphError(msg, node=node, pointer=pointer(path)))
+        errors.append(GraphError(_cut(msg, 300), node=node, pointer=pointer(path)))
     return errors
 
 

@@ -43,10 +43,19 @@ class Resolved:
 
 def apply_overrides(graph: Graph, overrides: dict[str, Any] | None) -> tuple[Graph, dict[str, Any]]:
     """Apply ``{"node.param": v, "graph_param": v}``. Returns (new graph, graph param values)."""
+    from .schema import document_errors
+
     graph = graph.copy()
     values = {k: spec.get("default") for k, spec in graph.params.items()}
     errors: list[UserError] = []
     for key, value in (overrides or {}).items():
+        bad = document_errors(value)
+        if bad:
+            nid, dot, pname = str(key).partition(".")
+            base = f"/nodes/{nid}/params/{pname}" if dot else f"/params/{key}"
+            errors.extend(GraphError(f"--set {str(key)[:80]}: {b.message}", node=nid if dot else None,
+                                     pointer=base + (b.pointer or "")) for b in bad[:3])
+            continue
         if "." in key:
             nid, _, pname = key.partition(".")
             if nid not in graph.nodes:
@@ -164,6 +173,8 @@ def validate(graph: Graph, registry: Registry | None = None, values: dict | None
             res.params[nid] = resolve_params(cls, given, node_id=nid)
         except ValidationErrors as e:
             errors.extend(e.errors)
+        else:
+            errors.extend(node_param_errors(cls, res.params[nid], nid))
         # inputs
         for port, ref in inst.inputs.items():
             ptr = f"/nodes/{nid}/inputs/{port}"
@@ -232,6 +243,21 @@ def validate(graph: Graph, registry: Registry | None = None, values: dict | None
             errors.append(GraphError(f"summary {label!r} refers to unknown node {node!r}", pointer=f"/summary/{label}",
                                      hint=_close(node, graph.nodes)))
     return res, errors
+
+
+def node_param_errors(cls: type[Node], params: dict, nid: str) -> list[GraphError]:
+    """The node type's own parameter checks (:meth:`Node.check_params`) as GraphErrors with pointers."""
+    from .errors import NodeError
+
+    out = []
+    for e in cls.check_params(dict(params)) or []:
+        if isinstance(e, NodeError):
+            ptr = f"/nodes/{nid}/params/{e.param}" if e.param else (f"/nodes/{nid}/inputs/{e.input}" if e.input
+                                                                    else f"/nodes/{nid}")
+            out.append(GraphError(e.message, node=nid, pointer=ptr, hint=e.hint))
+        else:
+            out.append(GraphError(str(e), node=nid, pointer=f"/nodes/{nid}"))
+    return out
 
 
 def check(graph: Graph, registry: Registry | None = None, values: dict | None = None) -> Resolved:

@@ -33,9 +33,57 @@ class BoundaryError(ValueError):
 
 
 def signed_area(P: np.ndarray) -> float:
-    """Shoelace formula; positive for a counter-clockwise polygon (m^2)."""
-    x, y = P[:, 0], P[:, 1]
+    """Shoelace formula; positive for a counter-clockwise polygon (m^2). Evaluated in coordinates relative
+    to the vertex centroid, so that a polygon far from the origin loses no digits (a unit square at 1e9 m)."""
+    P = np.asarray(P, dtype=np.float64)
+    Q = P - P.mean(axis=0)
+    x, y = Q[:, 0], Q[:, 1]
     return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+#: most triangles :func:`triangulate_domain` makes (about 1 GB at the peak in Triangle and the harmonic
+#: extension); refused beforehand by :func:`estimate_mesh_size`
+MAX_TRIANGLES = 2_200_000
+
+
+def estimate_mesh_size(P: np.ndarray, edge_length: float | None = None, target_vertices: int | None = None) -> dict:
+    """Work of :func:`triangulate_domain` estimated before anything is allocated (O(n) in the polygon).
+
+    ``h`` is the edge length (given, or from ``target_vertices`` as in triangulate_domain); boundary points
+    = sum over polygon edges of ceil(l_e / h) (Triangle may add none); the triangles of an equilateral mesh
+    of edge ``lfs``: A / (sqrt(3)/4 lfs^2), where the local feature size ``lfs`` = min(h, 2A/perimeter): a
+    domain thinner than h (a sliver, 2A/perimeter being about its width) forces triangles as small as its
+    width. Returns a dict with ``h``, ``area_m2``, ``width_m``, ``boundary_points``, ``triangles``
+    (floats, possibly inf)."""
+    P = np.asarray(P, dtype=np.float64)
+    area = abs(signed_area(P))
+    elen = np.linalg.norm(np.roll(P, -1, axis=0) - P, axis=1)
+    perim = float(elen.sum())
+    with np.errstate(all="ignore"):
+        if edge_length is None:
+            tv = max(int(target_vertices if target_vertices is not None else 1000), 3)
+            h = float(np.sqrt(2.0 * area / (np.sqrt(3.0) * tv)))
+        else:
+            h = float(edge_length)
+        width = 2.0 * area / perim if perim > 0 else 0.0
+        lfs = min(h, width) if width > 0 else h
+        boundary = float(np.sum(np.ceil(np.float64(elen) / np.float64(h)))) if h > 0 else float("inf")
+        tris = float(np.float64(area) / np.float64(lfs) / np.float64(lfs) / (np.sqrt(3.0) / 4.0)) if lfs > 0 \
+            else float("inf")
+    return {"h": h, "area_m2": area, "width_m": width, "boundary_points": max(boundary, float(len(P))),
+            "triangles": tris + boundary}
+
+
+def mesh_size_error(P: np.ndarray, edge_length: float | None = None, target_vertices: int | None = None) -> str | None:
+    """A message refusing the triangulation with the numbers, or None if it fits :data:`MAX_TRIANGLES`."""
+    est = estimate_mesh_size(P, edge_length, target_vertices)
+    if est["triangles"] <= MAX_TRIANGLES:
+        return None
+    why = (f"the domain is about {est['width_m']:.3g} m wide (2 area / perimeter), thinner than the edge length, "
+           "so triangles must be as small as its width; " if est["width_m"] < est["h"] else "")
+    return (f"the triangulation would need about {est['triangles']:.3g} triangles ({why}edge length "
+            f"{est['h']:.3g} m, area {est['area_m2']:.3g} m^2, {est['boundary_points']:.3g} boundary points); "
+            f"the limit is {MAX_TRIANGLES:,} (about 1 GB)")
 
 
 def equilibrium_residual(P: np.ndarray, forces: np.ndarray) -> tuple[np.ndarray, float]:
@@ -46,15 +94,31 @@ def equilibrium_residual(P: np.ndarray, forces: np.ndarray) -> tuple[np.ndarray,
     return net, moment
 
 
-def _self_intersection(P: np.ndarray) -> tuple[int, int] | None:
-    """Return a pair of non-adjacent edges (i, j) that intersect, or None. Vectorized O(n^2)."""
+def _edge_pairs_near(P: np.ndarray, pad: float) -> tuple[np.ndarray, np.ndarray]:
+    """Pairs i < j of non-adjacent polygon edges whose bounding boxes (grown by ``pad``) overlap: a superset
+    of the pairs that can intersect, from an STR tree (O(n log n) plus the pairs found), not all n^2 pairs."""
+    import shapely
+
     n = len(P)
     A, B = P, np.roll(P, -1, axis=0)
-    i, j = np.triu_indices(n, k=2)
-    keep = ~((i == 0) & (j == n - 1))  # edges 0 and n-1 share vertex 0
-    i, j = i[keep], j[keep]
+    lo, hi = np.minimum(A, B) - pad, np.maximum(A, B) + pad
+    boxes = shapely.box(lo[:, 0], lo[:, 1], hi[:, 0], hi[:, 1])
+    i, j = shapely.STRtree(boxes).query(boxes)
+    keep = (j >= i + 2) & ~((i == 0) & (j == n - 1))  # adjacent edges share a vertex
+    return i[keep].astype(np.int64), j[keep].astype(np.int64)
+
+
+def _self_intersection(P: np.ndarray) -> tuple[int, int] | None:
+    """Return a pair of non-adjacent edges (i, j) that intersect, or None. Vectorized over the candidate
+    pairs of :func:`_edge_pairs_near` (memory O(n + pairs), not O(n^2))."""
+    n = len(P)
+    A, B = P, np.roll(P, -1, axis=0)
+    scale0 = max(float(np.ptp(P[:, 0])), float(np.ptp(P[:, 1])), 1e-300)
+    i, j = _edge_pairs_near(P, 2e-12 * scale0 + 1e-12)
     if len(i) == 0:
         return None
+    order = np.lexsort((j, i))
+    i, j = i[order], j[order]
 
     def orient(p, q, r):
         return (q[:, 0] - p[:, 0]) * (r[:, 1] - p[:, 1]) - (q[:, 1] - p[:, 1]) * (r[:, 0] - p[:, 0])
@@ -111,10 +175,16 @@ def make_boundary(polygon, z=0.0, support="fixed", forces=None, equilibrium_tol:
     if np.any(elen <= 1e-12 * span):
         k = int(np.argmin(elen))
         raise BoundaryError(f"polygon vertices {k} and {(k + 1) % n} coincide (zero-length edge {k})", "polygon")
+    if n - 2 > MAX_TRIANGLES:  # every vertex is a mesh vertex: such a polygon cannot be meshed, stop early
+        raise BoundaryError(f"polygon has {n} vertices; its triangulation would exceed the limit of "
+                            f"{MAX_TRIANGLES:,} triangles", "polygon")
     hit = _self_intersection(P)
     if hit is not None:
         raise BoundaryError(f"polygon is self-intersecting: edge {hit[0]} ({hit[0]}-{(hit[0] + 1) % n}) crosses "
                             f"edge {hit[1]} ({hit[1]}-{(hit[1] + 1) % n})", "polygon")
+    if abs(signed_area(P)) <= 1e-12 * span * span:
+        raise BoundaryError(f"polygon has (almost) zero area ({signed_area(P):.3g} m^2 for a span of {span:.3g} m): "
+                            "its vertices are collinear", "polygon")
     zs = np.asarray(_per_item(z, n, "z", "vertices"), dtype=np.float64)
     supp = _per_item(support, n, "support", "edges")
     bad = [s for s in supp if s not in SUPPORT_KINDS]
@@ -212,6 +282,25 @@ def corner_diagonals(P: np.ndarray) -> np.ndarray:
     return np.c_[i[ok], j[ok]].astype(np.int64)
 
 
+def _int_pairs(creases) -> np.ndarray:
+    """``creases`` given as a list of [i, j] pairs of integers, as an (m, 2) int64 array (a non-integer such
+    as 0.5 is refused, never truncated)."""
+    msg = "creases must be 'corner_diagonals' or a list of [i, j] pairs of polygon vertex indices (integers)"
+    if not isinstance(creases, (list, tuple, np.ndarray)):
+        raise BoundaryError(f"{msg}, got {type(creases).__name__}", "creases")
+    items = list(creases)
+    for k, pair in enumerate(items):
+        if not (isinstance(pair, (list, tuple, np.ndarray)) and len(pair) == 2):
+            raise BoundaryError(f"{msg}: creases[{k}] is not a pair", "creases")
+        for x in pair:
+            if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, np.integer)):
+                raise BoundaryError(f"{msg}: creases[{k}] holds {str(x)[:40]}, not an integer index", "creases")
+    try:
+        return np.asarray(items, dtype=np.int64).reshape(-1, 2)
+    except OverflowError:
+        raise BoundaryError(f"{msg}: an index is out of range", "creases") from None
+
+
 def _crease_pairs(creases, boundary: dict) -> np.ndarray:
     """The ``creases`` argument of :func:`triangulate_domain` as (m, 2) vertex pairs of the (reoriented)
     polygon, checked: indices of the polygon as given, every segment inside the domain."""
@@ -222,11 +311,7 @@ def _crease_pairs(creases, boundary: dict) -> np.ndarray:
             raise BoundaryError(f"creases must be 'corner_diagonals' or a list of [i, j] polygon vertex pairs, "
                                 f"got {creases!r}", "creases")
         return corner_diagonals(P)
-    try:
-        given = np.asarray(creases, dtype=np.int64).reshape(-1, 2)
-    except (TypeError, ValueError):
-        raise BoundaryError("creases must be 'corner_diagonals' or a list of [i, j] polygon vertex pairs",
-                            "creases") from None
+    given = _int_pairs(creases)
     if len(given) and (given.min() < 0 or given.max() >= n or np.any(given[:, 0] == given[:, 1])):
         raise BoundaryError(f"creases: polygon vertex indices must be distinct and in 0..{n - 1}", "creases")
     C = (-given) % n if boundary.get("reoriented") else given  # make_boundary maps old vertex k to -k
@@ -263,9 +348,14 @@ def triangulate_domain(boundary: dict, edge_length: float | None = None, target_
     h = float(edge_length)
     if not h > 0:
         raise BoundaryError("edge_length must be positive", "edge_length")
-    if area / (math.sqrt(3) / 4 * h * h) > 2e6:
-        raise BoundaryError(f"edge_length {h:g} m would make more than 2 million triangles", "edge_length")
-    Pb, b_edge, b_corner = _subdivide_boundary(P, h)
+    err = mesh_size_error(P, h)
+    if err is not None:
+        raise BoundaryError(f"edge_length {h:.3g} m: {err}", "edge_length")
+    # an edge length beyond the span meshes like the span (one boundary segment per polygon edge, no area
+    # bound): clamp it, so that h^2 cannot overflow into Triangle's flags
+    span = float(np.hypot(*np.ptp(P, axis=0)))
+    h_mesh = min(h, span)
+    Pb, b_edge, b_corner = _subdivide_boundary(P, h_mesh)
     nb = len(Pb)
     E = np.c_[np.arange(nb), (np.arange(nb) + 1) % nb].astype(np.int64)
     if creases is not None:
@@ -273,7 +363,7 @@ def triangulate_domain(boundary: dict, edge_length: float | None = None, target_
         corner_node = np.flatnonzero(b_corner >= 0)[np.argsort(b_corner[b_corner >= 0])]
         E = np.vstack([E, corner_node[C]])
     # Triangle keeps triangles well below the area bound; 1.6x calibrates the median edge to about h
-    max_area = 1.6 * math.sqrt(3) / 4 * h * h
+    max_area = 1.6 * math.sqrt(3) / 4 * h_mesh * h_mesh
     # Triangle parses "a<area>" with digits and '.' only (an exponent would be read as further flags and
     # crash it), so work in unit-scaled coordinates and write the area bound in fixed point
     origin, scale = Pb.min(axis=0), float(np.ptp(Pb, axis=0).max())
@@ -331,9 +421,68 @@ def mesh_summary(mesh: dict) -> dict:
     }
 
 
+def boundary_param_errors(params: dict) -> list[BoundaryError]:
+    """Checks of BoundaryInput's parameters that need no computation (O(n) in the polygon); see
+    :meth:`BoundaryInput.check_params`."""
+    errors: list[BoundaryError] = []
+    polygon = params.get("polygon")
+    try:
+        P = np.asarray(polygon, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError):
+        return [BoundaryError("polygon must be a list of [x, y] pairs of numbers (m)", "polygon")]
+    if P.ndim != 2 or P.shape[1] != 2:
+        return [BoundaryError(f"polygon must be a list of [x, y] pairs, got an array of shape {P.shape}", "polygon")]
+    n = len(P)
+    if n < 3:
+        return [BoundaryError(f"polygon needs at least 3 vertices, got {n}", "polygon")]
+    if not np.all(np.isfinite(P)):
+        return [BoundaryError("polygon has non-finite coordinates", "polygon")]
+    for name, what in (("z", "vertices"), ("support", "edges")):
+        v = params.get(name)
+        if isinstance(v, list) and len(v) != n:
+            errors.append(BoundaryError(f"{name} has {len(v)} entries but the polygon has {n} {what}", name))
+    f = params.get("forces")
+    if f is not None:
+        try:
+            shape = np.asarray(f, dtype=np.float64).shape
+        except (TypeError, ValueError, OverflowError):
+            shape = None
+        if shape != (n, 2):
+            errors.append(BoundaryError(f"forces must be one [fx, fy] per polygon vertex: expected shape ({n}, 2), "
+                                        f"got {shape if shape is not None else 'a ragged list'}", "forces"))
+    c = params.get("creases")
+    if c is not None and not isinstance(c, str):
+        try:
+            C = _int_pairs(c)
+            if len(C) and (C.min() < 0 or C.max() >= n or np.any(C[:, 0] == C[:, 1])):
+                errors.append(BoundaryError(f"creases: polygon vertex indices must be distinct and in 0..{n - 1}",
+                                            "creases"))
+        except BoundaryError as e:
+            errors.append(e)
+    elif isinstance(c, str) and c != "corner_diagonals":
+        errors.append(BoundaryError(f"creases must be 'corner_diagonals' or a list of [i, j] polygon vertex pairs, "
+                                    f"got {c[:40]!r}", "creases"))
+    h = params.get("edge_length")
+    if h is not None and not h > 0:
+        errors.append(BoundaryError(f"edge_length must be positive, got {h!r}", "edge_length"))
+    elif n - 2 > MAX_TRIANGLES:
+        errors.append(BoundaryError(f"polygon has {n} vertices; its triangulation would exceed the limit of "
+                                    f"{MAX_TRIANGLES:,} triangles", "polygon"))
+    else:
+        span = float(np.hypot(*np.ptp(P, axis=0)))
+        if abs(signed_area(P)) <= 1e-12 * span * span:
+            errors.append(BoundaryError(f"polygon encloses (almost) no area for a span of {span:.3g} m: its "
+                                        "vertices are collinear, or it crosses itself", "polygon"))
+        else:
+            err = mesh_size_error(P, h, params.get("target_vertices"))
+            if err is not None:
+                errors.append(BoundaryError(err, "edge_length" if h is not None else "target_vertices"))
+    return errors
+
+
 class BoundaryInput(Node):
     type_id = "BoundaryInput"
-    version = 3  # 2: triangulation in unit-scaled coordinates (meshes differ slightly from version 1); 3: creases
+    version = 4  # 2: triangulation in unit-scaled coordinates (meshes differ slightly from version 1); 3: creases
     doc = """The boundary polygon with heights, support kinds (Fig. 10) and, for 2D trusses, boundary
     forces; plus a quality triangulation of the domain with boundary markers (libigl / Triangle).
     Clockwise polygons are reoriented counter-clockwise (vertex 0 stays first)."""
@@ -351,7 +500,7 @@ class BoundaryInput(Node):
                         doc="2D trusses: force [fx, fy] per polygon vertex; must be in equilibrium"),
         "edge_length": Param("float", default=None, unit="m", min=0.0,
                              doc="target edge length of the triangulation; default from target_vertices"),
-        "target_vertices": Param("int", default=1000, min=10, max=2_000_000, unit="1",
+        "target_vertices": Param("int", default=1000, min=10, max=1_000_000, unit="1",
                                  doc="approximate vertex count when edge_length is not given"),
         "min_angle_deg": Param("float", default=30.0, min=5.0, max=33.0, unit="deg",
                                doc="minimum triangle angle (Triangle's quality bound)"),
@@ -361,6 +510,12 @@ class BoundaryInput(Node):
                              "segment between two polygon vertices inside the domain) or [[i, j], ...] polygon "
                              "vertex pairs; default none"),
     }
+
+    @classmethod
+    def check_params(cls, params: dict) -> list:
+        """What needs no computation: the polygon's shape, the lengths of z/support/forces, creases as
+        integer pairs in range, edge_length > 0, and the estimated size of the mesh (:func:`mesh_size_error`)."""
+        return [NodeError(str(e), param=e.field) for e in boundary_param_errors(params)]
 
     def run(self, ctx, polygon, z, support, forces, edge_length, target_vertices, min_angle_deg, creases):
         try:

@@ -11,7 +11,24 @@ from nodegraph.node import Input, Node, Output, Param
 from .crossfield import cross_field
 from .quadmesh import quad_extract
 
-__all__ = ["CrossField", "QuadExtract"]
+__all__ = ["CrossField", "QuadExtract", "quad_count_error"]
+
+#: most quads QuadExtract makes (the example shells have about 2000; Planarize's time grows faster than that)
+MAX_QUADS = 20_000
+
+
+def quad_count_error(polygon, edge_length: float) -> str | None:
+    """About area / edge_length^2 quads cover the polygon: a message with the numbers if more than
+    :data:`MAX_QUADS`, else None (computed before anything is allocated)."""
+    P = np.asarray(polygon, dtype=np.float64)
+    Q = P - P.mean(axis=0)
+    area = abs(0.5 * float(np.sum(Q[:, 0] * np.roll(Q[:, 1], -1) - np.roll(Q[:, 0], -1) * Q[:, 1])))
+    with np.errstate(all="ignore"):
+        n = float(np.float64(area) / np.float64(edge_length) / np.float64(edge_length))
+    if not n > MAX_QUADS:
+        return None
+    return (f"edge_length {edge_length:.3g} m would make about {n:.3g} quads over the {area:.3g} m^2 domain "
+            f"(limit {MAX_QUADS:,}): choose a larger edge length")
 
 
 class CrossField(Node):
@@ -85,6 +102,9 @@ class QuadExtract(Node):
             raise NodeError("edge_length must be positive", param="edge_length")
         if "polygon" not in boundary:
             raise NodeError("Boundary has no polygon", input="boundary")
+        err = quad_count_error(boundary["polygon"], edge_length)
+        if err is not None:
+            raise NodeError(err, param="edge_length")
         span = float(np.linalg.norm(np.ptp(np.asarray(boundary["polygon"]), axis=0)))
         if span / edge_length > 2000:
             raise NodeError(f"edge_length {edge_length:g} m is too small for a domain of {span:g} m",
