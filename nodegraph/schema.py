@@ -131,12 +131,19 @@ def load_document(path_or_dict: Any) -> tuple[dict, str | None]:
     except TypeError:
         raise GraphError(f"a graph is a file path or a dict, got {type(path_or_dict).__name__}") from None
     try:
-        with open(path, encoding="utf-8") as f:
-            text = f.read()
+        with open(path, "rb") as f:
+            raw = f.read()
     except FileNotFoundError:
         raise GraphError(f"graph file not found: {path}") from None
-    except (OSError, UnicodeDecodeError) as e:
+    except OSError as e:
         raise GraphError(f"cannot read graph file {path}: {e}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = raw.count(b"\n", 0, e.start) + 1
+        col = e.start - (raw.rfind(b"\n", 0, e.start) + 1) + 1
+        raise GraphError(f"{path}: not UTF-8 text at line {line}, column {col} (byte {e.start}: {e.reason})",
+                         hint="save the graph file as UTF-8") from None
     return parse_json_text(text, path), path
 
 

@@ -441,6 +441,11 @@ def boundary_param_errors(params: dict) -> list[BoundaryError]:
         v = params.get(name)
         if isinstance(v, list) and len(v) != n:
             errors.append(BoundaryError(f"{name} has {len(v)} entries but the polygon has {n} {what}", name))
+    supp = params.get("support")
+    kinds = supp if isinstance(supp, list) else [supp]
+    bad = [k for k in kinds if not (isinstance(k, str) and k in SUPPORT_KINDS)]
+    if bad:
+        errors.append(BoundaryError(f"support kind {str(bad[0])[:40]} is not one of {list(SUPPORT_KINDS)}", "support"))
     f = params.get("forces")
     if f is not None:
         try:

@@ -97,6 +97,7 @@ def test_node_param_checks_run_at_validation_time():
     cases = {
         "polygon": dict(polygon=[[0, 0, 0], [1, 0, 0], [0, 1, 0]]),
         "support": dict(support=["fixed", "none"]),
+        "support ": dict(support={}),
         "z": dict(z=[0.0, 1.0, 2.0]),
         "forces": dict(forces=[[1, 0]]),
         "edge_length": dict(edge_length=0.0),
@@ -104,7 +105,7 @@ def test_node_param_checks_run_at_validation_time():
     }
     for field, params in cases.items():
         errs = errors_of(bgraph(**params))
-        assert pointers(errs) == [f"/nodes/b/params/{field}"], (field, errs)
+        assert pointers(errs) == [f"/nodes/b/params/{field.strip()}"], (field, errs)
     errs = errors_of(bgraph(creases=[[0, 7]]))
     assert pointers(errs) == ["/nodes/b/params/creases"] and "0..3" in errs[0].message
     errs = errors_of(bgraph(polygon=[[0, 0], [1, 1], [2, 2]]))
