@@ -173,6 +173,22 @@ def _read_marker(out: Path) -> dict | None:
     return doc
 
 
+def _legacy_marker(out: Path) -> dict | None:
+    """A folder written before output folders had a marker: its report.json names its files."""
+    try:
+        rep = json.loads((out / "report.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError, UnicodeDecodeError):
+        return None
+    if not isinstance(rep, dict):
+        return None
+    if rep.get("format") == "nodegraph-report":
+        files = [o.get("file") for o in (rep.get("outputs") or {}).values() if isinstance(o, dict)]
+        return {"files": ["report.json", "report.md"] + [f for f in files if isinstance(f, str)]}
+    if rep.get("format") == "nodegraph-sweep-report":
+        return {"files": ["report.json", "table.csv", "table.json", "variants"]}
+    return None
+
+
 def _is_own(name: str, listed: set) -> bool:
     import fnmatch
 
@@ -208,7 +224,7 @@ def check_output_folder(out_dir: str | os.PathLike, force: bool = False) -> str:
         raise UserError(f"--out {given}: cannot list the folder: {e}") from None
     if not names:
         return "empty"
-    marker = _read_marker(out)
+    marker = _read_marker(out) or _legacy_marker(out)
     listed = {f.split("/", 1)[0] for f in marker["files"]} if marker is not None else set()
     foreign = [n for n in names if not _is_own(n, listed)]
     if not foreign:

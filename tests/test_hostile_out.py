@@ -123,3 +123,15 @@ def test_usd_at_folder_refused_without_temp(tmp_path, cli_env):
                        cwd=tmp_path, env=cli_env, capture_output=True, text=True)
     assert r.returncode == 2 and "is a folder" in r.stderr
     assert os.listdir(d) == [] and not [p for p in os.listdir(tmp_path) if ".tmp-" in p]
+
+
+def test_folder_written_before_markers_existed_counts_as_owned(tmp_path, toy_registry):
+    out = tmp_path / "out"
+    run(tmp_path, toy_registry, out)
+    (out / MARKER).unlink()  # as an older nodegraph left it: report.json lists the files
+    run(tmp_path, toy_registry, out)
+    assert (out / MARKER).exists()
+    (out / MARKER).unlink()
+    (out / "mine.txt").write_text("x")
+    with pytest.raises(UserError, match="did not write \\(mine.txt\\)"):
+        run(tmp_path, toy_registry, out)
