@@ -27,6 +27,7 @@ without it (or with another) is treated as corrupted and recomputed.
 """
 from __future__ import annotations
 
+import errno
 import hashlib
 import hmac
 import io
@@ -288,7 +289,9 @@ class DiskStore:
         except FileNotFoundError:
             return None
         except OSError as e:
-            raise CorruptEntry(f"cache entry {path} unreadable: {e}", [path]) from None
+            # a link or a non-file in its place is removed; a file we may not read (another user's) is left
+            broken = e.errno == errno.ELOOP or "not a regular file" in str(e)
+            raise CorruptEntry(f"cache entry {path} unreadable: {e}", [path] if broken else []) from None
         try:
             doc = json.loads(raw.decode("utf-8"))
             body = {k: v for k, v in doc.items() if k != "checksum"}
@@ -382,6 +385,8 @@ class DiskStore:
         try:
             doc = json.loads(_read_nofollow(path).decode("utf-8", "replace"))
             blobs = [o.get("blob") for o in doc.get("outputs", {}).values() if isinstance(o, dict)]
+        except PermissionError:
+            return  # another user's file we may not read: not ours to remove
         except (OSError, ValueError, AttributeError, TypeError, RecursionError):
             pass
         for p in [path, *also]:

@@ -437,6 +437,11 @@ def boundary_param_errors(params: dict) -> list[BoundaryError]:
         return [BoundaryError(f"polygon needs at least 3 vertices, got {n}", "polygon")]
     if not np.all(np.isfinite(P)):
         return [BoundaryError("polygon has non-finite coordinates", "polygon")]
+    elen = np.linalg.norm(np.roll(P, -1, axis=0) - P, axis=1)
+    if np.any(elen <= 1e-12 * float(np.hypot(*np.ptp(P, axis=0)))):
+        k = int(np.argmin(elen))
+        errors.append(BoundaryError(f"polygon vertices {k} and {(k + 1) % n} coincide (zero-length edge {k})",
+                                    "polygon"))
     for name, what in (("z", "vertices"), ("support", "edges")):
         v = params.get(name)
         if isinstance(v, list) and len(v) != n:

@@ -108,6 +108,8 @@ def test_node_param_checks_run_at_validation_time():
         assert pointers(errs) == [f"/nodes/b/params/{field.strip()}"], (field, errs)
     errs = errors_of(bgraph(creases=[[0, 7]]))
     assert pointers(errs) == ["/nodes/b/params/creases"] and "0..3" in errs[0].message
+    errs = errors_of(bgraph(polygon=[[0, 0], [1, 0], [1, 0], [0, 1]]))
+    assert pointers(errs) == ["/nodes/b/params/polygon"] and "coincide" in errs[0].message
     errs = errors_of(bgraph(polygon=[[0, 0], [1, 1], [2, 2]]))
     assert pointers(errs) == ["/nodes/b/params/polygon"] and "collinear" in errs[0].message
 
