@@ -168,6 +168,9 @@ def make_boundary(polygon, z=0.0, support="fixed", forces=None, equilibrium_tol:
     n = len(P)
     if n < 3:
         raise BoundaryError(f"polygon needs at least 3 vertices, got {n}", "polygon")
+    if n - 2 > MAX_TRIANGLES:  # every vertex is a mesh vertex: such a polygon cannot be meshed, stop early
+        raise BoundaryError(f"polygon has {n} vertices; its triangulation would exceed the limit of "
+                            f"{MAX_TRIANGLES:,} triangles", "polygon")
     if not np.all(np.isfinite(P)):
         raise BoundaryError("polygon has non-finite coordinates", "polygon")
     span = float(np.hypot(*np.ptp(P, axis=0)))
@@ -175,9 +178,6 @@ def make_boundary(polygon, z=0.0, support="fixed", forces=None, equilibrium_tol:
     if np.any(elen <= 1e-12 * span):
         k = int(np.argmin(elen))
         raise BoundaryError(f"polygon vertices {k} and {(k + 1) % n} coincide (zero-length edge {k})", "polygon")
-    if n - 2 > MAX_TRIANGLES:  # every vertex is a mesh vertex: such a polygon cannot be meshed, stop early
-        raise BoundaryError(f"polygon has {n} vertices; its triangulation would exceed the limit of "
-                            f"{MAX_TRIANGLES:,} triangles", "polygon")
     hit = _self_intersection(P)
     if hit is not None:
         raise BoundaryError(f"polygon is self-intersecting: edge {hit[0]} ({hit[0]}-{(hit[0] + 1) % n}) crosses "
@@ -340,6 +340,7 @@ def triangulate_domain(boundary: dict, edge_length: float | None = None, target_
 
     P = boundary["polygon"]
     area = signed_area(P)
+    derived = edge_length is None
     if edge_length is None:
         if target_vertices is None:
             target_vertices = 1000
@@ -350,6 +351,8 @@ def triangulate_domain(boundary: dict, edge_length: float | None = None, target_
         raise BoundaryError("edge_length must be positive", "edge_length")
     err = mesh_size_error(P, h)
     if err is not None:
+        if derived:
+            raise BoundaryError(f"target_vertices {target_vertices}: {err}", "target_vertices")
         raise BoundaryError(f"edge_length {h:.3g} m: {err}", "edge_length")
     # an edge length beyond the span meshes like the span (one boundary segment per polygon edge, no area
     # bound): clamp it, so that h^2 cannot overflow into Triangle's flags

@@ -1,7 +1,7 @@
 """Hostile but fair graph files and parameters: exit 2 with a message naming the place, never a crash."""
 import json
 import subprocess
-import time
+import tracemalloc
 
 import numpy as np
 import pytest
@@ -134,11 +134,14 @@ def B(**params):
 
 @pytest.mark.parametrize("h", [1e-300, 1e-30, 1e-5])
 def test_tiny_edge_length_refused_with_numbers(h):
-    t0 = time.process_time()
+    B(polygon=SQUARE, target_vertices=10)  # imports done before memory is traced
+    tracemalloc.start()
     with pytest.raises(NodeError, match="triangles") as e:
         B(polygon=SQUARE, edge_length=h)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
     assert e.value.param == "edge_length" and "limit is 2,200,000" in str(e.value)
-    assert time.process_time() - t0 < 1.0  # refused before allocating anything, not by a MemoryError
+    assert peak < 5e6  # refused before allocating anything (not by a MemoryError)
     assert pointers(errors_of(bgraph(edge_length=h))) == ["/nodes/b/params/edge_length"]
 
 
@@ -152,10 +155,16 @@ def test_huge_edge_length_meshes_like_the_span():
 @pytest.mark.parametrize("L,w", [(1000.0, 1e-8), (1.0, 1e-10)])
 def test_slivers_refused_before_allocating(L, w):
     poly = [[0, 0], [L, 0], [L, w], [0, w]]
+    assert errors_of(bgraph()) == []  # the catalogue is loaded before memory is traced
+    tracemalloc.start()
     errs = errors_of(bgraph(polygon=poly))
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 20e6  # used to allocate 2.4-3.1 GB before a MemoryError / std::bad_alloc
     assert pointers(errs) == ["/nodes/b/params/target_vertices"] and "wide" in errs[0].message
-    with pytest.raises(NodeError, match="triangles"):
+    with pytest.raises(NodeError, match="triangles") as e:
         B(polygon=poly)
+    assert e.value.param == "target_vertices"  # the parameter that set the edge length, not edge_length
 
 
 def _brute_self_intersection(P):
@@ -197,8 +206,13 @@ def test_huge_polygon_refused_at_once():
     from nodes.boundary import BoundaryError, make_boundary
 
     t = np.linspace(0, 2 * np.pi, 2_300_000, endpoint=False)
+    P = np.c_[np.cos(t), np.sin(t)]
+    tracemalloc.start()
     with pytest.raises(BoundaryError, match="2,200,000"):
-        make_boundary(np.c_[np.cos(t), np.sin(t)])
+        make_boundary(P)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 1e6  # refused before any O(n) array is made (the input alone is 37 MB)
 
 
 def test_target_vertices_at_its_declared_maximum_is_accepted():

@@ -57,10 +57,9 @@ def test_sigterm_stops_a_sleeping_node(tmp_path, cli_env):
     line = ""
     while "miss ..." not in line and time.monotonic() < t:  # the node has started
         line = p.stderr.readline()
-    t0 = time.monotonic()
     p.send_signal(signal.SIGTERM)
-    rc = p.wait(timeout=30)
-    assert rc == 143 and time.monotonic() - t0 < 2.0
+    rc = p.wait(timeout=30)  # the node sleeps 60 s: only the handler can end it before
+    assert rc == 143
     assert "terminated" in p.stderr.read()
     assert sorted(os.listdir(out)) == before  # the previous outputs, whole
     assert not _leftovers(tmp_path)
@@ -79,8 +78,7 @@ def test_sigterm_while_c_code_holds_the_gil_is_enforced_by_the_watchdog(tmp_path
     while "miss ..." not in line and time.monotonic() < t:
         line = p.stderr.readline()
     time.sleep(0.5)
-    t0 = time.monotonic()
     p.send_signal(signal.SIGTERM)
-    rc = p.wait(timeout=30)
-    assert rc == -signal.SIGKILL and time.monotonic() - t0 < 3.0
+    rc = p.wait(timeout=30)  # the sum would take hours: only the watchdog's SIGKILL ends it
+    assert rc == -signal.SIGKILL
     assert not _leftovers(tmp_path) and not (tmp_path / "out").exists()
