@@ -2,7 +2,8 @@
 
 Every value that flows along a link has a port type. A type knows how to
 
-* ``check`` a value (the node returned what it declared),
+* ``check`` a value (the node returned what it declared, and the store can encode it exactly:
+  a value that passes comes back from the disk cache as it was returned),
 * ``encode`` it into ``(arrays, meta)``: numpy arrays (no object dtype) and a JSON document,
 * ``decode`` it back, and
 * ``digest`` it: a SHA-256 over the type name, every array's name, dtype, shape and bytes, and
@@ -14,7 +15,8 @@ Kinds of types:
 * scalar JSON types: ``float``, ``int``, ``bool``, ``str``, ``json``;
 * ``array``: one numpy array;
 * record types: a ``dict`` of named fields, each a numpy array, a JSON scalar, or a small JSON
-  list/dict. Domain records (``Boundary``, ``TriMesh``, ``StressField``, ...) are declared with
+  list/dict (which may hold tuples and numpy arrays: stored as ``{"__tuple__": [...]}`` and
+  ``{"__array__": name}`` with the array an npz member, non-finite floats as ``{"__float__": "nan"}``). Domain records (``Boundary``, ``TriMesh``, ``StressField``, ...) are declared with
   :func:`register_record` by the node library, with a doc of their fields;
 * ``File``: a record ``{"name": str, "data": uint8 array, "media_type": str}`` that the engine
   writes to the output folder as a file.
@@ -54,16 +56,6 @@ def _to_jsonable(v: Any) -> Any:
         return {str(k): _to_jsonable(x) for k, x in v.items()}
     if isinstance(v, float) and not math.isfinite(v):
         return {"__float__": repr(v)}
-    return v
-
-
-def _from_jsonable(v: Any) -> Any:
-    if isinstance(v, dict):
-        if set(v) == {"__float__"}:
-            return float(v["__float__"])
-        return {k: _from_jsonable(x) for k, x in v.items()}
-    if isinstance(v, list):
-        return [_from_jsonable(x) for x in v]
     return v
 
 

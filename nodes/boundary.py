@@ -41,8 +41,9 @@ def signed_area(P: np.ndarray) -> float:
     return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
 
 
-#: most triangles :func:`triangulate_domain` makes (about 1 GB at the peak in Triangle and the harmonic
-#: extension); refused beforehand by :func:`estimate_mesh_size`
+#: most triangles :func:`triangulate_domain` makes (the limit of 2 million triangles, with room for the
+#: boundary points of a mesh at ``target_vertices`` = 1,000,000); larger meshes are refused beforehand from
+#: :func:`estimate_mesh_size`
 MAX_TRIANGLES = 2_200_000
 
 
@@ -83,7 +84,7 @@ def mesh_size_error(P: np.ndarray, edge_length: float | None = None, target_vert
            "so triangles must be as small as its width; " if est["width_m"] < est["h"] else "")
     return (f"the triangulation would need about {est['triangles']:.3g} triangles ({why}edge length "
             f"{est['h']:.3g} m, area {est['area_m2']:.3g} m^2, {est['boundary_points']:.3g} boundary points); "
-            f"the limit is {MAX_TRIANGLES:,} (about 1 GB)")
+            f"the limit is {MAX_TRIANGLES:,}")
 
 
 def equilibrium_residual(P: np.ndarray, forces: np.ndarray) -> tuple[np.ndarray, float]:
