@@ -34,9 +34,10 @@ class BoundaryError(ValueError):
 
 def signed_area(P: np.ndarray) -> float:
     """Shoelace formula; positive for a counter-clockwise polygon (m^2). Evaluated in coordinates relative
-    to the vertex centroid, so that a polygon far from the origin loses no digits (a unit square at 1e9 m)."""
+    to the bounding box's corner, so that a polygon far from the origin loses no digits (a unit square at
+    1e9 m) and a translated one gives the same area."""
     P = np.asarray(P, dtype=np.float64)
-    Q = P - P.mean(axis=0)
+    Q = P - P.min(axis=0)
     x, y = Q[:, 0], Q[:, 1]
     return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
 
@@ -45,6 +46,21 @@ def signed_area(P: np.ndarray) -> float:
 #: boundary points of a mesh at ``target_vertices`` = 1,000,000); larger meshes are refused beforehand from
 #: :func:`estimate_mesh_size`
 MAX_TRIANGLES = 2_200_000
+
+
+def relative_coordinates(P: np.ndarray) -> np.ndarray:
+    """``P`` relative to its bounding box's corner, rounded to multiples of a power of two q about 1e-12 of
+    the span: the coordinates the mesh is computed in. A translated copy of the polygon (P + d, each
+    coordinate rounded to a double) then gives the same numbers, bit for bit, unless d's rounding error
+    (~1e-16 |d|) straddles a grid half-step, so Triangle, whose decisions turn on exact predicates, builds the
+    same mesh. The shift is at most q/2 (5e-13 of the span)."""
+    P = np.asarray(P, dtype=np.float64)
+    R = P - P.min(axis=0)
+    span = float(np.ptp(P, axis=0).max())
+    if not span > 0 or not np.isfinite(span):
+        return R
+    q = 2.0 ** (math.ceil(math.log2(span)) - 40)
+    return np.round(R / q) * q
 
 
 def estimate_mesh_size(P: np.ndarray, edge_length: float | None = None, target_vertices: int | None = None) -> dict:
@@ -339,7 +355,9 @@ def triangulate_domain(boundary: dict, edge_length: float | None = None, target_
     """
     import igl.triangle
 
-    P = boundary["polygon"]
+    P_abs = boundary["polygon"]
+    ref = P_abs.min(axis=0)
+    P = relative_coordinates(P_abs)
     area = signed_area(P)
     derived = edge_length is None
     if edge_length is None:
@@ -370,10 +388,10 @@ def triangulate_domain(boundary: dict, edge_length: float | None = None, target_
     max_area = 1.6 * math.sqrt(3) / 4 * h_mesh * h_mesh
     # Triangle parses "a<area>" with digits and '.' only (an exponent would be read as further flags and
     # crash it), so work in unit-scaled coordinates and write the area bound in fixed point
-    origin, scale = Pb.min(axis=0), float(np.ptp(Pb, axis=0).max())
+    scale = float(np.ptp(Pb, axis=0).max())  # Pb.min() is 0: P's corners are in Pb
     flags = f"pq{min_angle_deg:.6f}a{max_area / scale**2:.15f}YQ"
-    V2, F, _, _, _ = igl.triangle.triangulate((Pb - origin) / scale, E, flags=flags)
-    V2 = np.ascontiguousarray(V2[:, :2], dtype=np.float64) * scale + origin
+    V2, F, _, _, _ = igl.triangle.triangulate(Pb / scale, E, flags=flags)
+    V2 = np.ascontiguousarray(V2[:, :2], dtype=np.float64) * scale
     if not np.allclose(V2[:nb], Pb, rtol=0, atol=1e-9 * scale):
         raise RuntimeError("Triangle reordered the boundary vertices")  # guarded by flag Y; a bug if hit
     V2[:nb] = Pb  # the input points, exactly
@@ -402,7 +420,7 @@ def triangulate_domain(boundary: dict, edge_length: float | None = None, target_
     boundary_vertex = np.zeros(nv, dtype=bool)
     boundary_vertex[:nb] = True
     return {
-        "V": np.c_[V2, z], "F": F, "boundary_loop": np.arange(nb, dtype=np.int64), "boundary_vertex": boundary_vertex,
+        "V": np.c_[V2 + ref, z], "F": F, "boundary_loop": np.arange(nb, dtype=np.int64), "boundary_vertex": boundary_vertex,
         "vertex_edge": vertex_edge, "vertex_corner": vertex_corner, "vertex_support": vertex_support,
         "edge_length": h,
     }

@@ -236,3 +236,15 @@ def test_quad_edge_length_refused_with_numbers():
     msg = quad_count_error([[0, 0], [10, 0], [10, 10], [0, 10]], 0.01)
     assert msg and "1e+06 quads" in msg and f"{MAX_QUADS:,}" in msg
     assert quad_count_error([[0, 0], [10, 0], [10, 10], [0, 10]], 1.0) is None
+
+
+@pytest.mark.parametrize("poly", [SQUARE, [[0, 0], [6, 0], [6, 2], [2, 2], [2, 6], [0, 6]],
+                                  [[-1.3, 0.2], [4.7, 0.1], [3.9, 3.3], [0.4, 2.9]]])
+def test_translated_polygon_meshes_alike(poly):
+    P = np.asarray(poly, float)
+    a, ma = B(polygon=P.tolist(), target_vertices=300)
+    for off in (100.0, 12.345, -7.77):
+        b, mb = B(polygon=(P + off).tolist(), target_vertices=300)
+        assert np.array_equal(a["mesh"]["F"], b["mesh"]["F"])  # the same triangles, not merely as many
+        assert np.allclose(b["mesh"]["V"][:, :2] - off, a["mesh"]["V"][:, :2], rtol=0, atol=1e-12 * (1 + abs(off)))
+        assert mb["area_m2"] == pytest.approx(ma["area_m2"], rel=1e-12)
