@@ -145,12 +145,13 @@ def test_source_paths_leaving_the_graph_folder_are_refused(tmp_path):
 
 def test_source_and_polygon_together_or_neither_are_errors(tmp_path):
     _write_3dm(tmp_path / "site.3dm", POLY, Z, SUPPORT, mode="layers")
-    with pytest.raises(NodeError) as e:
+    # both or neither: refused at validation, before anything runs
+    with pytest.raises(ValidationErrors) as e:
         _run(tmp_path, {"source": "site.3dm", "polygon": POLY})
-    assert e.value.pointer == "/nodes/b/params/source"
-    with pytest.raises(NodeError) as e:
+    assert [x.pointer for x in e.value.errors] == ["/nodes/b/params/source"]
+    with pytest.raises(ValidationErrors) as e:
         _run(tmp_path, {"z": 0.0})
-    assert e.value.pointer == "/nodes/b/params/polygon"
+    assert [x.pointer for x in e.value.errors] == ["/nodes/b/params/polygon"]
     with pytest.raises(NodeError, match="layer 'Roof'") as e:
         _run(tmp_path, {"source": "site.3dm", "source_layer": "Roof"})
     assert e.value.pointer == "/nodes/b/params/source_layer"
