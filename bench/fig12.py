@@ -262,7 +262,7 @@ def run_case(name, angles, out, failed, remesh=True, curvature=True):
     edge = EDGE.get(name, 1.5)
     field, met, _ = optimize_shell(m, b, panel_load_n_per_m2=PANEL, area_load_n_per_m2=AREA,
                                    area_load_reference="surface", include_member_weight=True,
-                                   iterations=SHELL_ITERATIONS.get(name, 40))
+                                   max_iterations=SHELL_ITERATIONS.get(name, 150))
     cr = cross_field(field["V"], field["F"], field["dir1"], field.get("sigma1"), field.get("sigma2"),
                      field.get("boundary_vertex"))
     meshA, _ = quad_extract(cr, b, edge)

@@ -197,7 +197,7 @@ def assert_converged(metrics, field, params, boundary, tol=0.01, eq_tol=0.01):
 
 def test_circle_supported_all_round_is_compression_only():
     b, m = circle(300)
-    params = {"iterations": 30}
+    params = {"max_iterations": 60}
     field, metrics, hist = optimize_shell(m, b, **params)
     assert_converged(metrics, field, params, b)
     scale = np.abs(field["sigma2"]).max()
@@ -211,7 +211,7 @@ def test_circle_supported_all_round_is_compression_only():
 
 def test_square_alignment():
     b, m = square(600)
-    params = {"iterations": 30}
+    params = {"max_iterations": 60}
     field, metrics, _ = optimize_shell(m, b, **params)
     # 600 vertices: the P1 weak form and the fitted derivatives differ by ~1% of the load near the boundary
     # (0.5% at 1100 vertices, bench/fig13.py); the 1% criterion is checked on the example graphs
@@ -227,7 +227,7 @@ def test_square_alignment():
 def test_rectangle_two_free_edges():
     b = make_boundary([[0, 0], [24, 0], [24, 12], [0, 12]], z=0.0, support=["none", "fixed", "none", "fixed"])
     m = triangulate_domain(b, target_vertices=300)
-    params = {"iterations": 30}
+    params = {"max_iterations": 60}
     field, metrics, _ = optimize_shell(m, b, **params)
     assert_converged(metrics, field, params, b)
     # free edges carry no in-plane traction: Hess(phi) t = 0 there, relative to the stress scale
@@ -239,10 +239,10 @@ def test_rectangle_two_free_edges():
 
 def test_alignment_off_removes_C7_and_handles_pull():
     b, m = square(200, size=16.0)
-    f0, m0, h0 = optimize_shell(m, b, iterations=20, align_curvature=False)
+    f0, m0, h0 = optimize_shell(m, b, max_iterations=40, align_curvature=False)
     assert m0["rms"]["C7"] is None and "C7" not in h0
     json.dumps(m0, allow_nan=False)  # metrics are strict JSON
-    f1, _, _ = optimize_shell(m, b, iterations=20, align_curvature=False, handles=[[8.0, 8.0, 4.0]],
+    f1, _, _ = optimize_shell(m, b, max_iterations=40, align_curvature=False, handles=[[8.0, 8.0, 4.0]],
                                handle_weight=10.0)
     i = np.argmin(np.linalg.norm(f1["V"][:, :2] - 8.0, axis=1))
     assert abs(f1["V"][i, 2] - 4.0) < abs(f0["V"][i, 2] - 4.0)
@@ -255,6 +255,6 @@ def test_node_dispatch():
 
     b, m = square(150, size=12.0)
     out, _ = run_node(node_mod.FormStressOptimize, inputs={"mesh": m, "boundary": b},
-                            params={"mode": "shell", "iterations": 15})
+                            params={"mode": "shell", "max_iterations": 30})
     f = out["field"]
     assert f["V"].shape == m["V"].shape and np.all(f["sigma1"] >= f["sigma2"])

@@ -14,10 +14,7 @@ from .plane import (
     solve_plane_gp,
 )
 
-try:  # the shell mode is written separately; the node works in plane mode without it
-    from .shell import SHELL_PARAMS, optimize_shell
-except ImportError:  # pragma: no cover - depends on the other module being present
-    SHELL_PARAMS, optimize_shell = {}, None
+from .shell import SHELL_PARAMS, ShellInputError, optimize_shell
 
 __all__ = ["PLANE_PARAMS", "FormStressOptimize", "optimize_plane"]
 
@@ -139,7 +136,7 @@ def _optimize_plane_p2(mesh: dict, strip: dict):
 
 class FormStressOptimize(Node):
     type_id = "FormStressOptimize"
-    version = 4  # 4: plane mode solves on the banded Cholesky by default (linear_solver "auto"; iterates equal to rounding); 3: plane-mode option discretization ("p2"); 2: shell free-edge weight 10, step_safeguard
+    version = 5
     doc = """Optimal Airy stress potential phi (and, in shell mode, design surface s) on the triangulated
     planform. Plane mode (2D trusses, paper sections 2.3 and 4.2): phi minimizing the total absolute
     curvature  integral |sigma_1| + |sigma_2| dA + boundary members (Prop. 4, Equ. (5), (6)), with
@@ -177,15 +174,32 @@ class FormStressOptimize(Node):
                 raise NodeError(f"plane optimization failed: {e}") from None
             metrics["mode"] = "plane"
             return {"field": field, "history": history}, metrics
-        if optimize_shell is None:
-            raise NodeError("shell mode not available (nodes/formstress/shell.py is missing)", param="mode")
         shell_kw = {k: v for k, v in params.items() if k in SHELL_PARAMS}
 
         def sprogress(k, info):
-            ctx.progress(f"iteration {k}")
+            ctx.progress(f"iteration {k}", alpha=info.get("alpha"))
             ctx.check_cancelled()
 
-        field, metrics, history = optimize_shell(mesh, boundary, progress=sprogress, **shell_kw)
+        try:
+            field, metrics, history = optimize_shell(mesh, boundary, progress=sprogress, **shell_kw)
+        except ShellInputError as e:
+            raise NodeError(str(e), param=e.param, input=e.input) from None
+        except (ValueError, RuntimeError, FloatingPointError, np.linalg.LinAlgError) as e:
+            raise NodeError(f"shell optimization failed: {e}") from None
         metrics = dict(metrics)
         metrics["mode"] = "shell"
+        load = metrics.get("total_load_n")
+        if load is None or not np.isfinite(load) or load <= 0:
+            raise NodeError(f"shell optimization gave a total load of {load} N (zero, negative or not finite): check "
+                            "panel_load_n_per_m2, area_load_n_per_m2 and min_member_weight_n_per_m",
+                            param="area_load_n_per_m2")
+        if not metrics["converged"]:
+            rms = {k: v for k, v in metrics["rms"].items() if v is not None}
+            over = ", ".join(f"{k} {v:.2e}" for k, v in sorted(rms.items(), key=lambda kv: -kv[1])
+                             if v >= metrics["tol"]) or "none"
+            ctx.warn(f"shell optimization not converged after {metrics['iterations']} iterations (max_iterations "
+                     f"{metrics['max_iterations']}): constraint RMS above tol {metrics['tol']:g}: {over}; target "
+                     f"{metrics['target_n_m']:.4g} N*m changed by {metrics['target_last_change_rel']:.2e} (relative, "
+                     f"target_rtol {metrics['target_rtol']:g}) in the last step. Raise max_iterations or see "
+                     "docs/shell.md 'Stopping rule'")
         return {"field": field, "history": history}, metrics

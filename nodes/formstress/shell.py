@@ -52,7 +52,8 @@ from nodes.geometry.mesh import vertex_areas
 from nodes.records import SUPPORT_FIXED, SUPPORT_NONE
 from nodes.solver import Constraint, Energy, Variables
 
-__all__ = ["PAPER_SETS", "SHELL_PARAMS", "G", "ShellProblem", "optimize_shell", "principal_frames"]
+__all__ = ["PAPER_SETS", "SHELL_PARAMS", "G", "ShellInputError", "ShellProblem", "member_load", "optimize_shell",
+           "principal_frames"]
 
 G = 9.81  #: gravity, m/s^2
 
@@ -78,11 +79,18 @@ SHELL_PARAMS: dict[str, Param] = {
     "steel_density_kg_per_m3": Param("float", default=7850.0, unit="kg/m^3", min=0.0, doc="member density"),
     "allowable_stress_pa": Param("float", default=235e6, unit="Pa", min=1.0,
                                  doc="allowable member stress (|sigma_max| = |sigma_min|, Equ. (12))"),
+    "min_member_weight_n_per_m": Param("float", default=15.0, unit="N/m", min=0.0,
+                                       doc="with include_member_weight: weight per metre of the lightest member; the "
+                                           "members' weight per surface area in each principal direction is at least "
+                                           "min_member_weight_n_per_m / member_spacing_m (self-weight-only shells "
+                                           "get a real load)"),
+    "member_spacing_m": Param("float", default=1.25, unit="m", min=1e-3,
+                              doc="expected member spacing (the quad mesh's edge length, QuadExtract edge_length)"),
     "align_curvature": Param("bool", default=True, unit="",
                              doc="principal stress directions conjugate on the design surface (Equ. (9), C7)"),
     "alignment_continuation": Param("bool", default=False, unit="",
                                     doc="with align_curvature: first optimize without (9), then switch (9) on from "
-                                        "that form (each phase at most `iterations` steps)"),
+                                        "that form (both within the max_iterations budget)"),
     "align_boundary": Param("bool", default=False, unit="",
                             doc="augmented C7: one principal stress direction tangent to the boundary"),
     "handles": Param("array", default=None, unit="m",
@@ -101,29 +109,26 @@ SHELL_PARAMS: dict[str, Param] = {
                                 "boundary (default 0.15 x the smaller planform side; 0 keeps the mesh's z)"),
     "irls_eps": Param("float", default=1e-4, unit="1", min=0.0,
                       doc="IRLS regularizer epsilon of Equ. (15), in dimensionless stress^2"),
-    "iterations": Param("int", default=40, unit="1", min=0, max=10000, doc="guided projection iterations (max)"),
+    "max_iterations": Param("int", default=150, unit="1", min=0, max=10000,
+                            doc="budget of guided projection steps over all phases; the run stops earlier when the "
+                                "stopping rule holds (docs/shell.md 'Stopping rule') and warns when it did not"),
+    "soft_support_iterations": Param("int", default=40, unit="1", min=0, max=10000,
+                                     doc="at most this many first steps hold the fixed support heights softly (family "
+                                         "fixed_z, weight 10), then the heights are set exactly and eliminated from "
+                                         "the unknowns for the rest of the run; 0 holds them exactly from the start"),
     "tol": Param("float", default=1e-3, unit="1", min=0.0,
-                 doc="stop when every family's RMS residual (dimensionless) is below tol and the step is small"),
+                 doc="stopping rule: every constraint family's RMS residual (dimensionless units, docs/shell.md) "
+                     "below tol ..."),
     "target_rtol": Param("float", default=1e-3, unit="1", min=0.0,
-                         doc="... and the target (16) changed by less than target_rtol (relative) in the last step"),
+                         doc="... and the target (13) changed by less than target_rtol (relative, per unit step "
+                             "length) in each of the last two steps"),
     "damping": Param("float", default=1e-3, unit="1", min=1e-8,
                      doc="guided projection damping epsilon (the step minimizes ... + eps^2 |X - X_n|^2)"),
-    "step_safeguard": Param("bool", default=False, unit="",
-                            doc="reject a step that multiplies the weighted constraint residual sum_c w_c |phi_c|^2 "
-                                "by more than 4 and retry it with 4x the damping (Levenberg-Marquardt-type; "
-                                "docs/shell.md 'Free-edge weight and step control')"),
-    "warmup_iterations": Param("int", default=0, unit="1", min=0, max=1000,
-                               doc="first steps taken with the stronger damping warmup_damping"),
-    "warmup_damping": Param("float", default=1e-2, unit="1", min=1e-8, doc="damping epsilon of the warm-up steps"),
     "fit_rings": Param("int", default=2, unit="1", min=1, max=4, doc="ring size of the derivative fits (14)"),
 }
 
 DEFAULT_WEIGHTS = {"C1": 1.0, "C2": 1.0, "C4": 1.0, "C5": 1.0, "C6": 1.0, "C7": 1.0, "C7_boundary": 0.1,
                    "C8": 1.0, "fixed_z": 10.0, "free_edge": 10.0, "pin_phi": 10.0}
-
-#: a guided projection step may increase the constraint merit sum_c w_c |phi_c|^2 by at most this factor before
-#: it is rejected and retried with 4x the damping (_run_phase)
-ACCEPT_RATIO = 4.0
 
 NAMES = ("s", "phi", "s_x", "s_y", "s_xx", "s_xy", "s_yy", "phi_xx", "phi_xy", "phi_yy", "delta",
          "lambda1", "lambda2", "sigma1", "sigma2", "a1_x", "a1_y", "a2_x", "a2_y")
@@ -187,15 +192,51 @@ def _sym(a, b, c):
     return M
 
 
+class ShellInputError(ValueError):
+    """Invalid shell input; ``param`` names the offending parameter (or ``input`` the input port)."""
+
+    def __init__(self, message: str, param: str | None = None, input: str | None = None):
+        super().__init__(message)
+        self.param, self.input = param, input
+
+
+def member_load(sigma1, sigma2, mu, w_min, eps):
+    """Members' weight per surface area and its derivatives d/dsigma1, d/dsigma2.
+
+    Per principal direction i the fully stressed members weigh mu |sigma_i|_e (section 4.1 'constants',
+    |x|_e = sqrt(x^2 + eps)), but at least w_min (the lightest member's weight per metre over the member spacing):
+    m_i = smax(mu |sigma_i|_e, w_min), smax(a, b) = (a + b + sqrt((a - b)^2 + eta^2)) / 2 with eta = w_min / 20 (a
+    smooth maximum, within eta/2 of max(a, b)). Units: sigma in N/m (or dimensionless), mu in 1/m, w_min in N/m^2
+    (or the same dimensionless units). Returns (m1 + m2, dm1/dsigma1, dm2/dsigma2).
+    """
+    eta2 = (w_min / 20.0) ** 2
+    out, ders = 0.0, []
+    for sg in (sigma1, sigma2):
+        ab = np.sqrt(sg * sg + eps)
+        a = mu * ab
+        da = mu * sg / ab
+        if w_min > 0:
+            r = np.sqrt((a - w_min) ** 2 + eta2)
+            m = 0.5 * (a + w_min + r)
+            dm = 0.5 * (1.0 + (a - w_min) / r) * da
+        else:
+            m, dm = a, da
+        out = out + m
+        ders.append(dm)
+    return out, ders[0], ders[1]
+
+
 class ShellProblem:
     """The dimensionless shell problem on one mesh: operators, index sets, loads, variables and families."""
 
     def __init__(self, mesh: dict, boundary: dict, *, panel_load_n_per_m2=500.0, panel_density_kg_per_m3=None,
-                 panel_thickness_m=None, area_load_n_per_m2=1000.0,
-                 area_load_reference="plan", include_member_weight=True, steel_density_kg_per_m3=7850.0,
-                 allowable_stress_pa=235e6, align_curvature=True, alignment_continuation=False, align_boundary=False, handles=None,
-                 handle_weight=1.0, reference_weight=1e-4, target_weight=1e-3, smoothness_weight=1e-1,
-                 weights=None, initial_rise_m=None, irls_eps=1e-4, iterations=40, tol=1e-3, target_rtol=1e-3, damping=1e-3, step_safeguard=False, warmup_iterations=0, warmup_damping=1e-2, fit_rings=2):
+                 panel_thickness_m=None, area_load_n_per_m2=1000.0, area_load_reference="plan",
+                 include_member_weight=True, steel_density_kg_per_m3=7850.0, allowable_stress_pa=235e6,
+                 min_member_weight_n_per_m=15.0, member_spacing_m=1.25, align_curvature=True,
+                 alignment_continuation=False, align_boundary=False, handles=None, handle_weight=1.0,
+                 reference_weight=1e-4, target_weight=1e-3, smoothness_weight=1e-1, weights=None,
+                 initial_rise_m=None, irls_eps=1e-4, max_iterations=150, soft_support_iterations=40, tol=1e-3,
+                 target_rtol=1e-3, damping=1e-3, fit_rings=2):
         V = np.asarray(mesh["V"], dtype=np.float64)
         F = np.asarray(mesh["F"], dtype=np.int64)
         self.n = len(V)
@@ -210,37 +251,45 @@ class ShellProblem:
         self.support = support
         self.boundary_vertex = np.asarray(mesh["boundary_vertex"], dtype=bool)
         if not np.any(support > SUPPORT_NONE):
-            raise ValueError("the shell has no supported boundary edge (support 'fixed' or 'free_z'); "
-                             "vertical loads cannot be carried")
+            raise ShellInputError("the shell has no supported boundary edge (BoundaryInput support 'fixed' or "
+                                  "'free_z' on at least one edge): vertical loads cannot be carried", input="boundary")
         # --- loads (Equ. (10)): Fbar = q_plan + p_surf delta + mu delta (|sigma1| + |sigma2|), N/m^2
         if (panel_density_kg_per_m3 is None) != (panel_thickness_m is None):
-            raise ValueError("give both panel_density_kg_per_m3 and panel_thickness_m, or neither")
+            raise ShellInputError("give both panel_density_kg_per_m3 and panel_thickness_m, or neither",
+                                  param="panel_density_kg_per_m3" if panel_density_kg_per_m3 is None else
+                                  "panel_thickness_m")
         if panel_density_kg_per_m3 is not None:
             panel_load_n_per_m2 = float(panel_density_kg_per_m3) * float(panel_thickness_m) * G
         q_plan = float(area_load_n_per_m2) if area_load_reference == "plan" else 0.0
         p_surf = float(panel_load_n_per_m2) + (float(area_load_n_per_m2) if area_load_reference == "surface"
                                                else 0.0)
         self.q_plan_si, self.p_surf_si = q_plan, p_surf
-        self.q_ref = max(q_plan + p_surf, 1.0)
-        self.sigma_ref = self.q_ref * self.L  # N/m
         self.mu_si = G * float(steel_density_kg_per_m3) / float(allowable_stress_pa) if include_member_weight else 0.0
+        # the lightest members' weight per surface area and principal direction (N/m^2)
+        self.w_min_si = float(min_member_weight_n_per_m) / float(member_spacing_m) if include_member_weight else 0.0
+        self.q_ref = q_plan + p_surf + 2.0 * self.w_min_si
+        if not (math.isfinite(self.q_ref) and self.q_ref > 0.0):
+            raise ShellInputError(
+                "the shell carries no load: panel_load_n_per_m2, area_load_n_per_m2 and the members' minimum weight "
+                "(include_member_weight with min_member_weight_n_per_m > 0) are all zero", param="area_load_n_per_m2")
+        self.sigma_ref = self.q_ref * self.L  # N/m
         self.rho_steel, self.f_allow = float(steel_density_kg_per_m3), float(allowable_stress_pa)
         self.q_hat, self.p_hat = q_plan / self.q_ref, p_surf / self.q_ref
         self.mu_hat = self.mu_si * self.L
+        self.w_min_hat = self.w_min_si / self.q_ref
         self.align_curvature, self.align_boundary = bool(align_curvature), bool(align_boundary)
         self.alignment_continuation = bool(alignment_continuation)
         self.damping = float(damping)
-        self.step_safeguard = bool(step_safeguard)
-        self.warmup_iterations, self.warmup_damping = int(warmup_iterations), float(warmup_damping)
+        self.max_iterations, self.soft_support_iterations = int(max_iterations), int(soft_support_iterations)
         self.reference_weight, self.target_weight = float(reference_weight), float(target_weight)
         self.smoothness_weight, self.handle_weight = float(smoothness_weight), float(handle_weight)
         self.irls_eps = float(irls_eps)
-        self.iterations, self.tol, self.target_rtol = int(iterations), float(tol), float(target_rtol)
+        self.tol, self.target_rtol = float(tol), float(target_rtol)
         self.w = dict(DEFAULT_WEIGHTS)
         for k, v in (weights or {}).items():
             if k not in DEFAULT_WEIGHTS and k not in ("target", "reference", "smoothness", "handles"):
-                raise ValueError(f"unknown weight key {k!r}; known: {sorted(DEFAULT_WEIGHTS)} + target, reference, "
-                                 "smoothness, handles")
+                raise ShellInputError(f"unknown weight key {k!r}; known: {sorted(DEFAULT_WEIGHTS)} + target, "
+                                      "reference, smoothness, handles", param="weights")
             self.w[k] = float(v)
         self.target_weight = float(self.w.pop("target", self.target_weight))
         self.reference_weight = float(self.w.pop("reference", self.reference_weight))
@@ -286,7 +335,7 @@ class ShellProblem:
             return np.zeros(0, dtype=np.int64), np.zeros(0)
         H = np.asarray(handles, dtype=np.float64)
         if H.ndim != 2 or H.shape[1] != 3:
-            raise ValueError(f"handles must be [[x, y, z_target], ...], got shape {H.shape}")
+            raise ShellInputError(f"handles must be [[x, y, z_target], ...], got shape {H.shape}", param="handles")
         xy = (H[:, :2] - self.center) / self.L
         d = ((self.V2[None, :, :] - xy[:, None, :]) ** 2).sum(-1)
         return d.argmin(1), (H[:, 2] - self.z_offset) / self.L
@@ -352,7 +401,7 @@ class ShellProblem:
         delta = np.sqrt(1 + sx * sx + sy * sy)
         e = self.eq_idx
         E = (sp.diags(sxx) @ D["yy"] - 2 * sp.diags(sxy) @ D["xy"] + sp.diags(syy) @ D["xx"]).tocsr()[e]
-        rhs_e = self.q_hat + self.p_hat * delta[e]
+        rhs_e = self.q_hat + (self.p_hat + 2.0 * self.w_min_hat) * delta[e]
         blocks, rhs = [E], [rhs_e]
         if self.free_idx.size:
             Fe = self._free_edge_matrix_phi()
@@ -569,24 +618,25 @@ class ShellProblem:
 
     def fn_C8(self, X):
         """C8: s_xx phi_yy - 2 s_xy phi_xy + s_yy phi_xx - Fbar = 0 (Equ. (10)), at interior and unsupported
-        boundary vertices; Fbar = q + p delta + mu delta (|sigma1|_e + |sigma2|_e), |x|_e = sqrt(x^2 + e^2)
-        (the smooth counterpart of the IRLS substitution (15))."""
+        boundary vertices; Fbar = q + p delta + delta (m1 + m2), m_i the members' weight per surface area of
+        :func:`member_load` (fully stressed mu |sigma_i|_e with |x|_e = sqrt(x^2 + e), the smooth counterpart of the
+        IRLS substitution (15), but at least the lightest members' weight)."""
         ix = self.eq_idx
         g = {k: self._get(X, k, ix) for k in ("s_xx", "s_xy", "s_yy", "phi_xx", "phi_xy", "phi_yy", "delta",
                                                 "sigma1", "sigma2")}
-        e2 = self.irls_eps
-        A1 = np.sqrt(g["sigma1"] ** 2 + e2)
-        A2 = np.sqrt(g["sigma2"] ** 2 + e2)
         d = g["delta"]
-        Fbar = self.q_hat + self.p_hat * d + self.mu_hat * d * (A1 + A2)
+        if self.mu_hat > 0 or self.w_min_hat > 0:
+            mem, dm1, dm2 = member_load(g["sigma1"], g["sigma2"], self.mu_hat, self.w_min_hat, self.irls_eps)
+        else:
+            mem, dm1, dm2 = np.zeros_like(d), np.zeros_like(d), np.zeros_like(d)
+        Fbar = self.q_hat + self.p_hat * d + d * mem
         res = g["s_xx"] * g["phi_yy"] - 2 * g["s_xy"] * g["phi_xy"] + g["s_yy"] * g["phi_xx"] - Fbar
         c = self._col
         R = _Rows(self.N)
         R.add(res, [(c("s_xx", ix), g["phi_yy"]), (c("s_xy", ix), -2 * g["phi_xy"]), (c("s_yy", ix), g["phi_xx"]),
                     (c("phi_xx", ix), g["s_yy"]), (c("phi_xy", ix), -2 * g["s_xy"]), (c("phi_yy", ix), g["s_xx"]),
-                    (c("delta", ix), -self.p_hat - self.mu_hat * (A1 + A2)),
-                    (c("sigma1", ix), -self.mu_hat * d * g["sigma1"] / A1),
-                    (c("sigma2", ix), -self.mu_hat * d * g["sigma2"] / A2)])
+                    (c("delta", ix), -self.p_hat - mem),
+                    (c("sigma1", ix), -d * dm1), (c("sigma2", ix), -d * dm2)])
         return R.build()
 
     def energy_target(self, X, k):
@@ -667,47 +717,73 @@ def optimize_shell(mesh: dict, boundary: dict, *, progress=None, **shell_params)
 
     ``mesh``: TriMesh record; ``boundary``: Boundary record; ``shell_params``: see :data:`SHELL_PARAMS`.
     ``progress(k, info)`` is called after each guided projection step. History: {family: [rms per iteration]}.
+
+    Phases (all within ``max_iterations`` steps; docs/shell.md 'Stopping rule and step control'):
+
+    1. ``soft``: at most ``soft_support_iterations`` steps with the fixed support heights as the weighted family
+       ``fixed_z``; it ends early when the stopping rule holds;
+    2. ``exact``: the fixed heights are set to their given values and eliminated from the unknowns (held exactly,
+       as are the three phi pins in every phase) until the stopping rule holds or the budget is spent.
+
+    With ``alignment_continuation`` a first phase without (9) comes before these.
     """
     params = {k: p.default for k, p in SHELL_PARAMS.items()}
     unknown = set(shell_params) - set(SHELL_PARAMS)
     if unknown:
-        raise ValueError(f"unknown shell parameters {sorted(unknown)}")
+        raise ShellInputError(f"unknown shell parameters {sorted(unknown)}")
     params.update(shell_params)
     t0 = time.perf_counter()
     prob = ShellProblem(mesh, boundary, **params)
     var = prob.variables()
     cons, en = prob.families()
     t_setup = time.perf_counter() - t0
-    # phases: (families, max steps, damping, stopping rule on); a short, more strongly damped warm-up keeps the
-    # first steps (where the target starts pulling on a consistent but unoptimized start) from jumping
-    main = [cons]
+    held_pins = prob.off["phi"] + prob.pin_idx
+    held_exact = np.r_[held_pins, prob.off["s"] + prob.fixed_idx]
+    z_fixed = (prob.z_mesh[prob.fixed_idx] - prob.z_offset) / prob.L
+    phases = []  # (name, families, held variable indices, max steps)
+    budget = prob.max_iterations
     if prob.align_curvature and prob.alignment_continuation:
-        main = [[c for c in cons if c.name not in ("C7", "C7_boundary")], cons]
-    phases = []
-    if prob.warmup_iterations > 0:
-        phases.append((main[0], prob.warmup_iterations, prob.warmup_damping, False))
-    phases += [(pc, prob.iterations, prob.damping, True) for pc in main]
-    X, hist, iters, solve_time = None, {}, 0, 0.0
-    for i, (pcons, max_iter, eps, stop_on) in enumerate(phases):
-        res, h = _run_phase(prob, var, pcons, en, X, progress, iters, max_iter, eps, stop_on)
+        phases.append(("unaligned", [c for c in cons if c.name not in ("C7", "C7_boundary")], held_exact, budget))
+    if prob.fixed_idx.size and prob.soft_support_iterations > 0:
+        phases.append(("soft", cons, held_pins, prob.soft_support_iterations))
+    phases.append(("exact", cons, held_exact, budget))
+    X = var.x0.copy()
+    hist, iters, solve_time, res, phase_log = {}, 0, 0.0, None, []
+    solver = _StepSolver(prob)
+    for i, (pname, pcons, held, max_iter) in enumerate(phases):
+        X = X.copy()
+        X[prob.off["phi"] + prob.pin_idx] = 0.0
+        if pname != "soft":
+            X[prob.off["s"] + prob.fixed_idx] = z_fixed  # exact from here on
+        max_iter = min(max_iter, budget - iters)
+        if max_iter <= 0 and i < len(phases) - 1:
+            continue
+        res, h = _run_phase(prob, solver, pcons, en, X, held, progress, iters, max(max_iter, 0))
         n_before = len(next(iter(hist.values()))) if hist else 0
         for name, vals in h.items():
             vals = vals if i == 0 else vals[1:]  # a later phase's entry 0 repeats the previous phase's last
             hist.setdefault(name, [float("nan")] * n_before).extend(vals)
+        for name in hist:
+            if name not in h:  # a family absent in this phase
+                hist[name].extend([float("nan")] * (len(h["C1"]) - (1 if i else 0)))
         X, iters, solve_time = res.X, iters + res.iterations, solve_time + res.time_s
-        backend = res.backend
-    res.iterations, res.time_s = iters, solve_time
-    X = res.X
+        phase_log.append({"phase": pname, "iterations": res.iterations, "converged": res.converged,
+                          "target_n_m": float(prob.target_value(X))})
     field, extra = shell_field(prob, X)
     table = prob.residual_table(X, cons)
+    fixed_err = (float(np.abs(field["V"][prob.fixed_idx, 2] - prob.z_mesh[prob.fixed_idx]).max())
+                 if prob.fixed_idx.size else 0.0)
+    worst = max(((k, v) for k, v in table.items() if k != "handles" and np.isfinite(v)), key=lambda kv: kv[1])
     metrics = {
         "vertices": int(prob.n), "faces": len(prob.F), "variables": int(prob.N),
-        "constraints": int(sum(c.fn(X)[0].size for c in cons)), "iterations": int(res.iterations),
-        "converged": res.reason == "callback", "reason": "converged" if res.reason == "callback" else res.reason, "time_s": time.perf_counter() - t0,
-        "solve_time_s": res.time_s, "setup_time_s": t_setup, "backend": backend,
-        "target_n_m": field["target"], "member_mass_kg": field["member_mass_kg"],
-        "rms": table,
-        "max_rms_residual": float(max(v for k, v in table.items() if k != "handles" and np.isfinite(v))),
+        "constraints": int(sum(c.fn(X)[0].size for c in cons)), "iterations": int(iters),
+        "max_iterations": int(prob.max_iterations), "converged": bool(res.converged),
+        "reason": "converged" if res.converged else res.reason,
+        "time_s": time.perf_counter() - t0, "solve_time_s": solve_time, "setup_time_s": t_setup,
+        "backend": solver.name, "target_n_m": field["target"], "member_mass_kg": field["member_mass_kg"],
+        "rms": table, "max_rms_residual": float(worst[1]), "worst_family": worst[0],
+        "target_last_change_rel": res.target_change, "tol": prob.tol, "target_rtol": prob.target_rtol,
+        "support_height_error_m": fixed_err, "phases": phase_log,
     }
     metrics.update(extra)
     return field, _json_safe(metrics), hist
@@ -717,97 +793,180 @@ def _json_safe(v):
     """NaN -> None (JSON has no NaN): e.g. the C7 residual when alignment is off."""
     if isinstance(v, dict):
         return {k: _json_safe(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_json_safe(x) for x in v]
     if isinstance(v, float) and not math.isfinite(v):
         return None
     return v
 
 
-def _run_phase(prob, var, cons, en, X0, progress, k0, max_iter, eps, stop_on=True):
-    """One guided projection run with the stacked families and the stopping rule of :func:`optimize_shell`.
+class _StepSolver:
+    """Solves the normal equations A x = b of one guided projection step with some variables held at given values,
+    by block elimination.
 
-    The step is the guided projection step of :func:`nodes.solver.solve` (normal equations of
-    sum_c w_c |H_c X - r_c|^2 + sum_e w_e |K_e X - s_e|^2 + mu^2 |X - X_n|^2) with an adaptive damping mu
-    (Levenberg-Marquardt-type safeguard on the constraints): a step that multiplies the constraint merit
-    m(X) = sum_c w_c |phi_c(X)|^2 by more than ACCEPT_RATIO (and leaves its RMS above ``tol``) is rejected and
-    retried from X_n with mu x 4 (at most up to 100); after a step accepted at the first try mu relaxes by 1/2
-    towards ``eps`` (only with ``step_safeguard``; otherwise every step is taken, as in :func:`nodes.solver.solve`).
-    The energies are not part of m: they only guide. When no step is rejected this is exactly the plain
-    iteration with damping ``eps``; on the free-form example it removes the jumps (C6 0.1 -> 1.5) and
-    the 2-cycles of the nearly undamped Gauss-Newton step that left C8 at 2.4e-2 (docs/shell.md)."""
+    Every family except C1, C2 (s_d = D_d s, phi_d = D_d phi) and the energies on nodal s, phi (fit smoothness,
+    reference) involves the variables of one vertex only, so with u = (s, phi) nodal (2n unknowns) and a = the 17
+    per-vertex auxiliaries, A = [[A_uu, A_ua], [A_au, A_aa]] with A_aa block diagonal (n blocks 17 x 17). Then
+    a = A_aa^-1 (b_a - A_au u) and the Schur complement S = A_uu - A_ua A_aa^-1 A_au (2n x 2n, sparse) gives
+    S u = b_u - A_ua A_aa^-1 b_a: the same step as the full solve, with one small sparse factorization (SuperLU) and
+    batched 17 x 17 inverses instead of a factorization of the full 19n system. Held variables (nodal only) are
+    eliminated: their columns move to the right-hand side. If A_aa is not block diagonal (a family coupling
+    auxiliaries of different vertices) the full system (without the held columns) is factorized instead."""
+
+    def __init__(self, prob: ShellProblem):
+        from nodes.solver import make_backend
+
+        n, N = prob.n, prob.N
+        self.n, self.N = n, N
+        comp, vtx = np.empty(N, np.int64), np.empty(N, np.int64)
+        for c, name in enumerate(NAMES):
+            o = prob.off[name]
+            comp[o:o + n], vtx[o:o + n] = c, np.arange(n)
+        self.na = len(NAMES) - 2
+        self.aux = comp >= 2
+        self.vtx, self.acomp = vtx, comp - 2
+        self.u_idx = np.r_[prob.off["s"] + np.arange(n), prob.off["phi"] + np.arange(n)]
+        self.upos = np.full(N, -1, np.int64)
+        self.upos[self.u_idx] = np.arange(2 * n)
+        self.a_idx = np.stack([prob.off[name] + np.arange(n) for name in NAMES[2:]], 1)  # (n, na)
+        self.apos = vtx * self.na + self.acomp  # flat position of an auxiliary, vertex-major
+        na = self.na
+        self._bd_r = (np.arange(n)[:, None, None] * na + np.arange(na)[None, :, None]).repeat(na, 2).ravel()
+        self._bd_c = (np.arange(n)[:, None, None] * na + np.arange(na)[None, None, :]).repeat(na, 1).ravel()
+        self.be = make_backend("splu")
+        self.name = "schur+" + self.be.name
+        self.block = True
+
+    def solve(self, A, b, X, held):
+        """x minimizing the step's quadratic with x[held] = X[held]."""
+        if self.block:
+            try:
+                return self._solve_block(A, b, X, held)
+            except _NotBlockDiagonal:
+                self.block, self.name = False, self.be.name
+        free = np.ones(self.N, bool)
+        free[held] = False
+        A = sp.csr_matrix(A)
+        x = X.copy()
+        rhs = b[free] - A[free][:, held] @ X[held]
+        self.be.factorize(A[free][:, free].tocsc())
+        x[free] = self.be.solve(rhs)
+        return x
+
+    def _solve_block(self, A, b, X, held):
+        n, na = self.n, self.na
+        A = sp.coo_matrix(A)
+        i, j, v = A.row, A.col, A.data
+        ai, aj = self.aux[i], self.aux[j]
+        aa = ai & aj
+        if np.any(self.vtx[i[aa]] != self.vtx[j[aa]]):
+            raise _NotBlockDiagonal
+        B = np.zeros((n, na, na))
+        np.add.at(B, (self.vtx[i[aa]], self.acomp[i[aa]], self.acomp[j[aa]]), v[aa])
+        uu = ~ai & ~aj
+        Auu = sp.csr_matrix((v[uu], (self.upos[i[uu]], self.upos[j[uu]])), shape=(2 * n, 2 * n))
+        ua = ~ai & aj
+        Aua = sp.csr_matrix((v[ua], (self.upos[i[ua]], self.apos[j[ua]])), shape=(2 * n, n * na))
+        Binv = np.linalg.inv(B)
+        Binv = 0.5 * (Binv + np.swapaxes(Binv, 1, 2))
+        P = sp.csr_matrix((Binv.ravel(), (self._bd_r, self._bd_c)), shape=(n * na, n * na))
+        W = (Aua @ P).tocsr()
+        S = (Auu - W @ Aua.T).tocsr()
+        ba = b[self.a_idx].ravel()
+        rhs = b[self.u_idx] - W @ ba
+        u = X[self.u_idx].copy()
+        hpos = self.upos[held]
+        if np.any(hpos < 0):
+            raise ValueError("only nodal variables (s, phi) can be held")
+        free = np.ones(2 * n, bool)
+        free[hpos] = False
+        if hpos.size:
+            rhs = rhs - S[:, hpos] @ u[hpos]
+        self.be.factorize(S[free][:, free].tocsc())
+        u[free] = self.be.solve(rhs[free])
+        a = (Binv @ (ba - Aua.T @ u).reshape(n, na, 1)).reshape(n, na)
+        x = np.empty(self.N)
+        x[self.u_idx] = u
+        x[self.a_idx] = a
+        return x
+
+
+class _NotBlockDiagonal(Exception):
+    pass
+
+
+#: step control of :func:`_run_phase`: the step length alpha is halved (down to ALPHA_MIN) after a step that
+#: multiplied the weighted constraint merit by more than GROWTH, and grows by ALPHA_UP (up to 1) after RECOVER
+#: consecutive steps that decreased it
+ALPHA_MIN, GROWTH, ALPHA_UP, RECOVER = 0.25, 1.0, 1.5, 3
+
+
+def _run_phase(prob, solver, cons, en, X0, held, progress, k0, max_iter):
+    """Guided projection steps with the stacked families, some variables held exactly, a step-length control and
+    the stopping rule.
+
+    Step: X* minimizes sum_c w_c |H_c X - r_c|^2 + sum_e w_e |K_e X - s_e|^2 + eps^2 |X - X_n|^2 (the guided
+    projection step of :mod:`nodes.solver.gp`, the energies' rows rebuilt at X_n) over X with X[held] = X_n[held];
+    X_{n+1} = X_n + alpha (X* - X_n). alpha starts at 1 and is halved (to at least ALPHA_MIN) whenever the
+    weighted constraint merit m = sum_c w_c |phi_c|^2 grows by more than GROWTH in a step (the full Gauss-Newton
+    steps of the plain iteration 2-cycled on free-edge corners: trapezoid with one free edge, C8 4e-2 after 150
+    steps); after RECOVER steps in a row that decrease m it grows again by ALPHA_UP.
+
+    Stopping rule: every constraint family's RMS below ``tol`` and the relative change of the target (13),
+    divided by alpha, below ``target_rtol`` in each of the last two steps."""
     from types import SimpleNamespace
-
-    from nodes.solver import make_backend
 
     comb_c, comb_e, hist = stacked_families(cons, en)
     cnames = [c.name for c in cons]
     t0 = time.perf_counter()
-    N = var.size
-    X = np.array(var.x0 if X0 is None else X0, dtype=np.float64).ravel().copy()
-    be = make_backend("auto")
+    N = X0.size
+    X = np.array(X0, dtype=np.float64)
     eye = sp.identity(N, format="csr")
-
-    def snapshot():
-        return {name: len(h) for name, h in hist.items()}
-
-    def rollback(lens):  # forget the history entries of a rejected trial point
-        for name, h in hist.items():
-            del h[lens[name]:]
-
-    def cfn(X):
-        phi, J = comb_c.fn(X)
-        return phi, J
+    eps2 = prob.damping ** 2
 
     def efn(X, k):
         if not en:
             return sp.csr_matrix((0, N)), np.zeros(0)
         return comb_e.fn(X, k)
 
-    phi, J = cfn(X)
-    K, s = efn(X, 0)
-
-    def stop(k):
-        """Stop when every constraint family is below tol and the target has settled (relative change)."""
-        if not stop_on or k < 2 or any(hist[c][-1] >= prob.tol for c in cnames):
-            return False
-        if "target" not in hist:
-            return True
-        t1, t0_ = hist["target"][-1], hist["target"][-2]
-        return abs(t1 * t1 - t0_ * t0_) <= prob.target_rtol * t1 * t1
-
-    mu, mu_min, mu_max = float(eps), float(eps), 1e2
-    reason, k = "max_iter", 0
+    phi, J = comb_c.fn(X)
+    m0 = float(phi @ phi)
+    targets = [prob.target_value(X)]
+    changes = []
+    alpha, good = 1.0, 0
+    reason, converged, k = "max_iterations", False, 0
     for k in range(1, max_iter + 1):
-        Jt = J.T.tocsr()
-        Kt = K.T.tocsr()
-        A0 = (Jt @ J + Kt @ K).tocsr()
-        b0 = Jt @ (J @ X - phi) + Kt @ s
-        m0 = float(phi @ phi)
-        lens = snapshot()
-        first = True
-        while True:
-            be.factorize((A0 + (mu * mu) * eye).tocsr().T)
-            Xn = be.solve(b0 + (mu * mu) * X)
-            if not np.all(np.isfinite(Xn)):
-                raise FloatingPointError(f"shell guided projection: non-finite iterate at step {k0 + k}")
-            rollback(lens)
-            phin, Jn = cfn(Xn)
-            m1 = float(phin @ phin)
-            if (not prob.step_safeguard or m1 <= ACCEPT_RATIO * m0 or m1 <= prob.tol ** 2 * phin.size
-                    or mu >= mu_max):
-                break
-            mu, first = min(4.0 * mu, mu_max), False
-        step = float(np.linalg.norm(Xn - X))
-        X, phi, J = Xn, phin, Jn
-        if first:
-            mu = max(mu_min, 0.5 * mu)
         K, s = efn(X, k)
+        A = (J.T @ J + K.T @ K + eps2 * eye).tocsr()
+        b = J.T @ (J @ X - phi) + K.T @ s + eps2 * X
+        Xs = solver.solve(A, b, X, held)
+        if not np.all(np.isfinite(Xs)):
+            raise FloatingPointError(f"shell guided projection: non-finite iterate at step {k0 + k}")
+        a_used = alpha
+        Xn = X + alpha * (Xs - X) if alpha < 1.0 else Xs
+        step = float(np.linalg.norm(Xn - X))
+        X = Xn
+        phi, J = comb_c.fn(X)
+        m1 = float(phi @ phi)
+        if m1 > GROWTH * m0 and m1 > prob.tol ** 2 * phi.size:
+            alpha, good = max(ALPHA_MIN, 0.5 * alpha), 0
+        else:
+            good += 1
+            if good >= RECOVER and alpha < 1.0:
+                alpha, good = min(1.0, ALPHA_UP * alpha), 0
+        m0 = m1
+        targets.append(prob.target_value(X))
+        changes.append(abs(targets[-1] - targets[-2]) / max(abs(targets[-1]), 1e-300) / a_used)
         if progress is not None:
-            progress(k0 + k, {"rms": {name: h[-1] for name, h in hist.items()}, "step": step,
-                              "time_s": time.perf_counter() - t0, "damping": mu})
-        if stop(k):
-            reason = "callback"
+            progress(k0 + k, {"rms": {name: h[-1] for name, h in hist.items() if h}, "step": step,
+                              "time_s": time.perf_counter() - t0, "alpha": a_used, "target": targets[-1]})
+        if (all(hist[c][-1] < prob.tol for c in cnames) and len(changes) >= 2
+                and max(changes[-2:]) <= prob.target_rtol):
+            reason, converged = "converged", True
             break
-    res = SimpleNamespace(X=X, iterations=k, reason=reason, time_s=time.perf_counter() - t0, backend=be.name)
+    K, s = efn(X, max_iter + 1)  # record the energies at the final iterate
+    res = SimpleNamespace(X=X, iterations=k if max_iter else 0, reason=reason, converged=converged,
+                          time_s=time.perf_counter() - t0, target_change=changes[-1] if changes else float("nan"))
     return res, hist
 
 
@@ -883,7 +1042,7 @@ def shell_field(prob: ShellProblem, X: np.ndarray):
         "kappa1": kap[:, 0] / L, "kappa2": kap[:, 1] / L, "kdir1": k1dir, "kdir2": k2dir,
         "alignment_deg": ang,
         "load_n_per_m2": (prob.q_plan_si + prob.p_surf_si * delta
-                          + prob.mu_si * delta * (np.abs(s1) + np.abs(s2))),
+                          + delta * member_load(s1, s2, prob.mu_si, prob.w_min_si, prob.irls_eps * sref * sref)[0]),
     }
     # alignment statistics where stresses and curvatures both have well-defined directions
     aniso_s = np.abs(s1 - s2) > 0.05 * np.abs(np.r_[s1, s2]).max()
