@@ -219,9 +219,8 @@ def test_square_alignment():
     assert metrics["alignment_mean_deg"] < 2.0
     assert metrics["alignment_p95_deg"] < 5.0
     fixed = field["vertex_support"] == 2
-    # fixed z is a weighted family (weight 10, docs/shell.md): it holds to a few mm RMS, 2 cm max on a 20 m span
-    assert np.sqrt(np.mean(field["V"][fixed, 2] ** 2)) < 0.01
-    assert np.abs(field["V"][fixed, 2]).max() < 0.05
+    # fixed z is held exactly after the soft first phase (docs/shell.md 'Stopping rule and step control')
+    assert np.abs(field["V"][fixed, 2]).max() < 1e-9
 
 
 def test_rectangle_two_free_edges():

@@ -66,8 +66,11 @@ def airy_kinks(V2: np.ndarray, F: np.ndarray, phi: np.ndarray):
 
 
 def lumped_loads(V: np.ndarray, F: np.ndarray, plan_load: float = 0.0, surface_load: float = 0.0,
-                 mu: float = 0.0, sigma_abs_sum: np.ndarray | None = None) -> np.ndarray:
-    """Downward load per vertex (N): one third of each triangle's load (module docstring)."""
+                 mu: float = 0.0, sigma_abs_sum: np.ndarray | None = None,
+                 member_load: np.ndarray | None = None) -> np.ndarray:
+    """Downward load per vertex (N): one third of each triangle's load (module docstring). ``member_load``
+    (optional, (nv,) N/m^2 of surface area) is a members' weight per vertex given directly, e.g. with a minimum
+    member weight (nodes.formstress.shell.member_load), averaged over each triangle's vertices."""
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
     a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
@@ -77,6 +80,8 @@ def lumped_loads(V: np.ndarray, F: np.ndarray, plan_load: float = 0.0, surface_l
     load_f = plan_load * plan + surface_load * surf
     if mu and sigma_abs_sum is not None:
         load_f = load_f + mu * surf * np.asarray(sigma_abs_sum)[F].mean(1)
+    if member_load is not None:
+        load_f = load_f + surf * np.asarray(member_load, dtype=np.float64)[F].mean(1)
     return np.bincount(F.ravel(), weights=np.repeat(load_f / 3.0, 3), minlength=len(V))
 
 

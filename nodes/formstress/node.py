@@ -194,12 +194,13 @@ class FormStressOptimize(Node):
                             "panel_load_n_per_m2, area_load_n_per_m2 and min_member_weight_n_per_m",
                             param="area_load_n_per_m2")
         if not metrics["converged"]:
-            rms = {k: v for k, v in metrics["rms"].items() if v is not None}
-            over = ", ".join(f"{k} {v:.2e}" for k, v in sorted(rms.items(), key=lambda kv: -kv[1])
-                             if v >= metrics["tol"]) or "none"
+            over = ", ".join(f"{k} {v:.2e}" for k, v in sorted(metrics["above_tol"].items(), key=lambda kv: -kv[1]))
+            change = metrics.get("target_last_change_rel")
+            change = "n/a" if change is None else f"{change:.2e}"
             ctx.warn(f"shell optimization not converged after {metrics['iterations']} iterations (max_iterations "
-                     f"{metrics['max_iterations']}): constraint RMS above tol {metrics['tol']:g}: {over}; target "
-                     f"{metrics['target_n_m']:.4g} N*m changed by {metrics['target_last_change_rel']:.2e} (relative, "
+                     f"{metrics['max_iterations']}): constraint RMS above tol ({metrics['tol']:g}; C6, C7 "
+                     f"{metrics['alignment_tol']:g}): {over or 'none'}; target "
+                     f"{metrics['target_n_m']:.4g} N*m changed by {change} (relative, "
                      f"target_rtol {metrics['target_rtol']:g}) in the last step. Raise max_iterations or see "
                      "docs/shell.md 'Stopping rule'")
         return {"field": field, "history": history}, metrics

@@ -119,6 +119,11 @@ SHELL_PARAMS: dict[str, Param] = {
     "tol": Param("float", default=1e-3, unit="1", min=0.0,
                  doc="stopping rule: every constraint family's RMS residual (dimensionless units, docs/shell.md) "
                      "below tol ..."),
+    "alignment_tol": Param("float", default=1e-2, unit="1", min=0.0,
+                           doc="stopping rule: the RMS bound for the direction families C6 (eigenvectors), C7 and "
+                               "C7_boundary (alignment (9)) instead of tol; they only define the principal directions "
+                               "a_i, not the equilibrium or the target (C7 = 0.01 is about 1 deg of misalignment where "
+                               "the principal curvatures differ by 0.5/L; the metrics report the angles)"),
     "target_rtol": Param("float", default=1e-3, unit="1", min=0.0,
                          doc="... and the target (13) changed by less than target_rtol (relative, per unit step "
                              "length) in each of the last two steps"),
@@ -129,6 +134,9 @@ SHELL_PARAMS: dict[str, Param] = {
 
 DEFAULT_WEIGHTS = {"C1": 1.0, "C2": 1.0, "C4": 1.0, "C5": 1.0, "C6": 1.0, "C7": 1.0, "C7_boundary": 0.1,
                    "C8": 1.0, "fixed_z": 10.0, "free_edge": 10.0, "pin_phi": 10.0}
+
+#: families that only define the principal directions a_i (stopping bound alignment_tol)
+ALIGNMENT_FAMILIES = ("C6", "C7", "C7_boundary")
 
 NAMES = ("s", "phi", "s_x", "s_y", "s_xx", "s_xy", "s_yy", "phi_xx", "phi_xy", "phi_yy", "delta",
          "lambda1", "lambda2", "sigma1", "sigma2", "a1_x", "a1_y", "a2_x", "a2_y")
@@ -236,7 +244,7 @@ class ShellProblem:
                  alignment_continuation=False, align_boundary=False, handles=None, handle_weight=1.0,
                  reference_weight=1e-4, target_weight=1e-3, smoothness_weight=1e-1, weights=None,
                  initial_rise_m=None, irls_eps=1e-4, max_iterations=150, soft_support_iterations=40, tol=1e-3,
-                 target_rtol=1e-3, damping=1e-3, fit_rings=2):
+                 alignment_tol=1e-2, target_rtol=1e-3, damping=1e-3, fit_rings=2):
         V = np.asarray(mesh["V"], dtype=np.float64)
         F = np.asarray(mesh["F"], dtype=np.int64)
         self.n = len(V)
@@ -284,7 +292,7 @@ class ShellProblem:
         self.reference_weight, self.target_weight = float(reference_weight), float(target_weight)
         self.smoothness_weight, self.handle_weight = float(smoothness_weight), float(handle_weight)
         self.irls_eps = float(irls_eps)
-        self.tol, self.target_rtol = float(tol), float(target_rtol)
+        self.tol, self.target_rtol, self.alignment_tol = float(tol), float(target_rtol), float(alignment_tol)
         self.w = dict(DEFAULT_WEIGHTS)
         for k, v in (weights or {}).items():
             if k not in DEFAULT_WEIGHTS and k not in ("target", "reference", "smoothness", "handles"):
@@ -304,6 +312,10 @@ class ShellProblem:
         self._boundary_tangents(mesh, boundary)
         self.handle_idx, self.handle_z = self._handles(handles)
         self.s_ref = self._initial_surface(initial_rise_m)
+
+    def family_tol(self, name: str) -> float:
+        """RMS bound of a family in the stopping rule: alignment_tol for the direction families, tol otherwise."""
+        return self.alignment_tol if name in ALIGNMENT_FAMILIES else self.tol
 
     # ------------------------------------------------------------------ setup helpers
     def _boundary_tangents(self, mesh, boundary):
@@ -748,7 +760,7 @@ def optimize_shell(mesh: dict, boundary: dict, *, progress=None, **shell_params)
         phases.append(("soft", cons, held_pins, prob.soft_support_iterations))
     phases.append(("exact", cons, held_exact, budget))
     X = var.x0.copy()
-    hist, iters, solve_time, res, phase_log = {}, 0, 0.0, None, []
+    hist, iters, solve_time, res, phase_log, last_change = {}, 0, 0.0, None, [], float("nan")
     solver = _StepSolver(prob)
     for i, (pname, pcons, held, max_iter) in enumerate(phases):
         X = X.copy()
@@ -766,6 +778,9 @@ def optimize_shell(mesh: dict, boundary: dict, *, progress=None, **shell_params)
         for name in hist:
             if name not in h:  # a family absent in this phase
                 hist[name].extend([float("nan")] * (len(h["C1"]) - (1 if i else 0)))
+        if res.iterations == 0 and phase_log:
+            res.target_change = last_change
+        last_change = res.target_change
         X, iters, solve_time = res.X, iters + res.iterations, solve_time + res.time_s
         phase_log.append({"phase": pname, "iterations": res.iterations, "converged": res.converged,
                           "target_n_m": float(prob.target_value(X))})
@@ -782,7 +797,9 @@ def optimize_shell(mesh: dict, boundary: dict, *, progress=None, **shell_params)
         "time_s": time.perf_counter() - t0, "solve_time_s": solve_time, "setup_time_s": t_setup,
         "backend": solver.name, "target_n_m": field["target"], "member_mass_kg": field["member_mass_kg"],
         "rms": table, "max_rms_residual": float(worst[1]), "worst_family": worst[0],
-        "target_last_change_rel": res.target_change, "tol": prob.tol, "target_rtol": prob.target_rtol,
+        "target_last_change_rel": res.target_change, "tol": prob.tol, "alignment_tol": prob.alignment_tol,
+        "target_rtol": prob.target_rtol,
+        "above_tol": {k: v for k, v in table.items() if k in hist and np.isfinite(v) and v >= prob.family_tol(k)},
         "support_height_error_m": fixed_err, "phases": phase_log,
     }
     metrics.update(extra)
@@ -916,29 +933,19 @@ def _run_phase(prob, solver, cons, en, X0, held, progress, k0, max_iter):
     divided by alpha, below ``target_rtol`` in each of the last two steps."""
     from types import SimpleNamespace
 
-    comb_c, comb_e, hist = stacked_families(cons, en)
+    sys_ = _NormalEquations(prob, cons, en)
+    hist = sys_.hist
     cnames = [c.name for c in cons]
     t0 = time.perf_counter()
-    N = X0.size
     X = np.array(X0, dtype=np.float64)
-    eye = sp.identity(N, format="csr")
-    eps2 = prob.damping ** 2
 
-    def efn(X, k):
-        if not en:
-            return sp.csr_matrix((0, N)), np.zeros(0)
-        return comb_e.fn(X, k)
-
-    phi, J = comb_c.fn(X)
-    m0 = float(phi @ phi)
+    m0 = sys_.constraints(X)
     targets = [prob.target_value(X)]
     changes = []
     alpha, good = 1.0, 0
     reason, converged, k = "max_iterations", False, 0
     for k in range(1, max_iter + 1):
-        K, s = efn(X, k)
-        A = (J.T @ J + K.T @ K + eps2 * eye).tocsr()
-        b = J.T @ (J @ X - phi) + K.T @ s + eps2 * X
+        A, b = sys_.normal_equations(X, k)
         Xs = solver.solve(A, b, X, held)
         if not np.all(np.isfinite(Xs)):
             raise FloatingPointError(f"shell guided projection: non-finite iterate at step {k0 + k}")
@@ -946,9 +953,8 @@ def _run_phase(prob, solver, cons, en, X0, held, progress, k0, max_iter):
         Xn = X + alpha * (Xs - X) if alpha < 1.0 else Xs
         step = float(np.linalg.norm(Xn - X))
         X = Xn
-        phi, J = comb_c.fn(X)
-        m1 = float(phi @ phi)
-        if m1 > GROWTH * m0 and m1 > prob.tol ** 2 * phi.size:
+        m1 = sys_.constraints(X)
+        if m1 > GROWTH * m0 and m1 > prob.tol ** 2 * sys_._rows_all:
             alpha, good = max(ALPHA_MIN, 0.5 * alpha), 0
         else:
             good += 1
@@ -960,14 +966,97 @@ def _run_phase(prob, solver, cons, en, X0, held, progress, k0, max_iter):
         if progress is not None:
             progress(k0 + k, {"rms": {name: h[-1] for name, h in hist.items() if h}, "step": step,
                               "time_s": time.perf_counter() - t0, "alpha": a_used, "target": targets[-1]})
-        if (all(hist[c][-1] < prob.tol for c in cnames) and len(changes) >= 2
+        if (all(hist[c][-1] < prob.family_tol(c) for c in cnames) and len(changes) >= 2
                 and max(changes[-2:]) <= prob.target_rtol):
             reason, converged = "converged", True
             break
-    K, s = efn(X, max_iter + 1)  # record the energies at the final iterate
+    sys_.energies(X, max_iter + 1)  # record the energies at the final iterate
     res = SimpleNamespace(X=X, iterations=k if max_iter else 0, reason=reason, converged=converged,
                           time_s=time.perf_counter() - t0, target_change=changes[-1] if changes else float("nan"))
     return res, hist
+
+
+class _NormalEquations:
+    """A = sum_c w_c H_c^T H_c + sum_e w_e K_e^T K_e + eps^2 I and b = sum_c w_c H_c^T r_c + sum_e w_e K_e^T s_e +
+    eps^2 X_n of one guided projection step (:mod:`nodes.solver.gp`), with the parts of the linear families (C1, C2,
+    fixed_z, free_edge, pin_phi, handles: constant H and r) and of the linear energies (fit smoothness, reference)
+    summed once; only the nonlinear families and the target's IRLS rows are rebuilt per step. ``hist`` holds the
+    unweighted RMS of every family and energy per evaluation (the form of Fig. 13)."""
+
+    def __init__(self, prob: ShellProblem, cons, energies):
+        self.prob, self.N = prob, prob.N
+        self.lin = [c for c in cons if c.name in prob._linear]
+        self.nonlin = [c for c in cons if c.name not in prob._linear]
+        self.en_var = [e for e in energies if e.name == "target"]
+        self.en_const = [e for e in energies if e.name != "target"]
+        self.hist = {c.name: [] for c in cons}
+        self.hist.update({e.name: [] for e in energies})
+        A = sp.csr_matrix((self.N, self.N))
+        b = np.zeros(self.N)
+        for c in self.lin:
+            Jc, bc = prob._linear[c.name]
+            w = _w(c.weight)
+            A = A + w * (Jc.T @ Jc)
+            b = b + w * (Jc.T @ bc)
+        self._ek = []
+        for e in self.en_const:
+            K, sv = e.fn(None, 0)
+            K = sp.csr_matrix(K)
+            w = _w(e.weight)
+            A = A + w * (K.T @ K)
+            b = b + w * (K.T @ np.asarray(sv, dtype=np.float64))
+            self._ek.append((e.name, K, np.asarray(sv, dtype=np.float64)))
+        self.A0 = (A + prob.damping ** 2 * sp.identity(self.N, format="csr")).tocsr()
+        self.b0 = b
+        self.rows = sum(prob._linear[c.name][0].shape[0] for c in self.lin)
+        self._nl = None
+
+    def constraints(self, X):
+        """Weighted constraint merit sum_c w_c |phi_c(X)|^2; records the RMS per family; keeps the nonlinear
+        Jacobians for the next step."""
+        m, nl, rows = 0.0, [], self.rows
+        for c in self.lin:
+            Jc, bc = self.prob._linear[c.name]
+            r = Jc @ X - bc
+            self.hist[c.name].append(float(np.sqrt(np.mean(r * r))) if r.size else 0.0)
+            m += _w(c.weight) * float(r @ r)
+        for c in self.nonlin:
+            r, Jc = c.fn(X)
+            self.hist[c.name].append(float(np.sqrt(np.mean(r * r))) if r.size else 0.0)
+            w = _w(c.weight)
+            m += w * float(r @ r)
+            nl.append((w, r, sp.csr_matrix(Jc)))
+            rows += r.size
+        self._nl, self._rows_all = nl, rows
+        return m
+
+    def energies(self, X, k):
+        out = []
+        for name, K, sv in self._ek:
+            r = K @ X - sv
+            self.hist[name].append(float(np.sqrt(np.mean(r * r))) if r.size else 0.0)
+        for e in self.en_var:
+            K, sv = e.fn(X, k)
+            K = sp.csr_matrix(K)
+            r = K @ X - sv
+            self.hist[e.name].append(float(np.sqrt(np.mean(r * r))) if r.size else 0.0)
+            out.append((_w(e.weight, k), K, np.asarray(sv, dtype=np.float64)))
+        return out
+
+    def normal_equations(self, X, k):
+        """(A, b) of the step from X (after :meth:`constraints` was called at X)."""
+        A, b = self.A0, self.b0 + self.prob.damping ** 2 * X
+        for w, r, Jc in self._nl:
+            A = A + w * (Jc.T @ Jc)
+            b = b + w * (Jc.T @ (Jc @ X - r))
+        for w, K, sv in self.energies(X, k):
+            A = A + w * (K.T @ K)
+            b = b + w * (K.T @ sv)
+        return A.tocsr(), b
+
+
+def _w(weight, k=0):
+    return float(weight(k) if callable(weight) else weight)
 
 
 def stacked_families(cons, energies):

@@ -11,7 +11,7 @@ import numpy as np
 from nodes.boundary import make_boundary, triangulate_domain
 
 from .check import lumped_loads, weak_equilibrium
-from .shell import SHELL_PARAMS, G, optimize_shell
+from .shell import SHELL_PARAMS, G, member_load, optimize_shell
 
 __all__ = ["EXAMPLES", "GRAPHS_DIR", "field_loads", "load_example", "run_example"]
 
@@ -39,9 +39,14 @@ def field_loads(field: dict, params: dict) -> np.ndarray:
     panel = (p["panel_load_n_per_m2"] if p.get("panel_density_kg_per_m3") is None
              else p["panel_density_kg_per_m3"] * p["panel_thickness_m"] * G)
     surf = panel + (p["area_load_n_per_m2"] if p["area_load_reference"] == "surface" else 0.0)
-    mu = G * p["steel_density_kg_per_m3"] / p["allowable_stress_pa"] if p["include_member_weight"] else 0.0
-    return lumped_loads(field["V"], field["F"], plan_load=plan, surface_load=surf, mu=mu,
-                        sigma_abs_sum=np.abs(field["sigma1"]) + np.abs(field["sigma2"]))
+    if not p["include_member_weight"]:
+        return lumped_loads(field["V"], field["F"], plan_load=plan, surface_load=surf)
+    # members' weight per surface area: fully stressed mu |sigma_i|, at least the lightest members' (shell.member_load;
+    # the smoothing eps of |sigma| is dropped: the check uses the exact absolute value)
+    mu = G * p["steel_density_kg_per_m3"] / p["allowable_stress_pa"]
+    w_min = p["min_member_weight_n_per_m"] / p["member_spacing_m"]
+    mem, _, _ = member_load(field["sigma1"], field["sigma2"], mu, w_min, 1e-12)
+    return lumped_loads(field["V"], field["F"], plan_load=plan, surface_load=surf, member_load=mem)
 
 
 def run_example(name: str, target_vertices: int | None = None, **overrides):

@@ -1,0 +1,136 @@
+"""Shell mode on boundaries that are not the examples: exact fixed support heights, the stopping rule and its
+warning, the members' minimum weight (self-weight-only shells), user errors, and the block-elimination step
+solver against a direct solve."""
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from nodegraph.errors import NodeError
+from nodegraph.testing import run_node
+from nodes.boundary import make_boundary, triangulate_domain
+from nodes.formstress.node import FormStressOptimize
+from nodes.formstress.shell import ShellProblem, _StepSolver, member_load, optimize_shell
+
+DEMO = {"mode": "shell", "area_load_reference": "surface", "include_member_weight": True, "align_curvature": True}
+
+
+def shell(polygon, z=0.0, support="fixed", n=160):
+    b = make_boundary(polygon, z=z, support=support)
+    return b, triangulate_domain(b, target_vertices=n)
+
+
+def test_member_load_is_a_smooth_max_with_its_derivatives():
+    """m_i = smax(mu |sigma_i|_e, w_min): within w_min/40 of the max of the two, derivatives by finite differences."""
+    rng = np.random.default_rng(0)
+    s1, s2 = rng.normal(scale=3.0, size=50), rng.normal(scale=3.0, size=50)
+    mu, w, eps = 0.7, 1.2, 1e-4
+    m, d1, d2 = member_load(s1, s2, mu, w, eps)
+    exact = np.maximum(mu * np.sqrt(s1 ** 2 + eps), w) + np.maximum(mu * np.sqrt(s2 ** 2 + eps), w)
+    assert np.all(m >= exact - 1e-12) and np.all(m <= exact + 2 * w / 40 + 1e-12)
+    h = 1e-6
+    fd1 = (member_load(s1 + h, s2, mu, w, eps)[0] - member_load(s1 - h, s2, mu, w, eps)[0]) / (2 * h)
+    fd2 = (member_load(s1, s2 + h, mu, w, eps)[0] - member_load(s1, s2 - h, mu, w, eps)[0]) / (2 * h)
+    assert np.allclose(d1, fd1, atol=1e-6) and np.allclose(d2, fd2, atol=1e-6)
+    # without a minimum it is the fully stressed weight of section 4.1
+    m0, _, _ = member_load(s1, s2, mu, 0.0, eps)
+    assert np.allclose(m0, mu * (np.sqrt(s1 ** 2 + eps) + np.sqrt(s2 ** 2 + eps)))
+
+
+def test_step_solver_equals_a_direct_solve_with_held_variables():
+    """The block elimination (Schur complement on nodal s, phi) gives the minimizer of the step's quadratic with the
+    held variables fixed, as a direct sparse solve of the reduced system does."""
+    b, m = shell([[0, 0], [12, 0], [12, 8], [0, 8]], support=["fixed", "none", "free_z", "fixed"], n=80)
+    prob = ShellProblem(m, b)
+    var = prob.variables()
+    cons, en = prob.families()
+    from nodes.formstress.shell import _NormalEquations
+
+    ne = _NormalEquations(prob, cons, en)
+    rng = np.random.default_rng(2)
+    X = var.x0 + 0.05 * rng.normal(size=var.size)
+    ne.constraints(X)
+    A, rhs = ne.normal_equations(X, 1)
+    held = np.r_[prob.off["phi"] + prob.pin_idx, prob.off["s"] + prob.fixed_idx]
+    x = _StepSolver(prob).solve(A, rhs, X, held)
+    free = np.setdiff1d(np.arange(prob.N), held)
+    A = sp.csr_matrix(A)
+    ref = X.copy()
+    ref[free] = sp.linalg.spsolve(A[free][:, free].tocsc(), rhs[free] - A[free][:, held] @ X[held])
+    assert np.array_equal(x[held], X[held])
+    assert np.abs(x - ref).max() < 1e-7 * (1 + np.abs(ref).max())
+
+
+def test_fixed_heights_exact_on_sloped_mixed_supports():
+    """Sloped fixed edges, a free_z edge and an unsupported edge: every vertex with support 'fixed' ends at its
+    given height (linear along the polygon edge) to rounding, converged or not (this mix does not converge within
+    30 steps: docs/shell.md 'Limitations'), and the free_z / unsupported vertices move."""
+    P = [[0, 0], [16, 0], [18, 10], [6, 14], [-2, 8]]
+    b, m = shell(P, z=[0.0, 1.0, 2.5, 2.0, 0.5], support=["fixed", "fixed", "free_z", "none", "fixed"], n=180)
+    field, met, _ = optimize_shell(m, b, max_iterations=30, soft_support_iterations=10,
+                                   **{k: v for k, v in DEMO.items() if k != "mode"})
+    fixed = field["vertex_support"] == 2
+    assert fixed.sum() > 20
+    assert np.abs(field["V"][fixed, 2] - m["V"][fixed, 2]).max() < 1e-9
+    assert met["support_height_error_m"] < 1e-9
+    moved = field["vertex_support"] < 2
+    assert np.abs(field["V"][moved, 2] - m["V"][moved, 2]).max() > 0.1
+
+
+def test_sloped_square_converges_with_exact_heights():
+    """Two sloped supported edges (heights 0 and 3 m): converged (every family below tol, target settled) with the
+    fixed heights exact; the soft first phase had them off by millimetres."""
+    b, m = shell([[0, 0], [16, 0], [16, 16], [0, 16]], z=[0.0, 0.0, 3.0, 3.0], n=160)
+    field, met, _ = optimize_shell(m, b, **{k: v for k, v in DEMO.items() if k != "mode"})
+    assert met["converged"] and met["max_rms_residual"] < met["tol"], met["rms"]
+    fixed = field["vertex_support"] == 2
+    assert np.abs(field["V"][fixed, 2] - m["V"][fixed, 2]).max() < 1e-9
+    assert [p["phase"] for p in met["phases"]] == ["soft", "exact"]
+    assert met["phases"][-1]["converged"]
+
+
+def test_not_converged_warns_and_converged_does_not():
+    b, m = shell([[0, 0], [14, 0], [14, 14], [0, 14]], n=150)
+    out, met = run_node(FormStressOptimize, inputs={"mesh": m, "boundary": b}, params=dict(DEMO))
+    assert met["converged"] and met.get("warnings", []) == []
+    assert met["max_rms_residual"] < met["tol"] and met["target_last_change_rel"] <= met["target_rtol"]
+    _, met2 = run_node(FormStressOptimize, inputs={"mesh": m, "boundary": b}, params=dict(DEMO, max_iterations=2))
+    assert not met2["converged"] and met2["iterations"] == 2
+    assert len(met2["warnings"]) == 1
+    w = met2["warnings"][0]
+    assert "not converged after 2 iterations" in w and "max_iterations 2" in w and "C8" in w
+
+
+def test_self_weight_only_form_finds_with_the_members_weight():
+    """Both surface loads zero: the load is the members' weight, at least min_member_weight_n_per_m /
+    member_spacing_m per surface area and direction; the form is a real vault (rise of the same order as the loaded
+    one), not a flat plate under a 0.01 N load."""
+    b, m = shell([[0, 0], [14, 0], [14, 14], [0, 14]], n=150)
+    _, loaded = run_node(FormStressOptimize, inputs={"mesh": m, "boundary": b}, params=dict(DEMO))
+    _, selfw = run_node(FormStressOptimize, inputs={"mesh": m, "boundary": b},
+                        params=dict(DEMO, panel_load_n_per_m2=0.0, area_load_n_per_m2=0.0))
+    plan = 14.0 * 14.0
+    w_min = 15.0 / 1.25  # N/m^2 per direction, the defaults
+    assert selfw["total_load_n"] > 2 * w_min * plan * 0.999
+    assert selfw["total_load_n"] < 2 * w_min * plan * 1.5
+    assert selfw["converged"] and selfw.get("warnings", []) == []
+    assert 0.3 * loaded["rise_m"] < selfw["rise_m"] < 3.0 * loaded["rise_m"]
+    # no member weight and no surface load: nothing to form-find for
+    with pytest.raises(NodeError) as e:
+        run_node(FormStressOptimize, inputs={"mesh": m, "boundary": b},
+                 params=dict(DEMO, panel_load_n_per_m2=0.0, area_load_n_per_m2=0.0, include_member_weight=False))
+    assert e.value.param == "area_load_n_per_m2" and e.value.exit_code == 3
+
+
+def test_user_errors_are_node_errors():
+    b, m = shell([[0, 0], [10, 0], [10, 8], [0, 8]], support="none", n=60)
+    with pytest.raises(NodeError) as e:
+        run_node(FormStressOptimize, inputs={"mesh": m, "boundary": b}, params={"mode": "shell"})
+    assert e.value.input == "boundary" and "no supported boundary edge" in str(e.value) and e.value.exit_code == 3
+    b, m = shell([[0, 0], [10, 0], [10, 8], [0, 8]], n=60)
+    with pytest.raises(NodeError) as e:
+        run_node(FormStressOptimize, inputs={"mesh": m, "boundary": b}, params={"mode": "shell", "weights": {"C9": 1}})
+    assert e.value.param == "weights" and "C9" in str(e.value)
+    with pytest.raises(NodeError) as e:
+        run_node(FormStressOptimize, inputs={"mesh": m, "boundary": b},
+                 params={"mode": "shell", "handles": [[1.0, 2.0]]})
+    assert e.value.param == "handles"
