@@ -88,6 +88,9 @@ SHELL_PARAMS: dict[str, Param] = {
                               doc="expected member spacing (the quad mesh's edge length, QuadExtract edge_length)"),
     "align_curvature": Param("bool", default=True, unit="",
                              doc="principal stress directions conjugate on the design surface (Equ. (9), C7)"),
+    "alignment_ramp_iterations": Param("int", default=20, unit="1", min=0, max=10000,
+                                       doc="continuation of the alignment weight: C7's weight grows geometrically from "
+                                           "1/100 of its value to its value over the first this many steps (0: off)"),
     "alignment_continuation": Param("bool", default=False, unit="",
                                     doc="with align_curvature: first optimize without (9), then switch (9) on from "
                                         "that form (both within the max_iterations budget)"),
@@ -101,7 +104,11 @@ SHELL_PARAMS: dict[str, Param] = {
     "target_weight": Param("float", default=1e-3, unit="1", min=0.0,
                            doc="weight of the target functional (16) (Fig. 13: 1e-8 ... 1e-2)"),
     "smoothness_weight": Param("float", default=1e-1, unit="1", min=0.0,
-                               doc="weight of the Taylor-fit residual (14) of s and phi on 1-ring edges"),
+                               doc="weight of the Taylor-fit residual (14) of phi on 1-ring edges (suppresses nodal "
+                                   "oscillations of phi that the fitted derivatives do not see)"),
+    "smoothness_s_weight": Param("float", default=1e-2, unit="1", min=0.0,
+                                 doc="weight of the Taylor-fit residual (14) of s on 1-ring edges (with 0.1 the form "
+                                     "flattened once the support heights were exact: ellipse 14.4 -> 40.4 MN m)"),
     "weights": Param("json", default=None, unit="1",
                      doc="optional per-family weights, e.g. {\"C7\": 1.0, \"C8\": 1.0, \"fixed_z\": 10.0}"),
     "initial_rise_m": Param("float", default=None, unit="m",
@@ -241,8 +248,10 @@ class ShellProblem:
                  panel_thickness_m=None, area_load_n_per_m2=1000.0, area_load_reference="plan",
                  include_member_weight=True, steel_density_kg_per_m3=7850.0, allowable_stress_pa=235e6,
                  min_member_weight_n_per_m=15.0, member_spacing_m=1.25, align_curvature=True,
+                 alignment_ramp_iterations=20,
                  alignment_continuation=False, align_boundary=False, handles=None, handle_weight=1.0,
-                 reference_weight=1e-4, target_weight=1e-3, smoothness_weight=1e-1, weights=None,
+                 reference_weight=1e-4, target_weight=1e-3, smoothness_weight=1e-1, smoothness_s_weight=1e-2,
+                 weights=None,
                  initial_rise_m=None, irls_eps=1e-4, max_iterations=150, soft_support_iterations=40, tol=1e-3,
                  alignment_tol=1e-2, target_rtol=1e-3, damping=1e-3, fit_rings=2):
         V = np.asarray(mesh["V"], dtype=np.float64)
@@ -288,6 +297,7 @@ class ShellProblem:
         self.align_curvature, self.align_boundary = bool(align_curvature), bool(align_boundary)
         self.alignment_continuation = bool(alignment_continuation)
         self.damping = float(damping)
+        self.alignment_ramp_iterations = int(alignment_ramp_iterations)
         self.max_iterations, self.soft_support_iterations = int(max_iterations), int(soft_support_iterations)
         self.reference_weight, self.target_weight = float(reference_weight), float(target_weight)
         self.smoothness_weight, self.handle_weight = float(smoothness_weight), float(handle_weight)
@@ -295,13 +305,17 @@ class ShellProblem:
         self.tol, self.target_rtol, self.alignment_tol = float(tol), float(target_rtol), float(alignment_tol)
         self.w = dict(DEFAULT_WEIGHTS)
         for k, v in (weights or {}).items():
-            if k not in DEFAULT_WEIGHTS and k not in ("target", "reference", "smoothness", "handles"):
+            if k not in DEFAULT_WEIGHTS and k not in ("target", "reference", "smoothness", "smoothness_s",
+                                                      "smoothness_phi", "handles"):
                 raise ShellInputError(f"unknown weight key {k!r}; known: {sorted(DEFAULT_WEIGHTS)} + target, "
-                                      "reference, smoothness, handles", param="weights")
+                                      "reference, smoothness, smoothness_s, smoothness_phi, handles", param="weights")
             self.w[k] = float(v)
         self.target_weight = float(self.w.pop("target", self.target_weight))
         self.reference_weight = float(self.w.pop("reference", self.reference_weight))
-        self.smoothness_weight = float(self.w.pop("smoothness", self.smoothness_weight))
+        sm = self.w.pop("smoothness", None)  # both fields; smoothness_s / smoothness_phi one of them
+        self.smoothness_weight = float(sm) if sm is not None else self.smoothness_weight
+        self.smoothness_s_weight = float(self.w.pop("smoothness_s", sm if sm is not None else smoothness_s_weight))
+        self.smoothness_phi_weight = float(self.w.pop("smoothness_phi", self.smoothness_weight))
         self.handle_weight = float(self.w.pop("handles", self.handle_weight))
         # --- geometry
         self.A = vertex_areas(self.V2, F)  # dimensionless plan areas of influence (Equ. (16))
@@ -466,6 +480,7 @@ class ShellProblem:
              - sp.diags(0.5 * d[:, 0] ** 2) @ D["xx"][v] - sp.diags(d[:, 0] * d[:, 1]) @ D["xy"][v]
              - sp.diags(0.5 * d[:, 1] ** 2) @ D["yy"][v])
         self._Rfit = (sp.diags(1.0 / l2) @ R).tocsr()
+        self._Rfit_center = v
         return self._Rfit
 
     # ------------------------------------------------------------------ families
@@ -516,7 +531,10 @@ class ShellProblem:
         if self.handle_idx.size:
             lin["handles"] = (place([("s", eye[self.handle_idx])]), self.handle_z)
         Rf = self._fit_residual_matrix()
-        lin["fit_s"] = (place([("s", Rf)]), np.zeros(Rf.shape[0]))
+        # s: no rows centred at supported vertices, whose one-sided fits cannot follow the steep slope a shell may
+        # have at its support; with them the form flattened once the support heights were exact
+        keep = self.support[self._Rfit_center] <= SUPPORT_NONE
+        lin["fit_s"] = (place([("s", Rf[keep])]), np.zeros(int(keep.sum())))
         lin["fit_phi"] = (place([("phi", Rf)]), np.zeros(Rf.shape[0]))
         return lin
 
@@ -686,7 +704,9 @@ class ShellProblem:
                 Constraint("C4", self.fn_C4, w["C4"]), Constraint("C5", self.fn_C5, w["C5"]),
                 Constraint("C6", self.fn_C6, w["C6"])]
         if self.align_curvature:
-            cons.append(Constraint("C7", self.fn_C7, w["C7"]))
+            w7, K7 = w["C7"], self.alignment_ramp_iterations
+            cons.append(Constraint("C7", self.fn_C7, w7 if K7 <= 0 else
+                                   (lambda k: w7 * min(1.0, 10.0 ** (-2.0 + 2.0 * k / K7)))))
         if self.align_boundary and self.align_b_idx.size:
             cons.append(Constraint("C7_boundary", self.fn_C7_boundary, w["C7_boundary"]))
         if self.eq_idx.size:
@@ -701,9 +721,10 @@ class ShellProblem:
             en.append(Energy("target", self.energy_target, self.target_weight))
         if self.reference_weight > 0:
             en.append(Energy("reference", self.energy_reference, self.reference_weight))
-        if self.smoothness_weight > 0:
-            en.append(Energy("fit_smoothness_s", self._lin_energy("fit_s"), self.smoothness_weight))
-            en.append(Energy("fit_smoothness_phi", self._lin_energy("fit_phi"), self.smoothness_weight))
+        if self.smoothness_s_weight > 0:
+            en.append(Energy("fit_smoothness_s", self._lin_energy("fit_s"), self.smoothness_s_weight))
+        if self.smoothness_phi_weight > 0:
+            en.append(Energy("fit_smoothness_phi", self._lin_energy("fit_phi"), self.smoothness_phi_weight))
         return cons, en
 
     # ------------------------------------------------------------------ outputs
@@ -939,7 +960,7 @@ def _run_phase(prob, solver, cons, en, X0, held, progress, k0, max_iter):
     t0 = time.perf_counter()
     X = np.array(X0, dtype=np.float64)
 
-    m0 = sys_.constraints(X)
+    m0 = sys_.constraints(X, k0)
     targets = [prob.target_value(X)]
     changes = []
     alpha, good = 1.0, 0
@@ -953,7 +974,7 @@ def _run_phase(prob, solver, cons, en, X0, held, progress, k0, max_iter):
         Xn = X + alpha * (Xs - X) if alpha < 1.0 else Xs
         step = float(np.linalg.norm(Xn - X))
         X = Xn
-        m1 = sys_.constraints(X)
+        m1 = sys_.constraints(X, k0 + k)
         if m1 > GROWTH * m0 and m1 > prob.tol ** 2 * sys_._rows_all:
             alpha, good = max(ALPHA_MIN, 0.5 * alpha), 0
         else:
@@ -993,8 +1014,12 @@ class _NormalEquations:
         self.hist.update({e.name: [] for e in energies})
         A = sp.csr_matrix((self.N, self.N))
         b = np.zeros(self.N)
+        self._lin_var = []  # linear families with a weight that changes with the step: (weight fn, J^T J, J^T b)
         for c in self.lin:
             Jc, bc = prob._linear[c.name]
+            if callable(c.weight):
+                self._lin_var.append((c.weight, (Jc.T @ Jc).tocsr(), Jc.T @ bc))
+                continue
             w = _w(c.weight)
             A = A + w * (Jc.T @ Jc)
             b = b + w * (Jc.T @ bc)
@@ -1011,7 +1036,7 @@ class _NormalEquations:
         self.rows = sum(prob._linear[c.name][0].shape[0] for c in self.lin)
         self._nl = None
 
-    def constraints(self, X):
+    def constraints(self, X, k=0):
         """Weighted constraint merit sum_c w_c |phi_c(X)|^2; records the RMS per family; keeps the nonlinear
         Jacobians for the next step."""
         m, nl, rows = 0.0, [], self.rows
@@ -1019,11 +1044,11 @@ class _NormalEquations:
             Jc, bc = self.prob._linear[c.name]
             r = Jc @ X - bc
             self.hist[c.name].append(float(np.sqrt(np.mean(r * r))) if r.size else 0.0)
-            m += _w(c.weight) * float(r @ r)
+            m += _w(c.weight, k) * float(r @ r)
         for c in self.nonlin:
             r, Jc = c.fn(X)
             self.hist[c.name].append(float(np.sqrt(np.mean(r * r))) if r.size else 0.0)
-            w = _w(c.weight)
+            w = _w(c.weight, k)
             m += w * float(r @ r)
             nl.append((w, r, sp.csr_matrix(Jc)))
             rows += r.size
@@ -1046,6 +1071,10 @@ class _NormalEquations:
     def normal_equations(self, X, k):
         """(A, b) of the step from X (after :meth:`constraints` was called at X)."""
         A, b = self.A0, self.b0 + self.prob.damping ** 2 * X
+        for wfn, JtJ, Jtb in self._lin_var:
+            w = _w(wfn, k)
+            A = A + w * JtJ
+            b = b + w * Jtb
         for w, r, Jc in self._nl:
             A = A + w * (Jc.T @ Jc)
             b = b + w * (Jc.T @ (Jc @ X - r))
