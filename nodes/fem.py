@@ -54,13 +54,17 @@ __all__ = [
     "MechanismError",
     "assemble_frame",
     "default_span",
+    "factor_free",
+    "member_forces",
     "face_areas",
     "frame_check",
     "frame_sections",
     "load_vector",
     "local_stiffness",
     "member_axes",
+    "plan_area",
     "solve_frame",
+    "stability_params",
     "structure_load_cases",
     "support_dofs",
     "vertex_area_loads",
@@ -230,8 +234,11 @@ def _factor(Ks: sp.csc_matrix, solver: str):
         lu = spla.splu(Ks, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
     except RuntimeError:  # "Factor is exactly singular"
         raise _Singular() from None
-    du = np.abs(lu.U.diagonal())
+    dd = lu.U.diagonal()
+    du = np.abs(dd)
     if not np.all(np.isfinite(du)) or du.min() < PIVOT_TOL * max(du.max(), 1.0):
+        raise _Singular()
+    if np.any(dd < 0):  # symmetric pivoting on the diagonal: U's diagonal is D of L D L^T (inertia)
         raise _Singular()
     return lu.solve, "splu"
 
@@ -248,6 +255,74 @@ def _mechanism_vertices(Ks: sp.csc_matrix, free: np.ndarray, solver: str) -> np.
     score = np.abs(y)
     dof = free[score > 1e-2]
     return np.unique(dof // 6)
+
+
+def factor_free(K: sp.spmatrix, free: np.ndarray, solver: str = "auto", diagnose: bool = True):
+    """Factorize the stiffness ``K`` (n x n) on the ``free`` DOFs (Jacobi-scaled, :func:`_factor`).
+
+    Returns ``(solve_loads, solver_name)``; ``solve_loads(F)`` maps global load vectors (k, n) to
+    displacements (k, n) (zero on the restrained DOFs); ``solve_loads.free``, ``.scale`` (the Jacobi
+    scaling s, K_s = S K_ff S) and ``.solve_scaled`` (the raw solve with K_s) are attached for reuse
+    (e.g. as the inverse operator of a shift-invert eigen solve). Raises :class:`MechanismError` when
+    ``K`` is singular or not positive definite (naming the moving vertices if ``diagnose``).
+    """
+    n = K.shape[0]
+    Kf = K[free][:, free].tocsc()
+    diag = Kf.diagonal()
+    if np.any(diag <= 0):
+        bad = np.unique(free[diag <= 0] // 6)
+        raise MechanismError(f"unrestrained degrees of freedom with no stiffness at vertices {bad[:20].tolist()}", bad)
+    s = 1.0 / np.sqrt(diag)
+    Ks = sp.csc_matrix(Kf.multiply(s[:, None]).multiply(s[None, :]))
+    if len(free) == 0:
+        def solve(b):
+            return b
+        used_solver = "none"
+    else:
+        try:
+            solve, used_solver = _factor(Ks, solver)
+        except _Singular:
+            if not diagnose:
+                raise MechanismError("the matrix is singular or not positive definite", np.zeros(0)) from None
+            verts = _mechanism_vertices(Ks, free, solver)
+            raise MechanismError(
+                f"the frame is a mechanism (singular stiffness); unrestrained vertices: {verts[:30].tolist()}"
+                + (" ..." if verts.size > 30 else "") + " - add supports or members", verts) from None
+
+    def solve_loads(Fg: np.ndarray) -> np.ndarray:
+        """Displacements (k, n) for global load vectors Fg (k, n) with the same factorization."""
+        Fg = np.atleast_2d(Fg)
+        yk = np.asarray(solve((Fg[:, free] * s[None, :]).T)).reshape(len(free), Fg.shape[0])
+        Uk = np.zeros((Fg.shape[0], n))
+        Uk[:, free] = (yk * s[:, None]).T
+        return Uk
+
+    solve_loads.free = free
+    solve_loads.scale = s
+    solve_loads.solve_scaled = solve
+    solve_loads.Ks = Ks
+    return solve_loads, used_solver
+
+
+def member_forces(k_el, T, dofs, U, f_eq_loc, q_loc, L, samples: int = 21):
+    """Member end forces and the force resultants along the members from displacements.
+
+    ``k_el`` (m,12,12) local element matrices (K, or K + K_G for a second-order analysis), ``T``
+    (m,12,12), ``dofs`` (m,12), ``U`` (nc, 6 nv) displacements, ``f_eq_loc`` (nc,m,12) consistent loads,
+    ``q_loc`` (nc,m,3) local uniform loads (N/m). Returns ``(f_loc, N_i, N_j, N_end, M_max)``: local end
+    forces on the member (nc,m,12), the axial force at both ends and the end value of larger magnitude
+    (tension positive), and the largest resultant bending moment sqrt(My^2 + Mz^2) at ``samples``
+    points (exact at the ends). Along the member N(x) = -f0 - qx x, My(x) = -(f4 + x f2 + qz x^2/2),
+    Mz(x) = -(f5 - x f1 - qy x^2/2) (first-order equilibrium of the element)."""
+    ul = np.einsum("eij,cej->cei", T, U[:, dofs])
+    f_loc = np.einsum("eij,cej->cei", k_el, ul) - f_eq_loc
+    N_i, N_j = -f_loc[..., 0], f_loc[..., 6]
+    N_end = np.where(np.abs(N_j) > np.abs(N_i), N_j, N_i)
+    xs = np.linspace(0.0, 1.0, samples)[:, None, None] * L[None, None, :]
+    My = -(f_loc[..., 4][None] + xs * f_loc[..., 2][None] + 0.5 * q_loc[..., 2][None] * xs**2)
+    Mz = -(f_loc[..., 5][None] - xs * f_loc[..., 1][None] - 0.5 * q_loc[..., 1][None] * xs**2)
+    M_max = np.sqrt(My**2 + Mz**2).max(axis=0)
+    return f_loc, N_i, N_j, N_end, M_max
 
 
 def solve_frame(V, edges, sections: dict, supports, loads, member_loads=None, solver: str = "auto") -> dict:
@@ -303,41 +378,13 @@ def solve_frame(V, edges, sections: dict, supports, loads, member_loads=None, so
     restrained = supports.copy()
     restrained[~used] = True
     free = np.flatnonzero(~restrained.ravel())
-    K = asm["K"]
-    Kf = K[free][:, free].tocsc()
-    diag = Kf.diagonal()
-    if np.any(diag <= 0):
-        bad = np.unique(free[diag <= 0] // 6)
-        raise MechanismError(f"unrestrained degrees of freedom with no stiffness at vertices {bad[:20].tolist()}", bad)
-    s = 1.0 / np.sqrt(diag)
-    Ks = sp.csc_matrix(Kf.multiply(s[:, None]).multiply(s[None, :]))
     t1 = time.perf_counter()
-    if len(free) == 0:
-        def solve(b):
-            return b
-        used_solver = "none"
-    else:
-      try:
-        solve, used_solver = _factor(Ks, solver)
-      except _Singular:
-        verts = _mechanism_vertices(Ks, free, solver)
-        raise MechanismError(
-            f"the frame is a mechanism (singular stiffness); unrestrained vertices: {verts[:30].tolist()}"
-            + (" ..." if verts.size > 30 else "") + " - add supports or members", verts) from None
-    def solve_loads(Fg: np.ndarray) -> np.ndarray:
-        """Displacements (k, 6 nv) for global load vectors Fg (k, 6 nv) with the same factorization."""
-        Fg = np.atleast_2d(Fg)
-        yk = np.asarray(solve((Fg[:, free] * s[None, :]).T)).reshape(len(free), Fg.shape[0])
-        Uk = np.zeros((Fg.shape[0], 6 * nv))
-        Uk[:, free] = (yk * s[:, None]).T
-        return Uk
-
+    solve_loads, used_solver = factor_free(asm["K"], free, solver)
     U = solve_loads(F)
     t2 = time.perf_counter()
 
-    ue = U[:, dofs]                                                    # (nc,m,12)
-    ul = np.einsum("eij,cej->cei", T, ue)
-    f_loc = np.einsum("eij,cej->cei", k, ul) - f_eq_loc
+    f_loc, N_i, N_j, N_end, M_max = member_forces(k, T, dofs, U, f_eq_loc, q_loc, L)
+    ul = np.einsum("eij,cej->cei", T, U[:, dofs])
     f_glob = np.einsum("eji,cej->cei", T, f_loc)
     reactions = (_scatter(dofs, f_glob, 6 * nv) - P.reshape(nc, -1)).reshape(nc, nv, 6)
     reactions[np.broadcast_to(~restrained[None], reactions.shape)] = 0.0
@@ -359,21 +406,13 @@ def solve_frame(V, edges, sections: dict, supports, loads, member_loads=None, so
     work = 0.5 * np.einsum("cd,cd->c", P.reshape(nc, -1), U) + 0.5 * np.einsum("cei,cei->c", f_eq_loc, ul) \
         + (q_loc[..., 0] ** 2 * L**3 / (24 * E * A)).sum(axis=1) + e_bq.sum(axis=1)
 
-    # internal forces along the member: N(x) = -f0 - qx x, My(x) = -(f4 + x f2 + qz x^2/2),
-    # Mz(x) = -(f5 - x f1 - qy x^2/2)
-    N_i, N_j = -f_loc[..., 0], f_loc[..., 6]
-    N_end = np.where(np.abs(N_j) > np.abs(N_i), N_j, N_i)
-    xs = np.linspace(0.0, 1.0, 21)[:, None, None] * L[None, None, :]   # (21,1,m)
-    My = -(f_loc[..., 4][None] + xs * f_loc[..., 2][None] + 0.5 * q_loc[..., 2][None] * xs**2)
-    Mz = -(f_loc[..., 5][None] - xs * f_loc[..., 1][None] - 0.5 * q_loc[..., 1][None] * xs**2)
-    M_max = np.sqrt(My**2 + Mz**2).max(axis=0)
     t3 = time.perf_counter()
     out = {
         "u": U.reshape(nc, nv, 6), "end_forces": f_loc, "end_forces_global": f_glob, "reactions": reactions,
         "axial_force": 0.5 * (N_i + N_j), "axial_force_end": N_end, "moment_max": M_max,
         "energy": energy, "axial_energy_fraction": frac, "work": work, "L": L, "R": R,
         "n_free_dof": len(free), "solver": used_solver, "solve_loads": solve_loads, "k_local": k, "T": T,
-        "dofs": dofs,
+        "dofs": dofs, "K": asm["K"], "free": free, "F": F, "q_local": q_loc, "f_eq_local": f_eq_loc,
         "time_assemble_s": t1 - t0, "time_solve_s": t2 - t1, "time_post_s": t3 - t2,
     }
     out["single_case"] = single
@@ -554,17 +593,54 @@ LOAD_CASES_DOC = ("list of load cases, each a dict with optional keys name, self
                   "displacements, forces and energy split are reported.")
 
 
+STABILITY_PARAMS_DOC = {
+    "combinations": "list of load combinations {name, type: 'ULS'|'SLS', factors: {case: factor}}; the basic cases "
+                    "are G (member self-weight + panels), Q (variable area load), Q_x_low, Q_x_high, Q_y_low, "
+                    "Q_y_high (Q on one half of the plan) and the load_cases; default: EN 1990 6.10 "
+                    "gamma_G G + gamma_Q Q on the full plan and on each half, and SLS G + Q",
+}
+
+
+def stability_params() -> dict:
+    """The design parameters FEMCheck and MemberSizing share (load combinations, stability design)."""
+    return {
+        "combinations": Param("json", default=None, unit="", doc=STABILITY_PARAMS_DOC["combinations"]),
+        "gamma_g": Param("float", default=1.35, min=0.0, max=3.0, unit="1",
+                         doc="partial factor of the permanent actions G (EN 1990 Table A1.2(B))"),
+        "gamma_q": Param("float", default=1.5, min=0.0, max=3.0, unit="1",
+                         doc="partial factor of the variable action Q (EN 1990 Table A1.2(B))"),
+        "pattern_loads": Param("bool", default=True, doc="also the variable load on each half of the plan (x and y)"),
+        "permanent_area_load_n_per_m2": Param("float", default=None, min=0.0, unit="N/m^2",
+                                              doc="permanent part (panels) of the structure's area load; default: the "
+                                                  "structure's panel_load_n_per_m2 field, else 0 (all variable: safe side)"),
+        "stability": Param("bool", default=True, doc="linear buckling per ULS combination and second-order forces "
+                                                     "with an equivalent imperfection where alpha_cr < 10 "
+                                                     "(EN 1993-1-1 5.2, 5.3)"),
+        "min_alpha_cr": Param("float", default=3.0, min=1.0, unit="1",
+                              doc="lowest acceptable elastic critical load factor of the ULS combinations"),
+        "elements_per_member": Param("int", default=2, min=1, max=16, unit="1",
+                                     doc="elements per member in the buckling and second-order analyses"),
+        "imperfection_ratio": Param("float", default=300.0, min=10.0, unit="1",
+                                    doc="amplitude of the equivalent imperfection in the first buckling mode: "
+                                        "span / ratio (m)"),
+        "first_order_limit": Param("float", default=10.0, min=1.0, unit="1",
+                                   doc="alpha_cr at or above which first-order forces are used (EN 1993-1-1 5.2.1(3))"),
+    }
+
+
 class FEMCheck(Node):
     type_id = "FEMCheck"
-    version = 1
-    doc = """Linear-elastic rigid-jointed 3D frame analysis of the structure with the chosen sections
-    (paper section 3.3 step 3 and section 5: >90% of the elastic energy axial in the basic load case).
-    12-DOF Euler-Bernoulli beams, supported vertices pinned (or fixed), self-weight of the sections as
-    consistent member loads plus the area load on the faces; EC3 utilization (axial + bending with
-    flexural buckling) per member, envelope over the load cases."""
+    version = 2
+    doc = """Rigid-jointed 3D frame analysis of the structure with the chosen sections (paper section 3.3 step 3
+    and section 5: >90% of the elastic energy axial in the basic load case), and its design checks:
+    EN 1990 load combinations (ULS 1.35 G + 1.5 Q on the full plan and on each half, SLS G + Q), linear
+    buckling per ULS combination, second-order forces with an equivalent imperfection in the first
+    buckling mode where alpha_cr < 10 (EN 1993-1-1 5.2, 5.3), EC3 member checks on those forces, the
+    SLS displacement limit. Displacements, end forces and the energy split are those of the standard
+    load case (self-weight + area load, unfactored)."""
     inputs = {"structure": Input("Structure", doc="vertices, members, faces, supports, area load"),
               "sizing": Input("Sizing", doc="sections per member (CHS D, t), steel grade")}
-    outputs = {"result": Output("FEMResult", doc="displacements, end forces, utilization, energy split")}
+    outputs = {"result": Output("FEMResult", doc="displacements, end forces, utilization, energy split, alpha_cr")}
     params = {
         "support_condition": Param("str", default="pinned", choices=("pinned", "fixed"), unit="",
                                    doc="supported vertices: 'pinned' (translations fixed) or 'fixed' (all six DOFs)"),
@@ -574,45 +650,104 @@ class FEMCheck(Node):
                                        "sections, no double counting); 'vertex_load': the structure's vertex_load"),
         "displacement_limit_ratio": Param("float", default=300.0, min=1.0, unit="1",
                                           doc="limit = span / ratio (span: the shorter side of the xy bounding box)"),
-        "span": Param("float", default=None, min=0.0, unit="m", doc="span for the displacement limit (default: shorter "
-                      "side of the xy bounding box)"),
+        "span": Param("float", default=None, min=0.0, unit="m", doc="span for the displacement limit and the "
+                      "imperfection (default: shorter side of the xy bounding box)"),
         "solver": Param("str", default="auto", choices=("auto", "cholmod", "splu"), unit="",
                         doc="sparse Cholesky (CHOLMOD, scikit-sparse) or SuperLU"),
+        **stability_params(),
     }
 
     def run(self, ctx, structure, sizing, support_condition, load_cases, panel_load_source,
-            displacement_limit_ratio, span, solver):
+            displacement_limit_ratio, span, solver, combinations, gamma_g, gamma_q, pattern_loads,
+            permanent_area_load_n_per_m2, stability, min_alpha_cr, elements_per_member, imperfection_ratio,
+            first_order_limit):
+        from .stability import design_check
+
         if len(sizing["outer_diameter"]) != len(structure["edges"]):
             raise NodeError(f"sizing has {len(sizing['outer_diameter'])} members, structure {len(structure['edges'])}",
                             input="sizing")
+        t0 = time.perf_counter()
         try:
-            r = frame_check(structure, sizing, support_condition=support_condition, load_cases=load_cases,
+            r = frame_check(structure, sizing, support_condition=support_condition, load_cases=None,
                             panel_load_source=panel_load_source, displacement_limit_ratio=displacement_limit_ratio,
                             span=span, solver=solver)
+            d = design_check(structure, sizing, support_condition=support_condition, combinations=combinations,
+                             load_cases=load_cases, gamma_g=gamma_g, gamma_q=gamma_q, patterns=pattern_loads,
+                             permanent_area_load=permanent_area_load_n_per_m2, panel_load_source=panel_load_source,
+                             displacement_limit_ratio=displacement_limit_ratio, span=span, stability=stability,
+                             n_sub=elements_per_member, imperfection_ratio=imperfection_ratio,
+                             first_order_limit=first_order_limit, solver=solver)
         except MechanismError as e:
             raise NodeError(str(e), input="structure",
                             hint="check the supports (BoundaryInput) or use support_condition='fixed'") from None
         except LoadCaseError as e:
-            raise NodeError(str(e), param="load_cases") from None
+            msg = str(e)
+            raise NodeError(msg, param="combinations" if "combination" in msg else "load_cases") from None
         except ValueError as e:
             raise NodeError(str(e), input="structure") from None
         s = r["solve"]
-        result = {k: r[k] for k in ("displacement", "rotation", "end_forces", "axial_force", "utilization",
-                                    "axial_energy_fraction", "max_displacement", "displacement_limit",
-                                    "case_names", "utilization_cases", "case_max_displacement",
+        result = {k: r[k] for k in ("displacement", "rotation", "end_forces", "axial_force", "axial_energy_fraction",
                                     "case_axial_energy_fraction", "member_energy", "reactions")}
         result["moment_max"] = r["moment_max"][0].copy()
+        names = d["combination_names"]
+        uls = d["uls"]
+        result.update({
+            "utilization": d["utilization"], "max_displacement": d["max_displacement"],
+            "displacement_limit": d["displacement_limit"], "combination_names": list(names),
+            "combination_types": list(d["combination_types"]),
+            "alpha_cr": [float(a) for a in d["alpha_cr"][uls, 0]],
+            "governing_combination": d["governing_combination"].astype(np.int64),
+            "axial_force_governing": np.asarray(d["axial_force_governing"], dtype=np.float64),
+            "buckling_mode": np.asarray(d["buckling_mode"], dtype=np.float64),
+            "buckling_alpha_cr": float(d["buckling_alpha_cr"]),
+            "utilization_combinations": d["utilization_combinations"],
+            "utilization_first_order": d["utilization_first_order"],
+            "combination_max_displacement": d["combination_max_displacement"].tolist(),
+            "second_order": d["second_order"].tolist(),
+        })
         e = r["member_energy"].sum(axis=0)
+        mass = float(np.sum(r["sections"]["mass_per_m"] * r["member_length"]))
+        plan = plan_area(structure)
+        util_max = float(np.max(d["utilization"]))
+        a_min = float(d["buckling_alpha_cr"])
+        gov_name = names[int(np.bincount(d["governing_combination"], minlength=len(names)).argmax())]
+        per_comb = {n: {"alpha_cr": (float(d["alpha_cr"][c, 0]) if uls[c] else None),
+                        "max_utilization": (float(np.max(d["utilization_combinations"][c])) if uls[c] else None),
+                        "max_displacement_m": float(d["combination_max_displacement"][c])}
+                    for c, n in enumerate(names)}
         metrics = {
-            "total_mass_kg": float(np.sum(r["sections"]["mass_per_m"] * r["member_length"])),
+            "total_mass_kg": mass, "kg_per_m2": mass / plan if plan > 0 else float("nan"),
             "continuous_mass_kg": float(sizing.get("continuous_mass_kg", float("nan"))),
-            "max_utilization": float(np.max(r["utilization"])),
+            "max_utilization": util_max,
+            "max_utilization_first_order": float(np.max(d["utilization_first_order"])),
+            "alpha_cr_min": a_min, "alpha_cr_combination": names[d["buckling_combination"]] if d["buckling_combination"] >= 0 else None,
+            "governing_combination": gov_name, "combinations": per_comb,
+            "sls_ratio": float(d["sls_ratio"]),
             "axial_energy_fraction": r["axial_energy_fraction"],
             "bending_energy_fraction": float(e[1] / e.sum()) if e.sum() > 0 else float("nan"),
             "torsion_energy_fraction": float(e[2] / e.sum()) if e.sum() > 0 else float("nan"),
-            "max_displacement_m": r["max_displacement"], "displacement_limit_m": r["displacement_limit"],
-            "displacement_ratio": r["max_displacement"] / r["displacement_limit"],
-            "n_members": len(structure["edges"]), "n_free_dof": s["n_free_dof"], "solver": s["solver"],
-            "solve_time_s": float(s["time_assemble_s"] + s["time_solve_s"] + s["time_post_s"]),
+            "max_displacement_m": d["max_displacement"], "displacement_limit_m": d["displacement_limit"],
+            "displacement_ratio": float(d["sls_ratio"]), "imperfection_m": d["imperfection_m"],
+            "load_split": d["split_source"], "n_members": len(structure["edges"]), "n_free_dof": s["n_free_dof"],
+            "n_dof_stability": d["n_dof"], "solver": s["solver"],
+            "buckling_time_s": float(d["time_buckling_s"]), "second_order_time_s": float(d["time_second_order_s"]),
+            "solve_time_s": float(time.perf_counter() - t0),
         }
+        if stability and not a_min >= min_alpha_cr:
+            ctx.warn(f"alpha_cr = {a_min:.3g} < min_alpha_cr = {min_alpha_cr:g} ({metrics['alpha_cr_combination']}): "
+                     "the structure is too flexible for a reliable second-order design")
+        if not util_max <= 1.0:
+            ctx.warn(f"max utilization {util_max:.3g} > 1 ({int(np.sum(d['utilization'] > 1))} members)")
+        if not d["sls_ratio"] <= 1.0:
+            ctx.warn(f"SLS displacement {d['max_displacement']:.4g} m exceeds the limit {d['displacement_limit']:.4g} m")
+        if stability and not np.all(d["second_order_converged"]):
+            ctx.warn("the second-order analysis did not converge for: "
+                     + ", ".join(n for n, ok in zip(names, d["second_order_converged"]) if not ok))
         return {"result": result}, metrics
+
+
+def plan_area(structure: dict) -> float:
+    """Area of the structure's faces projected on the xy-plane (m^2): the plan area for kg/m^2."""
+    V = np.asarray(structure["V"], dtype=np.float64).copy()
+    V[:, 2] = 0.0
+    return float(face_areas(V, structure["face_vertices"], structure["face_offsets"]).sum())

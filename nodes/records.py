@@ -141,6 +141,9 @@ SIZING = register_record(
         "G": "float, Pa",
         "density": "float, kg/m^3",
         "f_y": "float, Pa",
+        "mass_first_order_kg": "float, kg (iterative mode): mass after the first-order checks, before the "
+        "stability design",
+        "alpha_cr_min": "float (iterative mode with stability): lowest alpha_cr of the ULS combinations",
     },
 )
 
@@ -156,5 +159,15 @@ FEM_RESULT = register_record(
         "axial_energy_fraction": "float: share of the elastic energy due to axial forces",
         "max_displacement": "float, m",
         "displacement_limit": "float, m",
+        "combination_names": "list[str]: the load combinations checked (EN 1990 ULS and SLS by default)",
+        "alpha_cr": "list[float]: lowest positive elastic critical load factor per ULS combination "
+        "(in the order of the ULS names in combination_names; inf: no compression)",
+        "governing_combination": "(m,) int64: index into combination_names of the ULS combination with the "
+        "member's largest utilization",
+        "axial_force_governing": "(m,) float64, N: tension positive, axial force of the governing combination "
+        "(second-order where used)",
+        "buckling_mode": "(nv,3) float64: translations of the vertices in the first buckling mode of the "
+        "combination with the lowest alpha_cr, max norm 1",
+        "buckling_alpha_cr": "float: that lowest alpha_cr",
     },
 )

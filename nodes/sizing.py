@@ -30,7 +30,7 @@ from nodegraph.errors import NodeError
 from nodegraph.node import Input, Node, Output, Param
 
 from . import records  # noqa: F401  (registers the record port types)
-from .fem import LOAD_CASES_DOC, LoadCaseError, MechanismError, frame_check
+from .fem import LOAD_CASES_DOC, LoadCaseError, MechanismError, frame_check, stability_params
 from .sections import (
     BUCKLING_ALPHA,
     GRADES,
@@ -160,19 +160,66 @@ def size_members(structure: dict, *, grade="S355", section_kind="hot_finished", 
                          extra={"n_insufficient": int((~ok).sum()), "mode": "axial"})
 
 
+def _grow_for_stiffness(idx, share, cat, ratio):
+    """Stiffen members for a higher alpha_cr: member e needs ``I >= I_e ratio^w_e`` with the weight
+    ``w_e = clip(sqrt(share_e / median share), 0.3, 1)``, ``share`` the member's part of the low buckling
+    modes' strain energy (the sensitivity d alpha / alpha = share dI / I of a bending-governed mode);
+    the lightest heavier section that reaches it is taken. Measured on the demo, uniform stiffening
+    raised alpha_cr about like I (alpha ~ D^2.8 at fixed t), while single-mode greedy choices let the
+    next mode take over. Returns the new index array."""
+    share = np.asarray(share, dtype=np.float64)
+    pos = share[share > 0]
+    med = np.median(pos) if pos.size else 1.0
+    w = np.clip(np.sqrt(np.maximum(share, 0) / med), 0.3, 1.0)
+    I_target = cat["I"][idx] * ratio ** w
+    ok = (cat["I"][None, :] >= I_target[:, None]) & (np.arange(len(cat["I"]))[None, :] >= idx[:, None])
+    has = ok.any(axis=1)
+    return np.where(has, ok.argmax(axis=1), len(cat["I"]) - 1).astype(idx.dtype)
+
+
+def _choose_monotone(U, limit, idx, cat):
+    """Lightest section with U <= limit that is at least as heavy and as stiff (I) as the current one."""
+    ok = (U <= limit) & (cat["I"][None, :] >= cat["I"][idx][:, None] * (1 - 1e-12)) \
+        & (np.arange(U.shape[1])[None, :] >= idx[:, None])
+    has = ok.any(axis=1)
+    return np.where(has, ok.argmax(axis=1), idx), has
+
+
 def size_iterative(structure: dict, *, grade="S355", section_kind="hot_finished", gamma_m0=1.0, gamma_m1=1.0,
                    buckling_length_factor=1.0, buckling_length=None, min_section=None, allowed_sections=None,
                    max_utilization=1.0, c_m=1.0, max_iterations=20, displacement_iterations=10,
                    displacement_limit_ratio=300.0, span=None, support_condition="pinned", load_cases=None,
-                   panel_load_source="area_load", solver="auto", progress=None) -> dict:
-    """Iterative sizing (module docstring): strength loop, then the displacement loop.
+                   panel_load_source="area_load", solver="auto", progress=None, design="combinations",
+                   combinations=None, gamma_g=1.35, gamma_q=1.5, patterns=True, permanent_area_load=None,
+                   stability=True, min_alpha_cr=3.0, n_sub=2, imperfection_ratio=300.0, first_order_limit=10.0,
+                   stability_iterations=40) -> dict:
+    """Iterative sizing (module docstring): strength loop, then the displacement loop, then (with
+    ``stability``) the stability loop.
+
+    ``design``: ``"combinations"`` (default) checks the EN 1990 combinations of :mod:`nodes.loads`
+    (or ``combinations``; ``load_cases`` are further basic cases); ``"load_cases"`` checks each of
+    ``load_cases`` (format of :func:`nodes.fem.structure_load_cases`, unfactored) as before, first-order only.
+
+    Stability loop (``design="combinations"`` and ``stability``), after the first-order loops: analyse
+    with :func:`nodes.stability.design_check` (linear buckling per ULS combination, second-order forces
+    with the equivalent imperfection, SLS second-order displacement); while the lowest alpha_cr is below
+    ``min_alpha_cr`` stiffen the members with the largest share of the buckling mode's strain energy per
+    kilogram (:func:`_grow_for_stiffness`); then grow the members that fail a check under the
+    second-order forces (sections only grow, in mass and in I); then, while the SLS displacement exceeds
+    the limit, lower the allowed utilization as in the displacement loop.
 
     Returns the Sizing record with extra fields ``iterations`` (strength rounds), ``displacement_rounds``,
-    ``repair_rounds``, ``strength_stable`` (the strength loop ended with no change), ``converged`` (bool: the
-    final analysis has max utilization <= max_utilization and the displacement within the limit),
-    ``max_displacement``, ``displacement_limit`` (m), ``axial_energy_fraction``, ``history`` (list of
-    dicts per round: mass, max utilization, max displacement, changed members).
+    ``repair_rounds``, ``stability_rounds``, ``strength_stable``, ``converged`` (bool: the final analysis
+    has max utilization <= max_utilization, the displacement within the limit and alpha_cr >= min_alpha_cr
+    when checked), ``max_displacement``, ``displacement_limit`` (m), ``axial_energy_fraction`` (standard
+    load case), ``mass_first_order_kg`` (after the first-order loops), ``alpha_cr_min``,
+    ``combination_names``, ``alpha_cr`` (list per combination), ``governing_combination`` (m,),
+    ``history`` (list of dicts per round).
     """
+    from .stability import design_check
+
+    if design not in ("combinations", "load_cases"):
+        raise ValueError(f"design must be 'combinations' or 'load_cases', got {design!r}")
     g = grade_properties(grade)
     cat = catalogue_for(grade, min_section, allowed_sections)
     L = _lengths(structure)
@@ -183,20 +230,28 @@ def size_iterative(structure: dict, *, grade="S355", section_kind="hot_finished"
     cm = continuous_mass(N0, L, g["density"], g["f_y"])
     rec_kw = {"L_cr": L_cr, "alpha": alpha, "gamma_m0": gamma_m0, "gamma_m1": gamma_m1, "c_m": c_m, "continuous_mass_kg": cm}
     fem_kw = {"support_condition": support_condition, "load_cases": load_cases, "panel_load_source": panel_load_source,
-                  "displacement_limit_ratio": displacement_limit_ratio, "span": span, "solver": solver}
+              "displacement_limit_ratio": displacement_limit_ratio, "span": span, "solver": solver}
+    dc_kw = dict(fem_kw, combinations=combinations, gamma_g=gamma_g, gamma_q=gamma_q, patterns=patterns,
+                 permanent_area_load=permanent_area_load, n_sub=n_sub, imperfection_ratio=imperfection_ratio,
+                 first_order_limit=first_order_limit)
     m = len(L)
     U0 = utilization_table(N0, np.zeros(m), L_cr, cat, **kw)
     idx, _ = choose_sections(U0, max_utilization)
     history = []
 
+    def table(Nc, Mc):
+        with np.errstate(invalid="ignore"):
+            T = np.max([utilization_table(Nc[c], Mc[c], L_cr, cat, **kw) for c in range(Nc.shape[0])], axis=0)
+        return np.where(np.isnan(T), np.inf, T)
+
     def analyse(idx):
         rec = sizing_record(idx, cat, L, np.zeros(m), g, **rec_kw)
-        r = frame_check(structure, rec, **fem_kw)
-        nc = r["axial_force_cases"].shape[0]
-        # utilization of every section under every case's forces of the current analysis: (m, ns) envelope
-        U = np.max([utilization_table(r["axial_force_cases"][c], r["moment_max"][c], L_cr, cat, **kw)
-                    for c in range(nc)], axis=0)
-        return r, U
+        if design == "load_cases":
+            r = frame_check(structure, rec, **fem_kw)
+            return r, table(r["axial_force_cases"], r["moment_max"])
+        d = design_check(structure, rec, stability=False, **dc_kw)
+        u = d["uls"]
+        return d, table(d["axial_force_combinations"][u], d["moment_combinations"][u])
 
     util_limit = max_utilization
     rounds = 0
@@ -247,22 +302,73 @@ def size_iterative(structure: dict, *, grade="S355", section_kind="hot_finished"
         if progress:
             progress(f"{phase} round", max_displacement=r["max_displacement"],
                      max_utilization=float(r["utilization"].max()))
+    mass_first = float((cat["mass_per_m"][idx] * L).sum())
+    stab_rounds = 0
+    alpha_ok = True
+    extra = {}
+    if design == "combinations" and stability:
+        v0 = None
+        for k in range(stability_iterations + 1):
+            rec = sizing_record(idx, cat, L, np.zeros(m), g, **rec_kw)
+            a_only = k < stability_iterations and history and history[-1].get("alpha_cr", np.inf) < min_alpha_cr
+            d = design_check(structure, rec, stability=True, v0=v0, forces=not a_only, **dc_kw)
+            v0 = d["modes_full"]
+            a_min = d["buckling_alpha_cr"]
+            alpha_ok = bool(a_min >= min_alpha_cr)
+            util_ok = bool(d["utilization"].max() <= max_utilization + 1e-12)
+            disp_ok = bool(d["max_displacement"] <= d["displacement_limit"])
+            history.append({"phase": "stability", "mass_kg": float((cat["mass_per_m"][idx] * L).sum()),
+                            "alpha_cr": a_min, "max_utilization": float(d["utilization"].max()) if not a_only else None,
+                            "max_displacement": d["max_displacement"] if not a_only else None})
+            if progress:
+                progress(f"stability round {k + 1}", alpha_cr=a_min)
+            if a_only and alpha_ok:
+                continue  # alpha reached: the next round computes the second-order forces
+            if (alpha_ok and util_ok and disp_ok) or k == stability_iterations:
+                r = d
+                break
+            stab_rounds += 1
+            if not alpha_ok:
+                new = _grow_for_stiffness(idx, d["mode_energy"], cat, min(1.05 * min_alpha_cr / a_min, 4.0))
+            else:
+                U2 = table(d["axial_force_combinations"][d["uls"]], d["moment_combinations"][d["uls"]])
+                limit = max_utilization
+                if util_ok and not disp_ok:
+                    util_limit *= 0.98 * d["displacement_limit"] / d["max_displacement"]
+                    limit = util_limit
+                new, _ = _choose_monotone(U2, limit, idx, cat)
+                if not util_ok:  # members whose forces cannot be carried by any section: stiffen globally
+                    new = np.maximum(new, idx)
+            if np.array_equal(new, idx):
+                r = d
+                break
+            idx = new
+        extra = {"alpha_cr_min": float(r["buckling_alpha_cr"]), "combination_names": r["combination_names"],
+                 "alpha_cr": [float(x) for x in r["alpha_cr"][:, 0]],
+                 "governing_combination": r["governing_combination"],
+                 "utilization_first_order": r["utilization_first_order"]}
     util = r["utilization"]
-    converged = bool(util.max() <= max_utilization + 1e-12 and r["max_displacement"] <= r["displacement_limit"])
-    return sizing_record(idx, cat, L, util, g, **rec_kw, extra={
+    converged = bool(util.max() <= max_utilization + 1e-12 and r["max_displacement"] <= r["displacement_limit"]
+                     and alpha_ok)
+    std = frame_check(structure, sizing_record(idx, cat, L, util, g, **rec_kw), **dict(fem_kw, load_cases=None))
+    extra.update({
         "mode": "iterative", "iterations": rounds, "displacement_rounds": disp_rounds,
-        "repair_rounds": repair_rounds, "strength_stable": stable, "converged": converged,
-        "max_displacement": float(r["max_displacement"]), "displacement_limit": float(r["displacement_limit"]),
-        "axial_energy_fraction": float(r["axial_energy_fraction"]), "history": history,
-        "n_insufficient": int((util > max_utilization + 1e-12).sum())})
+        "repair_rounds": repair_rounds, "stability_rounds": stab_rounds, "strength_stable": stable,
+        "converged": converged, "max_displacement": float(r["max_displacement"]),
+        "displacement_limit": float(r["displacement_limit"]), "mass_first_order_kg": mass_first,
+        "axial_energy_fraction": float(std["axial_energy_fraction"]), "history": history,
+        "n_insufficient": int((util > max_utilization + 1e-12).sum()), "design": design})
+    return sizing_record(idx, cat, L, util, g, **rec_kw, extra=extra)
 
 
 class MemberSizing(Node):
     type_id = "MemberSizing"
-    version = 1
+    version = 2
     doc = """Steel circular hollow sections per member (EN 10210/10219 sizes, EN 1993-1-1 checks), the lightest
     that carries the member's force (paper section 3.3 step 3); 'iterative' mode resizes with a rigid-jointed
-    frame analysis until utilization <= 1 and the displacement limit holds (paper Fig. 12, Karamba's loop)."""
+    frame analysis until utilization <= 1 and the displacement limit holds (paper Fig. 12, Karamba's loop), for
+    the EN 1990 load combinations, with the stability design (alpha_cr >= min_alpha_cr, second-order forces
+    with an equivalent imperfection) by default."""
     inputs = {"structure": Input("Structure", doc="members with axial forces (tension positive), faces, supports")}
     outputs = {"sizing": Output("Sizing", doc="section, utilization and mass per member, total mass")}
     params = {
@@ -294,11 +400,17 @@ class MemberSizing(Node):
         "load_cases": Param("json", default=None, unit="", doc="iterative: " + LOAD_CASES_DOC),
         "panel_load_source": Param("str", default="area_load", choices=("area_load", "vertex_load"), unit="",
                                    doc="iterative: panel load from the area load or from the Structure's vertex_load"),
+        "stability_iterations": Param("int", default=40, min=0, max=500, unit="1",
+                                      doc="iterative: rounds of the stability design"),
+        **{k: Param(p.type, default=p.default, min=p.min, max=p.max, choices=p.choices, unit=p.unit,
+                    doc="iterative: " + p.doc) for k, p in stability_params().items()},
     }
 
     def run(self, ctx, structure, mode, grade, section_kind, gamma_m0, gamma_m1, buckling_length_factor,
             buckling_length, c_m, max_utilization, min_section, allowed_sections, displacement_limit_ratio, span,
-            max_iterations, displacement_iterations, support_condition, load_cases, panel_load_source):
+            max_iterations, displacement_iterations, support_condition, load_cases, panel_load_source,
+            stability_iterations, combinations, gamma_g, gamma_q, pattern_loads, permanent_area_load_n_per_m2,
+            stability, min_alpha_cr, elements_per_member, imperfection_ratio, first_order_limit):
         common = {"grade": grade, "section_kind": section_kind, "gamma_m0": gamma_m0, "gamma_m1": gamma_m1,
                       "buckling_length_factor": buckling_length_factor, "buckling_length": buckling_length,
                       "min_section": min_section, "allowed_sections": allowed_sections, "max_utilization": max_utilization,
@@ -313,11 +425,17 @@ class MemberSizing(Node):
                                      displacement_iterations=displacement_iterations,
                                      displacement_limit_ratio=displacement_limit_ratio, span=span,
                                      support_condition=support_condition, load_cases=load_cases,
-                                     panel_load_source=panel_load_source, progress=ctx.progress)
+                                     panel_load_source=panel_load_source, progress=ctx.progress,
+                                     combinations=combinations, gamma_g=gamma_g, gamma_q=gamma_q,
+                                     patterns=pattern_loads, permanent_area_load=permanent_area_load_n_per_m2,
+                                     stability=stability, min_alpha_cr=min_alpha_cr, n_sub=elements_per_member,
+                                     imperfection_ratio=imperfection_ratio, first_order_limit=first_order_limit,
+                                     stability_iterations=stability_iterations)
         except MechanismError as e:
             raise NodeError(str(e), input="structure") from None
         except LoadCaseError as e:
-            raise NodeError(str(e), param="load_cases") from None
+            msg = str(e)
+            raise NodeError(msg, param="combinations" if "combination" in msg else "load_cases") from None
         except ValueError as e:
             msg = str(e)
             param = ("min_section" if "min_section" in msg else "allowed_sections" if "sections" in msg
@@ -333,6 +451,15 @@ class MemberSizing(Node):
             "n_insufficient": rec["n_insufficient"], "mode": mode,
         }
         if mode == "iterative":
-            metrics.update({k: rec[k] for k in ("iterations", "displacement_rounds", "converged", "max_displacement",
-                                                "displacement_limit", "axial_energy_fraction")})
+            metrics.update({k: rec[k] for k in ("iterations", "displacement_rounds", "stability_rounds", "converged",
+                                                "max_displacement", "displacement_limit", "axial_energy_fraction",
+                                                "mass_first_order_kg")})
+            metrics["mass_increase_vs_first_order"] = rec["total_mass_kg"] / rec["mass_first_order_kg"] - 1.0
+            if "alpha_cr_min" in rec:
+                metrics["alpha_cr_min"] = rec["alpha_cr_min"]
+                metrics["alpha_cr"] = dict(zip([n for n in rec["combination_names"]], rec["alpha_cr"]))
+            if not rec["converged"]:
+                ctx.warn(f"iterative sizing not converged: max utilization {metrics['max_utilization']:.3g}, "
+                         f"displacement {rec['max_displacement']:.4g} m (limit {rec['displacement_limit']:.4g} m)"
+                         + (f", alpha_cr {rec['alpha_cr_min']:.3g} (min {min_alpha_cr:g})" if "alpha_cr_min" in rec else ""))
         return {"sizing": rec}, metrics

@@ -76,7 +76,7 @@ def test_iterative_sizing_meets_strength_and_displacement():
     the displacement within span/ratio; the result is heavier than the axial sizing (bending, self-weight)."""
     s = funicular_gridshell()
     ax = size_members(s)
-    it = size_iterative(s)
+    it = size_iterative(s, design="load_cases")
     assert it["converged"]
     r = frame_check(s, it)
     assert r["utilization"].max() <= 1.0
@@ -84,7 +84,7 @@ def test_iterative_sizing_meets_strength_and_displacement():
     assert np.isclose(r["displacement_limit"], 16.0 / 300)
     assert r["axial_energy_fraction"] > 0.9  # the paper's check on the sized optimized shell
     # a strict displacement limit needs the displacement rounds and more steel
-    st = size_iterative(s, displacement_limit_ratio=2000.0)
+    st = size_iterative(s, displacement_limit_ratio=2000.0, design="load_cases")
     assert st["displacement_rounds"] > 0 and st["converged"]
     rs = frame_check(s, st, displacement_limit_ratio=2000.0)
     assert rs["max_displacement"] <= 16.0 / 2000
@@ -95,8 +95,8 @@ def test_iterative_sizing_meets_strength_and_displacement():
 def test_iterative_sizing_with_load_cases():
     s = vault()
     cases = [{"name": "dead"}, {"name": "snow", "extra_area_load_n_per_m2": 1000.0}]
-    it = size_iterative(s, load_cases=cases)
-    one = size_iterative(s)
+    it = size_iterative(s, load_cases=cases, design="load_cases")
+    one = size_iterative(s, design="load_cases")
     r = frame_check(s, it, load_cases=cases)
     assert r["utilization"].max() <= 1.0
     assert it["total_mass_kg"] > one["total_mass_kg"]
@@ -116,3 +116,25 @@ def test_member_sizing_node():
     assert ei.value.param == "min_section"
     with pytest.raises(NodeError):
         run_node(MemberSizing, inputs={"structure": s}, params={"allowed_sections": ["HEB 200"]})
+
+
+def test_stability_design_sizing():
+    """EN 1990 combinations + stability design (the defaults): an independent re-check of the result with
+    4 elements per member has alpha_cr >= min_alpha_cr (within the discretization, < 1 %), every
+    member within its utilization under the second-order forces of every ULS combination and the SLS
+    displacement within the limit; the stability design costs steel over the first-order design."""
+    from nodes.stability import design_check
+
+    s = funicular_gridshell()
+    s = dict(s, panel_load_n_per_m2=0.4 * s["area_load_n_per_m2"])
+    rec = size_iterative(s, min_alpha_cr=3.0)
+    assert rec["converged"] and rec["alpha_cr_min"] >= 3.0
+    d = design_check(s, rec, n_sub=4)
+    assert d["buckling_alpha_cr"] >= 3.0 * 0.99
+    assert np.nanmax(d["utilization_combinations"]) <= 1.0 + 1e-3
+    assert d["max_displacement"] <= d["displacement_limit"]
+    assert rec["total_mass_kg"] >= rec["mass_first_order_kg"] > 0
+    # the first-order design alone does not reach alpha_cr >= 3 here, so the stability rounds did work
+    first = size_iterative(s, stability=False)
+    d1 = design_check(s, first)
+    assert rec["stability_rounds"] > 0 or d1["buckling_alpha_cr"] >= 3.0

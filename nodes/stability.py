@@ -1,0 +1,437 @@
+"""Linear buckling and second-order analysis of rigid-jointed 3D frames (EN 1993-1-1 5.2, 5.3).
+
+Pure functions on arrays; the element, axes, loads and solver are those of :mod:`nodes.fem`.
+
+Geometric stiffness (consistent, 12 x 12 per element, local axes of :func:`nodes.fem.member_axes`).
+With the cubic Hermite shape functions ``H(x)`` of the Euler-Bernoulli element the second-order part of
+the strain energy of an element with axial force ``N`` (tension positive) is
+
+    U_G = N/2 int_0^L (v'^2 + w'^2) dx + N/2 (I_y + I_z)/A int_0^L theta_x'^2 dx,
+
+the first term the rotation of the axis (Przemieniecki 1968, McGuire/Gallagher/Ziemian 2000 eq. 9.19),
+the second the Wagner term of a doubly symmetric section under uniform N (polar radius of gyration
+squared ``(I_y + I_z)/A``). Its Hessian is ``k_G = N int H'^T H' dx``: per bending plane
+``N/(30 L) [[36, 3L, -36, 3L], [3L, 4L^2, -3L, -L^2], [-36, -3L, 36, -3L], [3L, -L^2, -3L, 4L^2]]`` on
+``(v_i, rz_i, v_j, rz_j)`` (the x-z plane with ``ry = -w'`` flips the signs of the rotation rows/columns),
+``N (I_y + I_z)/(A L) [[1, -1], [-1, 1]]`` on the twists; no axial terms (``N/L << EA/L``). A test
+integrates ``H'^T H'`` by Gauss quadrature and compares.
+
+Linear buckling: the load factor ``alpha`` of a load case solves ``(K + alpha K_G) phi = 0`` on the
+free DOFs, ``K_G`` built from the element axial forces of the first-order solution. With ``B = -K_G``
+(positive for compression) and ``mu = 1/alpha`` this is ``B phi = mu K phi``: a symmetric generalized
+problem with the SPD ``K`` as the metric. scipy ``eigsh`` (ARPACK mode 2, ``which='LA'``) runs it with
+``Minv`` = the factorization of ``K`` already used for the static solve, i.e. the shift-invert
+iteration ``K^-1 B`` about ``alpha = 0``: the largest ``mu`` is the smallest positive ``alpha``.
+Members are split into ``n_sub`` elements (interior nodes internal to the analysis); one element per
+member overestimates a pinned Euler column by 21.6 %, four by < 0.1 %.
+
+Second-order analysis (P-Delta with the consistent geometric stiffness): on the geometry with an
+equivalent imperfection ``V + e_0 phi`` solve ``(K + K_G(N)) u = F`` and update ``N`` from the element
+forces ``(k + k_G) u_l`` until the axial forces change by less than ``tol`` (relative). The member
+forces are the element end forces of ``(k + k_G) u_l - f_eq``.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .fem import (
+    MechanismError,
+    _equivalent_loads_local,
+    _scatter,
+    assemble_frame,
+    factor_free,
+    member_forces,
+    solve_frame,
+)
+
+__all__ = [
+    "assemble_geometric",
+    "buckling_modes",
+    "design_check",
+    "frame_stability",
+    "geometric_stiffness_local",
+    "second_order",
+    "subdivide_frame",
+]
+
+
+def geometric_stiffness_local(L, N, A, Iy, Iz) -> np.ndarray:
+    """Consistent local geometric stiffness matrices (m,12,12) for axial forces ``N`` (N, tension
+    positive): bending terms of both planes and the torsional (Wagner) term (module docstring)."""
+    L, N, A, Iy, Iz = (np.asarray(x, dtype=np.float64) for x in (L, N, A, Iy, Iz))
+    m = L.shape[0]
+    kg = np.zeros((m, 12, 12))
+    base = np.array([[36, 3, -36, 3], [3, 4, -3, -1], [-36, -3, 36, -3], [3, -1, -3, 4]], dtype=np.float64)
+    c = N / (30.0 * L)
+    for idx, sgn in (((1, 5, 7, 11), 1.0), ((2, 4, 8, 10), -1.0)):
+        sc = np.stack([np.ones(m), sgn * L, np.ones(m), sgn * L], axis=1)
+        ii = np.array(idx)
+        kg[:, ii[:, None], ii[None, :]] = c[:, None, None] * base[None] * sc[:, :, None] * sc[:, None, :]
+    t = N * (Iy + Iz) / (A * L)
+    kg[:, 3, 3] = kg[:, 9, 9] = t
+    kg[:, 3, 9] = kg[:, 9, 3] = -t
+    return kg
+
+
+def assemble_geometric(T, dofs, kg_local, n: int) -> sp.csc_matrix:
+    """Global geometric stiffness (n x n, csc) from local matrices (m,12,12), transformations T and DOFs."""
+    Ke = np.einsum("eji,ejk,ekl->eil", T, kg_local, T, optimize=True)
+    rows = np.broadcast_to(dofs[:, :, None], Ke.shape).ravel()
+    cols = np.broadcast_to(dofs[:, None, :], Ke.shape).ravel()
+    K = sp.csc_matrix((Ke.ravel(), (rows, cols)), shape=(n, n))
+    K.sum_duplicates()
+    return K
+
+
+def subdivide_frame(V, edges, n_sub: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Split each member into ``n_sub`` equal elements.
+
+    Returns ``(Vs, es, parent)``: the original vertices first (same indices), then the interior nodes of
+    member e at ``nv + e (n_sub - 1) + k``; elements (m n_sub, 2) in order along each member; ``parent``
+    (m n_sub,) the member of each element."""
+    V = np.asarray(V, dtype=np.float64)
+    edges = np.asarray(edges, dtype=np.int64)
+    nv, m = V.shape[0], edges.shape[0]
+    n_sub = int(n_sub)
+    if n_sub < 1:
+        raise ValueError("n_sub must be >= 1")
+    if n_sub == 1:
+        return V.copy(), edges.copy(), np.arange(m)
+    t = np.arange(1, n_sub) / n_sub
+    Vi = V[edges[:, 0]][:, None, :] + t[None, :, None] * (V[edges[:, 1]] - V[edges[:, 0]])[:, None, :]
+    inner = nv + np.arange(m * (n_sub - 1)).reshape(m, n_sub - 1)
+    chain = np.concatenate([edges[:, :1], inner, edges[:, 1:]], axis=1)        # (m, n_sub+1)
+    es = np.stack([chain[:, :-1], chain[:, 1:]], axis=2).reshape(-1, 2)
+    return np.vstack([V, Vi.reshape(-1, 3)]), es, np.repeat(np.arange(m), n_sub)
+
+
+def buckling_modes(solve_loads, KG: sp.spmatrix, n_modes: int = 3, tol: float = 1e-8, v0=None):
+    """Smallest positive load factors ``alpha`` of ``(K + alpha K_G) phi = 0`` and their modes.
+
+    ``solve_loads`` is the factorization of ``K`` from :func:`nodes.fem.factor_free` (reused as the
+    inverse operator); ``KG`` the global geometric stiffness (n x n). Returns ``(alpha (k,), modes
+    (k, n))`` in ascending alpha, modes zero on the restrained DOFs and normalized to unit max-norm;
+    ``alpha`` is ``inf`` (and the mode zero) where fewer than ``k`` positive values exist (no
+    compression). ``v0`` (n,) an optional start vector (e.g. the mode of a previous, similar analysis)."""
+    free, s, Ks, solve = solve_loads.free, solve_loads.scale, solve_loads.Ks, solve_loads.solve_scaled
+    nf = len(free)
+    n = KG.shape[0]
+    alphas = np.full(n_modes, np.inf)
+    modes = np.zeros((n_modes, n))
+    if nf == 0:
+        return alphas, modes
+    Bs = (-(KG[free][:, free]).tocsc()).multiply(s[:, None]).multiply(s[None, :]).tocsr()
+    if Bs.nnz == 0 or abs(Bs).max() == 0:
+        return alphas, modes
+    k = min(n_modes, nf - 1) if nf > 1 else 1
+    if nf <= 40:  # tiny systems: dense (ARPACK needs k < n)
+        import scipy.linalg as sla
+        mu, Y = sla.eigh(Bs.toarray(), Ks.toarray())
+        order = np.argsort(mu)[::-1][:k]
+        mu, Y = mu[order], Y[:, order]
+    else:
+        Minv = spla.LinearOperator((nf, nf), matvec=lambda x: np.asarray(solve(x)).ravel(), dtype=np.float64)
+        start = np.ones(nf) if v0 is None else np.asarray(v0, dtype=np.float64)[free] / s + 1e-3 * np.ones(nf)
+        mu, Y = spla.eigsh(Bs, k=k, M=Ks.tocsr(), Minv=Minv, which="LA", tol=tol, v0=start,
+                           ncv=min(nf, max(2 * k + 1, 20)), maxiter=5000)
+        order = np.argsort(mu)[::-1]
+        mu, Y = mu[order], Y[:, order]
+    pos = mu > 0
+    for j in range(k):
+        if not pos[j]:
+            continue
+        alphas[j] = 1.0 / mu[j]
+        phi = np.zeros(n)
+        phi[free] = Y[:, j] * s
+        modes[j] = phi / np.abs(phi).max()
+    return alphas, modes
+
+
+def _translations_max_norm(phi: np.ndarray, nv: int) -> float:
+    """Largest translation norm of a mode at the first nv nodes (all nodes if those do not move)."""
+    t = np.linalg.norm(phi.reshape(-1, 6)[:, :3], axis=1)
+    peak = float(t[:nv].max()) if nv else 0.0
+    return peak if peak > 0 else max(float(t.max()), 1e-300)
+
+
+def second_order(V, edges, sections, supports, P, q, N0, *, tol: float = 1e-4, max_iter: int = 30,
+                 solver: str = "auto") -> dict:
+    """Second-order (P-Delta) analysis with the consistent geometric stiffness on the given geometry.
+
+    ``P`` (nv,6) nodal loads, ``q`` (m,3) member loads (global, N/m), ``N0`` (m,) start axial forces
+    (e.g. the first-order ones). Iterates ``(K + K_G(N)) u = F`` until ``max|dN| <= tol max|N|``.
+    Returns ``u`` (nv,6), ``end_forces`` (m,12) local, ``axial_force`` (m,) mid value, ``axial_force_end``
+    (m,) end value of larger magnitude, ``moment_max`` (m,), ``iterations``, ``converged``."""
+    V = np.asarray(V, dtype=np.float64)
+    edges = np.asarray(edges, dtype=np.int64)
+    nv, m = V.shape[0], edges.shape[0]
+    asm = assemble_frame(V, edges, sections)
+    L, R, T, k, dofs = asm["L"], asm["R"], asm["T"], asm["k_local"], asm["dofs"]
+    q = np.asarray(q, dtype=np.float64).reshape(1, m, 3)
+    q_loc = np.einsum("eab,ceb->cea", R, q)
+    f_eq_loc = _equivalent_loads_local(L, q_loc)
+    F = np.asarray(P, dtype=np.float64).reshape(1, -1) + _scatter(dofs, np.einsum("eji,cej->cei", T, f_eq_loc), 6 * nv)
+    free = np.flatnonzero(~np.asarray(supports, dtype=bool).ravel())
+    A, Iy, Iz = (np.asarray(sections[x], dtype=np.float64) for x in ("A", "Iy", "Iz"))
+    N = np.asarray(N0, dtype=np.float64).copy()
+    converged = False
+    inf = np.full(m, np.inf)
+    failed = {"u": np.full((nv, 6), np.inf), "end_forces": np.full((m, 12), np.inf), "axial_force": inf,
+              "axial_force_end": inf, "moment_max": inf, "iterations": 0, "converged": False}
+    # modified Newton: the factorization of K + K_G(N0) is kept, the residual uses the current K_G(N)
+    try:
+        solve_loads, _ = factor_free(asm["K"] + assemble_geometric(
+            T, dofs, geometric_stiffness_local(L, N, A, Iy, Iz), 6 * nv), free, solver, diagnose=False)
+    except MechanismError:  # K + K_G not positive definite: the load is beyond the critical one
+        return failed
+    U = solve_loads(F)
+    it = 0
+    for it in range(1, max_iter + 1):
+        kg = geometric_stiffness_local(L, N, A, Iy, Iz)
+        f_loc, N_i, N_j, N_end, M_max = member_forces(k + kg, T, dofs, U, f_eq_loc, q_loc, L)
+        N_new = 0.5 * (N_i[0] + N_j[0])
+        if not np.all(np.isfinite(N_new)):
+            return dict(failed, iterations=it)
+        change = np.abs(N_new - N).max() / max(np.abs(N_new).max(), 1e-30)
+        N = N_new
+        KT = asm["K"] + assemble_geometric(T, dofs, geometric_stiffness_local(L, N, A, Iy, Iz), 6 * nv)
+        res = F - (KT @ U.T).T
+        res[:, ~np.isin(np.arange(6 * nv), free)] = 0.0
+        dU = solve_loads(res)
+        U = U + dU
+        if change <= tol and np.abs(dU).max() <= tol * max(np.abs(U).max(), 1e-30):
+            converged = True
+            kg = geometric_stiffness_local(L, N, A, Iy, Iz)
+            f_loc, N_i, N_j, N_end, M_max = member_forces(k + kg, T, dofs, U, f_eq_loc, q_loc, L)
+            N = 0.5 * (N_i[0] + N_j[0])
+            break
+    return {"u": U.reshape(nv, 6), "end_forces": f_loc[0], "axial_force": N, "axial_force_end": N_end[0],
+            "moment_max": M_max[0], "iterations": it, "converged": converged}
+
+
+def _per_member(values_elem: np.ndarray, parent: np.ndarray, m: int, how: str) -> np.ndarray:
+    """Reduce element values (..., ms) to members: 'absmax' keeps the signed value of largest magnitude,
+    'max' the maximum, 'sum' the sum."""
+    v = np.asarray(values_elem)
+    n_sub = v.shape[-1] // m
+    r = v.reshape(v.shape[:-1] + (m, n_sub))
+    if how == "sum":
+        return r.sum(axis=-1)
+    if how == "max":
+        return r.max(axis=-1)
+    j = np.abs(r).argmax(axis=-1)
+    return np.take_along_axis(r, j[..., None], axis=-1)[..., 0]
+
+
+def frame_stability(V, edges, sections, supports, P, q, *, uls, n_sub: int = 4, n_modes: int = 3,
+                    imperfection: float = 0.0, first_order_limit: float = 10.0, second_order_tol: float = 1e-4,
+                    solver: str = "auto", buckling_for=None, v0=None, second_order_forces: bool = True) -> dict:
+    """Linear buckling per ULS combination and (where ``alpha_cr < first_order_limit``) second-order
+    forces with an equivalent imperfection of amplitude ``imperfection`` (m) in the shape of the
+    combination's first mode (EN 1993-1-1 5.2.1(3), 5.3.2(11); docs/structural.md).
+
+    ``P`` (nc,nv,6) nodal loads and ``q`` (nc,m,3) member loads (global, N/m) of the combinations,
+    ``uls`` (nc,) bool: which are ULS combinations (buckling and second order only for those);
+    ``buckling_for`` optional (nc,) bool restricting the buckling analysis further (the others get
+    ``alpha_cr = nan`` and first-order forces). Members are split into ``n_sub`` elements. ``v0``: optional
+    {combination: full mode vector} start vectors of the eigen solver (``modes_full`` of a previous call).
+    ``second_order_forces=False`` skips the second-order analyses (buckling only; forces first-order).
+
+    Returns per combination (leading axis nc): ``alpha_cr`` (nc, n_modes) ascending (inf: no
+    compression; nan: not analysed), ``second_order`` (nc,) bool, ``converged`` (nc,) bool,
+    ``axial_force_end`` (nc,m) and ``moment_max`` (nc,m) per member (second-order where used; inf
+    where ``alpha_cr <= 1``: no second-order equilibrium), ``axial_force_first_order`` (nc,m),
+    ``u_first_order`` (nc,nv,6) at the structure's vertices, ``u`` (nc,nv,6) (second-order where used),
+    ``mode`` (nc, nv, 3) translations of the first mode at the structure's vertices (max norm 1),
+    ``mode_energy`` (nc, m) each member's share of the modes' strain energy phi^T K phi (largest over
+    the ``n_modes`` modes: the low global modes of a gridshell lie close together),
+    ``n_dof``, ``time_linear_s``, ``time_buckling_s``, ``time_second_order_s``.
+    """
+    t0 = time.perf_counter()
+    V = np.asarray(V, dtype=np.float64)
+    edges = np.asarray(edges, dtype=np.int64)
+    nv, m = V.shape[0], edges.shape[0]
+    P = np.asarray(P, dtype=np.float64).reshape(-1, nv, 6)
+    nc = P.shape[0]
+    q = np.broadcast_to(np.asarray(q, dtype=np.float64).reshape(-1, m, 3), (nc, m, 3))
+    uls = np.broadcast_to(np.asarray(uls, dtype=bool), (nc,))
+    do_buck = uls.copy() if buckling_for is None else uls & np.asarray(buckling_for, dtype=bool)
+    Vs, es, parent = subdivide_frame(V, edges, n_sub)
+    ns = Vs.shape[0]
+    sec_s = {k: (np.asarray(v)[parent] if np.ndim(v) == 1 and len(v) == m else v) for k, v in sections.items()
+             if k in ("A", "Iy", "Iz", "J", "E", "G")}
+    sup_s = np.zeros((ns, 6), dtype=bool)
+    sup_s[:nv] = np.asarray(supports, dtype=bool).reshape(nv, 6)
+    Ps = np.zeros((nc, ns, 6))
+    Ps[:, :nv] = P
+    qs = q[:, parent]
+    lin = solve_frame(Vs, es, sec_s, sup_s, Ps, qs, solver=solver)
+    t1 = time.perf_counter()
+    N_el = lin["axial_force"]                                     # (nc, ms) mid values
+    out = {
+        "alpha_cr": np.full((nc, n_modes), np.nan), "second_order": np.zeros(nc, dtype=bool),
+        "converged": np.ones(nc, dtype=bool), "iterations": np.zeros(nc, dtype=np.int64),
+        "axial_force_first_order": _per_member(lin["axial_force_end"], parent, m, "absmax"),
+        "moment_max_first_order": _per_member(lin["moment_max"], parent, m, "max"),
+        "u_first_order": lin["u"][:, :nv].copy(), "mode": np.zeros((nc, nv, 3)), "mode_energy": np.zeros((nc, m)),
+        "n_dof": int(lin["n_free_dof"]), "solver": lin["solver"],
+    }
+    out["axial_force_end"] = out["axial_force_first_order"].copy()
+    out["moment_max"] = out["moment_max_first_order"].copy()
+    out["u"] = out["u_first_order"].copy()
+    A, Iy, Iz = sec_s["A"], sec_s["Iy"], sec_s["Iz"]
+    Ke = np.einsum("eji,ejk,ekl->eil", lin["T"], lin["k_local"], lin["T"], optimize=True)
+    modes_full = {}
+    for c in np.flatnonzero(do_buck):
+        kg = geometric_stiffness_local(lin["L"], N_el[c], A, Iy, Iz)
+        KG = assemble_geometric(lin["T"], lin["dofs"], kg, 6 * ns)
+        start = None if v0 is None else v0.get(int(c))
+        if start is not None and len(start) != 6 * ns:
+            start = None
+        a, phis = buckling_modes(lin["solve_loads"], KG, n_modes, v0=start)
+        out["alpha_cr"][c] = a
+        if np.isfinite(a[0]):
+            phi = phis[0] / _translations_max_norm(phis[0], nv)
+            modes_full[int(c)] = phi
+            out["mode"][c] = phi.reshape(ns, 6)[:nv, :3]
+            shares = []
+            for j in np.flatnonzero(np.isfinite(a)):
+                pe = phis[j][lin["dofs"]]
+                e_el = np.einsum("ei,eij,ej->e", pe, Ke, pe)
+                shares.append(_per_member(e_el, parent, m, "sum") / max(e_el.sum(), 1e-300))
+            out["mode_energy"][c] = np.max(shares, axis=0)
+    t2 = time.perf_counter()
+    for c in np.flatnonzero(do_buck if second_order_forces else np.zeros(nc, bool)):
+        a = out["alpha_cr"][c, 0]
+        if not (a < first_order_limit):
+            continue
+        out["second_order"][c] = True
+        if not a > 1.0:
+            out["axial_force_end"][c] = np.inf
+            out["moment_max"][c] = np.inf
+            out["converged"][c] = False
+            continue
+        phi = modes_full[c].reshape(ns, 6)[:, :3]
+        # sign: the imperfection points the way the first-order displacements go (the unfavourable side)
+        sgn = 1.0 if np.sum(phi * lin["u"][c][:, :3]) >= 0 else -1.0
+        Vimp = Vs + sgn * imperfection * phi
+        so = second_order(Vimp, es, sec_s, sup_s, Ps[c], qs[c], N_el[c], tol=second_order_tol, solver=solver)
+        out["axial_force_end"][c] = _per_member(so["axial_force_end"], parent, m, "absmax")
+        out["moment_max"][c] = _per_member(so["moment_max"], parent, m, "max")
+        out["u"][c] = so["u"][:nv]
+        out["converged"][c] = so["converged"]
+        out["iterations"][c] = so["iterations"]
+    t3 = time.perf_counter()
+    out["modes_full"] = modes_full
+    out.update({"time_linear_s": t1 - t0, "time_buckling_s": t2 - t1, "time_second_order_s": t3 - t2})
+    return out
+
+
+def design_check(structure: dict, sizing: dict, *, support_condition: str = "pinned", combinations=None,
+                 load_cases=None, gamma_g: float = 1.35, gamma_q: float = 1.5, patterns: bool = True,
+                 permanent_area_load=None, panel_load_source: str = "area_load", displacement_limit_ratio: float = 300.0,
+                 span=None, stability: bool = True, n_sub: int = 2, n_modes: int = 3,
+                 imperfection_ratio: float = 300.0, first_order_limit: float = 10.0, solver: str = "auto",
+                 v0=None, forces: bool = True) -> dict:
+    """EN 1990 combinations, linear buckling, second-order forces and EC3 member checks of a sized
+    Structure (docs/structural.md).
+
+    Loads: :func:`nodes.loads.load_combinations` (default: 5 ULS combinations, 1 SLS). With
+    ``stability``: per ULS combination the elastic critical load factor (members split in ``n_sub``),
+    and where ``alpha_cr < first_order_limit`` the second-order forces on the geometry with an
+    equivalent imperfection in the combination's first mode, amplitude ``span / imperfection_ratio``
+    (EN 1993-1-1 5.2.1(3), 5.3.2(11) with a documented amplitude). Member checks
+    (:func:`nodes.sections.member_utilization`, buckling length = the Sizing's, default the member length)
+    on those forces. SLS: largest displacement of the SLS combinations (second-order where their
+    alpha_cr < first_order_limit, with no imperfection) against ``span / displacement_limit_ratio``.
+    The SLS combinations get no eigen analysis: with ``stability`` their displacements are always the
+    second-order ones (perfect geometry; ``inf`` when the iteration does not converge: alpha_cr <= 1).
+    ``v0``: start vectors of the eigen solver (the ``modes_full`` a previous call returned);
+    ``forces=False``: buckling only (no second-order analyses; forces and displacements first-order).
+
+    Returns ``combination_names``, ``combination_types``, ``uls`` (nc,) bool, ``alpha_cr`` (nc, n_modes)
+    (nan for SLS combinations and without stability), ``utilization_combinations`` (nc, m) (nan for SLS),
+    ``utilization`` (m,) ULS envelope, ``governing_combination`` (m,), ``axial_force_governing`` (m,),
+    ``moment_governing`` (m,), ``utilization_first_order`` (m,) (first-order forces, all ULS),
+    ``max_displacement``, ``displacement_limit``, ``sls_ratio``, ``combination_max_displacement`` (nc,),
+    ``buckling_mode`` (nv,3), ``buckling_alpha_cr``, ``buckling_combination``, ``mode_energy`` (m,),
+    ``second_order`` (nc,) bool, ``imperfection_m``, ``split_source``, ``sections``, ``time_*_s``.
+    """
+    from .fem import default_span, frame_sections, support_dofs
+    from .loads import load_combinations
+    from .sections import member_utilization
+
+    V = np.asarray(structure["V"], dtype=np.float64)
+    edges = np.asarray(structure["edges"], dtype=np.int64)
+    nv, m = V.shape[0], edges.shape[0]
+    L = np.linalg.norm(V[edges[:, 1]] - V[edges[:, 0]], axis=1)
+    sec = frame_sections(sizing, L)
+    lc = load_combinations(structure, sec["mass_per_m"], combinations=combinations, load_cases=load_cases,
+                           gamma_g=gamma_g, gamma_q=gamma_q, patterns=patterns,
+                           permanent_area_load=permanent_area_load, panel_load_source=panel_load_source)
+    span_v = default_span(V) if span is None else float(span)
+    e0 = span_v / float(imperfection_ratio) if imperfection_ratio else 0.0
+    sup = support_dofs(structure, support_condition)
+    uls, sls = lc["uls"], lc["sls"]
+    nc = len(uls)
+    r = frame_stability(V, edges, sec, sup, lc["P"], lc["q"], uls=uls, n_sub=n_sub if stability else 1,
+                        n_modes=n_modes, imperfection=e0, first_order_limit=first_order_limit, solver=solver,
+                        buckling_for=None if stability else np.zeros(nc, bool), v0=v0, second_order_forces=forces)
+    if stability and forces and sls.any():
+        Vs, es, parent = subdivide_frame(V, edges, n_sub)
+        ns = Vs.shape[0]
+        sec_s = {k: (np.asarray(v)[parent] if np.ndim(v) == 1 and len(v) == m else v) for k, v in sec.items()
+                 if k in ("A", "Iy", "Iz", "J", "E", "G")}
+        sup_s = np.zeros((ns, 6), bool)
+        sup_s[:nv] = sup
+        for c in np.flatnonzero(sls):
+            Ps = np.zeros((ns, 6))
+            Ps[:nv] = lc["P"][c]
+            qs = lc["q"][c][parent]
+            lin = solve_frame(Vs, es, sec_s, sup_s, Ps, qs, solver=solver)
+            so = second_order(Vs, es, sec_s, sup_s, Ps, qs, lin["axial_force"][0], solver=solver, max_iter=15)
+            ok = so["converged"] and np.isfinite(so["u"]).all()
+            r["u"][c] = so["u"][:nv] if ok else np.inf
+            r["second_order"][c] = True
+            r["converged"][c] = ok
+    kw = {"E": sec["E"], "f_y": sec["f_y"], "alpha": sec["alpha"][None], "gamma_m0": sec["gamma_m0"],
+          "gamma_m1": sec["gamma_m1"], "c_m": sec["c_m"]}
+    args = (sec["A"][None], sec["W"][None], sec["i"][None], sec["L_cr"][None], sec["class"][None])
+    with np.errstate(invalid="ignore"):
+        util = member_utilization(r["axial_force_end"], r["moment_max"], *args, **kw)
+        util_1 = member_utilization(r["axial_force_first_order"], r["moment_max_first_order"], *args, **kw)
+    util = np.where(np.isnan(util), np.inf, util)
+    util[~uls] = np.nan
+    util_1[~uls] = np.nan
+    uls_idx = np.flatnonzero(uls)
+    gov = uls_idx[np.argmax(util[uls_idx], axis=0)]
+    cols = np.arange(m)
+    disp = np.linalg.norm(r["u"][..., :3], axis=2).max(axis=1)          # (nc,)
+    disp_lim = span_v / float(displacement_limit_ratio)
+    max_disp = float(disp[sls].max()) if sls.any() else float("nan")
+    alpha1 = r["alpha_cr"][:, 0]
+    a_uls = np.where(uls, alpha1, np.nan)
+    if stability and np.isfinite(a_uls[uls]).any():
+        cb = int(uls_idx[np.nanargmin(a_uls[uls_idx])])
+        mode, a_b, energy = r["mode"][cb], float(alpha1[cb]), r["mode_energy"][cb]
+    else:
+        cb, mode, a_b, energy = -1, np.zeros((nv, 3)), float("inf"), np.zeros(m)
+    return {
+        "combination_names": lc["names"], "combination_types": lc["types"], "uls": uls, "sls": sls,
+        "alpha_cr": r["alpha_cr"], "utilization_combinations": util, "utilization": util[uls_idx].max(axis=0),
+        "governing_combination": gov.astype(np.int64), "axial_force_governing": r["axial_force_end"][gov, cols],
+        "moment_governing": r["moment_max"][gov, cols], "axial_force_combinations": r["axial_force_end"],
+        "moment_combinations": r["moment_max"], "utilization_first_order": util_1[uls_idx].max(axis=0),
+        "max_displacement": max_disp, "displacement_limit": disp_lim,
+        "sls_ratio": max_disp / disp_lim if disp_lim > 0 else float("nan"),
+        "combination_max_displacement": disp, "buckling_mode": mode, "buckling_alpha_cr": a_b,
+        "buckling_combination": cb, "mode_energy": energy, "second_order": r["second_order"],
+        "second_order_converged": r["converged"], "imperfection_m": e0, "split_source": lc["basic"]["split_source"],
+        "sections": sec, "member_length": L, "n_dof": r["n_dof"], "combinations": lc["combinations"],
+        "time_linear_s": r["time_linear_s"], "time_buckling_s": r["time_buckling_s"],
+        "time_second_order_s": r["time_second_order_s"], "modes_full": r["modes_full"],
+    }

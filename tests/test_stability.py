@@ -1,0 +1,212 @@
+"""Linear buckling and second-order analysis (nodes/stability.py) against closed forms.
+
+* the consistent geometric stiffness equals N int H'^T H' dx of the Hermite shape functions (Gauss
+  quadrature, written out here independently);
+* Euler columns (pinned-pinned, cantilever, fixed-fixed): alpha_cr within 0.5 % of pi^2 EI/(K L)^2;
+* a pinned-base portal frame's sway mode: k h tan(k h) = 6 I_b h / (I_c L_b), P_cr = k^2 E I_c;
+* a pinned circular arch under a uniform radial load of fixed direction (derivation in
+  :func:`arch_dead_load_factor`);
+* second-order forces of a column with a lateral load against the closed-form amplified moment.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+from nodes.fem import solve_frame
+from nodes.stability import frame_stability, geometric_stiffness_local, second_order, subdivide_frame
+
+E = 210e9
+G = E / 2.6
+
+
+def sections(m, A=2.14e-3, Iy=3.13e-6, Iz=None, J=None):
+    Iz = Iy if Iz is None else Iz
+    J = Iy + Iz if J is None else J
+    return {"A": np.full(m, A), "Iy": np.full(m, Iy), "Iz": np.full(m, Iz), "J": np.full(m, J), "E": E, "G": G}
+
+
+def hermite_dN(x, L):
+    """Derivatives of the cubic Hermite functions on (v_i, theta_i, v_j, theta_j), theta = v'."""
+    s = x / L
+    return np.array([(-6 * s + 6 * s**2) / L, 1 - 4 * s + 3 * s**2, (6 * s - 6 * s**2) / L, -2 * s + 3 * s**2])
+
+
+def test_geometric_stiffness_is_hessian_of_second_order_energy():
+    L, N, A, Iy, Iz = 2.3, -1.7e4, 2.1e-3, 3.1e-6, 5.2e-6
+    xg, wg = np.polynomial.legendre.leggauss(6)
+    x = 0.5 * L * (xg + 1)
+    w = 0.5 * L * wg
+    B = np.array([hermite_dN(xi, L) for xi in x])                  # (6,4)
+    kb = N * np.einsum("g,gi,gj->ij", w, B, B)                     # N int H'^T H'
+    kg = geometric_stiffness_local(np.array([L]), np.array([N]), np.array([A]), np.array([Iy]), np.array([Iz]))[0]
+    # x-y plane: (v, rz) with rz = v'
+    assert np.allclose(kg[np.ix_([1, 5, 7, 11], [1, 5, 7, 11])], kb, rtol=1e-12, atol=1e-9 * abs(N))
+    # x-z plane: (w, ry) with ry = -w'
+    S = np.diag([1.0, -1.0, 1.0, -1.0])
+    assert np.allclose(kg[np.ix_([2, 4, 8, 10], [2, 4, 8, 10])], S @ kb @ S, rtol=1e-12, atol=1e-9 * abs(N))
+    # torsion: N (Iy + Iz)/A int theta_x'^2 with linear theta_x
+    t = N * (Iy + Iz) / (A * L)
+    assert np.allclose(kg[np.ix_([3, 9], [3, 9])], [[t, -t], [-t, t]])
+    # nothing on the axial DOFs, symmetric
+    assert np.all(kg[[0, 6]] == 0) and np.allclose(kg, kg.T)
+
+
+def column(bc, n_sub, L=5.0, P=1e3):
+    V = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, L]])
+    e = np.array([[0, 1]])
+    sup = np.zeros((2, 6), bool)
+    if bc == "pinned":
+        sup[0, [0, 1, 2, 5]] = True                # torsion (rz for a vertical member) held at the base
+        sup[1, :2] = True
+    elif bc == "cantilever":
+        sup[0] = True
+    else:  # fixed-fixed, top slides vertically
+        sup[0] = True
+        sup[1, [0, 1, 3, 4, 5]] = True
+    F = np.zeros((1, 2, 6))
+    F[0, 1, 2] = -P
+    r = frame_stability(V, e, sections(1), sup, F, np.zeros((1, 1, 3)), uls=[True], n_sub=n_sub)
+    return r["alpha_cr"][0] * P
+
+
+@pytest.mark.parametrize("bc,K,n_sub", [("pinned", 1.0, 4), ("cantilever", 2.0, 4), ("fixed", 0.5, 8)])
+def test_euler_columns(bc, K, n_sub):
+    """The fixed-fixed column needs 8 elements (4 give +0.75 %: its mode has two inflection points)."""
+    P_cr = np.pi**2 * E * 3.13e-6 / (K * 5.0) ** 2
+    a = column(bc, n_sub)
+    assert abs(a[0] / P_cr - 1) < 5e-3
+    assert abs(a[1] / P_cr - 1) < 5e-3                             # the same mode in the other plane
+    # one element per member overestimates the pinned column by 21.6 % (12/pi^2 - 1): the reason for n_sub
+    if bc == "pinned":
+        assert abs(column(bc, 1)[0] / P_cr - 12 / np.pi**2) < 1e-9
+        assert abs(column(bc, 8)[0] / P_cr - 1) < 1e-4
+
+
+def portal(h=4.0, Lb=6.0, Ic=3.0e-6, Ib=6.0e-6, P=1e4, n_sub=4):
+    V = np.array([[0, 0, 0], [0, 0, h], [Lb, 0, h], [Lb, 0, 0.0]])
+    e = np.array([[0, 1], [1, 2], [2, 3]])
+    # in-plane (x-z) bending uses I_y for both the vertical columns and the horizontal beam (fem.py axes);
+    # out-of-plane stiffness 100x so that the sway mode in the plane is the first one
+    sec = {"A": np.full(3, 2e-3), "Iy": np.array([Ic, Ib, Ic]), "Iz": np.full(3, 100 * Ib),
+           "J": np.full(3, 100 * Ib), "E": E, "G": G}
+    sup = np.zeros((4, 6), bool)
+    sup[[0, 3]] = [True, True, True, True, False, True]           # pinned bases, rotation about y free
+    sup[[1, 2], 1] = True                                         # no out-of-plane sway
+    F = np.zeros((1, 4, 6))
+    F[0, [1, 2], 2] = -P
+    return V, e, sec, sup, F
+
+
+def test_portal_frame_sway_mode():
+    h, Lb, Ic, Ib, P = 4.0, 6.0, 3.0e-6, 6.0e-6, 1e4
+    V, e, sec, sup, F = portal(h, Lb, Ic, Ib, P)
+    r = frame_stability(V, e, sec, sup, F, np.zeros((1, 3, 3)), uls=[True], n_sub=4)
+    rhs = 6 * Ib * h / (Ic * Lb)
+    kh = brentq(lambda x: x * np.tan(x) - rhs, 1e-6, np.pi / 2 - 1e-9)
+    P_cr = (kh / h) ** 2 * E * Ic
+    assert abs(r["alpha_cr"][0, 0] * P / P_cr - 1) < 5e-3
+    mode = r["mode"][0]
+    # sway: both column tops move the same way along x, vertical motion of the tops small
+    assert mode[1, 0] * mode[2, 0] > 0 and abs(mode[1, 2]) < 0.05
+
+
+def arch_dead_load_factor(alpha):
+    """Critical uniform radial load q_cr R^3 / EI of a pinned circular arch (half-angle alpha), load of
+    fixed direction (dead load), inextensional axis, antisymmetric or symmetric mode.
+
+    Derivation. Radial w, tangential v (angle theta in [-alpha, alpha], primes d/dtheta); inextensional
+    axis v' = -w; rotation beta = -(v'' + v)/R; curvature change kappa = -(v''' + v')/R^2; pre-buckling
+    state pure compression N = -q R. The second variation of the potential energy for a load that keeps
+    its direction (no load-stiffness term) is EI int kappa^2 ds + N int beta^2 ds; with f = v'' + v:
+    (EI/R^3) int f'^2 - q int f^2. Pinned ends: v = v' = 0 (i.e. int f sin = int f cos = 0, from
+    v = int sin(theta - t) f(t) dt) and zero moment f' = 0. Stationarity: f'' + lam f = a sin + b cos,
+    q R^3/EI = lam = k^2. Antisymmetric: f = c sin(k theta) + a' sin(theta), f'(alpha) = 0 and
+    int f sin = 0 give k cos(k alpha) I2 - cos(alpha) I1 = 0 with I1 = int sin(k t) sin t,
+    I2 = int sin^2 t. Symmetric: f = c cos(k theta) + b' cos(theta): -k sin(k alpha) J2 + sin(alpha) J1 = 0,
+    J1 = int cos(k t) cos t, J2 = int cos^2 t. (For comparison, the hydrostatic pressure result of
+    Timoshenko & Gere, k alpha = pi, i.e. q R^3/EI = pi^2/alpha^2 - 1, includes the load-stiffness term
+    and is lower.)"""
+    a = alpha
+
+    def anti(k):
+        I1 = np.sin((k - 1) * a) / (k - 1) - np.sin((k + 1) * a) / (k + 1)
+        I2 = a - np.sin(2 * a) / 2
+        return k * np.cos(k * a) * I2 - np.cos(a) * I1
+
+    def sym(k):
+        J1 = np.sin((k - 1) * a) / (k - 1) + np.sin((k + 1) * a) / (k + 1)
+        J2 = a + np.sin(2 * a) / 2
+        return -k * np.sin(k * a) * J2 + np.sin(a) * J1
+
+    roots = []
+    for f in (anti, sym):
+        ks = np.linspace(1.0 + 1e-3, 40.0, 40000)
+        vals = f(ks)
+        j = np.flatnonzero(np.sign(vals[:-1]) != np.sign(vals[1:]))[0]
+        roots.append(brentq(f, ks[j], ks[j + 1]))
+    return min(roots) ** 2
+
+
+@pytest.mark.parametrize("alpha_deg", [60.0, 90.0])
+def test_pinned_arch_radial_dead_load(alpha_deg):
+    R, n, I = 10.0, 64, 3.13e-6
+    a = np.radians(alpha_deg)
+    th = np.linspace(-a, a, n + 1)
+    V = np.c_[R * np.sin(th), np.zeros(n + 1), R * np.cos(th)]
+    e = np.c_[np.arange(n), np.arange(1, n + 1)]
+    sec = sections(n, A=2e-3, Iy=I, Iz=100 * I, J=200 * I)
+    sup = np.zeros((n + 1, 6), bool)
+    sup[:, 1] = True                                              # in-plane problem
+    sup[[0, -1]] = [True, True, True, True, False, True]          # pins, rotation about y free
+    q = 1e3                                                       # N/m radial, inwards
+    F = np.zeros((1, n + 1, 6))
+    ds = R * (th[1] - th[0])
+    F[0, :, 0] = -q * ds * np.sin(th)
+    F[0, :, 2] = -q * ds * np.cos(th)
+    F[0, [0, -1]] *= 0.5
+    r = frame_stability(V, e, sec, sup, F, np.zeros((1, n, 3)), uls=[True], n_sub=2)
+    q_cr = arch_dead_load_factor(a) * E * I / R**3
+    assert abs(r["alpha_cr"][0, 0] * q / q_cr - 1) < 5e-3
+    # the pre-buckling state is (nearly) pure compression N = -q R, as the derivation assumes
+    lin = solve_frame(V, e, sec, sup, F)
+    assert np.allclose(lin["axial_force"][0, 2:-2], -q * R, rtol=2e-2)
+
+
+def test_subdivide_frame():
+    V = np.array([[0, 0, 0], [1, 0, 0], [1, 2, 0.0]])
+    e = np.array([[0, 1], [1, 2]])
+    Vs, es, parent = subdivide_frame(V, e, 4)
+    assert Vs.shape == (3 + 2 * 3, 3) and es.shape == (8, 2)
+    assert np.allclose(Vs[:3], V) and np.array_equal(parent, np.repeat([0, 1], 4))
+    L = np.linalg.norm(Vs[es[:, 1]] - Vs[es[:, 0]], axis=1)
+    assert np.allclose(L, np.repeat([0.25, 0.5], 4))
+    assert es[0, 0] == 0 and es[3, 1] == 1 and es[4, 0] == 1 and es[7, 1] == 2
+
+
+def test_second_order_amplified_moment():
+    """Pinned column, axial P and a lateral point load H at mid-height: the exact second-order midspan
+    moment is M = H/(2k) tan(kL/2), k = sqrt(P/EI) (Timoshenko & Gere 1.11)."""
+    L, I, P, H, n = 5.0, 3.13e-6, 1.0e5, 1.0e3, 16
+    z = np.linspace(0, L, n + 1)
+    V = np.c_[np.zeros(n + 1), np.zeros(n + 1), z]
+    e = np.c_[np.arange(n), np.arange(1, n + 1)]
+    sec = sections(n, Iy=I)
+    sup = np.zeros((n + 1, 6), bool)
+    sup[:, 1] = True
+    sup[0, [0, 2, 3, 5]] = True
+    sup[-1, 0] = True
+    sup[1:, 3] = True
+    sup[1:, 5] = True
+    F = np.zeros((n + 1, 6))
+    F[-1, 2] = -P
+    F[n // 2, 0] = H
+    lin = solve_frame(V, e, sec, sup, F)
+    so = second_order(V, e, sec, sup, F, np.zeros((n, 3)), lin["axial_force"][0], tol=1e-10)
+    k = np.sqrt(P / (E * I))
+    M_exact = H / (2 * k) * np.tan(k * L / 2)
+    assert so["converged"]
+    assert abs(so["moment_max"].max() / M_exact - 1) < 2e-3
+    assert so["moment_max"].max() > 1.5 * lin["moment_max"].max()   # the amplification is real here
+    assert np.allclose(so["axial_force"], -P, rtol=1e-6)
