@@ -212,3 +212,87 @@ def test_optimized_gridshell_from_the_pipeline_matches_pynite(tmp_path):
     d = compare(V, edges, sec, support_dofs(structure), P[0], q[0])
     assert max(d.values()) < 1e-6, d
     assert frame_check(structure, sizing)["axial_energy_fraction"] > 0.9
+
+
+def test_second_order_sway_frame_against_pynite_pdelta():
+    """Second-order forces (nodes/stability.second_order, consistent geometric stiffness) of a two-bay
+    two-storey sway frame with gravity and wind loads against PyNite's analyze_PDelta (the same
+    Przemieniecki geometric stiffness, its own assembly and iteration): end forces and displacements
+    within 1 % (relative to the largest value), and the second-order effect itself is large here."""
+    from Pynite import FEModel3D
+
+    from nodes.stability import frame_stability, second_order
+
+    xs, zs, nsub = (0.0, 6.0, 12.0), (0.0, 4.0, 8.0), 3
+    V, idx = [], {}
+    for i, x in enumerate(xs):
+        for j, z in enumerate(zs):
+            idx[i, j] = len(V)
+            V.append((x, 0.0, z))
+    edges = []
+
+    def chain(a, b):
+        pa, pb = np.array(V[a]), np.array(V[b])
+        prev = a
+        for k in range(1, nsub):
+            V.append(tuple(pa + (pb - pa) * k / nsub))
+            edges.append((prev, len(V) - 1))
+            prev = len(V) - 1
+        edges.append((prev, b))
+
+    for i in range(3):
+        for j in range(2):
+            chain(idx[i, j], idx[i, j + 1])          # columns
+    for j in (1, 2):
+        for i in range(2):
+            chain(idx[i, j], idx[i + 1, j])          # beams
+    V = np.array(V)
+    edges = np.array(edges)
+    m = len(edges)
+    sec = {"A": np.full(m, 4.0e-3), "Iy": np.full(m, 2.0e-5), "Iz": np.full(m, 8.0e-5), "J": np.full(m, 1.0e-6),
+           "E": 210e9, "G": 81e9}
+    sup = np.zeros((len(V), 6), bool)
+    for i in range(3):
+        sup[idx[i, 0], :] = True                      # fixed bases
+    sup[:, 1] = sup[:, 3] = sup[:, 5] = True          # in-plane frame (x-z)
+    P = np.zeros((len(V), 6))
+    for i in range(3):
+        for j in (1, 2):
+            P[idx[i, j], 2] = -4.0e5 if i == 1 else -2.5e5
+    P[idx[0, 1], 0] = P[idx[0, 2], 0] = 1.0e4
+    st = frame_stability(V, edges, sec, sup, P[None], np.zeros((1, m, 3)), uls=[True], n_sub=1)
+    alpha = st["alpha_cr"][0, 0]
+    assert 1.5 < alpha < 6.0                          # a frame where second-order effects matter
+    lin = solve_frame(V, edges, sec, sup, P)
+    so = second_order(V, edges, sec, sup, P, np.zeros((m, 3)), lin["axial_force"][0], tol=1e-10)
+    assert so["converged"]
+
+    model = FEModel3D()
+    for i, (x, y, z) in enumerate(V):
+        model.add_node(f"N{i}", float(x), float(y), float(z))
+    model.add_material("S", 210e9, 81e9, 0.3, 0.0)
+    model.add_section("X", 4.0e-3, 2.0e-5, 8.0e-5, 1.0e-6)
+    for e, (a, b) in enumerate(edges):
+        model.add_member(f"M{e}", f"N{a}", f"N{b}", "S", "X")
+    for i in range(len(V)):
+        if sup[i].any():
+            model.def_support(f"N{i}", *[bool(x) for x in sup[i]])
+    names = ("FX", "FY", "FZ", "MX", "MY", "MZ")
+    for i, j in zip(*np.nonzero(P)):
+        model.add_node_load(f"N{i}", names[j], float(P[i, j]))
+    model.add_load_combo("C", {"Case 1": 1.0})
+    model.analyze_PDelta(check_stability=False, max_iter=100)
+    u_p = np.array([[getattr(model.nodes[f"N{i}"], k)["C"] for k in ("DX", "DY", "DZ", "RX", "RY", "RZ")]
+                    for i in range(len(V))])
+    f_p = np.array([model.members[f"M{e}"].T().T @ np.asarray(model.members[f"M{e}"].f("C")).ravel()
+                    for e in range(m)])
+    # ours in global axes
+    from nodes.fem import member_axes, _transform
+    _, R = member_axes(V, edges)
+    f_o = np.einsum("eji,ej->ei", _transform(R), so["end_forces"])
+    fi, mi = np.r_[0:3, 6:9], np.r_[3:6, 9:12]
+    assert rel_diff(so["u"][:, :3], u_p[:, :3]) < 1e-2
+    assert rel_diff(f_o[:, fi], f_p[:, fi]) < 1e-2
+    assert rel_diff(f_o[:, mi], f_p[:, mi]) < 1e-2
+    # and the second-order moments differ from the first-order ones by much more than the tolerance
+    assert rel_diff(lin["end_forces_global"][0][:, mi], f_o[:, mi]) > 0.05

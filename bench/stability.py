@@ -1,0 +1,102 @@
+"""Stability bench: every shell example graph and the demo through the whole pipeline with the default
+design (EN 1990 combinations, linear buckling, second-order forces with a mode-shaped imperfection,
+MemberSizing 'iterative' then FEMCheck).
+
+Run from the repo root:  .venv/bin/python bench/stability.py [--graphs graphs/demo.json ...]
+
+Per graph: alpha_cr of every ULS combination (FEMCheck), the max utilization (second-order, every ULS
+combination), the SLS ratio (max displacement / limit), the steel mass with first-order checks only
+(MemberSizing's mass before its stability rounds) and with the stability design, kg per m^2 of plan, the
+linear-buckling time of FEMCheck and the wall time of the run (the demo's counts every node: a private,
+empty cache). Ends with one JSON line
+{"bench": "stability", "min_alpha_cr", "max_utilization", "max_sls_ratio", "mass_increase_vs_first_order",
+"time_s_demo", "time_s_buckling_demo"}; the mass increase is the largest over the graphs.
+"""
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import os
+import sys
+import tempfile
+import time
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+from nodegraph.api import run  # noqa: E402
+
+
+def node_metrics(report: dict, node_type: str) -> dict:
+    for nid, st in report["nodes"].items():
+        if st.get("type") == node_type:
+            return st.get("metrics", {}) or {}
+    raise KeyError(node_type)
+
+
+def find_node(report: dict, node_type: str) -> str:
+    for nid, st in report["nodes"].items():
+        if st.get("type") == node_type:
+            return nid
+    raise KeyError(node_type)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--graphs", nargs="*", default=None)
+    args = ap.parse_args()
+    root = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
+    graphs = args.graphs or (sorted(glob.glob(os.path.join(root, "graphs", "shell_*.json")))
+                             + [os.path.join(root, "graphs", "demo.json")])
+    rows = []
+    with tempfile.TemporaryDirectory() as cache:
+        for g in graphs:
+            t0 = time.perf_counter()
+            res = run(g, cache_dir=cache)
+            wall = time.perf_counter() - t0
+            rep = res.report
+            fem = node_metrics(rep, "FEMCheck")
+            siz = node_metrics(rep, "MemberSizing")
+            row = {
+                "graph": os.path.basename(g), "members": fem.get("n_members"),
+                "alpha_cr": fem.get("combinations"), "alpha_cr_min": fem["alpha_cr_min"],
+                "alpha_cr_combination": fem.get("alpha_cr_combination"),
+                "governing_combination": fem.get("governing_combination"),
+                "max_utilization": fem["max_utilization"],
+                "max_utilization_first_order": fem.get("max_utilization_first_order"),
+                "sls_ratio": fem["sls_ratio"], "mass_kg": fem["total_mass_kg"],
+                "mass_first_order_kg": siz.get("mass_first_order_kg"), "kg_per_m2": fem["kg_per_m2"],
+                "stability_rounds": siz.get("stability_rounds"), "buckling_time_s": fem["buckling_time_s"],
+                "wall_s": wall, "warnings": rep.get("warnings", []),
+            }
+            rows.append(row)
+            print(f"{row['graph']}: members {row['members']}, alpha_cr min {row['alpha_cr_min']:.3f} "
+                  f"({row['alpha_cr_combination']}), max util {row['max_utilization']:.3f} (governing mostly "
+                  f"{row['governing_combination']}), SLS ratio {row['sls_ratio']:.3f}, mass {row['mass_kg']:.0f} kg "
+                  f"(first-order {row['mass_first_order_kg']:.0f} kg), {row['kg_per_m2']:.2f} kg/m^2, "
+                  f"stability rounds {row['stability_rounds']}, buckling {row['buckling_time_s']:.2f} s, "
+                  f"run {wall:.1f} s", flush=True)
+            for name, c in (row["alpha_cr"] or {}).items():
+                if c.get("alpha_cr") is not None:
+                    print(f"    {name}: alpha_cr {c['alpha_cr']:.3f}, max utilization {c['max_utilization']:.3f}")
+                else:
+                    print(f"    {name}: max displacement {c['max_displacement_m']:.4f} m")
+            for w in row["warnings"]:
+                print("    warning:", w)
+    demo = [r for r in rows if r["graph"] == "demo.json"]
+    out = {
+        "bench": "stability",
+        "min_alpha_cr": min(r["alpha_cr_min"] for r in rows),
+        "max_utilization": max(r["max_utilization"] for r in rows),
+        "max_sls_ratio": max(r["sls_ratio"] for r in rows),
+        "mass_increase_vs_first_order": max(r["mass_kg"] / r["mass_first_order_kg"] - 1 for r in rows),
+        "time_s_demo": demo[0]["wall_s"] if demo else None,
+        "time_s_buckling_demo": demo[0]["buckling_time_s"] if demo else None,
+        "graphs": {r["graph"]: {k: r[k] for k in ("alpha_cr_min", "max_utilization", "sls_ratio", "mass_kg",
+                                                   "mass_first_order_kg", "kg_per_m2")} for r in rows},
+    }
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
