@@ -7,8 +7,8 @@ Run from the repo root:  .venv/bin/python bench/stability.py [--graphs graphs/de
 Per graph: alpha_cr of every ULS combination (FEMCheck), the max utilization (second-order, every ULS
 combination), the SLS ratio (max displacement / limit), the steel mass with first-order checks only
 (MemberSizing's mass before its stability rounds) and with the stability design, kg per m^2 of plan, the
-linear-buckling time of FEMCheck and the wall time of the run (the demo's counts every node: a private,
-empty cache). Ends with one JSON line
+linear-buckling time of FEMCheck and the wall time of the run (every node runs: a private, empty
+cache per graph). Ends with one JSON line
 {"bench": "stability", "min_alpha_cr", "max_utilization", "max_sls_ratio", "mass_increase_vs_first_order",
 "time_s_demo", "time_s_buckling_demo"}; the mass increase is the largest over the graphs.
 """
@@ -49,8 +49,8 @@ def main() -> None:
     graphs = args.graphs or (sorted(glob.glob(os.path.join(root, "graphs", "shell_*.json")))
                              + [os.path.join(root, "graphs", "demo.json")])
     rows = []
-    with tempfile.TemporaryDirectory() as cache:
-        for g in graphs:
+    for g in graphs:
+        with tempfile.TemporaryDirectory() as cache:  # an empty cache per graph: every node runs
             t0 = time.perf_counter()
             res = run(g, cache_dir=cache)
             wall = time.perf_counter() - t0

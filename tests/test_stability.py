@@ -210,3 +210,60 @@ def test_second_order_amplified_moment():
     assert abs(so["moment_max"].max() / M_exact - 1) < 2e-3
     assert so["moment_max"].max() > 1.5 * lin["moment_max"].max()   # the amplification is real here
     assert np.allclose(so["axial_force"], -P, rtol=1e-6)
+
+
+def small_gridshell(n=3, span=8.0, rise=1.5):
+    """A 3 x 3 quad gridshell on a biquadratic cap, pinned on its boundary, CHS 48.3x3.2, 1 kN per free node."""
+    from nodes.sections import chs_properties
+
+    x, y = np.meshgrid(np.linspace(0, span, n + 1), np.linspace(0, span, n + 1), indexing="ij")
+    z = rise * (1 - ((x - span / 2) / (span / 2)) ** 2) * (1 - ((y - span / 2) / (span / 2)) ** 2)
+    idx = np.arange(x.size).reshape(x.shape)
+    V = np.c_[x.ravel(), y.ravel(), z.ravel()]
+    e = np.r_[np.c_[idx[:-1].ravel(), idx[1:].ravel()], np.c_[idx[:, :-1].ravel(), idx[:, 1:].ravel()]]
+    bnd = (x.ravel() == 0) | (x.ravel() == span) | (y.ravel() == 0) | (y.ravel() == span)
+    p = chs_properties(0.0483, 0.0032)
+    m = len(e)
+    sec = {"A": np.full(m, p["A"]), "Iy": np.full(m, p["I"]), "Iz": np.full(m, p["I"]), "J": np.full(m, p["I_t"]),
+           "E": E, "G": G}
+    sup = np.zeros((len(V), 6), bool)
+    sup[bnd, :3] = True
+    P = np.zeros((len(V), 6))
+    P[~bnd, 2] = -1e3
+    return V, e, sec, sup, P
+
+
+def test_nonlinear_limit_point_matches_alpha_cr():
+    """An independent corotational total-energy model (nodes/oracle/corotational.py), Newton load stepping
+    along the fundamental path: the tangent stiffness loses positive definiteness within 3 % of the linear
+    alpha_cr (4 elements per member); at zero displacement its tangent is the linear stiffness of fem.py,
+    and at a small load its solution is the linear one."""
+    from nodes.fem import assemble_frame, member_axes
+    from nodes.oracle.corotational import CorotationalFrame
+
+    V, e, sec, sup, P = small_gridshell()
+    m = len(e)
+    st = frame_stability(V, e, sec, sup, P[None], np.zeros((1, m, 3)), uls=[True], n_sub=4)
+    alpha = st["alpha_cr"][0, 0]
+    Vs, es, par = subdivide_frame(V, e, 2)
+    _, R = member_axes(Vs, es)
+    secs = {k: (v[par] if np.ndim(v) else v) for k, v in sec.items()}
+    fr = CorotationalFrame(Vs, es, secs["A"], secs["Iy"], secs["Iz"], secs["J"], E, G, R)
+    K0 = fr.tangent(np.zeros(6 * len(Vs)))
+    Kl = assemble_frame(Vs, es, secs)["K"].toarray()
+    assert np.abs(K0 - Kl).max() < 1e-8 * np.abs(Kl).max()
+    sups = np.zeros((len(Vs), 6), bool)
+    sups[:len(V)] = sup
+    free = np.flatnonzero(~sups.ravel())
+    F = np.zeros(6 * len(Vs))
+    F[:6 * len(V)] = P.ravel()
+    lin = solve_frame(Vs, es, secs, sups, F.reshape(-1, 6))["u"][0].ravel()
+    small = fr.load_stepping(F, free, [1e-3 * alpha])
+    assert np.abs(small[0][1] - 1e-3 * alpha * lin).max() < 1e-3 * np.abs(small[0][1]).max()
+    path = fr.load_stepping(F, free, np.array([0.9, 0.97, 1.03]) * alpha)
+    lam = np.array([p[0] for p in path])
+    mineig = np.array([p[2] for p in path])
+    assert len(path) == 3 and mineig[0] > 0 and mineig[1] > 0 and mineig[2] < 0
+    j = 1
+    crit = lam[j] + (lam[j + 1] - lam[j]) * mineig[j] / (mineig[j] - mineig[j + 1])
+    assert abs(crit / alpha - 1) < 0.03
