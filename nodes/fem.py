@@ -314,14 +314,15 @@ def member_forces(k_el, T, dofs, U, f_eq_loc, q_loc, L, samples: int = 21):
     (tension positive), and the largest resultant bending moment sqrt(My^2 + Mz^2) at ``samples``
     points (exact at the ends). Along the member N(x) = -f0 - qx x, My(x) = -(f4 + x f2 + qz x^2/2),
     Mz(x) = -(f5 - x f1 - qy x^2/2) (first-order equilibrium of the element)."""
-    ul = np.einsum("eij,cej->cei", T, U[:, dofs])
-    f_loc = np.einsum("eij,cej->cei", k_el, ul) - f_eq_loc
-    N_i, N_j = -f_loc[..., 0], f_loc[..., 6]
-    N_end = np.where(np.abs(N_j) > np.abs(N_i), N_j, N_i)
-    xs = np.linspace(0.0, 1.0, samples)[:, None, None] * L[None, None, :]
-    My = -(f_loc[..., 4][None] + xs * f_loc[..., 2][None] + 0.5 * q_loc[..., 2][None] * xs**2)
-    Mz = -(f_loc[..., 5][None] - xs * f_loc[..., 1][None] - 0.5 * q_loc[..., 1][None] * xs**2)
-    M_max = np.sqrt(My**2 + Mz**2).max(axis=0)
+    with np.errstate(over="ignore", invalid="ignore"):  # inf displacements (no second-order equilibrium)
+        ul = np.einsum("eij,cej->cei", T, U[:, dofs])
+        f_loc = np.einsum("eij,cej->cei", k_el, ul) - f_eq_loc
+        N_i, N_j = -f_loc[..., 0], f_loc[..., 6]
+        N_end = np.where(np.abs(N_j) > np.abs(N_i), N_j, N_i)
+        xs = np.linspace(0.0, 1.0, samples)[:, None, None] * L[None, None, :]
+        My = -(f_loc[..., 4][None] + xs * f_loc[..., 2][None] + 0.5 * q_loc[..., 2][None] * xs**2)
+        Mz = -(f_loc[..., 5][None] - xs * f_loc[..., 1][None] - 0.5 * q_loc[..., 1][None] * xs**2)
+        M_max = np.sqrt(My**2 + Mz**2).max(axis=0)
     return f_loc, N_i, N_j, N_end, M_max
 
 

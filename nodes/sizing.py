@@ -177,6 +177,54 @@ def _grow_for_stiffness(idx, share, cat, ratio):
     return np.where(has, ok.argmax(axis=1), len(cat["I"]) - 1).astype(idx.dtype)
 
 
+def _partial_growth(prev, idx_new, cat, L, min_alpha_cr, check, history, steps: int = 4):
+    """After a growth round from ``prev = (idx_old, analysis)`` to ``idx_new`` overshot alpha_cr: apply
+    only the most effective changes (ranked by the old mode-energy share x relative I gain per kg),
+    bisecting on their number (``steps`` buckling analyses by ``check(idx)``) for the smallest count that
+    keeps alpha_cr >= 1.01 min_alpha_cr. Returns (idx, analysis) of the lightest accepted variant."""
+    idx_old, d_old = prev
+    changed = np.flatnonzero(idx_new != idx_old)
+    gain = d_old["mode_energy"][changed] * (cat["I"][idx_new[changed]] / cat["I"][idx_old[changed]] - 1.0)
+    cost = (cat["mass_per_m"][idx_new[changed]] - cat["mass_per_m"][idx_old[changed]]) * L[changed]
+    order = changed[np.argsort(-(gain / np.maximum(cost, 1e-12)))]
+    lo, hi = 0, len(order)
+    best = (idx_new, None)
+    for _ in range(steps):
+        mid = (lo + hi) // 2
+        if mid in (lo, hi):
+            break
+        j = idx_old.copy()
+        j[order[:mid]] = idx_new[order[:mid]]
+        dj = check(j)
+        ok = dj["buckling_alpha_cr"] >= 1.01 * min_alpha_cr
+        history.append({"phase": "partial growth", "mass_kg": float((cat["mass_per_m"][j] * L).sum()),
+                        "alpha_cr": dj["buckling_alpha_cr"], "accepted": bool(ok)})
+        if ok:
+            hi, best = mid, (j, dj)
+        else:
+            lo = mid
+    if best[1] is None:
+        best = (idx_new, check(idx_new))
+    return best
+
+
+def _trim(idx, d, cat, min_alpha_cr, max_utilization, U2):
+    """Lighter sections where they cost little stability: member e may drop to
+    ``I >= I_e (1.02 min_alpha_cr / alpha_cr)^(1 - w_e)``, ``w_e = clip(share_e / median share, 0, 1)`` (members
+    with at least the median share of the buckling modes' energy keep their stiffness) with a utilization <= 0.95
+    max_utilization under the current second-order forces ``U2`` (m, ns). Returns the new index array."""
+    share = np.asarray(d["mode_energy"], dtype=np.float64)
+    pos = share[share > 0]
+    med = np.median(pos) if pos.size else 1.0
+    w = np.clip(np.maximum(share, 0) / med, 0.0, 1.0)
+    f = min(1.0, 1.02 * min_alpha_cr / d["buckling_alpha_cr"])
+    I_min = cat["I"][idx] * f ** (1.0 - w)
+    ok = (cat["I"][None, :] >= I_min[:, None] * (1 - 1e-12)) & (U2 <= 0.95 * max_utilization) \
+        & (np.arange(len(cat["I"]))[None, :] <= idx[:, None])
+    has = ok.any(axis=1)
+    return np.where(has, ok.argmax(axis=1), idx).astype(idx.dtype)
+
+
 def _choose_monotone(U, limit, idx, cat):
     """Lightest section with U <= limit that is at least as heavy and as stiff (I) as the current one."""
     ok = (U <= limit) & (cat["I"][None, :] >= cat["I"][idx][:, None] * (1 - 1e-12)) \
@@ -192,7 +240,7 @@ def size_iterative(structure: dict, *, grade="S355", section_kind="hot_finished"
                    panel_load_source="area_load", solver="auto", progress=None, design="combinations",
                    combinations=None, gamma_g=1.35, gamma_q=1.5, patterns=True, permanent_area_load=None,
                    stability=True, min_alpha_cr=3.0, n_sub=2, imperfection_ratio=300.0, first_order_limit=10.0,
-                   stability_iterations=40) -> dict:
+                   stability_iterations=40, trim_rounds=0) -> dict:
     """Iterative sizing (module docstring): strength loop, then the displacement loop, then (with
     ``stability``) the stability loop.
 
@@ -206,7 +254,9 @@ def size_iterative(structure: dict, *, grade="S355", section_kind="hot_finished"
     ``min_alpha_cr`` stiffen the members with the largest share of the buckling mode's strain energy per
     kilogram (:func:`_grow_for_stiffness`); then grow the members that fail a check under the
     second-order forces (sections only grow, in mass and in I); then, while the SLS displacement exceeds
-    the limit, lower the allowed utilization as in the displacement loop.
+    the limit, lower the allowed utilization as in the displacement loop. Then up to ``trim_rounds``
+    trim rounds (:func:`_trim`): lighter sections for the members with a small share of the modes'
+    energy and spare utilization, kept only if every check still holds.
 
     Returns the Sizing record with extra fields ``iterations`` (strength rounds), ``displacement_rounds``,
     ``repair_rounds``, ``stability_rounds``, ``strength_stable``, ``converged`` (bool: the final analysis
@@ -308,6 +358,7 @@ def size_iterative(structure: dict, *, grade="S355", section_kind="hot_finished"
     extra = {}
     if design == "combinations" and stability:
         v0 = None
+        prev = None
         for k in range(stability_iterations + 1):
             rec = sizing_record(idx, cat, L, np.zeros(m), g, **rec_kw)
             a_only = k < stability_iterations and history and history[-1].get("alpha_cr", np.inf) < min_alpha_cr
@@ -322,14 +373,23 @@ def size_iterative(structure: dict, *, grade="S355", section_kind="hot_finished"
                             "max_displacement": d["max_displacement"] if not a_only else None})
             if progress:
                 progress(f"stability round {k + 1}", alpha_cr=a_min)
+            if a_only and alpha_ok and prev is not None and a_min > 1.1 * min_alpha_cr:
+                # the last growth overshot: take only its most effective part (bisection on the count)
+                idx, d = _partial_growth(prev, idx, cat, L, min_alpha_cr, lambda j: design_check(
+                    structure, sizing_record(j, cat, L, np.zeros(m), g, **rec_kw), stability=True, v0=v0,
+                    forces=False, **dc_kw), history)
+                a_min = d["buckling_alpha_cr"]
+                prev = None
             if a_only and alpha_ok:
                 continue  # alpha reached: the next round computes the second-order forces
             if (alpha_ok and util_ok and disp_ok) or k == stability_iterations:
                 r = d
                 break
             stab_rounds += 1
+            prev = None
             if not alpha_ok:
                 new = _grow_for_stiffness(idx, d["mode_energy"], cat, min(1.05 * min_alpha_cr / a_min, 4.0))
+                prev = (idx, d)
             else:
                 U2 = table(d["axial_force_combinations"][d["uls"]], d["moment_combinations"][d["uls"]])
                 limit = max_utilization
@@ -343,7 +403,29 @@ def size_iterative(structure: dict, *, grade="S355", section_kind="hot_finished"
                 r = d
                 break
             idx = new
+        trimmed = 0
+        if alpha_ok and r["utilization"].max() <= max_utilization + 1e-12 \
+                and r["max_displacement"] <= r["displacement_limit"]:
+            for _ in range(trim_rounds):
+                new = _trim(idx, r, cat, min_alpha_cr, max_utilization,
+                            table(r["axial_force_combinations"][r["uls"]], r["moment_combinations"][r["uls"]]))
+                if np.array_equal(new, idx):
+                    break
+                d = design_check(structure, sizing_record(new, cat, L, np.zeros(m), g, **rec_kw), stability=True,
+                                 v0=r["modes_full"], **dc_kw)
+                feasible = (d["buckling_alpha_cr"] >= min_alpha_cr and d["utilization"].max() <= max_utilization + 1e-12
+                            and d["max_displacement"] <= d["displacement_limit"])
+                history.append({"phase": "trim", "mass_kg": float((cat["mass_per_m"][new] * L).sum()),
+                                "alpha_cr": d["buckling_alpha_cr"], "max_utilization": float(d["utilization"].max()),
+                                "max_displacement": d["max_displacement"], "accepted": bool(feasible)})
+                if progress:
+                    progress("trim round", alpha_cr=d["buckling_alpha_cr"], accepted=bool(feasible))
+                if not feasible:
+                    break
+                idx, r = new, d
+                trimmed += 1
         extra = {"alpha_cr_min": float(r["buckling_alpha_cr"]), "combination_names": r["combination_names"],
+                 "trim_rounds": trimmed,
                  "alpha_cr": [float(x) for x in r["alpha_cr"][:, 0]],
                  "governing_combination": r["governing_combination"],
                  "utilization_first_order": r["utilization_first_order"]}
@@ -402,6 +484,8 @@ class MemberSizing(Node):
                                    doc="iterative: panel load from the area load or from the Structure's vertex_load"),
         "stability_iterations": Param("int", default=40, min=0, max=500, unit="1",
                                       doc="iterative: rounds of the stability design"),
+        "trim_rounds": Param("int", default=0, min=0, max=50, unit="1",
+                             doc="iterative: rounds that try lighter sections after the stability design"),
         **{k: Param(p.type, default=p.default, min=p.min, max=p.max, choices=p.choices, unit=p.unit,
                     doc="iterative: " + p.doc) for k, p in stability_params().items()},
     }
@@ -409,7 +493,7 @@ class MemberSizing(Node):
     def run(self, ctx, structure, mode, grade, section_kind, gamma_m0, gamma_m1, buckling_length_factor,
             buckling_length, c_m, max_utilization, min_section, allowed_sections, displacement_limit_ratio, span,
             max_iterations, displacement_iterations, support_condition, load_cases, panel_load_source,
-            stability_iterations, combinations, gamma_g, gamma_q, pattern_loads, permanent_area_load_n_per_m2,
+            stability_iterations, trim_rounds, combinations, gamma_g, gamma_q, pattern_loads, permanent_area_load_n_per_m2,
             stability, min_alpha_cr, elements_per_member, imperfection_ratio, first_order_limit):
         common = {"grade": grade, "section_kind": section_kind, "gamma_m0": gamma_m0, "gamma_m1": gamma_m1,
                       "buckling_length_factor": buckling_length_factor, "buckling_length": buckling_length,
@@ -430,7 +514,7 @@ class MemberSizing(Node):
                                      patterns=pattern_loads, permanent_area_load=permanent_area_load_n_per_m2,
                                      stability=stability, min_alpha_cr=min_alpha_cr, n_sub=elements_per_member,
                                      imperfection_ratio=imperfection_ratio, first_order_limit=first_order_limit,
-                                     stability_iterations=stability_iterations)
+                                     stability_iterations=stability_iterations, trim_rounds=trim_rounds)
         except MechanismError as e:
             raise NodeError(str(e), input="structure") from None
         except LoadCaseError as e:
