@@ -359,11 +359,19 @@ def size_iterative(structure: dict, *, grade="S355", section_kind="hot_finished"
     if design == "combinations" and stability:
         v0 = None
         prev = None
+        a_vec = None
         for k in range(stability_iterations + 1):
             rec = sizing_record(idx, cat, L, np.zeros(m), g, **rec_kw)
             a_only = k < stability_iterations and history and history[-1].get("alpha_cr", np.inf) < min_alpha_cr
-            d = design_check(structure, rec, stability=True, v0=v0, forces=not a_only, **dc_kw)
-            v0 = d["modes_full"]
+            # buckling-only rounds analyse the combinations whose alpha_cr was within 25 % of the lowest
+            # (the full round after them analyses every one)
+            few = None
+            if a_only and a_vec is not None:
+                few = np.isfinite(a_vec) & (a_vec <= 1.25 * np.nanmin(a_vec))
+            d = design_check(structure, rec, stability=True, v0=v0, forces=not a_only, buckling_for=few, **dc_kw)
+            if few is None:
+                a_vec = np.where(d["uls"], d["alpha_cr"][:, 0], np.nan)
+            v0 = {**(v0 or {}), **d["modes_full"]}
             a_min = d["buckling_alpha_cr"]
             alpha_ok = bool(a_min >= min_alpha_cr)
             util_ok = bool(d["utilization"].max() <= max_utilization + 1e-12)
@@ -377,7 +385,7 @@ def size_iterative(structure: dict, *, grade="S355", section_kind="hot_finished"
                 # the last growth overshot: take only its most effective part (bisection on the count)
                 idx, d = _partial_growth(prev, idx, cat, L, min_alpha_cr, lambda j: design_check(
                     structure, sizing_record(j, cat, L, np.zeros(m), g, **rec_kw), stability=True, v0=v0,
-                    forces=False, **dc_kw), history)
+                    forces=False, buckling_for=few, **dc_kw), history)
                 a_min = d["buckling_alpha_cr"]
                 prev = None
             if a_only and alpha_ok:

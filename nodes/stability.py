@@ -336,7 +336,7 @@ def design_check(structure: dict, sizing: dict, *, support_condition: str = "pin
                  permanent_area_load=None, panel_load_source: str = "area_load", displacement_limit_ratio: float = 300.0,
                  span=None, stability: bool = True, n_sub: int = 2, n_modes: int = 3,
                  imperfection_ratio: float = 300.0, first_order_limit: float = 10.0, solver: str = "auto",
-                 v0=None, forces: bool = True) -> dict:
+                 v0=None, forces: bool = True, buckling_for=None) -> dict:
     """EN 1990 combinations, linear buckling, second-order forces and EC3 member checks of a sized
     Structure (docs/structural.md).
 
@@ -351,7 +351,8 @@ def design_check(structure: dict, sizing: dict, *, support_condition: str = "pin
     The SLS combinations get no eigen analysis: with ``stability`` their displacements are always the
     second-order ones (perfect geometry; ``inf`` when the iteration does not converge: alpha_cr <= 1).
     ``v0``: start vectors of the eigen solver (the ``modes_full`` a previous call returned);
-    ``forces=False``: buckling only (no second-order analyses; forces and displacements first-order).
+    ``forces=False``: buckling only (no second-order analyses; forces and displacements first-order);
+    ``buckling_for`` (nc,) bool: analyse only these combinations' buckling (the others: nan), with ``forces=False``.
 
     Returns ``combination_names``, ``combination_types``, ``uls`` (nc,) bool, ``alpha_cr`` (nc, n_modes)
     (nan for SLS combinations and without stability), ``utilization_combinations`` (nc, m) (nan for SLS),
@@ -380,7 +381,8 @@ def design_check(structure: dict, sizing: dict, *, support_condition: str = "pin
     nc = len(uls)
     r = frame_stability(V, edges, sec, sup, lc["P"], lc["q"], uls=uls, n_sub=n_sub if stability else 1,
                         n_modes=n_modes, imperfection=e0, first_order_limit=first_order_limit, solver=solver,
-                        buckling_for=None if stability else np.zeros(nc, bool), v0=v0, second_order_forces=forces)
+                        buckling_for=(None if forces or buckling_for is None else buckling_for) if stability
+                        else np.zeros(nc, bool), v0=v0, second_order_forces=forces)
     if stability and forces and sls.any():
         Vs, es, parent = subdivide_frame(V, edges, n_sub)
         ns = Vs.shape[0]
