@@ -30,7 +30,7 @@ from nodegraph.errors import NodeError
 from nodegraph.node import Input, Node, Output, Param
 
 from . import records  # noqa: F401  (registers the record port types)
-from .fem import LOAD_CASES_DOC, LoadCaseError, MechanismError, frame_check, stability_params
+from .fem import LOAD_CASES_DOC, LoadCaseError, MechanismError, frame_check, plan_area, stability_params
 from .sections import (
     BUCKLING_ALPHA,
     GRADES,
@@ -542,6 +542,8 @@ class MemberSizing(Node):
             "n_members": len(rec["section"]), "n_sections_used": len(np.unique(rec["section"])),
             "n_insufficient": rec["n_insufficient"], "mode": mode,
         }
+        plan = plan_area(structure) if len(structure.get("face_offsets", [])) > 1 else 0.0
+        metrics["kg_per_m2"] = rec["total_mass_kg"] / plan if plan > 0 else None
         if mode == "iterative":
             metrics.update({k: rec[k] for k in ("iterations", "displacement_rounds", "stability_rounds", "converged",
                                                 "max_displacement", "displacement_limit", "axial_energy_fraction",
