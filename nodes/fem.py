@@ -156,6 +156,16 @@ def _equivalent_loads_local(L, q_local) -> np.ndarray:
     return np.stack([qx * h, qy * h, qz * h, z, -qz * w, qy * w, qx * h, qy * h, qz * h, z, qz * w, -qy * w], axis=-1)
 
 
+def prestress_loads_local(P0, nc: int, m: int) -> np.ndarray:
+    """Consistent local nodal loads (nc,m,12) of an initial axial force P0 (N, tension positive):
+    ``+P0`` on u_i and ``-P0`` on u_j (the held member pulls its end nodes together)."""
+    P0 = np.broadcast_to(np.asarray(P0, dtype=np.float64).reshape(-1, m), (nc, m))
+    f = np.zeros((nc, m, 12))
+    f[..., 0] = P0
+    f[..., 6] = -P0
+    return f
+
+
 def _scatter(dofs: np.ndarray, f: np.ndarray, n: int) -> np.ndarray:
     """Sum element vectors f (nc,m,12) into global vectors (nc,n) by their DOFs (m,12)."""
     nc = f.shape[0]
@@ -326,8 +336,13 @@ def member_forces(k_el, T, dofs, U, f_eq_loc, q_loc, L, samples: int = 21):
     return f_loc, N_i, N_j, N_end, M_max
 
 
-def solve_frame(V, edges, sections: dict, supports, loads, member_loads=None, solver: str = "auto") -> dict:
+def solve_frame(V, edges, sections: dict, supports, loads, member_loads=None, solver: str = "auto",
+                initial_axial_force=None) -> dict:
     """Linear static analysis of a rigid-jointed 3D frame (module docstring: element, axes, energy).
+
+    ``initial_axial_force`` (m,) or (nc,m) N: a prestress of the members (e.g. pretensioned cables): the
+    force a member would have with its ends held, applied as the consistent loads ``+P0 e_x`` at node i and
+    ``-P0 e_x`` at node j; the member forces then include it (``N = P0 + EA/L elongation``).
 
     V (nv,3) m; edges (m,2); sections as in :func:`assemble_frame`; supports (nv,6) bool, True = DOF
     restrained (zero displacement); loads (nv,6) or (nc,nv,6) nodal forces/moments (N, N*m);
@@ -367,6 +382,8 @@ def solve_frame(V, edges, sections: dict, supports, loads, member_loads=None, so
     L, R, T, k, dofs = asm["L"], asm["R"], asm["T"], asm["k_local"], asm["dofs"]
     q_loc = np.einsum("eab,ceb->cea", R, q)
     f_eq_loc = _equivalent_loads_local(L, q_loc)                      # (nc,m,12)
+    if initial_axial_force is not None:
+        f_eq_loc = f_eq_loc + prestress_loads_local(initial_axial_force, nc, m)
     f_eq_glob = np.einsum("eji,cej->cei", T, f_eq_loc)                 # T^T f
     F = P.reshape(nc, -1) + _scatter(dofs, f_eq_glob, 6 * nv)
 
@@ -398,7 +415,9 @@ def solve_frame(V, edges, sections: dict, supports, loads, member_loads=None, so
     e_ax = 0.5 * k[:, 0, 0] * (ul[..., 6] - ul[..., 0]) ** 2 + q_loc[..., 0] ** 2 * L**3 / (24 * E * A)
     e_to = 0.5 * k[:, 3, 3] * (ul[..., 9] - ul[..., 3]) ** 2
     e_all = 0.5 * np.einsum("cei,eij,cej->ce", ul, k, ul)
-    e_bq = L**5 / (1440 * E) * (q_loc[..., 1] ** 2 / Iz + q_loc[..., 2] ** 2 / Iy)
+    with np.errstate(divide="ignore", invalid="ignore"):  # members without bending stiffness carry no q here
+        e_bq = L**5 / (1440 * E) * (np.where(Iz > 0, q_loc[..., 1] ** 2 / np.where(Iz > 0, Iz, 1.0), 0.0)
+                                    + np.where(Iy > 0, q_loc[..., 2] ** 2 / np.where(Iy > 0, Iy, 1.0), 0.0))
     e_be = e_all - 0.5 * k[:, 0, 0] * (ul[..., 6] - ul[..., 0]) ** 2 - e_to + e_bq
     energy = np.stack([e_ax, e_be, e_to], axis=-1)
     tot = energy.sum(axis=(1, 2))
@@ -637,8 +656,9 @@ class FEMCheck(Node):
     EN 1990 load combinations (ULS 1.35 G + 1.5 Q on the full plan and on each half, SLS G + Q), linear
     buckling per ULS combination, second-order forces with an equivalent imperfection in the first
     buckling mode where alpha_cr < 10 (EN 1993-1-1 5.2, 5.3), EC3 member checks on those forces, the
-    SLS displacement limit. Displacements, end forces and the energy split are those of the standard
-    load case (self-weight + area load, unfactored)."""
+    SLS displacement limit. Bracing cables given by the Sizing (MemberSizing bracing) are analysed as
+    tension-only pretensioned members (slack ones dropped per combination). Displacements, end forces
+    and the energy split are those of the standard load case (self-weight + area load, unfactored)."""
     inputs = {"structure": Input("Structure", doc="vertices, members, faces, supports, area load"),
               "sizing": Input("Sizing", doc="sections per member (CHS D, t), steel grade")}
     outputs = {"result": Output("FEMResult", doc="displacements, end forces, utilization, energy split, alpha_cr")}
@@ -708,6 +728,14 @@ class FEMCheck(Node):
         })
         e = r["member_energy"].sum(axis=0)
         mass = float(np.sum(r["sections"]["mass_per_m"] * r["member_length"]))
+        cable_metrics = {}
+        if d.get("cable_axial_force") is not None:
+            result["cable_axial_force"] = d["cable_axial_force"]
+            result["cable_active"] = d["cable_active"]
+            cable_metrics = {"cable_mass_kg": float(sizing["cable_mass_kg"]), "tube_mass_kg": mass,
+                             "cable_max_utilization": float(np.max(d["cable_utilization"])),
+                             "cable_slack_fraction": {n: float(1 - a.mean()) for n, a in zip(names, d["cable_active"])}}
+            mass += float(sizing["cable_mass_kg"])
         plan = plan_area(structure)
         util_max = float(np.max(d["utilization"]))
         a_min = float(d["buckling_alpha_cr"])
@@ -734,6 +762,9 @@ class FEMCheck(Node):
             "buckling_time_s": float(d["time_buckling_s"]), "second_order_time_s": float(d["time_second_order_s"]),
             "solve_time_s": float(time.perf_counter() - t0),
         }
+        metrics.update(cable_metrics)
+        if cable_metrics and not cable_metrics["cable_max_utilization"] <= 1.0:
+            ctx.warn(f"cable utilization {cable_metrics['cable_max_utilization']:.3g} > 1")
         if stability and not a_min >= min_alpha_cr:
             ctx.warn(f"alpha_cr = {a_min:.3g} < min_alpha_cr = {min_alpha_cr:g} ({metrics['alpha_cr_combination']}): "
                      "the structure is too flexible for a reliable second-order design")

@@ -36,6 +36,7 @@ __all__ = [
     "GRADES",
     "bending_modulus",
     "buckling_reduction",
+    "cable_catalogue",
     "chs_properties",
     "grade_properties",
     "load_chs_catalogue",
@@ -151,3 +152,26 @@ def member_utilization(N, M, A, W, i, L_cr, cls, *, E, f_y, alpha, gamma_m0=1.0,
     u_mem = np.where(N < 0, n + k * M / (M_rk / gamma_m1), 0.0)
     u = np.maximum(u_sec, u_mem)
     return np.where(np.asarray(cls) >= 4, np.inf, u)
+
+
+#: nominal diameters (mm) of the spiral-strand cable catalogue used for bracing
+CABLE_DIAMETERS_MM = (6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 32, 36, 40)
+
+
+def cable_catalogue(*, fill_factor: float = 0.77, f_u: float = 1570e6, spinning_loss: float = 0.9,
+                    gamma_r: float = 0.9, E: float = 160e9, density: float = STEEL_DENSITY) -> dict:
+    """Spiral-strand cables by formula (no table copied), sorted by diameter:
+
+    * metallic area ``A = fill_factor pi d^2 / 4`` (fill factor of a spiral strand, about 0.75-0.77);
+    * characteristic breaking force ``F_uk = spinning_loss A f_u`` (wire tensile strength f_u = 1570 MPa);
+    * design resistance ``F_Rd = F_uk / (1.5 gamma_R)`` (the form of EN 1993-1-11 6.2, gamma_R = 0.9 here;
+      check the National Annex);
+    * modulus ``E`` = 160 GPa (a typical spiral-strand value), mass per metre ``density A``.
+
+    The defaults are engineering assumptions stated here, not a manufacturer's data sheet. Returns
+    ``{"name", "d", "A", "F_uk", "F_Rd", "E", "mass_per_m"}`` (SI)."""
+    d = np.asarray(CABLE_DIAMETERS_MM, dtype=np.float64) * 1e-3
+    A = fill_factor * np.pi * d**2 / 4.0
+    F_uk = spinning_loss * A * f_u
+    return {"name": np.array([f"cable {x:g}" for x in CABLE_DIAMETERS_MM]), "d": d, "A": A, "F_uk": F_uk,
+            "F_Rd": F_uk / (1.5 * gamma_r), "E": float(E), "mass_per_m": density * A}

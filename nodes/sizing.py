@@ -36,6 +36,7 @@ from .sections import (
     GRADES,
     bending_modulus,
     grade_properties,
+    cable_catalogue,
     load_chs_catalogue,
     member_utilization,
     section_class,
@@ -124,6 +125,33 @@ def sizing_record(idx, cat: dict, lengths, utilization, g: dict, *, L_cr, alpha,
     if extra:
         rec.update(extra)
     return rec
+
+
+def bracing_cables(structure: dict, diagonals: str) -> np.ndarray:
+    """Diagonal cable members (k,2) across the quad faces of the Structure: ``"one"`` the diagonal
+    (v0, v2) of each quad, ``"both"`` also (v1, v3); ``"none"`` no cables. Triangles and other polygons
+    get none."""
+    if diagonals == "none":
+        return np.zeros((0, 2), dtype=np.int64)
+    if diagonals not in ("one", "both"):
+        raise ValueError(f"bracing must be 'none', 'one' or 'both', got {diagonals!r}")
+    fv = np.asarray(structure["face_vertices"], dtype=np.int64)
+    fo = np.asarray(structure["face_offsets"], dtype=np.int64)
+    quads = np.flatnonzero(np.diff(fo) == 4)
+    q = fv[fo[quads][:, None] + np.arange(4)[None, :]]
+    c = [q[:, [0, 2]]] + ([q[:, [1, 3]]] if diagonals == "both" else [])
+    return np.vstack(c).astype(np.int64)
+
+
+def cable_fields(V, cable_edges, j, ccat: dict, pretension_ratio: float) -> dict:
+    """The Sizing fields of the cables (chosen catalogue indices j): ``cable_edges``, ``cable_section``,
+    ``cable_diameter`` m, ``cable_area`` m^2, ``cable_E`` Pa, ``cable_resistance_n`` (F_Rd), ``cable_pretension_n``
+    (pretension_ratio F_Rd), ``cable_mass_per_m``, ``cable_length`` m, ``cable_mass_kg``."""
+    Lc = np.linalg.norm(V[cable_edges[:, 1]] - V[cable_edges[:, 0]], axis=1) if len(cable_edges) else np.zeros(0)
+    return {"cable_edges": cable_edges, "cable_section": ccat["name"][j].astype(str), "cable_diameter": ccat["d"][j],
+            "cable_area": ccat["A"][j], "cable_E": ccat["E"], "cable_resistance_n": ccat["F_Rd"][j],
+            "cable_pretension_n": pretension_ratio * ccat["F_Rd"][j], "cable_mass_per_m": ccat["mass_per_m"][j],
+            "cable_length": Lc, "cable_mass_kg": float(np.sum(ccat["mass_per_m"][j] * Lc))}
 
 
 def _lengths(structure):
@@ -240,7 +268,7 @@ def size_iterative(structure: dict, *, grade="S355", section_kind="hot_finished"
                    panel_load_source="area_load", solver="auto", progress=None, design="combinations",
                    combinations=None, gamma_g=1.35, gamma_q=1.5, patterns=True, permanent_area_load=None,
                    stability=True, min_alpha_cr=3.0, n_sub=2, imperfection_ratio=300.0, first_order_limit=10.0,
-                   stability_iterations=40, trim_rounds=0) -> dict:
+                   stability_iterations=40, trim_rounds=0, bracing="none", cable_pretension_ratio=0.15) -> dict:
     """Iterative sizing (module docstring): strength loop, then the displacement loop, then (with
     ``stability``) the stability loop.
 
@@ -257,6 +285,11 @@ def size_iterative(structure: dict, *, grade="S355", section_kind="hot_finished"
     the limit, lower the allowed utilization as in the displacement loop. Then up to ``trim_rounds``
     trim rounds (:func:`_trim`): lighter sections for the members with a small share of the modes'
     energy and spare utilization, kept only if every check still holds.
+
+    ``bracing`` ``"one"``/``"both"``: tension-only pretensioned diagonal cables across the quads
+    (:func:`bracing_cables`), analysed with the frame (slack ones dropped per combination), sized from
+    :func:`nodes.sections.cable_catalogue` so that the largest ULS cable force is <= max_utilization F_Rd,
+    pretension ``cable_pretension_ratio F_Rd``; cable mass in ``cable_mass_kg`` and in ``total_mass_kg``.
 
     Returns the Sizing record with extra fields ``iterations`` (strength rounds), ``displacement_rounds``,
     ``repair_rounds``, ``stability_rounds``, ``strength_stable``, ``converged`` (bool: the final analysis
@@ -285,6 +318,31 @@ def size_iterative(structure: dict, *, grade="S355", section_kind="hot_finished"
                  permanent_area_load=permanent_area_load, n_sub=n_sub, imperfection_ratio=imperfection_ratio,
                  first_order_limit=first_order_limit)
     m = len(L)
+    V = np.asarray(structure["V"], dtype=np.float64)
+    cables = bracing_cables(structure, bracing)
+    ccat = cable_catalogue()
+    cj = np.zeros(len(cables), dtype=np.int64)
+
+    def rec_of(idx, util=None):
+        return sizing_record(idx, cat, L, np.zeros(m) if util is None else util, g, **rec_kw,
+                             extra=cable_fields(V, cables, cj, ccat, cable_pretension_ratio) if len(cables) else None)
+
+    def resize_cables(d):
+        """Cables only grow: the lightest with max ULS force <= max_utilization F_Rd."""
+        nonlocal cj
+        if not len(cables) or d.get("cable_axial_force") is None:
+            return False
+        Nc = d["cable_axial_force"][d["uls"]]
+        Nc = Nc[np.all(np.isfinite(Nc), axis=1)]          # combinations without second-order equilibrium: skip
+        if not len(Nc):
+            return False
+        Nmax = Nc.max(axis=0)
+        need = np.searchsorted(ccat["F_Rd"] * max_utilization, Nmax)
+        new = np.maximum(cj, np.minimum(need, len(ccat["F_Rd"]) - 1))
+        changed = not np.array_equal(new, cj)
+        cj = new
+        return changed
+
     U0 = utilization_table(N0, np.zeros(m), L_cr, cat, **kw)
     idx, _ = choose_sections(U0, max_utilization)
     history = []
@@ -295,11 +353,13 @@ def size_iterative(structure: dict, *, grade="S355", section_kind="hot_finished"
         return np.where(np.isnan(T), np.inf, T)
 
     def analyse(idx):
-        rec = sizing_record(idx, cat, L, np.zeros(m), g, **rec_kw)
+        rec = rec_of(idx)
         if design == "load_cases":
             r = frame_check(structure, rec, **fem_kw)
             return r, table(r["axial_force_cases"], r["moment_max"])
         d = design_check(structure, rec, stability=False, **dc_kw)
+        if resize_cables(d):
+            d = design_check(structure, rec_of(idx), stability=False, **dc_kw)
         u = d["uls"]
         return d, table(d["axial_force_combinations"][u], d["moment_combinations"][u])
 
@@ -353,6 +413,8 @@ def size_iterative(structure: dict, *, grade="S355", section_kind="hot_finished"
             progress(f"{phase} round", max_displacement=r["max_displacement"],
                      max_utilization=float(r["utilization"].max()))
     mass_first = float((cat["mass_per_m"][idx] * L).sum())
+    if len(cables):
+        mass_first += cable_fields(V, cables, cj, ccat, cable_pretension_ratio)["cable_mass_kg"]
     stab_rounds = 0
     alpha_ok = True
     extra = {}
@@ -360,8 +422,9 @@ def size_iterative(structure: dict, *, grade="S355", section_kind="hot_finished"
         v0 = None
         prev = None
         a_vec = None
+        partial_done = False
         for k in range(stability_iterations + 1):
-            rec = sizing_record(idx, cat, L, np.zeros(m), g, **rec_kw)
+            rec = rec_of(idx)
             a_only = k < stability_iterations and history and history[-1].get("alpha_cr", np.inf) < min_alpha_cr
             # buckling-only rounds analyse the combinations whose alpha_cr was within 25 % of the lowest
             # (the full round after them analyses every one)
@@ -375,16 +438,19 @@ def size_iterative(structure: dict, *, grade="S355", section_kind="hot_finished"
             a_min = d["buckling_alpha_cr"]
             alpha_ok = bool(a_min >= min_alpha_cr)
             util_ok = bool(d["utilization"].max() <= max_utilization + 1e-12)
+            if not a_only and resize_cables(d):
+                util_ok = False  # the cables grew: analyse again
             disp_ok = bool(d["max_displacement"] <= d["displacement_limit"])
             history.append({"phase": "stability", "mass_kg": float((cat["mass_per_m"][idx] * L).sum()),
                             "alpha_cr": a_min, "max_utilization": float(d["utilization"].max()) if not a_only else None,
                             "max_displacement": d["max_displacement"] if not a_only else None})
             if progress:
                 progress(f"stability round {k + 1}", alpha_cr=a_min)
-            if a_only and alpha_ok and prev is not None and a_min > 1.1 * min_alpha_cr:
+            if a_only and alpha_ok and prev is not None and a_min > 1.1 * min_alpha_cr and not partial_done:
+                partial_done = True
                 # the last growth overshot: take only its most effective part (bisection on the count)
                 idx, d = _partial_growth(prev, idx, cat, L, min_alpha_cr, lambda j: design_check(
-                    structure, sizing_record(j, cat, L, np.zeros(m), g, **rec_kw), stability=True, v0=v0,
+                    structure, rec_of(j), stability=True, v0=v0,
                     forces=False, buckling_for=few, **dc_kw), history)
                 a_min = d["buckling_alpha_cr"]
                 prev = None
@@ -419,7 +485,7 @@ def size_iterative(structure: dict, *, grade="S355", section_kind="hot_finished"
                             table(r["axial_force_combinations"][r["uls"]], r["moment_combinations"][r["uls"]]))
                 if np.array_equal(new, idx):
                     break
-                d = design_check(structure, sizing_record(new, cat, L, np.zeros(m), g, **rec_kw), stability=True,
+                d = design_check(structure, rec_of(new), stability=True,
                                  v0=r["modes_full"], **dc_kw)
                 feasible = (d["buckling_alpha_cr"] >= min_alpha_cr and d["utilization"].max() <= max_utilization + 1e-12
                             and d["max_displacement"] <= d["displacement_limit"])
@@ -440,7 +506,11 @@ def size_iterative(structure: dict, *, grade="S355", section_kind="hot_finished"
     util = r["utilization"]
     converged = bool(util.max() <= max_utilization + 1e-12 and r["max_displacement"] <= r["displacement_limit"]
                      and alpha_ok)
-    std = frame_check(structure, sizing_record(idx, cat, L, util, g, **rec_kw), **dict(fem_kw, load_cases=None))
+    if len(cables) and r.get("cable_utilization") is not None:
+        extra["cable_utilization"] = r["cable_utilization"]
+        extra["cable_slack_fraction"] = [float(1 - a.mean()) for a in r["cable_active"]]
+        converged = converged and bool(np.max(r["cable_utilization"]) <= max_utilization + 1e-9)
+    std = frame_check(structure, rec_of(idx, util), **dict(fem_kw, load_cases=None))
     extra.update({
         "mode": "iterative", "iterations": rounds, "displacement_rounds": disp_rounds,
         "repair_rounds": repair_rounds, "stability_rounds": stab_rounds, "strength_stable": stable,
@@ -448,7 +518,12 @@ def size_iterative(structure: dict, *, grade="S355", section_kind="hot_finished"
         "displacement_limit": float(r["displacement_limit"]), "mass_first_order_kg": mass_first,
         "axial_energy_fraction": float(std["axial_energy_fraction"]), "history": history,
         "n_insufficient": int((util > max_utilization + 1e-12).sum()), "design": design})
-    return sizing_record(idx, cat, L, util, g, **rec_kw, extra=extra)
+    rec = rec_of(idx, util)
+    rec.update(extra)
+    if len(cables):
+        rec["mass_tubes_kg"] = rec["total_mass_kg"]
+        rec["total_mass_kg"] = rec["total_mass_kg"] + rec["cable_mass_kg"]
+    return rec
 
 
 class MemberSizing(Node):
@@ -492,6 +567,11 @@ class MemberSizing(Node):
                                    doc="iterative: panel load from the area load or from the Structure's vertex_load"),
         "stability_iterations": Param("int", default=40, min=0, max=500, unit="1",
                                       doc="iterative: rounds of the stability design"),
+        "bracing": Param("str", default="none", choices=("none", "one", "both"), unit="",
+                         doc="iterative: tension-only pretensioned diagonal cables across the quads (one or both "
+                             "diagonals), sized from the spiral-strand catalogue (nodes/sections.py)"),
+        "cable_pretension_ratio": Param("float", default=0.15, min=0.0, max=0.8, unit="1",
+                                        doc="iterative: cable pretension = ratio x the cable's design resistance F_Rd"),
         "trim_rounds": Param("int", default=0, min=0, max=50, unit="1",
                              doc="iterative: rounds that try lighter sections after the stability design"),
         **{k: Param(p.type, default=p.default, min=p.min, max=p.max, choices=p.choices, unit=p.unit,
@@ -501,7 +581,7 @@ class MemberSizing(Node):
     def run(self, ctx, structure, mode, grade, section_kind, gamma_m0, gamma_m1, buckling_length_factor,
             buckling_length, c_m, max_utilization, min_section, allowed_sections, displacement_limit_ratio, span,
             max_iterations, displacement_iterations, support_condition, load_cases, panel_load_source,
-            stability_iterations, trim_rounds, combinations, gamma_g, gamma_q, pattern_loads, permanent_area_load_n_per_m2,
+            stability_iterations, bracing, cable_pretension_ratio, trim_rounds, combinations, gamma_g, gamma_q, pattern_loads, permanent_area_load_n_per_m2,
             stability, min_alpha_cr, elements_per_member, imperfection_ratio, first_order_limit):
         common = {"grade": grade, "section_kind": section_kind, "gamma_m0": gamma_m0, "gamma_m1": gamma_m1,
                       "buckling_length_factor": buckling_length_factor, "buckling_length": buckling_length,
@@ -522,7 +602,8 @@ class MemberSizing(Node):
                                      patterns=pattern_loads, permanent_area_load=permanent_area_load_n_per_m2,
                                      stability=stability, min_alpha_cr=min_alpha_cr, n_sub=elements_per_member,
                                      imperfection_ratio=imperfection_ratio, first_order_limit=first_order_limit,
-                                     stability_iterations=stability_iterations, trim_rounds=trim_rounds)
+                                     stability_iterations=stability_iterations, trim_rounds=trim_rounds,
+                                     bracing=bracing, cable_pretension_ratio=cable_pretension_ratio)
         except MechanismError as e:
             raise NodeError(str(e), input="structure") from None
         except LoadCaseError as e:
@@ -549,6 +630,9 @@ class MemberSizing(Node):
                                                 "max_displacement", "displacement_limit", "axial_energy_fraction",
                                                 "mass_first_order_kg")})
             metrics["mass_increase_vs_first_order"] = rec["total_mass_kg"] / rec["mass_first_order_kg"] - 1.0
+            if "cable_mass_kg" in rec:
+                metrics.update({"cable_mass_kg": rec["cable_mass_kg"], "tube_mass_kg": rec["mass_tubes_kg"],
+                                "n_cables": len(rec["cable_edges"])})
             if "alpha_cr_min" in rec:
                 metrics["alpha_cr_min"] = rec["alpha_cr_min"]
                 metrics["alpha_cr"] = dict(zip([n for n in rec["combination_names"]], rec["alpha_cr"]))

@@ -45,6 +45,7 @@ from .fem import (
     assemble_frame,
     factor_free,
     member_forces,
+    prestress_loads_local,
     solve_frame,
 )
 
@@ -59,9 +60,11 @@ __all__ = [
 ]
 
 
-def geometric_stiffness_local(L, N, A, Iy, Iz) -> np.ndarray:
+def geometric_stiffness_local(L, N, A, Iy, Iz, truss=None) -> np.ndarray:
     """Consistent local geometric stiffness matrices (m,12,12) for axial forces ``N`` (N, tension
-    positive): bending terms of both planes and the torsional (Wagner) term (module docstring)."""
+    positive): bending terms of both planes and the torsional (Wagner) term (module docstring).
+    ``truss`` (m,) bool marks pin-ended members without bending stiffness (cables): their matrix is the
+    string term ``N/L [[1, -1], [-1, 1]]`` on the transverse translations (v, w) only."""
     L, N, A, Iy, Iz = (np.asarray(x, dtype=np.float64) for x in (L, N, A, Iy, Iz))
     m = L.shape[0]
     kg = np.zeros((m, 12, 12))
@@ -74,6 +77,13 @@ def geometric_stiffness_local(L, N, A, Iy, Iz) -> np.ndarray:
     t = N * (Iy + Iz) / (A * L)
     kg[:, 3, 3] = kg[:, 9, 9] = t
     kg[:, 3, 9] = kg[:, 9, 3] = -t
+    if truss is not None and np.any(truss):
+        tr = np.flatnonzero(np.asarray(truss, dtype=bool))
+        kg[tr] = 0.0
+        c = N[tr] / L[tr]
+        for a, b in ((1, 7), (2, 8)):
+            kg[tr, a, a] = kg[tr, b, b] = c
+            kg[tr, a, b] = kg[tr, b, a] = -c
     return kg
 
 
@@ -87,26 +97,33 @@ def assemble_geometric(T, dofs, kg_local, n: int) -> sp.csc_matrix:
     return K
 
 
-def subdivide_frame(V, edges, n_sub: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Split each member into ``n_sub`` equal elements.
+def subdivide_frame(V, edges, n_sub) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Split each member into ``n_sub`` equal elements (an int, or one count per member).
 
-    Returns ``(Vs, es, parent)``: the original vertices first (same indices), then the interior nodes of
-    member e at ``nv + e (n_sub - 1) + k``; elements (m n_sub, 2) in order along each member; ``parent``
-    (m n_sub,) the member of each element."""
+    Returns ``(Vs, es, parent)``: the original vertices first (same indices), then the interior nodes
+    member by member; elements in order along each member, members one after the other; ``parent`` the
+    member of each element."""
     V = np.asarray(V, dtype=np.float64)
     edges = np.asarray(edges, dtype=np.int64)
     nv, m = V.shape[0], edges.shape[0]
-    n_sub = int(n_sub)
-    if n_sub < 1:
+    n = np.broadcast_to(np.asarray(n_sub, dtype=np.int64), (m,))
+    if np.any(n < 1):
         raise ValueError("n_sub must be >= 1")
-    if n_sub == 1:
-        return V.copy(), edges.copy(), np.arange(m)
-    t = np.arange(1, n_sub) / n_sub
-    Vi = V[edges[:, 0]][:, None, :] + t[None, :, None] * (V[edges[:, 1]] - V[edges[:, 0]])[:, None, :]
-    inner = nv + np.arange(m * (n_sub - 1)).reshape(m, n_sub - 1)
-    chain = np.concatenate([edges[:, :1], inner, edges[:, 1:]], axis=1)        # (m, n_sub+1)
-    es = np.stack([chain[:, :-1], chain[:, 1:]], axis=2).reshape(-1, 2)
-    return np.vstack([V, Vi.reshape(-1, 3)]), es, np.repeat(np.arange(m), n_sub)
+    parent = np.repeat(np.arange(m), n)
+    if np.all(n == 1):
+        return V.copy(), edges.copy(), parent
+    start = np.concatenate([[0], np.cumsum(n)[:-1]])
+    k = np.arange(parent.size) - start[parent]                       # position of the element in its member
+    n_in = n - 1
+    in_start = nv + np.concatenate([[0], np.cumsum(n_in)[:-1]])
+    # node at station k (0..n) of member e: vertex i for k = 0, j for k = n, else interior in_start + k - 1
+    def node(e, kk):
+        return np.where(kk == 0, edges[e, 0], np.where(kk == n[e], edges[e, 1], in_start[e] + kk - 1))
+    es = np.stack([node(parent, k), node(parent, k + 1)], axis=1)
+    em = np.repeat(np.arange(m), n_in)
+    t = (np.arange(em.size) - np.concatenate([[0], np.cumsum(n_in)[:-1]])[em] + 1) / n[em]
+    Vi = V[edges[em, 0]] + t[:, None] * (V[edges[em, 1]] - V[edges[em, 0]])
+    return np.vstack([V, Vi]), es, parent
 
 
 def buckling_modes(solve_loads, KG: sp.spmatrix, n_modes: int = 3, tol: float = 1e-8, v0=None):
@@ -159,11 +176,12 @@ def _translations_max_norm(phi: np.ndarray, nv: int) -> float:
 
 
 def second_order(V, edges, sections, supports, P, q, N0, *, tol: float = 1e-4, max_iter: int = 30,
-                 solver: str = "auto") -> dict:
+                 solver: str = "auto", initial_axial_force=None, truss=None) -> dict:
     """Second-order (P-Delta) analysis with the consistent geometric stiffness on the given geometry.
 
     ``P`` (nv,6) nodal loads, ``q`` (m,3) member loads (global, N/m), ``N0`` (m,) start axial forces
-    (e.g. the first-order ones). Iterates ``(K + K_G(N)) u = F`` until ``max|dN| <= tol max|N|``.
+    (e.g. the first-order ones), ``initial_axial_force`` (m,) a prestress (N; :func:`nodes.fem.solve_frame`),
+    ``truss`` (m,) bool cables (string geometric stiffness). Iterates ``(K + K_G(N)) u = F`` until ``max|dN| <= tol max|N|``.
     Returns ``u`` (nv,6), ``end_forces`` (m,12) local, ``axial_force`` (m,) mid value, ``axial_force_end``
     (m,) end value of larger magnitude, ``moment_max`` (m,), ``iterations``, ``converged``."""
     V = np.asarray(V, dtype=np.float64)
@@ -174,6 +192,8 @@ def second_order(V, edges, sections, supports, P, q, N0, *, tol: float = 1e-4, m
     q = np.asarray(q, dtype=np.float64).reshape(1, m, 3)
     q_loc = np.einsum("eab,ceb->cea", R, q)
     f_eq_loc = _equivalent_loads_local(L, q_loc)
+    if initial_axial_force is not None:
+        f_eq_loc = f_eq_loc + prestress_loads_local(initial_axial_force, 1, m)
     F = np.asarray(P, dtype=np.float64).reshape(1, -1) + _scatter(dofs, np.einsum("eji,cej->cei", T, f_eq_loc), 6 * nv)
     free = np.flatnonzero(~np.asarray(supports, dtype=bool).ravel())
     A, Iy, Iz = (np.asarray(sections[x], dtype=np.float64) for x in ("A", "Iy", "Iz"))
@@ -185,27 +205,27 @@ def second_order(V, edges, sections, supports, P, q, N0, *, tol: float = 1e-4, m
     # modified Newton: the factorization of K + K_G(N0) is kept, the residual uses the current K_G(N)
     try:
         solve_loads, _ = factor_free(asm["K"] + assemble_geometric(
-            T, dofs, geometric_stiffness_local(L, N, A, Iy, Iz), 6 * nv), free, solver, diagnose=False)
+            T, dofs, geometric_stiffness_local(L, N, A, Iy, Iz, truss), 6 * nv), free, solver, diagnose=False)
     except MechanismError:  # K + K_G not positive definite: the load is beyond the critical one
         return failed
     U = solve_loads(F)
     it = 0
     for it in range(1, max_iter + 1):
-        kg = geometric_stiffness_local(L, N, A, Iy, Iz)
+        kg = geometric_stiffness_local(L, N, A, Iy, Iz, truss)
         f_loc, N_i, N_j, N_end, M_max = member_forces(k + kg, T, dofs, U, f_eq_loc, q_loc, L)
         N_new = 0.5 * (N_i[0] + N_j[0])
         if not np.all(np.isfinite(N_new)):
             return dict(failed, iterations=it)
         change = np.abs(N_new - N).max() / max(np.abs(N_new).max(), 1e-30)
         N = N_new
-        KT = asm["K"] + assemble_geometric(T, dofs, geometric_stiffness_local(L, N, A, Iy, Iz), 6 * nv)
+        KT = asm["K"] + assemble_geometric(T, dofs, geometric_stiffness_local(L, N, A, Iy, Iz, truss), 6 * nv)
         res = F - (KT @ U.T).T
         res[:, ~np.isin(np.arange(6 * nv), free)] = 0.0
         dU = solve_loads(res)
         U = U + dU
         if change <= tol and np.abs(dU).max() <= tol * max(np.abs(U).max(), 1e-30):
             converged = True
-            kg = geometric_stiffness_local(L, N, A, Iy, Iz)
+            kg = geometric_stiffness_local(L, N, A, Iy, Iz, truss)
             f_loc, N_i, N_j, N_end, M_max = member_forces(k + kg, T, dofs, U, f_eq_loc, q_loc, L)
             N = 0.5 * (N_i[0] + N_j[0])
             break
@@ -215,12 +235,16 @@ def second_order(V, edges, sections, supports, P, q, N0, *, tol: float = 1e-4, m
 
 def _per_member(values_elem: np.ndarray, parent: np.ndarray, m: int, how: str) -> np.ndarray:
     """Reduce element values (..., ms) to members: 'absmax' keeps the signed value of largest magnitude,
-    'max' the maximum, 'sum' the sum."""
+    'max' the maximum, 'sum' the sum (elements of a member are contiguous, ``parent`` sorted)."""
     v = np.asarray(values_elem)
-    n_sub = v.shape[-1] // m
-    r = v.reshape(v.shape[:-1] + (m, n_sub))
+    cnt = np.bincount(parent, minlength=m)
+    start = np.concatenate([[0], np.cumsum(cnt)[:-1]])
+    nmax = int(cnt.max())
+    k = np.arange(nmax)
+    idx = start[:, None] + np.minimum(k[None, :], cnt[:, None] - 1)     # (m, nmax), padded by the last element
+    r = v[..., idx]
     if how == "sum":
-        return r.sum(axis=-1)
+        return np.where(k[None, :] < cnt[:, None], r, 0.0).sum(axis=-1)
     if how == "max":
         return r.max(axis=-1)
     j = np.abs(r).argmax(axis=-1)
@@ -229,7 +253,8 @@ def _per_member(values_elem: np.ndarray, parent: np.ndarray, m: int, how: str) -
 
 def frame_stability(V, edges, sections, supports, P, q, *, uls, n_sub: int = 4, n_modes: int = 3,
                     imperfection: float = 0.0, first_order_limit: float = 10.0, second_order_tol: float = 1e-4,
-                    solver: str = "auto", buckling_for=None, v0=None, second_order_forces: bool = True) -> dict:
+                    solver: str = "auto", buckling_for=None, v0=None, second_order_forces: bool = True,
+                    truss=None, prestress=None) -> dict:
     """Linear buckling per ULS combination and (where ``alpha_cr < first_order_limit``) second-order
     forces with an equivalent imperfection of amplitude ``imperfection`` (m) in the shape of the
     combination's first mode (EN 1993-1-1 5.2.1(3), 5.3.2(11); docs/structural.md).
@@ -240,6 +265,8 @@ def frame_stability(V, edges, sections, supports, P, q, *, uls, n_sub: int = 4, 
     ``alpha_cr = nan`` and first-order forces). Members are split into ``n_sub`` elements. ``v0``: optional
     {combination: full mode vector} start vectors of the eigen solver (``modes_full`` of a previous call).
     ``second_order_forces=False`` skips the second-order analyses (buckling only; forces first-order).
+    ``truss`` (m,) bool: cables (one element, string geometric stiffness); ``prestress`` (m,) N: their
+    pretension (an initial axial force, in every combination).
 
     Returns per combination (leading axis nc): ``alpha_cr`` (nc, n_modes) ascending (inf: no
     compression; nan: not analysed), ``second_order`` (nc,) bool, ``converged`` (nc,) bool,
@@ -260,7 +287,10 @@ def frame_stability(V, edges, sections, supports, P, q, *, uls, n_sub: int = 4, 
     q = np.broadcast_to(np.asarray(q, dtype=np.float64).reshape(-1, m, 3), (nc, m, 3))
     uls = np.broadcast_to(np.asarray(uls, dtype=bool), (nc,))
     do_buck = uls.copy() if buckling_for is None else uls & np.asarray(buckling_for, dtype=bool)
-    Vs, es, parent = subdivide_frame(V, edges, n_sub)
+    truss = np.zeros(m, bool) if truss is None else np.asarray(truss, dtype=bool)
+    Vs, es, parent = subdivide_frame(V, edges, np.where(truss, 1, int(n_sub)))
+    tr_s = truss[parent]
+    pre_s = None if prestress is None else np.asarray(prestress, dtype=np.float64)[parent]
     ns = Vs.shape[0]
     sec_s = {k: (np.asarray(v)[parent] if np.ndim(v) == 1 and len(v) == m else v) for k, v in sections.items()
              if k in ("A", "Iy", "Iz", "J", "E", "G")}
@@ -269,7 +299,7 @@ def frame_stability(V, edges, sections, supports, P, q, *, uls, n_sub: int = 4, 
     Ps = np.zeros((nc, ns, 6))
     Ps[:, :nv] = P
     qs = q[:, parent]
-    lin = solve_frame(Vs, es, sec_s, sup_s, Ps, qs, solver=solver)
+    lin = solve_frame(Vs, es, sec_s, sup_s, Ps, qs, solver=solver, initial_axial_force=pre_s)
     t1 = time.perf_counter()
     N_el = lin["axial_force"]                                     # (nc, ms) mid values
     out = {
@@ -287,7 +317,7 @@ def frame_stability(V, edges, sections, supports, P, q, *, uls, n_sub: int = 4, 
     Ke = np.einsum("eji,ejk,ekl->eil", lin["T"], lin["k_local"], lin["T"], optimize=True)
     modes_full = {}
     for c in np.flatnonzero(do_buck):
-        kg = geometric_stiffness_local(lin["L"], N_el[c], A, Iy, Iz)
+        kg = geometric_stiffness_local(lin["L"], N_el[c], A, Iy, Iz, tr_s)
         KG = assemble_geometric(lin["T"], lin["dofs"], kg, 6 * ns)
         start = None if v0 is None else v0.get(int(c))
         if start is not None and len(start) != 6 * ns:
@@ -316,10 +346,12 @@ def frame_stability(V, edges, sections, supports, P, q, *, uls, n_sub: int = 4, 
             out["converged"][c] = False
             continue
         phi = modes_full[c].reshape(ns, 6)[:, :3]
+        phi = phi / max(float(np.linalg.norm(phi, axis=1).max()), 1e-300)   # amplitude e0 at the peak, any node
         # sign: the imperfection points the way the first-order displacements go (the unfavourable side)
         sgn = 1.0 if np.sum(phi * lin["u"][c][:, :3]) >= 0 else -1.0
         Vimp = Vs + sgn * imperfection * phi
-        so = second_order(Vimp, es, sec_s, sup_s, Ps[c], qs[c], N_el[c], tol=second_order_tol, solver=solver)
+        so = second_order(Vimp, es, sec_s, sup_s, Ps[c], qs[c], N_el[c], tol=second_order_tol, solver=solver,
+                          initial_axial_force=pre_s, truss=tr_s)
         out["axial_force_end"][c] = _per_member(so["axial_force_end"], parent, m, "absmax")
         out["moment_max"][c] = _per_member(so["moment_max"], parent, m, "max")
         out["u"][c] = so["u"][:nv]
@@ -329,6 +361,87 @@ def frame_stability(V, edges, sections, supports, P, q, *, uls, n_sub: int = 4, 
     out["modes_full"] = modes_full
     out.update({"time_linear_s": t1 - t0, "time_buckling_s": t2 - t1, "time_second_order_s": t3 - t2})
     return out
+
+
+def _design_with_cables(V, edges, sec, sup, lc, sizing, cable_edges, *, stability, n_sub, n_modes, e0,
+                        first_order_limit, solver, forces, max_slack_rounds: int = 10):
+    """Per combination: the frame with the Sizing's tension-only pretensioned cables (``cable_edges``,
+    ``cable_area`` m^2, ``cable_E`` Pa, ``cable_pretension_n`` N, ``cable_mass_per_m`` kg/m): analyse, drop
+    the cables that go slack (N < 0), re-analyse until none does. Returns frame_stability's dict for the
+    members (leading axis nc) and ``{"axial_force" (nc,k), "active" (nc,k)}`` of the cables."""
+    from .fem import G_ACC
+
+    nv, m, k = V.shape[0], edges.shape[0], cable_edges.shape[0]
+    nc = len(lc["names"])
+    uls, sls = lc["uls"], lc["sls"]
+    A_c = np.broadcast_to(np.asarray(sizing["cable_area"], dtype=np.float64), (k,))
+    E_c = float(sizing["cable_E"])
+    P0 = np.broadcast_to(np.asarray(sizing["cable_pretension_n"], dtype=np.float64), (k,))
+    mpm_c = np.broadcast_to(np.asarray(sizing["cable_mass_per_m"], dtype=np.float64), (k,))
+    g_factor = np.array([float(c["factors"].get("G", 0.0)) for c in lc["combinations"]])
+    E_t = np.broadcast_to(np.asarray(sec["E"], dtype=np.float64), (m,))
+    G_t = np.broadcast_to(np.asarray(sec["G"], dtype=np.float64), (m,))
+    out = {"alpha_cr": np.full((nc, n_modes), np.nan), "second_order": np.zeros(nc, bool),
+           "converged": np.ones(nc, bool), "iterations": np.zeros(nc, np.int64),
+           "axial_force_first_order": np.zeros((nc, m)), "moment_max_first_order": np.zeros((nc, m)),
+           "u_first_order": np.zeros((nc, nv, 6)), "mode": np.zeros((nc, nv, 3)), "mode_energy": np.zeros((nc, m)),
+           "axial_force_end": np.zeros((nc, m)), "moment_max": np.zeros((nc, m)), "u": np.zeros((nc, nv, 6)),
+           "modes_full": {}, "n_dof": 0, "solver": "", "time_linear_s": 0.0, "time_buckling_s": 0.0,
+           "time_second_order_s": 0.0}
+    cab = {"axial_force": np.zeros((nc, k)), "active": np.ones((nc, k), bool)}
+    for c in range(nc):
+        active = np.ones(k, bool)
+        slack_first_order = True
+        for _ in range(max_slack_rounds):
+            used = active.copy()
+            ce = cable_edges[active]
+            ka = len(ce)
+            e_all = np.vstack([edges, ce])
+            s_all = {"A": np.r_[sec["A"], A_c[active]], "Iy": np.r_[sec["Iy"], np.zeros(ka)],
+                     "Iz": np.r_[sec["Iz"], np.zeros(ka)], "J": np.r_[sec["J"], np.zeros(ka)],
+                     "E": np.r_[E_t, np.full(ka, E_c)], "G": np.r_[G_t, np.full(ka, E_c / 2.6)]}
+            q_all = np.zeros((1, m + ka, 3))
+            q_all[0, :m] = lc["q"][c]
+            # cable self-weight lumped to its end nodes (a cable carries no transverse load by bending)
+            Pc = lc["P"][c].copy()
+            w_half = 0.5 * g_factor[c] * mpm_c[active] * G_ACC * np.linalg.norm(V[ce[:, 1]] - V[ce[:, 0]], axis=1)
+            np.add.at(Pc[:, 2], ce[:, 0], -w_half)
+            np.add.at(Pc[:, 2], ce[:, 1], -w_half)
+            analysed = bool(stability) and (bool(uls[c]) or bool(forces))
+            # the slack set from first-order analyses (cheap), then one full analysis with it (and more
+            # rounds if cables go slack under the second-order forces)
+            full = not slack_first_order
+            r = frame_stability(V, e_all, s_all, sup, Pc[None], q_all, uls=[analysed and full],
+                                n_sub=n_sub if (stability and full) else 1, n_modes=n_modes,
+                                imperfection=e0 if uls[c] else 0.0, first_order_limit=first_order_limit,
+                                solver=solver, second_order_forces=bool(forces),
+                                truss=np.r_[np.zeros(m, bool), np.ones(ka, bool)],
+                                prestress=np.r_[np.zeros(m), P0[active]])
+            Nc = r["axial_force_end"][0, m:]
+            slack = np.isfinite(Nc) & (Nc < 0)
+            if not slack.any():
+                if full or not analysed:
+                    break
+                slack_first_order = False
+                continue
+            idx_active = np.flatnonzero(active)
+            active[idx_active[slack]] = False
+        for key in ("alpha_cr", "second_order", "converged", "iterations", "mode", "u_first_order", "u"):
+            out[key][c] = r[key][0]
+        for key in ("axial_force_first_order", "moment_max_first_order", "mode_energy", "axial_force_end",
+                    "moment_max"):
+            out[key][c] = r[key][0, :m]
+        Nfull = np.zeros(k)
+        Nfull[used] = r["axial_force_end"][0, m:]      # negative where the slack rounds ran out
+        cab["axial_force"][c] = Nfull
+        cab["active"][c] = used
+        out["n_dof"] = max(out["n_dof"], r["n_dof"])
+        out["solver"] = r["solver"]
+        for key in ("time_linear_s", "time_buckling_s", "time_second_order_s"):
+            out[key] += r[key]
+    if not stability:
+        out["alpha_cr"][:] = np.nan
+    return out, cab
 
 
 def design_check(structure: dict, sizing: dict, *, support_condition: str = "pinned", combinations=None,
@@ -379,27 +492,34 @@ def design_check(structure: dict, sizing: dict, *, support_condition: str = "pin
     sup = support_dofs(structure, support_condition)
     uls, sls = lc["uls"], lc["sls"]
     nc = len(uls)
-    r = frame_stability(V, edges, sec, sup, lc["P"], lc["q"], uls=uls, n_sub=n_sub if stability else 1,
-                        n_modes=n_modes, imperfection=e0, first_order_limit=first_order_limit, solver=solver,
-                        buckling_for=(None if forces or buckling_for is None else buckling_for) if stability
-                        else np.zeros(nc, bool), v0=v0, second_order_forces=forces)
-    if stability and forces and sls.any():
-        Vs, es, parent = subdivide_frame(V, edges, n_sub)
-        ns = Vs.shape[0]
-        sec_s = {k: (np.asarray(v)[parent] if np.ndim(v) == 1 and len(v) == m else v) for k, v in sec.items()
-                 if k in ("A", "Iy", "Iz", "J", "E", "G")}
-        sup_s = np.zeros((ns, 6), bool)
-        sup_s[:nv] = sup
-        for c in np.flatnonzero(sls):
-            Ps = np.zeros((ns, 6))
-            Ps[:nv] = lc["P"][c]
-            qs = lc["q"][c][parent]
-            lin = solve_frame(Vs, es, sec_s, sup_s, Ps, qs, solver=solver)
-            so = second_order(Vs, es, sec_s, sup_s, Ps, qs, lin["axial_force"][0], solver=solver, max_iter=15)
-            ok = so["converged"] and np.isfinite(so["u"]).all()
-            r["u"][c] = so["u"][:nv] if ok else np.inf
-            r["second_order"][c] = True
-            r["converged"][c] = ok
+    cable_edges = np.asarray(sizing.get("cable_edges", np.zeros((0, 2))), dtype=np.int64).reshape(-1, 2)
+    if len(cable_edges):
+        r, cab = _design_with_cables(V, edges, sec, sup, lc, sizing, cable_edges, stability=stability, n_sub=n_sub,
+                                     n_modes=n_modes, e0=e0, first_order_limit=first_order_limit, solver=solver,
+                                     forces=forces)
+    else:
+        cab = None
+        r = frame_stability(V, edges, sec, sup, lc["P"], lc["q"], uls=uls, n_sub=n_sub if stability else 1,
+                            n_modes=n_modes, imperfection=e0, first_order_limit=first_order_limit, solver=solver,
+                            buckling_for=(None if forces or buckling_for is None else buckling_for) if stability
+                            else np.zeros(nc, bool), v0=v0, second_order_forces=forces)
+        if stability and forces and sls.any():
+            Vs, es, parent = subdivide_frame(V, edges, n_sub)
+            ns = Vs.shape[0]
+            sec_s = {k: (np.asarray(v)[parent] if np.ndim(v) == 1 and len(v) == m else v) for k, v in sec.items()
+                     if k in ("A", "Iy", "Iz", "J", "E", "G")}
+            sup_s = np.zeros((ns, 6), bool)
+            sup_s[:nv] = sup
+            for c in np.flatnonzero(sls):
+                Ps = np.zeros((ns, 6))
+                Ps[:nv] = lc["P"][c]
+                qs = lc["q"][c][parent]
+                lin = solve_frame(Vs, es, sec_s, sup_s, Ps, qs, solver=solver)
+                so = second_order(Vs, es, sec_s, sup_s, Ps, qs, lin["axial_force"][0], solver=solver, max_iter=15)
+                ok = so["converged"] and np.isfinite(so["u"]).all()
+                r["u"][c] = so["u"][:nv] if ok else np.inf
+                r["second_order"][c] = True
+                r["converged"][c] = ok
     kw = {"E": sec["E"], "f_y": sec["f_y"], "alpha": sec["alpha"][None], "gamma_m0": sec["gamma_m0"],
           "gamma_m1": sec["gamma_m1"], "c_m": sec["c_m"]}
     args = (sec["A"][None], sec["W"][None], sec["i"][None], sec["L_cr"][None], sec["class"][None])
@@ -436,4 +556,8 @@ def design_check(structure: dict, sizing: dict, *, support_condition: str = "pin
         "sections": sec, "member_length": L, "n_dof": r["n_dof"], "combinations": lc["combinations"],
         "time_linear_s": r["time_linear_s"], "time_buckling_s": r["time_buckling_s"],
         "time_second_order_s": r["time_second_order_s"], "modes_full": r["modes_full"],
+        "cable_axial_force": None if cab is None else cab["axial_force"],
+        "cable_active": None if cab is None else cab["active"],
+        "cable_utilization": None if cab is None else (
+            cab["axial_force"][uls].max(axis=0) / np.asarray(sizing["cable_resistance_n"], dtype=np.float64)),
     }

@@ -138,3 +138,23 @@ def test_stability_design_sizing():
     first = size_iterative(s, stability=False)
     d1 = design_check(s, first)
     assert rec["stability_rounds"] > 0 or d1["buckling_alpha_cr"] >= 3.0
+
+
+def test_bracing_cables_sized_and_checked():
+    """MemberSizing with both diagonals braced: FEMCheck (reading the cables from the Sizing) confirms
+    alpha_cr >= 3, every tube and cable within its utilization, and counts the cable mass."""
+    from nodes.fem import FEMCheck
+
+    s = funicular_gridshell(nx=4, ny=4, lx=8.0, ly=8.0, rise=1.5)
+    s = dict(s, panel_load_n_per_m2=600.0)
+    out, met = run_node(MemberSizing, inputs={"structure": s}, params={"mode": "iterative", "bracing": "both"})
+    rec = out["sizing"]
+    assert met["converged"] and len(rec["cable_edges"]) == 2 * 16
+    assert np.isclose(rec["total_mass_kg"], rec["mass_tubes_kg"] + rec["cable_mass_kg"])
+    assert np.allclose(rec["cable_pretension_n"], 0.15 * rec["cable_resistance_n"])
+    o2, m2 = run_node(FEMCheck, inputs={"structure": s, "sizing": rec})
+    assert m2["alpha_cr_min"] >= 3.0 and m2["max_utilization"] <= 1.0 and m2["cable_max_utilization"] <= 1.0
+    assert np.isclose(m2["total_mass_kg"], rec["total_mass_kg"])
+    assert o2["result"]["cable_axial_force"].shape == (6, 32)
+    act = o2["result"]["cable_active"]
+    assert np.all(o2["result"]["cable_axial_force"][act] >= 0)       # tension-only: the active ones pull

@@ -267,3 +267,56 @@ def test_nonlinear_limit_point_matches_alpha_cr():
     j = 1
     crit = lam[j] + (lam[j + 1] - lam[j]) * mineig[j] / (mineig[j] - mineig[j + 1])
     assert abs(crit / alpha - 1) < 0.03
+
+
+def braced_panel(P0_ratio, H):
+    """A 3 m x 3 m square frame panel (tiny CHS 21.3x2, fixed at the two bottom nodes) with both diagonal
+    cables (spiral strand 6 mm), a horizontal load H at a top node."""
+    from nodes.sections import cable_catalogue
+    from nodes.sizing import cable_fields
+
+    a = 3.0
+    V = np.array([[0, 0, 0], [a, 0, 0], [a, a, 0], [0, a, 0.0]])
+    edges = np.array([[0, 1], [1, 2], [2, 3], [3, 0]])
+    s = {"V": V, "edges": edges, "face_vertices": np.array([0, 1, 2, 3]), "face_offsets": np.array([0, 4]),
+         "supported": np.array([True, True, False, False]), "area_load_n_per_m2": 0.0,
+         "axial_force": np.zeros(4), "vertex_load": np.zeros((4, 3))}
+    ccat = cable_catalogue()
+    cables = np.array([[0, 2], [1, 3]])
+    sizing = {"outer_diameter": np.full(4, 0.0213), "wall_thickness": np.full(4, 0.002), "f_y": 355e6,
+              "E": 210e9, "G": 80.8e9, **cable_fields(V, cables, np.zeros(2, np.int64), ccat, P0_ratio)}
+    kw = {"support_condition": "fixed", "stability": False, "displacement_limit_ratio": 300.0,
+          "load_cases": [{"name": "H", "self_weight": 0.0, "area_load": 0.0, "point_loads": [[3, H, 0.0, 0.0]]}],
+          "combinations": [{"name": "ULS H", "type": "ULS", "factors": {"H": 1.0}}]}
+    return s, sizing, kw, a
+
+
+def test_tension_only_cables_slack_and_pretension():
+    """Without pretension the compressed diagonal goes slack and is dropped; the other one carries the
+    shear alone: N = H d / a (the frame's racking stiffness is < 1 % of the cable's). With a pretension
+    P0 > H d/(2a) both stay taut and share it: the change of the two forces is +- H d/(2a) (antisymmetric
+    part), P0' the pretension left after the frame's shortening is the same in both by symmetry."""
+    from nodes.stability import design_check
+
+    H = 2.0e3
+    s, sz, kw, a = braced_panel(0.0, H)
+    d = np.hypot(a, a)
+    r = design_check(s, sz, **kw)
+    N = r["cable_axial_force"][0]
+    assert not r["cable_active"][0, 1] and r["cable_active"][0, 0]
+    assert abs(N[0] / (H * d / a) - 1) < 1e-2 and N[1] == 0.0
+    # pretension: both taut
+    P0 = float(0.6 * sz["cable_resistance_n"][0])
+    s, sz, kw, a = braced_panel(0.6, H)
+    assert P0 > H * d / (2 * a)
+    r = design_check(s, sz, **kw)
+    N = r["cable_axial_force"][0]
+    assert r["cable_active"][0].all()
+    kw0 = dict(kw, load_cases=[{"name": "H", "self_weight": 0.0, "area_load": 0.0, "point_loads": [[3, 0.0, 0, 0]]}])
+    N0 = design_check(s, sz, **kw0)["cable_axial_force"][0]
+    assert np.isclose(N0[0], N0[1], rtol=1e-9) and 0.9 * P0 < N0[0] <= P0
+    dN = N - N0
+    # the shear is shared: the antisymmetric part of the change is H d/(2a); the symmetric part (the top
+    # beam's axial shortening under H) is small
+    assert abs(0.5 * (dN[0] - dN[1]) / (H * d / (2 * a)) - 1) < 1e-2
+    assert abs(0.5 * (dN[0] + dN[1])) < 0.05 * H * d / (2 * a)
