@@ -708,6 +708,7 @@ class FEMCheck(Node):
             raise NodeError(str(e), input="structure") from None
         s = r["solve"]
         result = {k: r[k] for k in ("displacement", "rotation", "end_forces", "axial_force", "axial_energy_fraction",
+                                    "case_names", "utilization_cases", "case_max_displacement",
                                     "case_axial_energy_fraction", "member_energy", "reactions")}
         result["moment_max"] = r["moment_max"][0].copy()
         names = d["combination_names"]
