@@ -462,8 +462,18 @@ def size_iterative(structure: dict, *, grade="S355", section_kind="hot_finished"
             stab_rounds += 1
             prev = None
             if not alpha_ok:
-                new = _grow_for_stiffness(idx, d["mode_energy"], cat, min(1.05 * min_alpha_cr / a_min, 4.0))
+                ratio = min(1.05 * min_alpha_cr / a_min, 4.0)
+                new = _grow_for_stiffness(idx, d["mode_energy"], cat, ratio)
                 prev = (idx, d)
+                if len(cables) and d.get("cable_mode_energy") is not None:
+                    # cables stiffen the grid in its plane: grow them by their share of the modes' energy too
+                    # (axial stiffness ~ A), weights relative to the tubes' median share
+                    sh_t = d["mode_energy"][d["mode_energy"] > 0]
+                    med = np.median(sh_t) if sh_t.size else 1.0
+                    w = np.clip(np.sqrt(np.maximum(d["cable_mode_energy"], 0) / med), 0.0, 1.0)
+                    A_target = ccat["A"][cj] * ratio ** w
+                    cj = np.maximum(cj, np.minimum(np.searchsorted(ccat["A"], A_target * (1 - 1e-12)),
+                                                   len(ccat["A"]) - 1))
             else:
                 U2 = table(d["axial_force_combinations"][d["uls"]], d["moment_combinations"][d["uls"]])
                 limit = max_utilization

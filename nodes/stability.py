@@ -388,7 +388,7 @@ def _design_with_cables(V, edges, sec, sup, lc, sizing, cable_edges, *, stabilit
            "axial_force_end": np.zeros((nc, m)), "moment_max": np.zeros((nc, m)), "u": np.zeros((nc, nv, 6)),
            "modes_full": {}, "n_dof": 0, "solver": "", "time_linear_s": 0.0, "time_buckling_s": 0.0,
            "time_second_order_s": 0.0}
-    cab = {"axial_force": np.zeros((nc, k)), "active": np.ones((nc, k), bool)}
+    cab = {"axial_force": np.zeros((nc, k)), "active": np.ones((nc, k), bool), "mode_energy": np.zeros((nc, k))}
     for c in range(nc):
         active = np.ones(k, bool)
         slack_first_order = True
@@ -434,6 +434,7 @@ def _design_with_cables(V, edges, sec, sup, lc, sizing, cable_edges, *, stabilit
         Nfull = np.zeros(k)
         Nfull[used] = r["axial_force_end"][0, m:]      # negative where the slack rounds ran out
         cab["axial_force"][c] = Nfull
+        cab["mode_energy"][c, used] = r["mode_energy"][0, m:]
         cab["active"][c] = used
         out["n_dof"] = max(out["n_dof"], r["n_dof"])
         out["solver"] = r["solver"]
@@ -558,6 +559,7 @@ def design_check(structure: dict, sizing: dict, *, support_condition: str = "pin
         "time_second_order_s": r["time_second_order_s"], "modes_full": r["modes_full"],
         "cable_axial_force": None if cab is None else cab["axial_force"],
         "cable_active": None if cab is None else cab["active"],
+        "cable_mode_energy": None if cab is None or cb < 0 else cab["mode_energy"][cb],
         "cable_utilization": None if cab is None else (
             cab["axial_force"][uls].max(axis=0) / np.asarray(sizing["cable_resistance_n"], dtype=np.float64)),
     }
