@@ -169,5 +169,8 @@ FEM_RESULT = register_record(
         "buckling_mode": "(nv,3) float64: translations of the vertices in the first buckling mode of the "
         "combination with the lowest alpha_cr, max norm 1",
         "buckling_alpha_cr": "float: that lowest alpha_cr",
+        "cable_axial_force": "(nc,k) float64, N (only with bracing cables in the Sizing): cable forces per "
+        "combination, 0 where a cable went slack and was dropped",
+        "cable_active": "(nc,k) bool (only with bracing cables): the cables taut in each combination",
     },
 )
