@@ -6,7 +6,7 @@ set -u
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
 names=("$@")
-[ ${#names[@]} -eq 0 ] && names=(cache sweep fig14 michell2d fig13 fig11 quad planarize fem fig12)
+[ ${#names[@]} -eq 0 ] && names=(cache sweep fig14 michell2d fig13 fig11 quad planarize fem fig12 robustness)
 mkdir -p bench/logs
 touch bench/results.jsonl
 for n in "${names[@]}"; do
