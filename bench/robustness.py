@@ -36,7 +36,7 @@ Crashes: a case whose subprocess dies (signal, e.g. a segfault), or raises anyth
 Run: .venv/bin/python bench/robustness.py [--shells 40] [--trusses 30] [--seed 17] [--jobs 1]
      [--long N] [--out out/robustness_cases.json] [--timeout 3600]
 (--long N: the long runs only on the first N shell cases, for a quicker run; the ratio figures then come
-from those N)
+from those N. --shell-indices / --truss-indices: run the listed case indices instead.)
 Prints one row per case and ends with one JSON line.
 """
 from __future__ import annotations
@@ -180,7 +180,7 @@ def shell_worker(case: dict, cache: str, long_runs: bool = True) -> dict:
             return {"status": kind, "error": msg, "traceback": traceback.format_exc()[-2000:]}
         rep = r.report["nodes"]["opt"]
         m = rep["metrics"]
-        warnings = list(m.get("warnings") or []) + [w for w in r.report.get("warnings", []) if isinstance(w, str)]
+        warnings = list(m.get("warnings") or [])  # the node's own (the run's list repeats them with its id)
         field = r.node_outputs["opt"]["field"]
         res = m.get("max_rms_residual")
         d = {"status": "ok", "target_n_m": float(m["target_n_m"]), "iterations": m.get("iterations"),
@@ -317,7 +317,7 @@ def _fmt(x, spec=".3g"):
 def shell_row(r: dict) -> str:
     f = r.get("features", {})
     head = (f"{r['case']:<26} {('convex' if f.get('convex') else 'nonconvex'):<9} span {f.get('span_m', 0):5.1f} m "
-            f"{','.join(s[0] for s in r.get('support', []))}")
+            f"{''.join({'fixed': 'F', 'free_z': 'z', 'none': '-'}[s] for s in r.get('support', []))}")
     d = r.get("default", {})
     if d.get("status") != "ok":
         return f"{head}  {r['status'].upper()}: {d.get('error', r.get('error'))}"
@@ -393,8 +393,12 @@ def main(argv=None) -> int:
     ap.add_argument("--trusses", type=int, default=30, help="number of 2D truss cases (default 30)")
     ap.add_argument("--seed", type=int, default=17, help="generator seed (default 17)")
     ap.add_argument("--jobs", type=int, default=1, help="cases run in parallel, one subprocess each (default 1)")
+    ap.add_argument("--shell-indices", default=None,
+                    help="comma-separated shell case indices to run instead of the first --shells (e.g. 4,5,6)")
+    ap.add_argument("--truss-indices", default=None,
+                    help="comma-separated 2D truss case indices to run instead of the first --trusses")
     ap.add_argument("--long", type=int, default=None,
-                    help="long runs (for the target ratio) on the first N shell cases only (default: all)")
+                    help="long runs (for the target ratio) on the first N shell cases run only (default: all)")
     ap.add_argument("--timeout", type=float, default=3600.0, help="per case, s; a case over it counts as a crash")
     ap.add_argument("--out", default=str(ROOT / "out" / "robustness_cases.json"), help="per-case results (JSON)")
     ap.add_argument("--worker", nargs=3, metavar=("CASE", "RESULT", "CACHE"), help=argparse.SUPPRESS)
@@ -402,12 +406,17 @@ def main(argv=None) -> int:
     if a.worker:
         return worker_main(*a.worker)
     sys.path.insert(0, str(ROOT))
-    from nodes.oracle.random_boundaries import shell_cases, truss_cases
+    from nodes.oracle.random_boundaries import shell_case, truss_case
 
-    cases = shell_cases(a.shells, a.seed) + truss_cases(a.trusses, a.seed)
+    def indices(text, n):
+        return list(range(n)) if text is None else [int(i) for i in text.split(",") if i.strip()]
+
+    sh_idx, tr_idx = indices(a.shell_indices, a.shells), indices(a.truss_indices, a.trusses)
+    a.shells, a.trusses = len(sh_idx), len(tr_idx)
+    cases = [shell_case(a.seed, i) for i in sh_idx] + [truss_case(a.seed, i) for i in tr_idx]
     n_long = a.shells if a.long is None else min(a.long, a.shells)
-    for c in cases[:a.shells]:
-        c["long_runs"] = c["index"] < n_long
+    for k, c in enumerate(cases[:a.shells]):
+        c["long_runs"] = k < n_long
     print(f"robustness: {a.shells} shell ({n_long} with long runs) and {a.trusses} 2D truss cases, seed {a.seed}, {a.jobs} job(s), "
           f"load {os.getloadavg()[0]:.2f}", flush=True)
     t0 = time.perf_counter()
