@@ -388,7 +388,8 @@ def failure_kinds(shells: list[dict], trusses: list[dict]) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(description="Robustness of the shell and 2D truss graphs on seeded random "
+                                             "boundaries (issue 17); see the module docstring.")
     ap.add_argument("--shells", type=int, default=40, help="number of shell cases (default 40)")
     ap.add_argument("--trusses", type=int, default=30, help="number of 2D truss cases (default 30)")
     ap.add_argument("--seed", type=int, default=17, help="generator seed (default 17)")
