@@ -162,7 +162,7 @@ def shell_worker(case: dict, cache: str, long_runs: bool = True) -> dict:
 
     from nodes.oracle.random_boundaries import shell_graph
 
-    g = shell_graph(json.loads(SHELL_TEMPLATE.read_text()), case)
+    g = shell_graph(json.loads(Path(case.get("template", SHELL_TEMPLATE)).read_text()), case)
     opt = g["nodes"]["opt"]["params"]
     node_params = FormStressOptimize.params
     budget = int(opt.get("iterations", node_params["iterations"].default))
@@ -221,7 +221,7 @@ def truss_worker(case: dict, cache: str) -> dict:
     from nodes.oracle.layout import layout_optimize
     from nodes.oracle.random_boundaries import signed_area, truss_graph
 
-    g = truss_graph(json.loads(TRUSS_TEMPLATE.read_text()), case)
+    g = truss_graph(json.loads(Path(case.get("template", TRUSS_TEMPLATE)).read_text()), case)
     b = case["boundary"]
     P = np.asarray(b["polygon"], dtype=np.float64)
     F = np.asarray(b["forces"], dtype=np.float64)
@@ -400,6 +400,10 @@ def main(argv=None) -> int:
                     help="comma-separated 2D truss case indices to run instead of the first --trusses")
     ap.add_argument("--long", type=int, default=None,
                     help="long runs (for the target ratio) on the first N shell cases run only (default: all)")
+    ap.add_argument("--shell-template", default=str(SHELL_TEMPLATE),
+                    help="shell graph (a BoundaryInput 'boundary' and a FormStressOptimize 'opt'; default graphs/demo.json)")
+    ap.add_argument("--truss-template", default=str(TRUSS_TEMPLATE),
+                    help="2D graph (BoundaryInput 'boundary', TrussLP 'truss'; default graphs/truss2d_square_shear.json)")
     ap.add_argument("--timeout", type=float, default=3600.0, help="per case, s; a case over it counts as a crash")
     ap.add_argument("--out", default=str(ROOT / "out" / "robustness_cases.json"), help="per-case results (JSON)")
     ap.add_argument("--worker", nargs=3, metavar=("CASE", "RESULT", "CACHE"), help=argparse.SUPPRESS)
@@ -418,6 +422,8 @@ def main(argv=None) -> int:
     n_long = a.shells if a.long is None else min(a.long, a.shells)
     for k, c in enumerate(cases[:a.shells]):
         c["long_runs"] = k < n_long
+    for c in cases:
+        c["template"] = str(Path(a.shell_template if c["family"] == "shell" else a.truss_template).resolve())
     print(f"robustness: {a.shells} shell ({n_long} with long runs) and {a.trusses} 2D truss cases, seed {a.seed}, {a.jobs} job(s), "
           f"load {os.getloadavg()[0]:.2f}", flush=True)
     t0 = time.perf_counter()
