@@ -21,7 +21,8 @@ from nodegraph.node import Node, Output, Param
 
 from .records import SUPPORT_KINDS
 
-__all__ = ["BoundaryError", "BoundaryInput", "corner_diagonals", "equilibrium_residual", "make_boundary", "triangulate_domain"]
+__all__ = ["BoundaryError", "BoundaryInput", "check_pslg", "corner_diagonals", "crease_pslg", "equilibrium_residual", "make_boundary",
+           "select_creases", "triangulate_domain"]
 
 
 class BoundaryError(ValueError):
@@ -238,8 +239,235 @@ def _crease_pairs(creases, boundary: dict) -> np.ndarray:
     return C
 
 
+def select_creases(P: np.ndarray, C: np.ndarray, h: float, forces: np.ndarray | None = None,
+                   min_angle_deg: float = 20.0, min_gap: float = 0.5, max_points: int | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """The crease segments a quality mesh of edge length h can contain: greedily, candidates (m,2) polygon
+    vertex pairs in the order (both ends loaded, one end loaded, none; longer first), each kept only if
+
+    * it meets every kept crease and polygon edge it crosses at >= ``min_angle_deg`` (a shallow crossing
+      forces slivers),
+    * its crossing points lie >= ``min_gap`` h from every node found so far (polygon vertices, earlier
+      crossings) unless they coincide with one (within 1e-9 h: concurrent diagonals share a node),
+    * it passes >= ``min_gap`` h from every polygon vertex that is not one of its ends, and makes
+      >= ``min_angle_deg`` with the polygon edges and kept creases at its two ends,
+    * the kept creases need at most ``max_points`` mesh points of their own (crossings + points at
+      spacing h along them; default: no bound).
+
+    Near-coincident crossings and nearly collinear segments are what made Triangle crash or refine to
+    thousands of sliver triangles; a dropped crease only means that a bar along it is smeared over a
+    band of triangles (the P2 value stays an upper bound). Returns (kept pairs (k,2), dropped pairs)."""
+    P = np.asarray(P, float)
+    n = len(P)
+    C = np.asarray(C, np.int64).reshape(-1, 2)
+    if not len(C):
+        return C, C
+    loaded = np.zeros(n, bool) if forces is None else np.linalg.norm(np.asarray(forces, float), axis=1) > 0
+    nl = loaded[C[:, 0]].astype(int) + loaded[C[:, 1]]
+    length = np.linalg.norm(P[C[:, 1]] - P[C[:, 0]], axis=1)
+    order = np.lexsort((-length, -nl))
+    sin_min = math.sin(math.radians(min_angle_deg))
+    gap, eps = min_gap * h, 1e-9 * h
+    nodes = [p for p in P]
+    segs_a, segs_b = [P[i] for i in range(n)], [P[(i + 1) % n] for i in range(n)]  # boundary edges first
+    ends = [(i, (i + 1) % n) for i in range(n)]
+    kept, dropped = [], []
+    n_points = 0.0
+    for c in order:  # few candidates (< n^2 / 2), each checked against the few kept segments
+        i, j = int(C[c, 0]), int(C[c, 1])
+        a, b = P[i], P[j]
+        d = b - a
+        L = float(np.linalg.norm(d))
+        u = d / L
+        ok = True
+        # polygon vertices near the open segment
+        others = np.setdiff1d(np.arange(n), [i, j])
+        w = P[others] - a
+        t = w @ u
+        dist = np.abs(w[:, 0] * u[1] - w[:, 1] * u[0])
+        if np.any((t > -gap) & (t < L + gap) & (dist < gap)):
+            ok = False
+        new_nodes = []
+        if ok:
+            SA, SB = np.asarray(segs_a), np.asarray(segs_b)
+            E = SB - SA
+            den = d[0] * E[:, 1] - d[1] * E[:, 0]
+            Ln = np.linalg.norm(E, axis=1)
+            sin = np.abs(den) / (L * Ln)
+            share = np.array([(i in e) or (j in e) for e in ends])
+            # angle at a shared end (with the segments through P[i] or P[j])
+            for k in np.flatnonzero(share):
+                e0, e1 = ends[k]
+                at = i if i in (e0, e1) else j
+                other = e1 if e0 == at else e0
+                v1 = (P[j] if at == i else P[i]) - P[at]
+                v2 = P[other] - P[at]
+                cs = abs(v1[0] * v2[1] - v1[1] * v2[0]) / (np.linalg.norm(v1) * np.linalg.norm(v2))
+                if cs < sin_min and float(v1 @ v2) > 0:
+                    ok = False
+                    break
+            if ok:
+                par = np.abs(den) < 1e-12 * L * Ln
+                r = SA - a
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    tt = (r[:, 0] * E[:, 1] - r[:, 1] * E[:, 0]) / den
+                    ss = (r[:, 0] * d[1] - r[:, 1] * d[0]) / den
+                cross = ~par & ~share & (tt > eps / L) & (tt < 1 - eps / L) & (ss > -eps / Ln) & (ss < 1 + eps / Ln)
+                if np.any(cross & (sin < sin_min)):
+                    ok = False
+                else:
+                    X = a + tt[cross, None] * d
+                    N = np.asarray(nodes)
+                    for x in X:
+                        dn = np.linalg.norm(N - x, axis=1)
+                        if np.any((dn < gap) & (dn > eps)):
+                            ok = False
+                            break
+                        if not np.any(dn <= eps):
+                            new_nodes.append(x)
+                    if ok and len(new_nodes) > 1:
+                        Q = np.asarray(new_nodes)
+                        dq = np.linalg.norm(Q[:, None] - Q[None], axis=2) + np.eye(len(Q)) * 1e300
+                        if np.any((dq < gap) & (dq > eps)):
+                            ok = False
+        if ok and max_points is not None:
+            ok = n_points + len(new_nodes) + L / h <= max_points
+        if ok:
+            kept.append((i, j))
+            n_points += len(new_nodes) + L / h
+            nodes.extend(new_nodes)
+            segs_a.append(a)
+            segs_b.append(b)
+            ends.append((i, j))
+        else:
+            dropped.append((i, j))
+    return np.asarray(kept, np.int64).reshape(-1, 2), np.asarray(dropped, np.int64).reshape(-1, 2)
+
+
+def crease_pslg(P: np.ndarray, Pb: np.ndarray, corner_node: np.ndarray, C: np.ndarray, h: float):
+    """The creases as a planar straight-line graph for Triangle: points (Pb first, then crease points) and
+    segments that meet only at shared end points. Each crease (polygon vertex pair) is cut at its crossings
+    with the other creases (nodes shared within 1e-9 h) and every piece is split evenly at spacing <= h.
+    Returns (points (N,2), segments (k,2) int64 into points, the crease ones only)."""
+    C = np.asarray(C, np.int64).reshape(-1, 2)
+    pts = [np.asarray(Pb, float)]
+    npts = len(Pb)
+    segs = []
+    if not len(C):
+        return pts[0], np.zeros((0, 2), np.int64)
+    A, B = P[C[:, 0]], P[C[:, 1]]
+    D = B - A
+    eps = 1e-9 * h
+    # crossings of every pair (vectorized): parameters t on crease a, s on crease b
+    ia, ib = np.triu_indices(len(C), 1)
+    den = D[ia, 0] * D[ib, 1] - D[ia, 1] * D[ib, 0]
+    r = A[ib] - A[ia]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (r[:, 0] * D[ib, 1] - r[:, 1] * D[ib, 0]) / den
+        sb = (r[:, 0] * D[ia, 1] - r[:, 1] * D[ia, 0]) / den
+    La, Lb = np.linalg.norm(D[ia], axis=1), np.linalg.norm(D[ib], axis=1)
+    hit = (np.abs(den) > 0) & (t * La > eps) & ((1 - t) * La > eps) & (sb * Lb > eps) & ((1 - sb) * Lb > eps)
+    X = A[ia[hit]] + t[hit, None] * D[ia[hit]]
+    # shared crossing nodes (concurrent creases)
+    node_id = np.zeros(0, np.int64)
+    if len(X):
+        from scipy.sparse.csgraph import connected_components
+        from scipy.spatial import cKDTree
+
+        pairs = cKDTree(X).query_pairs(eps, output_type="ndarray")
+        g = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(X), len(X)))
+        _, lab = connected_components(g, directed=False)
+        _, first, node_id = np.unique(lab, return_index=True, return_inverse=True)
+        pts.append(X[first])
+        node_id = npts + node_id
+        npts += len(first)
+    on = [[] for _ in range(len(C))]  # (t, point id) per crease
+    for q, (ka, kb) in enumerate(zip(ia[hit], ib[hit])):
+        on[ka].append((float(t[hit][q]), int(node_id[q])))
+        on[kb].append((float(sb[hit][q]), int(node_id[q])))
+    for k in range(len(C)):  # few creases
+        mid = sorted({pid: tk for tk, pid in sorted(on[k], reverse=True)}.items(), key=lambda x: x[1])
+        chain = [(0.0, int(corner_node[C[k, 0]]))] + [(tk, pid) for pid, tk in mid] + [(1.0, int(corner_node[C[k, 1]]))]
+        for (t0, p0), (t1, p1) in zip(chain[:-1], chain[1:]):
+            a = A[k] + t0 * D[k]
+            b = A[k] + t1 * D[k]
+            m = max(1, int(math.ceil(np.linalg.norm(b - a) / h - 1e-9)))
+            inner = a + (np.arange(1, m) / m)[:, None] * (b - a)
+            ids = np.r_[p0, npts + np.arange(len(inner)), p1]
+            pts.append(inner)
+            npts += len(inner)
+            segs.append(np.c_[ids[:-1], ids[1:]])
+    return np.vstack(pts), np.vstack(segs).astype(np.int64)
+
+
+def check_pslg(points: np.ndarray, segments: np.ndarray, scale: float) -> str | None:
+    """What Triangle must not be given: None if the points are distinct (> 1e-9 scale apart), every segment
+    has two distinct ends and no two segments meet except at a shared end point; else the problem."""
+    import shapely
+    from scipy.spatial import cKDTree
+
+    X = np.asarray(points, float)
+    S = np.asarray(segments, np.int64)
+    close = cKDTree(X).query_pairs(1e-9 * scale, output_type="ndarray")
+    if len(close):
+        return f"{len(close)} pair(s) of (nearly) duplicate points, e.g. {X[close[0, 0]].tolist()}"
+    if np.any(S[:, 0] == S[:, 1]):
+        return "a segment of zero length"
+    lines = shapely.linestrings(np.stack([X[S[:, 0]], X[S[:, 1]]], axis=1))
+    tree = shapely.STRtree(lines)
+    a, b = tree.query(lines, predicate="intersects")
+    keep = a < b
+    a, b = a[keep], b[keep]
+    shared = (S[a, 0] == S[b, 0]) | (S[a, 0] == S[b, 1]) | (S[a, 1] == S[b, 0]) | (S[a, 1] == S[b, 1])
+    bad = ~shared
+    if np.any(shared):  # segments with a shared end may only touch there
+        inter = shapely.intersection(lines[a[shared]], lines[b[shared]])
+        bad[np.flatnonzero(shared)] = shapely.get_type_id(inter) != 0  # 0: a point
+    if np.any(bad):
+        k = int(np.flatnonzero(bad)[0])
+        return f"segments {S[a[k]].tolist()} and {S[b[k]].tolist()} cross or overlap"
+    return None
+
+
+def _triangle_guarded(V, E, flags):
+    """igl.triangle.triangulate in a forked child process: a crash of Triangle (a segmentation fault on
+    inputs it cannot handle) becomes a RuntimeError here instead of killing the process."""
+    import multiprocessing as mp
+
+    import igl.triangle
+
+    try:
+        ctx = mp.get_context("fork")
+    except ValueError:  # no fork on this platform: in-process
+        return igl.triangle.triangulate(V, E, flags=flags)[:2]
+    recv, send = ctx.Pipe(duplex=False)
+
+    def child():
+        try:
+            out = igl.triangle.triangulate(V, E, flags=flags)
+            send.send(("ok", np.asarray(out[0]), np.asarray(out[1])))
+        except BaseException as e:  # noqa: BLE001 - reported to the parent
+            send.send(("error", f"{type(e).__name__}: {e}", None))
+        finally:
+            send.close()
+
+    proc = ctx.Process(target=child, daemon=True)
+    proc.start()
+    send.close()
+    try:
+        msg = recv.recv()
+    except EOFError:
+        msg = None
+    proc.join()
+    if msg is None:
+        raise RuntimeError(f"Triangle crashed on this input (exit code {proc.exitcode})")
+    if msg[0] != "ok":
+        raise RuntimeError(f"Triangle failed: {msg[1]}")
+    return msg[1], msg[2]
+
+
 def triangulate_domain(boundary: dict, edge_length: float | None = None, target_vertices: int | None = None,
-                       min_angle_deg: float = 30.0, creases=None) -> dict:
+                       min_angle_deg: float = 30.0, creases=None, info: dict | None = None) -> dict:
     """Quality triangulation of the boundary polygon (``TriMesh`` record, nodes/records.py).
 
     edge_length: target edge length (m); or target_vertices: approximate vertex count. The boundary is
@@ -249,10 +477,14 @@ def triangulate_domain(boundary: dict, edge_length: float | None = None, target_
     (:func:`corner_diagonals`): straight segments between those vertices become chains of mesh edges
     (Triangle constraint segments; crossings are split by Triangle), so that a potential that is
     piecewise polynomial on the mesh can crease along them. They count in ``target_vertices`` only through
-    the same edge length.
+    the same edge length. The crease lines are cut at their crossings and split at spacing <= h here
+    (:func:`crease_pslg`), so Triangle gets a graph whose segments meet only at end points
+    (:func:`check_pslg`); "corner_diagonals" keeps only the diagonals a quality mesh can hold
+    (:func:`select_creases`: no crossing at < 10 deg, no crossing or vertex within 0.3 h of another node);
+    a crease list given by the user that breaks these rules is an error naming the crease. Triangle runs in a
+    forked child process, so a crash of it is an error, not the end of the process. ``info`` (optional
+    dict) receives n_creases, n_creases_dropped.
     """
-    import igl.triangle
-
     P = boundary["polygon"]
     area = signed_area(P)
     if edge_length is None:
@@ -268,17 +500,40 @@ def triangulate_domain(boundary: dict, edge_length: float | None = None, target_
     Pb, b_edge, b_corner = _subdivide_boundary(P, h)
     nb = len(Pb)
     E = np.c_[np.arange(nb), (np.arange(nb) + 1) % nb].astype(np.int64)
+    points = Pb
+    n_creases = n_dropped = 0
+    origin, scale = Pb.min(axis=0), float(np.ptp(Pb, axis=0).max())
     if creases is not None:
         C = _crease_pairs(creases, boundary)
+        forces = boundary["forces"] if boundary.get("has_forces") else None
+        if isinstance(creases, str):
+            # at most a third of the mesh's points on the creases (about 2 A / (sqrt(3) h^2) in all)
+            kept, dropped = select_creases(P, C, h, forces, max_points=int(0.35 * 2.0 * area / (math.sqrt(3.0) * h * h)))
+        else:
+            kept, dropped = select_creases(P, C, h, forces)
+            if len(dropped):
+                raise BoundaryError(f"creases: the segment between polygon vertices {dropped[0].tolist()} crosses "
+                                    "another crease or a polygon edge at less than 20 deg, or passes within 0.5 edge "
+                                    "lengths of a vertex or crossing that is not on it: no quality mesh contains it",
+                                    "creases")
+        n_creases, n_dropped = len(kept), len(dropped)
         corner_node = np.flatnonzero(b_corner >= 0)[np.argsort(b_corner[b_corner >= 0])]
-        E = np.vstack([E, corner_node[C]])
+        points, cseg = crease_pslg(P, Pb, corner_node, kept, h)
+        E = np.vstack([E, cseg])
+    problem = check_pslg(points, E, scale)
+    if problem is not None:
+        raise BoundaryError(f"cannot triangulate: {problem}", "creases" if creases is not None else "polygon")
+    if info is not None:
+        info.update({"n_creases": int(n_creases), "n_creases_dropped": int(n_dropped)})
     # Triangle keeps triangles well below the area bound; 1.6x calibrates the median edge to about h
     max_area = 1.6 * math.sqrt(3) / 4 * h * h
     # Triangle parses "a<area>" with digits and '.' only (an exponent would be read as further flags and
     # crash it), so work in unit-scaled coordinates and write the area bound in fixed point
-    origin, scale = Pb.min(axis=0), float(np.ptp(Pb, axis=0).max())
     flags = f"pq{min_angle_deg:.6f}a{max_area / scale**2:.15f}YQ"
-    V2, F, _, _, _ = igl.triangle.triangulate((Pb - origin) / scale, E, flags=flags)
+    try:
+        V2, F = _triangle_guarded(np.ascontiguousarray((points - origin) / scale), np.ascontiguousarray(E), flags)
+    except RuntimeError as e:
+        raise BoundaryError(f"triangulation failed: {e}", "creases" if creases is not None else "polygon") from None
     V2 = np.ascontiguousarray(V2[:, :2], dtype=np.float64) * scale + origin
     if not np.allclose(V2[:nb], Pb, rtol=0, atol=1e-9 * scale):
         raise RuntimeError("Triangle reordered the boundary vertices")  # guarded by flag Y; a bug if hit
@@ -333,7 +588,7 @@ def mesh_summary(mesh: dict) -> dict:
 
 class BoundaryInput(Node):
     type_id = "BoundaryInput"
-    version = 3  # 2: triangulation in unit-scaled coordinates (meshes differ slightly from version 1); 3: creases
+    version = 4
     doc = """The boundary polygon with heights, support kinds (Fig. 10) and, for 2D trusses, boundary
     forces; plus a quality triangulation of the domain with boundary markers (libigl / Triangle).
     Clockwise polygons are reoriented counter-clockwise (vertex 0 stays first)."""
@@ -367,11 +622,13 @@ class BoundaryInput(Node):
             boundary = make_boundary(polygon, z=z, support=support, forces=forces)
             if edge_length is not None and edge_length <= 0:
                 raise BoundaryError("edge_length must be positive", "edge_length")
+            info = {}
             mesh = triangulate_domain(boundary, edge_length=edge_length, target_vertices=target_vertices,
-                                      min_angle_deg=min_angle_deg, creases=creases)
+                                      min_angle_deg=min_angle_deg, creases=creases, info=info)
         except BoundaryError as e:
             raise NodeError(str(e), param=e.field) from None
         metrics = mesh_summary(mesh)
+        metrics.update(info)
         metrics.update({"polygon_vertices": int(len(boundary["polygon"])), "reoriented": boundary["reoriented"],
                         "area_m2": signed_area(boundary["polygon"]), "span_m": boundary["span"]})
         return {"boundary": boundary, "mesh": mesh}, metrics

@@ -34,12 +34,17 @@ __all__ = [
     "TrussLP",
     "boundary_glide",
     "cell_diagonals",
+    "domain_rows",
     "equilibrium_operator",
     "geometric_stiffness",
+    "inside_tolerance",
+    "max_outside_distance",
+    "members_inside",
     "mechanism_report",
     "merge_coincident_vertices",
     "min_volume_forces",
     "optimize_truss_geometry",
+    "snap_to_polygon",
     "volume_gradient",
 ]
 
@@ -92,7 +97,7 @@ def min_volume_forces(V2: np.ndarray, edges: np.ndarray, loads: np.ndarray) -> t
     return f, vol, float(np.abs(B @ f + p).max(initial=0.0))
 
 
-def _lp(V2: np.ndarray, edges: np.ndarray, p: np.ndarray):
+def _lp(V2: np.ndarray, edges: np.ndarray, p: np.ndarray, polish: bool = True):
     """The least-volume LP at fixed geometry with its duals: (f, V = Σ|f|ℓ, λ (n,2), ℓ); ValueError if
     infeasible. λ = ∂V/∂b for the constraint B f = b = -p (HiGHS marginals rescaled to N*m / N = m):
     a virtual displacement field with |t_e·(λ_i - λ_j)| <= ℓ_e, equality on the active members."""
@@ -110,13 +115,56 @@ def _lp(V2: np.ndarray, edges: np.ndarray, p: np.ndarray):
     if res.status != 0:
         raise ValueError(f"no member forces balance the loads on this truss (HiGHS: {res.message})")
     f = (res.x[:m] - res.x[m:]) * p_scale
+    if polish:
+        f = _polish(B, f, p)
     lam = np.asarray(res.eqlin.marginals, dtype=np.float64).reshape(-1, 2) * l_scale
     return f, float(np.sum(np.abs(f) * ell)), lam, ell
 
 
-def _lp_or_none(V2, edges, p):
+def _polish(B: sp.csr_matrix, f: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Remove HiGHS' equilibrium residual r = B f + p (its feasibility tolerance is 1e-7 of the scaled
+    load): the least-norm correction δf = B_Aᵀ y, (B_A B_Aᵀ + εI) y = -r, on the members A that carry
+    force (their signs do not change for a correction this small), else on all members; two passes of
+    refinement with one sparse LU. Keeps the better f."""
+    import scipy.sparse.linalg as spla
+
+    r = B @ f + p
+    best, best_r = f, float(np.abs(r).max(initial=0.0))
+    scale = max(float(np.abs(p).max(initial=0.0)), 1e-300)
+    if best_r <= 1e-13 * scale:
+        return f
+    act = np.abs(f) > 1e-9 * max(float(np.abs(f).max(initial=0.0)), 1e-300)
+    for cols in (np.flatnonzero(act), np.arange(len(f))):
+        if not len(cols):
+            continue
+        BA = B[:, cols].tocsr()
+        M = (BA @ BA.T).tocsc()
+        eps = 1e-12 * max(float(M.diagonal().max(initial=0.0)), 1e-300)
+        try:
+            lu = spla.splu((M + eps * sp.identity(M.shape[0], format="csc")).tocsc())
+        except RuntimeError:
+            continue
+        g = f.copy()
+        for _ in range(3):
+            r = B @ g + p
+            g[cols] -= BA.T @ lu.solve(r)
+        rg = float(np.abs(B @ g + p).max(initial=0.0))
+        if rg < best_r:
+            best, best_r = g, rg
+        if best_r <= 1e-12 * scale:
+            break
+    return best
+
+
+def signed_area_2d(P: np.ndarray) -> float:
+    """Shoelace area (m²) of a polygon (k,2), positive when counter-clockwise."""
+    x, y = P[:, 0], P[:, 1]
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def _lp_or_none(V2, edges, p, polish=True):
     try:
-        return _lp(V2, edges, p)
+        return _lp(V2, edges, p, polish=polish)
     except ValueError:
         return None
 
@@ -205,12 +253,120 @@ def geometric_stiffness(V2: np.ndarray, edges: np.ndarray, f: np.ndarray) -> sp.
     return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n2, n2))
 
 
+def _reflex_corners(P: np.ndarray) -> np.ndarray:
+    """Indices of the re-entrant corners (interior angle > 180 deg) of a counter-clockwise polygon."""
+    e1, e2 = P - np.roll(P, 1, axis=0), np.roll(P, -1, axis=0) - P
+    return np.flatnonzero(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0] < 0)
+
+
+def domain_rows(X: np.ndarray, edges: np.ndarray, movable: np.ndarray, polygon: np.ndarray, reach: float,
+                margin: float = 0.0, member_movable: np.ndarray | None = None) -> tuple[sp.csr_matrix, np.ndarray]:
+    """Linear inequalities G δx <= h (δx the flattened vertex moves, (2n,)) that keep the truss in the
+    closed counter-clockwise polygon for moves up to ``reach`` (m) per vertex: a convex inner
+    approximation of the domain near the current geometry X (n,2). ``movable`` (n,) bool: the vertices
+    that move freely in the plane; ``member_movable`` (default ``movable``): the vertices that move at all
+    (with the gliding ones), for the member rows.
+
+    * A movable vertex v within ``reach`` of polygon edge k = (a, b), on its inner side, whose nearest
+      point on the edge is not a re-entrant corner: n_k·(x_v + δx_v - a) <= 0 (n_k the outward normal).
+    * A movable vertex within ``reach`` of a re-entrant corner c (the domain there is the union of the two
+      half-planes of its edges): the half-plane of the two in which v lies deeper.
+    * A member e = (i, j) within ``reach`` of a re-entrant corner c that is not one of its ends keeps c on
+      its side: σ w(x) >= min(margin, σ w(x_now)) (margin in m², for the quadratic remainder
+      δd × δu of the linearization) with w = d × u, d = x_j - x_i, u = c - x_i,
+      linearized: ∂w/∂x_j = (u_y, -u_x), ∂w/∂x_i = ((x_j - c)_y, -(x_j - c)_x) (from ∂w/∂d = (u_y, -u_x),
+      ∂w/∂u = (-d_y, d_x), δd = δu = -δx_i); σ = the sign of w now, or, for a member through c, the
+      side d × o of the corner's outward direction o (the sum of its two edges' outward normals).
+
+    A segment with both ends in the polygon leaves it only around a re-entrant corner, so these rows
+    (with the exact check of the trial geometry, :func:`members_inside`) keep every member inside."""
+    P = np.asarray(polygon, dtype=np.float64)[:, :2]
+    X = np.asarray(X, dtype=np.float64)[:, :2]
+    E = np.asarray(edges, dtype=np.int64)
+    n, k = len(X), len(P)
+    A, Bp = P, np.roll(P, -1, axis=0)
+    AB = Bp - A
+    Lk = np.linalg.norm(AB, axis=1)
+    nrm = np.c_[AB[:, 1], -AB[:, 0]] / Lk[:, None]              # outward normal of a ccw polygon
+    reflex = np.zeros(k, bool)
+    reflex[_reflex_corners(P)] = True
+    rows, cols, vals, rhs = [], [], [], []
+    nr = 0
+    mv = np.flatnonzero(movable)
+    if len(mv):
+        R = X[mv, None, :] - A[None]                               # (v, k, 2)
+        t = np.einsum("vkc,kc->vk", R, AB) / Lk ** 2
+        tc = np.clip(t, 0.0, 1.0)
+        near = np.linalg.norm(R - tc[..., None] * AB[None], axis=2)
+        sd = np.einsum("vkc,kc->vk", R, nrm)                       # outward signed distance to the line
+        at_reflex = ((t <= 0) & reflex[None, :]) | ((t >= 1) & reflex[(np.arange(k) + 1) % k][None, :])
+        use = (near < reach) & (sd <= 0) & ~at_reflex
+        vi, ki = np.nonzero(use)
+        rows += [nr + np.arange(len(vi))] * 2
+        cols += [2 * mv[vi], 2 * mv[vi] + 1]
+        vals += [nrm[ki, 0], nrm[ki, 1]]
+        rhs.append(-sd[vi, ki])
+        nr += len(vi)
+        # re-entrant corners: the deeper of the two half-planes
+        rc = np.flatnonzero(reflex)
+        if len(rc):
+            dc = np.linalg.norm(X[mv, None, :] - P[None, rc], axis=2)
+            vi, ci = np.nonzero((dc < reach) & (dc > 0))
+            c = rc[ci]
+            s_in, s_out = sd[vi, (c - 1) % k], sd[vi, c]
+            ke = np.where(s_in <= s_out, (c - 1) % k, c)
+            rows += [nr + np.arange(len(vi))] * 2
+            cols += [2 * mv[vi], 2 * mv[vi] + 1]
+            vals += [nrm[ke, 0], nrm[ke, 1]]
+            rhs.append(np.maximum(-sd[vi, ke], 0.0))
+            nr += len(vi)
+    rc = np.flatnonzero(reflex)
+    movable = np.asarray(movable if member_movable is None else member_movable, bool)
+    mov_e = movable[E[:, 0]] | movable[E[:, 1]]
+    if len(rc) and np.any(mov_e):
+        ei = np.flatnonzero(mov_e)
+        xi, xj = X[E[ei, 0]], X[E[ei, 1]]
+        d = xj - xi
+        C = P[rc]
+        W = C[None] - xi[:, None]                                   # (e, c, 2)
+        tt = np.clip(np.einsum("ecz,ez->ec", W, d) / np.sum(d * d, axis=1)[:, None], 0.0, 1.0)
+        dist = np.linalg.norm(W - tt[..., None] * d[:, None], axis=2)
+        end = (np.linalg.norm(xi[:, None] - C[None], axis=2) < 1e-9 * reach) | \
+              (np.linalg.norm(xj[:, None] - C[None], axis=2) < 1e-9 * reach)
+        ee, cc = np.nonzero((dist < reach) & ~end)
+        if len(ee):
+            e = ei[ee]
+            dd, w = d[ee], W[ee, cc]
+            cross = dd[:, 0] * w[:, 1] - dd[:, 1] * w[:, 0]
+            kk = rc[cc]
+            o = nrm[(kk - 1) % k] + nrm[kk]
+            side = np.sign(dd[:, 0] * o[:, 1] - dd[:, 1] * o[:, 0])
+            scale = np.linalg.norm(dd, axis=1) * np.linalg.norm(w, axis=1)
+            sig = np.where(np.abs(cross) > 1e-9 * scale, np.sign(cross), side)
+            sig[sig == 0] = 1.0
+            cw = C[cc] - X[E[e, 1]]
+            gj = np.c_[w[:, 1], -w[:, 0]]          # ∂w/∂x_j
+            gi = np.c_[-cw[:, 1], cw[:, 0]]        # ∂w/∂x_i = (d - u)_y, -(d - u)_x with d - u = x_j - c
+            for ends, g in ((E[e, 0], gi), (E[e, 1], gj)):
+                ok = movable[ends]
+                r_ = nr + np.flatnonzero(ok)
+                rows += [r_, r_]
+                cols += [2 * ends[ok], 2 * ends[ok] + 1]
+                vals += [-sig[ok] * g[ok, 0], -sig[ok] * g[ok, 1]]
+            rhs.append(sig * cross - np.minimum(margin, np.maximum(sig * cross, 0.0)))
+            nr += len(e)
+    if nr == 0:
+        return sp.csr_matrix((0, 2 * n)), np.zeros(0)
+    G = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(nr, 2 * n))
+    return G, np.concatenate(rhs)
+
+
 def optimize_truss_geometry(V2: np.ndarray, edges: np.ndarray, loads: np.ndarray, fixed_mask: np.ndarray, *,
                             polygon: np.ndarray | None = None, glide_edge: np.ndarray | None = None,
                             face_vertices: np.ndarray | None = None, face_offsets: np.ndarray | None = None,
-                            iterations: int = 100, move_limit: float = 0.1, min_length_ratio: float = 0.2,
-                            tol: float = 1e-6, length_scale: float | None = None, method: str = "slp",
-                            move_cost: float = 1e-3
+                            iterations: int = 400, move_limit: float = 0.1, min_length_ratio: float = 0.2,
+                            tol: float = 1e-4, length_scale: float | None = None, method: str = "slp",
+                            move_cost: float = 1e-3, keep_inside: bool = True
                             ) -> tuple[np.ndarray, np.ndarray, dict]:
     """The paper's step 4 on a 2D truss of fixed topology: node positions x AND member forces f that
     minimize V = Σ|f_e|ℓ_e(x) subject to nodal equilibrium B(x) f + p = 0 (section 2.3, step 4; Equ. (1),
@@ -236,12 +392,22 @@ def optimize_truss_geometry(V2: np.ndarray, edges: np.ndarray, loads: np.ndarray
     A trial geometry is rejected (and r halved) when a member gets shorter than min(half its start length,
     ``min_length_ratio`` × length scale) or a face folds (a face's signed area, or a corner that was convex
     by more than 10° at the start, changes sign; faces already inverted at the start are not checked).
-    Stops after ``iterations`` proposals, when r falls below 1e-4 × ``move_limit``, when the model predicts
-    no decrease, or when 10 accepted steps together gain less than ``tol`` (relative).
+    With ``polygon`` and ``keep_inside`` the truss stays in the closed polygon: the linearized rows of
+    :func:`domain_rows` in the step LP, and a trial with a member outside (:func:`members_inside`) is
+    rejected; free vertices that end a step outside by rounding are put on the boundary.
+
+    Stopping rule (``stopped`` in the history): "stationary" when the step LP predicts no decrease
+    (relative 1e-3 ``tol``: the linearized problem is convex, so δx = 0 optimal in the box is optimal for
+    every radius: a stationary point of V), "radius" when r falls below 1e-4 × ``move_limit`` (no step
+    of any useful length decreases V), "stalled" when 10 accepted steps together gain less than ``tol``
+    (relative); all three count as converged. "budget" when ``iterations`` proposals are used up first
+    (not converged; the node warns). Every accepted geometry is an exact LP solution: its equilibrium
+    residual is that of HiGHS (~1e-9 of the load).
 
     Returns (V2 (n,2) m, f (m,) N, history dict: volume and radius per accepted step (N*m, units of L),
-    radius_final, n_lp, n_rejected_geometry (= n_rejected_short + n_rejected_fold), n_rejected_volume,
-    converged). Raises ValueError if no member forces balance the loads at the start geometry."""
+    radius_final, n_lp, n_rejected_geometry (= n_rejected_short + n_rejected_fold + n_rejected_outside),
+    n_rejected_volume, converged, stopped). Raises ValueError if no member forces balance the loads at the
+    start geometry."""
     if method not in ("slp", "gradient"):
         raise ValueError(f"method must be 'slp' or 'gradient', got {method!r}")
     X = np.array(V2, dtype=np.float64)[:, :2]
@@ -282,6 +448,20 @@ def optimize_truss_geometry(V2: np.ndarray, edges: np.ndarray, loads: np.ndarray
         watch = (corner0 * s_ref > np.sin(np.radians(10.0)) * prod0) & np.repeat(good, np.diff(fo))
     floor = np.minimum(0.5 * ell, min_length_ratio * L)
     X0 = X.copy()
+    domain = polygon is not None and keep_inside
+    if domain:
+        import shapely
+
+        Pd = np.asarray(polygon, dtype=np.float64)[:, :2]
+        if signed_area_2d(Pd) < 0:
+            Pd = Pd[::-1]
+        tol_in = inside_tolerance(Pd)
+        dom_grown = shapely.Polygon(Pd).buffer(tol_in, join_style="mitre", mitre_limit=10.0)
+        shapely.prepare(dom_grown)
+        ring = shapely.Polygon(Pd).exterior
+        inside0 = members_inside(X, E, Pd)
+        if not inside0.all():
+            raise ValueError(f"{int((~inside0).sum())} member(s) leave the polygon at the start geometry")
 
     def place(dx):
         Y = X + dx
@@ -289,16 +469,24 @@ def optimize_truss_geometry(V2: np.ndarray, edges: np.ndarray, loads: np.ndarray
             s = np.clip(np.sum((Y[gi] - a) * tan[gi], axis=1), 0.0, seg_len)
             Y[gi] = a + s[:, None] * tan[gi]
         Y[fixed] = X0[fixed]
+        if domain and len(fi):  # free vertices outside by rounding go onto the boundary
+            pts = shapely.points(Y[fi])
+            out = ~shapely.covers(dom_grown, pts)
+            if np.any(out):
+                Y[fi[out]] = shapely.get_coordinates(shapely.line_interpolate_point(
+                    ring, shapely.line_locate_point(ring, pts[out])))
         return Y
 
     def admissible(Y):
-        """None if the trial geometry is admissible, else the reason ("short" member or "fold")."""
+        """None if the trial geometry is admissible, else the reason ("short" member, "fold", "outside")."""
         if np.any(np.linalg.norm(Y[E[:, 1]] - Y[E[:, 0]], axis=1) < floor):
             return "short"
         if has_faces:
             area, corner, _ = _face_corner_areas(Y, fv, fo)
             if np.any(area[good] * s_ref <= 0) or np.any(corner[watch] * s_ref <= 0):
                 return "fold"
+        if domain and not members_inside(Y, E, Pd, tol_in).all():
+            return "outside"
         return None
 
     def propose(r):
@@ -353,6 +541,15 @@ def optimize_truss_geometry(V2: np.ndarray, edges: np.ndarray, loads: np.ndarray
             A2 = sp.hstack([sp.csr_matrix((G_ub.shape[0], 2 * m)), G_ub, -G_ub]).tocsr()
             A_ub = A2 if A_ub is None else sp.vstack([A_ub, A2]).tocsr()
             b_ub = h_ub if b_ub is None else np.r_[b_ub, h_ub]
+        if domain:
+            # inside the closed polygon, linearized (a vertex moves <= √2 r L; a member's quadratic
+            # remainder |δd × δu| <= 4 (r L)²)
+            Gd, hd = domain_rows(X, E, free, Pd, 3.0 * r * L, margin=4.0 * (r * L) ** 2, member_movable=~fixed)
+            if Gd.shape[0]:
+                Gd = Gd @ T * (r * L)
+                A3 = sp.hstack([sp.csr_matrix((Gd.shape[0], 2 * m)), Gd, -Gd]).tocsr()
+                A_ub = A3 if A_ub is None else sp.vstack([A_ub, A3]).tocsr()
+                b_ub = hd if b_ub is None else np.r_[b_ub, hd]
         res = linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=A, b_eq=-p / p_scale, bounds=bounds, method="highs")
         if res.status != 0:
             return None
@@ -362,21 +559,23 @@ def optimize_truss_geometry(V2: np.ndarray, edges: np.ndarray, loads: np.ndarray
 
     radius = float(move_limit)
     hist = {"volume": [vol], "radius": [radius], "n_lp": 1, "n_rejected_geometry": 0, "n_rejected_short": 0,
-            "n_rejected_fold": 0, "n_rejected_volume": 0,
-            "converged": False, "method": method}
+            "n_rejected_fold": 0, "n_rejected_outside": 0, "n_rejected_volume": 0, "n_proposals": 0,
+            "converged": False, "stopped": "budget", "method": method}
     if k == 0:
-        hist["converged"] = True
+        hist["converged"], hist["stopped"] = True, "no_free_vertex"
+        hist["radius_final"] = radius
         return X, f, hist
     for _ in range(int(iterations)):
         if radius <= 1e-4 * move_limit:
-            hist["converged"] = True
+            hist["converged"], hist["stopped"] = True, "radius"
             break
+        hist["n_proposals"] += 1
         prop = propose(radius)
         if prop is None:
             radius *= 0.5
             continue
         if prop[1] >= vol * (1 - 1e-3 * tol):  # no predicted decrease: a stationary point of the model
-            hist["converged"] = True
+            hist["converged"], hist["stopped"] = True, "stationary"
             break
         dx, pred = prop
         Y = place(dx)
@@ -386,7 +585,7 @@ def optimize_truss_geometry(V2: np.ndarray, edges: np.ndarray, loads: np.ndarray
             hist[f"n_rejected_{why}"] += 1
             radius *= 0.5
             continue
-        trial = _lp_or_none(Y, E, p)
+        trial = _lp_or_none(Y, E, p, polish=False)
         hist["n_lp"] += 1
         if trial is None or trial[1] >= vol:
             hist["n_rejected_volume"] += 1
@@ -399,10 +598,19 @@ def optimize_truss_geometry(V2: np.ndarray, edges: np.ndarray, loads: np.ndarray
         hist["radius"].append(radius)
         v = hist["volume"]
         if len(v) > 10 and v[-11] - v[-1] < tol * v[-1]:
-            hist["converged"] = True
+            hist["converged"], hist["stopped"] = True, "stalled"
             break
     hist["radius_final"] = radius
+    B, ell = equilibrium_operator(X, E)
+    f = _polish(B, f, p)  # the trial LPs are not polished: once, at the end
+    hist["volume"][-1] = float(np.sum(np.abs(f) * ell))
     return X, f, hist
+
+
+def _recent_gain(volume: list) -> float:
+    """Relative decrease of the volume over the last 10 accepted steps (or all of them)."""
+    v = np.asarray(volume, dtype=np.float64)
+    return float((v[max(0, len(v) - 11)] - v[-1]) / max(abs(v[-1]), 1e-300))
 
 
 def _net_boundary(face_vertices, face_offsets, n, with_edges=False):
@@ -418,11 +626,12 @@ def _net_boundary(face_vertices, face_offsets, n, with_edges=False):
 
 
 def boundary_glide(V2: np.ndarray, face_vertices: np.ndarray, face_offsets: np.ndarray, polygon: np.ndarray,
-                   tol: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+                   tol: float = 1e-3, return_corner_vertex: bool = False):
     """Where the boundary vertices of a polygon net may move: (corner (n,) bool — the vertex nearest to each
     polygon vertex, fixed; glide_edge (n,) int64 — the polygon edge k (polygon[k] -> polygon[k+1]) a
     boundary vertex lies on, within ``tol`` × the mean edge length, -1 for interior vertices and for
-    boundary vertices on no polygon edge, which are then to be fixed too)."""
+    boundary vertices on no polygon edge, which are then to be fixed too). With ``return_corner_vertex``
+    also the vertex of each polygon corner, (k,) int64."""
     X = np.asarray(V2, dtype=np.float64)[:, :2]
     bnd, uniq = _net_boundary(face_vertices, face_offsets, len(X), with_edges=True)
     L = float(np.linalg.norm(X[uniq[:, 1]] - X[uniq[:, 0]], axis=1).mean())
@@ -437,9 +646,83 @@ def boundary_glide(V2: np.ndarray, face_vertices: np.ndarray, face_offsets: np.n
     ok = dist[np.arange(len(bi)), k] < tol * L
     glide[bi[ok]] = k[ok]
     corner = np.zeros(len(X), bool)
-    corner[bi[np.argmin(np.linalg.norm(X[bi, None] - P[None], axis=2), axis=0)]] = True
+    cv = bi[np.argmin(np.linalg.norm(X[bi, None] - P[None], axis=2), axis=0)]
+    corner[cv] = True
     corner[bi[~ok]] = True
-    return corner, glide
+    return (corner, glide, cv) if return_corner_vertex else (corner, glide)
+
+
+def inside_tolerance(polygon: np.ndarray) -> float:
+    """The distance (m) by which a member may leave the closed polygon and still count as inside: 1e-11 x
+    the polygon's span (rounding of coordinates on its edges; <= 1e-9 m for spans up to 100 m)."""
+    P = np.asarray(polygon, dtype=np.float64)[:, :2]
+    return 1e-11 * max(float(np.ptp(P, axis=0).max()), 1e-300)
+
+
+def members_inside(V2: np.ndarray, edges: np.ndarray, polygon: np.ndarray, tol: float | None = None) -> np.ndarray:
+    """(m,) bool: does member e lie in the closed polygon (shapely ``covers`` of the polygon grown by ``tol``
+    m, default :func:`inside_tolerance`; vectorized over the members)?"""
+    import shapely
+
+    P = np.asarray(polygon, dtype=np.float64)[:, :2]
+    X = np.asarray(V2, dtype=np.float64)[:, :2]
+    E = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    if not len(E):
+        return np.zeros(0, bool)
+    tol = inside_tolerance(P) if tol is None else float(tol)
+    dom = shapely.Polygon(P).buffer(tol, join_style="mitre", mitre_limit=10.0)
+    shapely.prepare(dom)
+    return shapely.covers(dom, shapely.linestrings(np.stack([X[E[:, 0]], X[E[:, 1]]], axis=1)))
+
+
+def max_outside_distance(V2: np.ndarray, edges: np.ndarray, polygon: np.ndarray) -> float:
+    """The largest distance (m) of a point of a member from the closed polygon: 0 if every member lies in
+    it. The parts outside (shapely ``difference``) are sampled at 1e-4 x the polygon's perimeter and at
+    their end points (a measurement for reports and tests, not a constraint)."""
+    import shapely
+
+    P = np.asarray(polygon, dtype=np.float64)[:, :2]
+    X = np.asarray(V2, dtype=np.float64)[:, :2]
+    E = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    poly = shapely.Polygon(P)
+    out = shapely.difference(shapely.linestrings(np.stack([X[E[:, 0]], X[E[:, 1]]], axis=1)), poly)
+    out = out[~shapely.is_empty(out)]
+    if not len(out):
+        return 0.0
+    pts = shapely.get_coordinates(shapely.segmentize(out, 1e-4 * poly.length))
+    return float(shapely.distance(poly, shapely.points(pts)).max(initial=0.0))
+
+
+def snap_to_polygon(V2: np.ndarray, polygon: np.ndarray, corner_vertex: np.ndarray, glide_edge: np.ndarray,
+                    tol: float | None = None) -> tuple[np.ndarray, float]:
+    """Put the net back on the polygon exactly: the vertex of each polygon corner (``corner_vertex`` (k,),
+    -1 for none) onto the corner, every gliding vertex (``glide_edge`` (n,), polygon edge or -1) onto its
+    edge (clamped to its ends), and any other vertex outside the closed polygon onto its nearest boundary
+    point. The upstream steps hold these only up to their tolerances (Planarize's corners are a weighted
+    constraint: ~1e-3 m off when it does not converge), and a load 1 mm off its corner has a moment the
+    other loads do not balance. Returns (V2 (n,2), largest move in m)."""
+    import shapely
+
+    P = np.asarray(polygon, dtype=np.float64)[:, :2]
+    X = np.array(V2, dtype=np.float64)[:, :2]
+    X0 = X.copy()
+    ge = np.asarray(glide_edge, dtype=np.int64)
+    g = np.flatnonzero(ge >= 0)
+    if len(g):
+        a, b = P[ge[g]], P[(ge[g] + 1) % len(P)]
+        ab = b - a
+        t = np.clip(np.sum((X[g] - a) * ab, axis=1) / np.sum(ab * ab, axis=1), 0.0, 1.0)
+        X[g] = a + t[:, None] * ab
+    cv = np.asarray(corner_vertex, dtype=np.int64)
+    X[cv[cv >= 0]] = P[cv >= 0]
+    tol = inside_tolerance(P) if tol is None else float(tol)
+    poly = shapely.Polygon(P)
+    pts = shapely.points(X)
+    out = ~shapely.covers(poly.buffer(tol, join_style="mitre", mitre_limit=10.0), pts)
+    if np.any(out):
+        ring = poly.exterior
+        X[out] = shapely.get_coordinates(shapely.line_interpolate_point(ring, shapely.line_locate_point(ring, pts[out])))
+    return X, float(np.linalg.norm(X - X0, axis=1).max(initial=0.0))
 
 
 def merge_coincident_vertices(V2: np.ndarray, edges: np.ndarray, face_vertices: np.ndarray, face_offsets: np.ndarray,
@@ -505,7 +788,7 @@ def mechanism_report(V2: np.ndarray, edges: np.ndarray, loads: np.ndarray, rel_t
 
 class TrussLP(Node):
     type_id = "TrussLP"
-    version = 2
+    version = 3
     doc = """The paper's final round of direct optimization of a 2D truss (section 2.3, step 4). On the fixed
     topology of the structure: the member forces that balance its vertex loads with the least sum |f| l
     (a linear program, HiGHS); with optimize_geometry also the node positions (sequential linear
@@ -525,8 +808,8 @@ class TrussLP(Node):
                                    doc="also move the nodes to minimize sum |f| l (the paper's direct optimization "
                                        "of the truss; see optimize_truss_geometry). Off: forces only, at the "
                                        "input geometry"),
-        "geometry_iterations": Param("int", default=100, min=1,
-                                     doc="step proposals (one LP each, plus one LP per trial) of the geometry "
+        "geometry_iterations": Param("int", default=400, min=1,
+                                     doc="budget of step proposals (one LP each, plus one LP per trial) of the geometry "
                                          "optimization"),
         "move_limit": Param("float", default=0.1, min=1e-6, max=1.0, unit="1",
                             doc="largest move of a vertex coordinate per step, in units of the mean member length"),
@@ -551,15 +834,25 @@ class TrussLP(Node):
         out = dict(structure)
         n_merged = 0
         X = V[:, :2].copy()
+        polygon = None if boundary is None else np.asarray(boundary["polygon"], np.float64)[:, :2]
+        has_faces = fv is not None and fo is not None
+        if has_faces:
+            fv, fo = np.asarray(fv, np.int64), np.asarray(fo, np.int64)
+        snap_move = 0.0
+        if polygon is not None:
+            # corners, loads and gliding vertices exactly on the polygon, nothing outside it
+            if has_faces:
+                corner, glide, cv = boundary_glide(X, fv, fo, polygon, return_corner_vertex=True)
+            else:
+                corner, glide = np.zeros(len(X), bool), np.full(len(X), -1, np.int64)
+                cv = np.argmin(np.linalg.norm(X[:, None] - polygon[None], axis=2), axis=0)
+                corner[cv] = True
+            X, snap_move = snap_to_polygon(X, polygon, cv, glide)
         if optimize_geometry:
-            if fv is None or fo is None:
+            if not has_faces:
                 raise NodeError("optimize_geometry needs the faces of the net (face_vertices, face_offsets)",
                                 input="structure")
-            fv, fo = np.asarray(fv, np.int64), np.asarray(fo, np.int64)
-            polygon = None if boundary is None else np.asarray(boundary["polygon"], np.float64)
-            if polygon is not None:
-                corner, glide = boundary_glide(X, fv, fo, polygon)
-            else:
+            if polygon is None:
                 corner, glide = _net_boundary(fv, fo, len(X)), np.full(len(X), -1, np.int64)
             fixed = corner | (np.linalg.norm(loads, axis=1) > 0)
             rep, E, fv, fo, kept = merge_coincident_vertices(X, E, fv, fo, keep_first=fixed)
@@ -573,9 +866,21 @@ class TrussLP(Node):
                 if "planarity" in out and len(out["planarity"]) == len(structure["face_offsets"]) - 1:
                     out["planarity"] = np.asarray(out["planarity"])[kept]
                 out["face_vertices"], out["face_offsets"] = fv, fo
+        n_outside_net = n_outside_diag = 0
+        if polygon is not None:  # candidate members: only those in the closed polygon
+            ins = members_inside(X, E, polygon)
+            n_outside_net = int((~ins).sum())
+            E = E[ins]
         n_net = len(E)
         if add_cell_diagonals:
-            E = np.r_[E, cell_diagonals(fv, fo, E)]
+            D = cell_diagonals(fv, fo, E)
+            if polygon is not None and len(D):
+                ins = members_inside(X, D, polygon)
+                n_outside_diag = int((~ins).sum())
+                D = D[ins]
+            E = np.r_[E, D]
+        if n_outside_net:
+            ctx.warn(f"{n_outside_net} member(s) of the net leave the polygon and were left out")
         L_mean = float(np.linalg.norm(X[E[:n_net, 1]] - X[E[:n_net, 0]], axis=1).mean())
         try:
             f, sum_fl, _ = min_volume_forces(X, E, loads)
@@ -585,11 +890,19 @@ class TrussLP(Node):
         fixed_geometry = sum_fl
         hist = None
         if optimize_geometry:
-            X, f, hist = optimize_truss_geometry(X, E, loads, fixed, polygon=polygon, glide_edge=glide,
-                                                 face_vertices=fv, face_offsets=fo,
-                                                 iterations=int(geometry_iterations), move_limit=float(move_limit),
-                                                 min_length_ratio=float(min_length_ratio), length_scale=L_mean)
+            try:
+                X, f, hist = optimize_truss_geometry(X, E, loads, fixed, polygon=polygon, glide_edge=glide,
+                                                     face_vertices=fv, face_offsets=fo,
+                                                     iterations=int(geometry_iterations),
+                                                     move_limit=float(move_limit),
+                                                     min_length_ratio=float(min_length_ratio), length_scale=L_mean)
+            except ValueError as e:
+                raise NodeError(f"geometry optimization: {e}", input="structure") from None
             sum_fl = hist["volume"][-1]
+            if not hist["converged"]:
+                ctx.warn(f"geometry optimization stopped at its budget of {int(geometry_iterations)} step proposals "
+                         f"without converging (last 10 accepted steps gained "
+                         f"{_recent_gain(hist['volume']):.2e} of the volume); raise geometry_iterations")
         if add_cell_diagonals:  # keep the net's members and the diagonals the LP uses
             keep = np.r_[np.ones(n_net, bool), np.abs(f[n_net:]) > 1e-9 * np.abs(f).max(initial=1e-300)]
             E, f = E[keep], f[keep]
@@ -614,14 +927,21 @@ class TrussLP(Node):
             "n_active_members": int(np.sum(np.abs(f) > 1e-9 * max(np.abs(f).max(initial=0.0), 1e-300))),
             "equilibrium_residual_max_n": float(residual.max(initial=0.0)),
             "equilibrium_residual_rel_max": float(residual.max(initial=0.0)) / max(total, 1e-300),
+            "equilibrium_residual_rel_max_load": float(residual.max(initial=0.0))
+            / max(float(np.linalg.norm(loads, axis=1).max(initial=0.0)), 1e-300),
             "n_merged_vertices": n_merged,
             "mean_movement_rel": float(move.mean() / L_mean), "max_movement_rel": float(move.max() / L_mean),
         }
+        if polygon is not None:
+            metrics.update({"snap_to_polygon_max_m": snap_move, "n_net_members_outside": n_outside_net,
+                            "n_diagonals_outside": n_outside_diag,
+                            "max_outside_m": max_outside_distance(X, E, polygon)})
         if hist is not None:
             metrics.update({
                 "geometry_steps": len(hist["volume"]) - 1, "geometry_lp_solves": hist["n_lp"],
                 "geometry_converged": bool(hist["converged"]),
                 "geometry_rejected": hist["n_rejected_geometry"] + hist["n_rejected_volume"],
                 "geometry_final_radius": float(hist["radius_final"]),
+                "geometry_stopped": hist["stopped"], "geometry_proposals": hist["n_proposals"],
             })
         return {"structure": out}, metrics

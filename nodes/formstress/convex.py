@@ -13,7 +13,40 @@ import numpy as np
 
 from .plane import PlaneProblem
 
-__all__ = ["solve_plane_convex"]
+__all__ = ["solve_conic", "solve_plane_convex"]
+
+#: what is tried, in order, after the requested solver fails (cvxpy SolverError or no optimal status):
+#: Clarabel with its other linear solver and more regularization, then SCS (first-order, tight tolerances)
+FALLBACKS = (
+    ("CLARABEL", {"direct_solve_method": "qdldl", "static_regularization_constant": 1e-7, "max_iter": 400,
+                  "tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7, "tol_feas": 1e-7}),
+    ("CLARABEL", {"direct_solve_method": "faer", "presolve_enable": False, "max_iter": 400}),
+    ("SCS", {"eps_abs": 1e-8, "eps_rel": 1e-8, "max_iters": 50_000}),
+)
+
+
+def solve_conic(prob, solver: str = "CLARABEL", verbose: bool = False, fallbacks=FALLBACKS, **solver_opts) -> dict:
+    """Solve the cvxpy problem with ``solver``; on a solver failure (cvxpy SolverError, or a status other
+    than optimal / optimal_inaccurate) try each (solver, options) of ``fallbacks`` in turn. Returns
+    {"solver": the one that succeeded, "attempts": [(solver, outcome), ...]}; raises RuntimeError naming
+    every attempt when none succeeds."""
+    import cvxpy as cp
+
+    attempts = []
+    for name, opts in ((solver, solver_opts),) + tuple(fallbacks):
+        if name not in cp.installed_solvers():
+            attempts.append((name, "not installed"))
+            continue
+        try:
+            prob.solve(solver=name, verbose=verbose, **opts)
+        except (cp.error.SolverError, ValueError, ArithmeticError) as e:
+            attempts.append((name, f"{type(e).__name__}: {e}"))
+            continue
+        if prob.status in ("optimal", "optimal_inaccurate"):
+            attempts.append((name, prob.status))
+            return {"solver": name, "attempts": attempts}
+        attempts.append((name, f"status {prob.status}"))
+    raise RuntimeError("conic solve failed: " + "; ".join(f"{n}: {o}" for n, o in attempts))
 
 
 def solve_plane_convex(pb: PlaneProblem, *, solver: str = "CLARABEL", verbose: bool = False, **solver_opts):
@@ -34,11 +67,12 @@ def solve_plane_convex(pb: PlaneProblem, *, solver: str = "CLARABEL", verbose: b
         cons.append(s >= cp.abs(pb.Jn @ u + pb.jn0))
         obj = obj + pb.jlen @ s
     prob = cp.Problem(cp.Minimize(obj), cons)
-    prob.solve(solver=solver, verbose=verbose, **solver_opts)
-    if u.value is None or prob.status not in ("optimal", "optimal_inaccurate"):
+    used = solve_conic(prob, solver=solver, verbose=verbose, **solver_opts)
+    if u.value is None:
         raise RuntimeError(f"convex 2D solve failed: status {prob.status}")
     uval = np.asarray(u.value, dtype=np.float64)
     st = prob.solver_stats
     return uval, {"target": pb.target(uval), "status": prob.status, "time_s": time.perf_counter() - t0,
+                  "solver": used["solver"], "n_solver_attempts": len(used["attempts"]),
                   "solve_time_s": float(st.solve_time) if st and st.solve_time is not None else None,
                   "iterations": int(st.num_iters) if st and st.num_iters is not None else None}

@@ -43,6 +43,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..airy import strip_boundary_data
+from .convex import solve_conic
 from .plane import strip_scales
 
 __all__ = ["P2Problem", "build_p2_problem", "p2_face_hessian_at_vertices", "solve_p2_convex", "solve_plane_p2"]
@@ -245,12 +246,13 @@ def solve_p2_convex(pb: P2Problem, *, solver: str = "CLARABEL", verbose: bool = 
     if solver == "CLARABEL":
         # QDLDL: on these KKT systems 3-4x faster than the multi-threaded faer default on a loaded machine
         solver_opts.setdefault("direct_solve_method", "qdldl")
-    prob.solve(solver=solver, verbose=verbose, **solver_opts)
-    if u.value is None or prob.status not in ("optimal", "optimal_inaccurate"):
+    used = solve_conic(prob, solver=solver, verbose=verbose, **solver_opts)
+    if u.value is None:
         raise RuntimeError(f"P2 convex solve failed: status {prob.status}")
     phi = pb.phi_full(np.asarray(u.value, dtype=np.float64))
     st = prob.solver_stats
     return phi, {"target": pb.target(phi), "status": prob.status, "time_s": time.perf_counter() - t0,
+                 "solver": used["solver"], "n_solver_attempts": len(used["attempts"]),
                  "iterations": int(st.num_iters) if st and st.num_iters is not None else None}
 
 
@@ -292,5 +294,6 @@ def solve_plane_p2(V2, F, boundary_vertex, vertex_edge, strip, *, jump_samples: 
             "target_n_m": sum(parts.values()) * s, "area_term": parts["area"] * s,
             "interior_jump_term": parts["interior_jumps"] * s, "boundary_term": parts["boundary_jumps"] * s,
             "n_vertices": int(pb.n_vertices), "n_nodes": int(pb.N), "n_free": len(pb.free),
-            "status": info["status"], "time_s": info["time_s"], "iterations": info["iterations"], "problem": pb}
+            "status": info["status"], "time_s": info["time_s"], "iterations": info["iterations"], "problem": pb,
+            "solver": info["solver"], "n_solver_attempts": info["n_solver_attempts"]}
 

@@ -28,6 +28,7 @@ __all__ = [
     "lift_to_surface",
     "merge_small_boundary_cells",
     "polygonize_cells",
+    "restore_polygon_corners",
 ]
 
 
@@ -164,6 +165,82 @@ def cells_to_polymesh(polys, polygon, edge_length):
     ok = remap[pc] >= 0
     pcorner[remap[pc][ok]] = np.nonzero(ok)[0]
     return key[used], face_vertices.astype(np.int64), np.asarray(fo, np.int64), pcorner
+
+
+def restore_polygon_corners(XY, fv, fo, polygon, edge_length):
+    """Put every polygon corner back into the boundary faces whose boundary edge cuts across it.
+
+    Collapsing or merging boundary cells can leave a mesh boundary edge (u, v), u and v on the
+    polygon, that spans a polygon corner: the corner is then no vertex of the mesh (a nearly straight
+    corner of 175 deg is the typical case), a load at the corner has no vertex to sit on, and at a
+    re-entrant corner the edge leaves the domain. For each such edge the polygon corners on the ring
+    arc from u to v (counter-clockwise faces on a counter-clockwise polygon run along the ring in its
+    direction) are inserted between u and v, at their exact coordinates. Returns (XY, fv, fo, pcorner
+    (nv,) polygon vertex per mesh vertex or -1, n_inserted)."""
+    P = np.asarray(polygon, float)
+    n = len(P)
+    ring = LinearRing(P)
+    per = float(ring.length)
+    tol = 1e-7 * edge_length
+    XY = np.asarray(XY, float)
+    # exact polygon corners among the vertices (welded within tol)
+    dc, jc = cKDTree(XY).query(P) if len(XY) else (np.full(n, np.inf), np.zeros(n, np.int64))
+    used = np.zeros(len(XY), bool)
+    used[fv] = True
+    cid = np.where((dc < 10 * tol) & used[jc], jc, -1)
+    XY = XY.copy()
+    XY[cid[cid >= 0]] = P[cid >= 0]
+    # arc position of every vertex on the ring (nan off the ring) and of the corners
+    on = shapely.distance(shapely.points(XY), ring) < tol
+    s = np.full(len(XY), np.nan)
+    s[on] = shapely.line_locate_point(ring, shapely.points(XY[on]))
+    s_corner = np.r_[0.0, np.cumsum(np.linalg.norm(np.roll(P, -1, axis=0) - P, axis=1))[:-1]]
+    s[cid[cid >= 0]] = s_corner[cid >= 0]
+    # boundary edges (in one face only), directed as in their face
+    nf = len(fo) - 1
+    fi = np.repeat(np.arange(nf), np.diff(fo))
+    nxt = np.arange(len(fv)) + 1
+    nxt[fo[1:] - 1] = fo[:-1]
+    a, b = fv, fv[nxt]
+    key = np.sort(np.c_[a, b], axis=1)
+    _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    bnd = (cnt[inv.ravel()] == 1) & on[a] & on[b]
+    inserts = {}
+    for c in np.flatnonzero(bnd):  # boundary edges spanning a corner (few)
+        sa, sb = s[a[c]], s[b[c]]
+        arc = (sb - sa) % per
+        if arc > 0.5 * per:
+            continue  # not a short ring arc in the faces' direction: leave it
+        rel = (s_corner - sa) % per
+        ks = np.flatnonzero((rel > tol) & (rel < arc - tol))
+        ks = ks[np.argsort(rel[ks])]
+        ks = ks[cid[ks] != a[c]]
+        ks = ks[cid[ks] != b[c]]
+        if len(ks):
+            inserts[c] = ks
+    n_ins = 0
+    if inserts:
+        new_pts = []
+        for ks in inserts.values():
+            for k in ks:
+                if cid[k] < 0:
+                    cid[k] = len(XY) + len(new_pts)
+                    new_pts.append(P[k])
+        XY = np.vstack([XY, np.asarray(new_pts).reshape(-1, 2)])
+        faces = []
+        for f in range(nf):
+            row = []
+            for c in range(fo[f], fo[f + 1]):
+                row.append(int(fv[c]))
+                if c in inserts:
+                    row.extend(int(cid[k]) for k in inserts[c])
+                    n_ins += len(inserts[c])
+            faces.append(row)
+        fv, fo = _flat(faces)
+    pcorner = np.full(len(XY), -1, np.int64)
+    ok = cid >= 0
+    pcorner[cid[ok]] = np.flatnonzero(ok)
+    return XY, fv, fo, pcorner, n_ins
 
 
 def _faces_list(fv, fo):
@@ -323,6 +400,8 @@ def extract_quad_mesh(V, F, Fc, Ic, uv, polygon, edge_length, support=None, min_
         polys = list(shapely.polygons(rings))
         polys, n_merged = merge_small_boundary_cells(polys, polygon, edge_length, merge_cell_area, min_width)
         XY, fv, fo, pcorner = cells_to_polymesh(polys, polygon, edge_length)
+    # corners lost by the clean-up (their face edge now cuts across them) go back in, exactly
+    XY, fv, fo, pcorner, n_restored = restore_polygon_corners(XY, fv, fo, polygon, edge_length)
     z, _ = lift_to_surface(V, F, XY)
     on, vs, vedge = _boundary_attributes(XY, polygon, support, edge_length, pcorner)
     t3 = time.perf_counter()
@@ -330,5 +409,6 @@ def extract_quad_mesh(V, F, Fc, Ic, uv, polygon, edge_length, support=None, min_
         "V": np.c_[XY, z], "face_vertices": fv, "face_offsets": fo,
         "boundary_vertex": on, "vertex_support": vs, "polygon_corner": pcorner, "vertex_edge": vedge,
         "n_segments": len(segs), "n_merged_cells": int(n_merged), "n_snapped_vertices": int(n_snapped),
+        "n_restored_corners": int(n_restored),
         "time_isolines_s": t1 - t0, "time_polygonize_s": t2 - t1, "time_mesh_s": t3 - t2,
     }

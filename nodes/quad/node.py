@@ -53,7 +53,7 @@ class CrossField(Node):
 
 class QuadExtract(Node):
     type_id = "QuadExtract"
-    version = 2  # 2: small boundary cells merged on a precision grid when GEOS fails
+    version = 3
     doc = """Quad mesh whose edges follow the cross field: mixed-integer quadrangulation (Bommes et al. 2009:
     seamless parametrization, integer seam translations and singularities by greedy rounding, stiffening
     against flipped triangles), integer isolines assembled in the xy-plane and clipped by the exact boundary

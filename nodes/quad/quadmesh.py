@@ -81,6 +81,7 @@ def quad_extract(cross: dict, boundary: dict, edge_length: float, alignment_weig
         "n_seam_edges": int(par["n_seam_edges"]),
         "n_boundary_constraints": int(par["n_boundary_rows"]), "n_singularities": len(cross["singular_vertices"]),
         "n_merged_cells": mesh["n_merged_cells"], "n_snapped_vertices": mesh["n_snapped_vertices"],
+        "n_restored_corners": mesh["n_restored_corners"],
         "time_miq_s": t1 - t0, "time_extract_s": t2 - t1, "time_metrics_s": t3 - t2,
         "time_isolines_s": mesh["time_isolines_s"], "time_polygonize_s": mesh["time_polygonize_s"],
     })
