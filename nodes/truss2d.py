@@ -874,6 +874,9 @@ class TrussLP(Node):
         n_net = len(E)
         if add_cell_diagonals:
             D = cell_diagonals(fv, fo, E)
+            if len(D):  # no diagonal between coincident corners (left by Planarize or by the snap)
+                lD = np.linalg.norm(X[D[:, 1]] - X[D[:, 0]], axis=1)
+                D = D[lD > 1e-6 * np.linalg.norm(X[E[:, 1]] - X[E[:, 0]], axis=1).mean()]
             if polygon is not None and len(D):
                 ins = members_inside(X, D, polygon)
                 n_outside_diag = int((~ins).sum())

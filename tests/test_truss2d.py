@@ -298,3 +298,190 @@ def test_mechanism_report_counts_mechanisms_and_self_stresses():
     r = mechanism_report(V, np.r_[E, [[0, 2]]], p)
     assert (r["n_mechanisms"], r["n_self_stress"]) == (0, 0) and r["load_work"] < 1e-12
     assert mechanism_report(V, np.r_[E, [[0, 2], [1, 3]]], p)["n_self_stress"] == 1
+
+
+# --- members inside the closed domain, corners exact, convergence (issue: any boundary) ------------------
+
+L_POLY = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 1.0], [1.0, 1.0], [1.0, 2.0], [0.0, 2.0]])
+
+
+def _l_grid(h=0.5):
+    """A quad grid of spacing h over the L-shape L_POLY: vertices, members, faces."""
+    xs = np.arange(0.0, 2.0 + 1e-9, h)
+    X = np.array([(x, y) for y in xs for x in xs if not (x > 1 + 1e-9 and y > 1 + 1e-9)])
+    idx = {tuple(np.round(p / h).astype(int)): i for i, p in enumerate(X)}
+    faces = []
+    for (i, j), a in idx.items():
+        q = [(i, j), (i + 1, j), (i + 1, j + 1), (i, j + 1)]
+        if all(c in idx for c in q) and (i + 0.5) * h < 2 and (j + 0.5) * h < 2 and not ((i + 0.5) * h > 1 and (j + 0.5) * h > 1):
+            faces.append([idx[c] for c in q])
+    fv = np.concatenate(faces)
+    fo = np.arange(0, 4 * len(faces) + 1, 4)
+    E = np.unique(np.sort(np.c_[fv, np.asarray([f[(k + 1) % 4] for f in faces for k in range(4)])], axis=1), axis=0)
+    return X, E, fv, fo, idx
+
+
+def test_members_inside_and_outside_distance_on_the_l_shape():
+    from nodes.truss2d import max_outside_distance, members_inside
+
+    X = np.array([[2.0, 1.0], [1.0, 2.0], [0.0, 0.0], [1.0, 1.0], [2.0, 0.0]])
+    E = np.array([[0, 1], [2, 3], [0, 3], [2, 4], [4, 1]])
+    ins = members_inside(X, E, L_POLY)
+    # (2,1)-(1,2) passes outside the re-entrant corner (1,1); (2,0)-(1,2) leaves through the edge y = 1
+    assert ins.tolist() == [False, True, True, True, False]
+    # outside (x > 1 and y > 1) a point is min(x - 1, y - 1) from the domain: on (1 + t, 2 - t) the maximum
+    # is 1/2 (t = 1/2); on (2 - t, 2t) it is max min(1 - t, 2t - 1) = 1/3 (t = 2/3)
+    assert max_outside_distance(X, E[:1], L_POLY) == pytest.approx(0.5, rel=1e-6)
+    assert max_outside_distance(X, E[4:], L_POLY) == pytest.approx(1 / 3, rel=1e-3)
+    assert max_outside_distance(X, E[1:4], L_POLY) == 0.0
+
+
+def test_cell_diagonals_across_a_reentrant_corner_are_left_out():
+    # one non-convex face: the whole L as a hexagon; loads pulling (2,1) and (1,2) apart along the line
+    # between them. Its cell diagonals include (2,1)-(1,2), a straight tie of length sqrt(2) OUTSIDE the
+    # domain (sum |f| l = sqrt(2) P); the node must carry the load inside, with a larger volume, and equal
+    # the LP over the candidates that lie in the closed domain (the oracle's inside test, independent code)
+    from nodes.oracle.layout import _inside, min_volume_fixed_topology
+    import shapely
+
+    P = 1000.0
+    X = np.c_[L_POLY, np.zeros(6)]
+    fv, fo = np.arange(6), np.array([0, 6])
+    E = np.c_[np.arange(6), (np.arange(6) + 1) % 6]
+    u = np.array([1.0, -1.0]) / np.sqrt(2)
+    loads = np.zeros((6, 3))
+    loads[2, :2], loads[4, :2] = P * u, -P * u
+    s = {"V": X, "edges": E, "axial_force": np.zeros(6), "vertex_load": loads, "face_vertices": fv, "face_offsets": fo}
+    b = make_boundary(L_POLY.tolist(), forces=(loads[:, :2]).tolist())
+    # without the boundary the node does not know the domain: it takes the outside tie
+    _, m0 = run_node(TrussLP, inputs={"structure": s}, params={"add_cell_diagonals": True})
+    assert m0["sum_abs_f_l_n_m"] == pytest.approx(np.sqrt(2) * P, rel=1e-9)
+    out, m = run_node(TrussLP, inputs={"structure": s, "boundary": b}, params={"add_cell_diagonals": True})
+    S = out["structure"]
+    assert m["max_outside_m"] == 0.0 and m["n_diagonals_outside"] == 3  # 2-4, 1-4 and 2-5
+    poly = shapely.Polygon(L_POLY)
+    shapely.prepare(poly)
+    allpairs = np.c_[np.triu_indices(6, 1)]
+    cand = allpairs[_inside(poly, L_POLY, allpairs)]
+    _, ref = min_volume_fixed_topology(L_POLY, cand, loads[:, :2])
+    assert m["sum_abs_f_l_n_m"] == pytest.approx(ref, rel=1e-9) and ref > 1.5 * np.sqrt(2) * P
+    assert m["equilibrium_residual_rel_max_load"] < 1e-10
+    assert np.all(members_inside_oracle(S["V"][:, :2], S["edges"]))
+
+
+def members_inside_oracle(X, E, P=L_POLY):
+    import shapely
+
+    from nodes.oracle.layout import _inside
+
+    poly = shapely.Polygon(P)
+    shapely.prepare(poly)
+    return _inside(poly, X, E)
+
+
+def test_geometry_optimization_stays_in_the_l_shape():
+    # a quad grid over the L with the tips (2,1) and (1,2) pulled apart: the shortest load path runs
+    # outside across the re-entrant corner, so the free vertices would go there; they must not
+    from nodes.truss2d import domain_rows, max_outside_distance
+
+    X, E, fv, fo, idx = _l_grid(0.5)
+    P = 1000.0
+    u = np.array([1.0, -1.0]) / np.sqrt(2)
+    loads = np.zeros((len(X), 3))
+    loads[idx[(4, 2)], :2], loads[idx[(2, 4)], :2] = P * u, -P * u
+    s = {"V": np.c_[X, np.zeros(len(X))], "edges": E, "axial_force": np.zeros(len(E)), "vertex_load": loads,
+         "face_vertices": fv, "face_offsets": fo}
+    forces = np.zeros((6, 2))
+    forces[2], forces[4] = P * u, -P * u
+    b = make_boundary(L_POLY.tolist(), forces=forces.tolist())
+    out, m = run_node(TrussLP, inputs={"structure": s, "boundary": b},
+                      params={"add_cell_diagonals": True, "optimize_geometry": True})
+    S = out["structure"]
+    assert m["max_outside_m"] == 0.0 and np.all(members_inside_oracle(S["V"][:, :2], S["edges"]))
+    assert m["sum_abs_f_l_n_m"] < m["sum_abs_f_l_fixed_geometry_n_m"]
+    assert m["geometry_converged"] and not m.get("warnings")
+    R = equilibrium_residuals(S["V"], S["edges"], S["axial_force"], S["vertex_load"])
+    assert np.abs(R).max() < 1e-8 * P
+    # the same optimization without the domain rows and check (boundary vertices fixed) leaves the domain
+    fixed = np.zeros(len(X), bool)
+    fixed[[idx[(4, 2)], idx[(2, 4)]]] = True
+    fixed |= np.isin(np.arange(len(X)), [idx[c] for c in [(0, 0), (4, 0), (4, 2), (2, 2), (2, 4), (0, 4)]])
+    from nodes.truss2d import cell_diagonals
+
+    ED = np.r_[E, cell_diagonals(fv, fo, E)]
+    Y, f, h = optimize_truss_geometry(X, ED, loads[:, :2], fixed, polygon=L_POLY, face_vertices=fv,
+                                      face_offsets=fo, keep_inside=False)
+    act = np.abs(f) > 1e-9 * np.abs(f).max()
+    assert max_outside_distance(Y, ED[act], L_POLY) > 1e-3
+    # near the re-entrant corner (1,1) a vertex keeps the half-plane it lies deeper in: (0.9, 0.8) is 0.2
+    # below y = 1 and 0.1 left of x = 1
+    G, hh = domain_rows(np.array([[0.9, 0.8]]), np.zeros((0, 2), np.int64), np.array([True]), L_POLY, 0.5)
+    assert G.shape[0] == 1 and G.toarray()[0].tolist() == [0.0, 1.0] and hh[0] == pytest.approx(0.2)  # y <= 1
+
+
+def test_loaded_corner_off_by_a_millimetre_is_put_back():
+    # Planarize holds the corners only up to its tolerance: a loaded corner 1 mm off its place gives the
+    # loads a moment nothing balances (the LP is infeasible); with the boundary the node puts it back
+    k = 4
+    X, E0, fv, fo, idx = _grid(k, 0.0, 5)
+    p = _shear_loads(len(X), idx, k)
+    X = X.copy()
+    X[idx[(k, k)]] += [1e-3, -0.7e-3]
+    s = {"V": np.c_[X, np.zeros(len(X))], "edges": E0, "axial_force": np.zeros(len(E0)),
+         "vertex_load": np.c_[p, np.zeros(len(X))], "face_vertices": fv, "face_offsets": fo}
+    with pytest.raises(NodeError, match="no member forces"):
+        run_node(TrussLP, inputs={"structure": s}, params={"add_cell_diagonals": True})
+    b = make_boundary([[0, 0], [1, 0], [1, 1], [0, 1]], forces=[[-0.5, -0.5], [-0.5, 0.5], [0.5, 0.5], [0.5, -0.5]])
+    out, m = run_node(TrussLP, inputs={"structure": s, "boundary": b}, params={"add_cell_diagonals": True})
+    assert out["structure"]["V"][idx[(k, k)], :2].tolist() == [1.0, 1.0]
+    assert m["snap_to_polygon_max_m"] == pytest.approx(np.hypot(1e-3, 0.7e-3), rel=1e-6)
+    assert m["sum_abs_f_l_n_m"] == pytest.approx(2.0, rel=1e-9)  # the X of the square in shear
+
+
+def test_geometry_budget_too_small_warns_and_default_converges():
+    k = 4
+    X, E0, fv, fo, idx = _grid(k, 0.25, 5)
+    p = _shear_loads(len(X), idx, k)
+    s = {"V": np.c_[X, np.zeros(len(X))], "edges": E0, "axial_force": np.zeros(len(E0)),
+         "vertex_load": np.c_[p, np.zeros(len(X))], "face_vertices": fv, "face_offsets": fo}
+    b = make_boundary([[0, 0], [1, 0], [1, 1], [0, 1]], forces=[[-0.5, -0.5], [-0.5, 0.5], [0.5, 0.5], [0.5, -0.5]])
+    prm = {"add_cell_diagonals": True, "optimize_geometry": True}
+    _, m = run_node(TrussLP, inputs={"structure": s, "boundary": b}, params=dict(prm, geometry_iterations=2))
+    assert not m["geometry_converged"] and m["geometry_stopped"] == "budget"
+    assert len(m["warnings"]) == 1 and "budget" in m["warnings"][0]
+    _, m = run_node(TrussLP, inputs={"structure": s, "boundary": b}, params=prm)
+    assert m["geometry_converged"] and m["geometry_stopped"] in ("stationary", "radius", "stalled")
+    assert m["geometry_proposals"] < 400 and not m.get("warnings")
+    assert m["sum_abs_f_l_n_m"] == pytest.approx(2.0, rel=2e-3)
+
+
+@pytest.mark.parametrize("seed", [0, 6])  # both non-convex
+def test_random_polygons_triangle_net_inside_and_in_equilibrium(seed):
+    # random (non-)convex polygons with nearly straight corners and short edges, a coarse triangle net of
+    # the domain (rigid, no diagonals needed), loads at the corners: every member in the closed domain,
+    # equilibrium to 1e-8 of the largest load, corners exactly on the polygon, not worse than the LP
+    # at the start geometry
+    from random_polygons import random_truss_case
+
+    from nodes.boundary import triangulate_domain
+    from nodes.truss2d import max_outside_distance
+
+    P, f, info = random_truss_case(seed)
+    b = make_boundary(P.tolist(), forces=f.tolist())
+    mesh = triangulate_domain(b, target_vertices=60)
+    F = mesh["F"]
+    E = np.unique(np.sort(np.r_[F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]], axis=1), axis=0)
+    loads = np.zeros((len(mesh["V"]), 3))
+    corner = np.flatnonzero(mesh["vertex_corner"] >= 0)
+    loads[corner, :2] = b["forces"][mesh["vertex_corner"][corner]]
+    s = {"V": np.c_[mesh["V"][:, :2], np.zeros(len(mesh["V"]))], "edges": E, "axial_force": np.zeros(len(E)),
+         "vertex_load": loads, "face_vertices": F.ravel(), "face_offsets": np.arange(0, 3 * len(F) + 1, 3)}
+    out, m = run_node(TrussLP, inputs={"structure": s, "boundary": b},
+                      params={"optimize_geometry": True, "geometry_iterations": 15})
+    S = out["structure"]
+    # (exact shapely covers fails by rounding on members along the edges: the distance is the measure)
+    assert max_outside_distance(S["V"], S["edges"], b["polygon"]) <= 1e-12
+    R = equilibrium_residuals(S["V"], S["edges"], S["axial_force"], S["vertex_load"])
+    assert np.abs(R).max() <= 1e-8 * np.abs(f).max()
+    assert np.array_equal(S["V"][corner, :2], b["polygon"][mesh["vertex_corner"][corner]])
+    assert m["sum_abs_f_l_n_m"] <= m["sum_abs_f_l_fixed_geometry_n_m"] * (1 + 1e-9)

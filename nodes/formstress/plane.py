@@ -148,7 +148,12 @@ def build_plane_problem(V2, F, boundary_vertex, vertex_edge, strip, *, fit_degre
     # strip φ uses absolute coordinates; shifting the origin adds a linear function to φ (no stress),
     # but boundary values must stay consistent with the strip gradient used in the jump term, so the
     # values are taken in absolute coordinates (done above) and only scaled.
-    ops = fit_operators(Xs, F, degree=fit_degree, rings=rings)
+    try:
+        ops = fit_operators(Xs, F, degree=fit_degree, rings=rings)
+    except ValueError:
+        # a sharp polygon corner (a spike of < ~25 deg) sees its rings only inside a narrow wedge: the
+        # cubic fit's normal matrix there has a condition number of 1e8..1e10; accept up to 1e11
+        ops = fit_operators(Xs, F, degree=fit_degree, rings=rings, cond_max=1e11)
     area = vertex_areas(Xs, F)
 
     def split(D):
