@@ -184,3 +184,49 @@ def test_boundary_aligned_design_is_all_quads():
     assert m["mean_corner_deviation_deg"] < 4.0 and m["mean_misalignment_deg"] < 2.0
     free, _ = quad_extract(cf, b, 0.2)
     assert free["is_quad"].mean() < 0.99  # without the constraints the clipped boundary cells are polygons
+
+
+def test_restore_polygon_corners_after_a_collapsed_cell():
+    # a polygon with a nearly straight corner (175 deg) at (2, -0.0875) between (0,0) and (4,0); two
+    # boundary faces whose common boundary edge was made to cut straight across it (what collapsing a
+    # small boundary cell leaves): the corner is no mesh vertex, and for a re-entrant corner the edge
+    # leaves the domain. restore_polygon_corners inserts it into that face, at its exact coordinates.
+    from nodes.quad.extract import restore_polygon_corners
+
+    for dy in (-0.0875, 0.0875):  # convex (outward bump) and re-entrant (inward) corner
+        P = np.array([[0.0, 0.0], [2.0, dy], [4.0, 0.0], [4.0, 2.0], [0.0, 2.0]])
+        XY = np.array([[0.0, 0.0], [1.0, dy / 2], [4.0, 0.0], [4.0, 2.0], [0.0, 2.0], [1.0, 1.0], [3.0, dy / 2]])
+        # vertex 1 on edge 0, vertex 6 on edge 1; the face edge 1 -> 6 cuts across the corner P[1]
+        fv = np.array([0, 1, 5, 4, 1, 6, 2, 3, 4, 5])
+        fo = np.array([0, 4, 10])
+        XY2, fv2, fo2, pc, n_ins = restore_polygon_corners(XY, fv, fo, P, 0.5)
+        assert n_ins == 1 and len(XY2) == 8 and XY2[7].tolist() == P[1].tolist()
+        assert pc[7] == 1 and pc[0] == 0 and pc[2] == 2 and pc[3] == 3 and pc[4] == 4 and np.sum(pc >= 0) == 5
+        faces = [fv2[a:b] for a, b in zip(fo2[:-1], fo2[1:])]
+        assert faces[0].tolist() == [0, 1, 5, 4] and faces[1].tolist() == [1, 7, 6, 2, 3, 4, 5]
+        # the faces now tile the polygon exactly
+        area = sum(shapely.Polygon(XY2[f]).area for f in faces)
+        assert area == pytest.approx(shapely.Polygon(P).area, rel=1e-12)
+
+
+@pytest.mark.parametrize("seed,field", [(0, "star"), (10, "lemon")])
+def test_nearly_straight_loaded_corners_are_mesh_vertices(seed, field):
+    # random polygons (tests/random_polygons.py) with nearly straight corners and short edges, scaled to
+    # 4 m, a synthetic stress field: every polygon corner is a mesh vertex at its exact coordinates, named
+    # in polygon_corner, and the faces tile the polygon (area) with every vertex in the closed domain
+    # (before the corners were restored these two lost a corner: 0.039 m and 0.144 m to the nearest vertex)
+    from random_polygons import random_truss_case
+
+    P, _, _ = random_truss_case(seed)
+    P = P / np.ptp(P, axis=0).max() * 4.0
+    rec, b, _ = make_case(field=field, height="flat", polygon=P, target_vertices=1500)
+    mesh, m = quad_extract(_cf(rec), b, 0.2)
+    Pb = b["polygon"]
+    pc = mesh["polygon_corner"]
+    assert sorted(pc[pc >= 0].tolist()) == list(range(len(Pb)))
+    assert np.array_equal(mesh["V"][pc >= 0, :2], Pb[pc[pc >= 0]])
+    fv, fo = mesh["face_vertices"], mesh["face_offsets"]
+    area = sum(shapely.Polygon(mesh["V"][fv[a:c], :2]).area for a, c in zip(fo[:-1], fo[1:]))
+    assert area == pytest.approx(shapely.Polygon(Pb).area, rel=1e-9)
+    poly = shapely.Polygon(Pb)
+    assert shapely.distance(poly, shapely.points(mesh["V"][:, :2])).max() < 1e-12
