@@ -443,6 +443,9 @@ def _triangle_guarded(V, E, flags):
     recv, send = ctx.Pipe(duplex=False)
 
     def child():
+        import faulthandler
+
+        faulthandler.disable()  # a crash is reported by the parent, without the child's traceback dump
         try:
             out = igl.triangle.triangulate(V, E, flags=flags)
             send.send(("ok", np.asarray(out[0]), np.asarray(out[1])))

@@ -189,3 +189,72 @@ def test_crease_errors_name_the_parameter():
     with pytest.raises(NodeError) as e:
         run(polygon=RECT, creases="diagonals")
     assert e.value.param == "creases"
+
+
+# the square with shear couples at points offset along its edges, a regular 16-gon: corner diagonals that
+# cross at tiny angles and meet in near-coincident points (Triangle failed with "triexit(1)" or a
+# segmentation fault; the 16-gon gave 17,696 vertices with a 0.49 deg minimum angle at 3000 requested)
+OFFSET_SQUARE = ([[0, 0], [1, 0], [2, 0], [3, 0], [3, 1], [3, 2], [3, 3], [2, 3], [1, 3], [0, 3], [0, 2], [0, 1]],
+                 [[0, 0], [-1, 0], [1, 0], [0, 0], [0, -1], [0, 1], [0, 0], [1, 0], [-1, 0], [0, 0], [0, -1], [0, 1]])
+_th = np.arange(16) * np.pi / 8
+GON16 = ((10 * np.c_[np.cos(_th), np.sin(_th)]).tolist(),
+         (np.c_[np.cos(_th), np.sin(_th)] * (np.arange(16) % 2 == 0)[:, None]).tolist())
+
+
+@pytest.mark.parametrize("case", [OFFSET_SQUARE, GON16], ids=["offset_square", "16gon"])
+def test_corner_diagonals_mesh_is_bounded_and_of_quality(case):
+    from nodes.boundary import check_pslg
+
+    out, m = run(polygon=case[0], forces=case[1], target_vertices=3000, creases="corner_diagonals")
+    mesh = out["mesh"]
+    assert m["vertices"] <= 1.3 * 3000 and m["min_angle_deg"] >= 15.0
+    assert m["n_creases"] >= 8 and m["n_creases_dropped"] > 0
+    # the creases kept are chains of mesh edges: every crease point is a mesh vertex (spot check: the
+    # polygon vertices are, and the mesh is a valid planar graph)
+    V, F = mesh["V"][:, :2], mesh["F"]
+    E = np.unique(np.sort(np.r_[F[:, :2], F[:, 1:], F[:, [2, 0]]], axis=1), axis=0)
+    assert check_pslg(V, E, 10.0) is None
+    assert np.sum(np.abs(signed_area_tri(V, F))) == pytest.approx(abs(signed_area(np.asarray(case[0], float))), rel=1e-12)
+
+
+def signed_area_tri(V, F):
+    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    return 0.5 * ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
+
+
+def test_pslg_check_finds_what_triangle_must_not_get():
+    from nodes.boundary import check_pslg
+
+    X = np.array([[0.0, 0], [1, 0], [1, 1], [0, 1], [0.5, 0.5]])
+    sq = np.array([[0, 1], [1, 2], [2, 3], [3, 0]])
+    assert check_pslg(X, sq, 1.0) is None
+    assert "cross" in check_pslg(X, np.r_[sq, [[0, 2], [1, 3]]], 1.0)          # the two diagonals
+    assert "cross" in check_pslg(X, np.r_[sq, [[0, 2], [0, 4]]], 1.0)          # overlap along a diagonal
+    assert check_pslg(X, np.r_[sq, [[0, 4], [4, 2]]], 1.0) is None             # split at 4: fine
+    assert "duplicate" in check_pslg(np.r_[X, [[0.5, 0.5 + 1e-12]]], sq, 1.0)
+    assert "zero length" in check_pslg(X, np.r_[sq, [[4, 4]]], 1.0)
+
+
+def test_a_crash_of_triangle_is_an_error_not_the_end_of_the_process(monkeypatch):
+    # Triangle runs in a forked child: a segmentation fault there must come back as an error naming the
+    # node's parameter (simulated: the child kills itself with SIGSEGV)
+    import os
+    import signal
+
+    import igl.triangle
+
+    monkeypatch.setattr(igl.triangle, "triangulate", lambda *a, **k: os.kill(os.getpid(), signal.SIGSEGV))
+    with pytest.raises(NodeError) as e:
+        run(polygon=RECT, target_vertices=100)
+    assert "Triangle crashed" in str(e.value) and e.value.param == "polygon"
+
+
+def test_user_creases_too_close_are_an_error():
+    # the diagonals of a long thin quadrilateral leave their corners at 5.7 and 7.4 deg to the long edges
+    # and cross at 13 deg: no quality mesh holds them
+    P = [[0, 0], [10, 0], [10, 1], [0, 1.3]]
+    with pytest.raises(NodeError) as e:
+        run(polygon=P, target_vertices=500, creases=[[0, 2], [1, 3]])
+    assert e.value.param == "creases" and "less than 20 deg" in str(e.value)
+    _, m = run(polygon=P, target_vertices=500, creases="corner_diagonals")  # drops them, meshes the rest
+    assert m["n_creases"] == 0 and m["n_creases_dropped"] == 2 and m["min_angle_deg"] >= 20.0
