@@ -242,3 +242,50 @@ def test_uniform_tension_upper_bound():
     pb = r["problem"]
     _, info = solve_p2_convex(pb)
     assert abs(info["target"] * pb.Fs * pb.L - r["target_n_m"]) < 1e-6
+
+
+def test_conic_solver_failure_falls_back_or_is_an_error(monkeypatch):
+    """A solver that fails (here SCIPY, which has no second-order cones: cvxpy raises SolverError) falls back
+    to Clarabel with other settings, with the same optimum; when every attempt fails the solve raises a
+    RuntimeError naming each attempt, and FormStressOptimize turns it into a NodeError naming the node."""
+    import cvxpy as cp
+
+    from nodegraph.errors import NodeError
+    from nodes.airy import AiryStrip
+    from nodes.boundary import BoundaryInput
+    from nodes.formstress.node import FormStressOptimize
+    from nodegraph.testing import run_node
+
+    b = make_boundary(SQUARE_SHEAR[0], forces=SQUARE_SHEAR[1])
+    s = airy_strip(b["polygon"], b["forces"])
+    m = triangulate_domain(b, target_vertices=200, creases="corner_diagonals")
+    pb = build_p2_problem(m["V"], m["F"], m["boundary_vertex"], m["vertex_edge"], s)
+    _, info = solve_p2_convex(pb, solver="SCIPY")
+    assert info["solver"] == "CLARABEL" and info["n_solver_attempts"] == 2
+    assert abs(info["target"] * pb.Fs * pb.L - 2.0) < 1e-5
+    with pytest.raises(RuntimeError, match="conic solve failed: SCIPY"):
+        solve_p2_convex(pb, solver="SCIPY", fallbacks=())
+
+    def fail(self, *a, **k):
+        raise cp.error.SolverError("Solver 'CLARABEL' failed.")
+
+    monkeypatch.setattr(cp.Problem, "solve", fail)
+    bo, _ = run_node(BoundaryInput, params={"polygon": SQUARE_SHEAR[0], "forces": SQUARE_SHEAR[1],
+                                             "target_vertices": 200})
+    st, _ = run_node(AiryStrip, inputs={"boundary": bo["boundary"]})
+    with pytest.raises(NodeError, match="conic solve failed"):
+        run_node(FormStressOptimize, inputs={"mesh": bo["mesh"], "boundary": bo["boundary"], "strip": st["strip"]},
+                 params={"mode": "plane", "solver": "convex", "discretization": "p2"})
+
+
+def test_hexagon_in_radial_tension_on_corner_diagonals():
+    """A regular hexagon (circumradius 1 m) pulled outward at its corners by 1 N: the ring of edge ties
+    carries it, each tie T with 2 T cos 60 = 1, Σ|f|ℓ = 6 × 1 N × 1 m (the spokes to the centre give the same
+    6, a degenerate optimum: Clarabel failed on it with the creased mesh before its input was cleaned)."""
+    th = np.arange(6) * np.pi / 3
+    H = np.c_[np.cos(th), np.sin(th)]
+    b = make_boundary(H.tolist(), forces=H.tolist())
+    s = airy_strip(b["polygon"], b["forces"])
+    m = triangulate_domain(b, target_vertices=400, creases="corner_diagonals")
+    r = solve_plane_p2(m["V"], m["F"], m["boundary_vertex"], m["vertex_edge"], s)
+    assert abs(r["target_n_m"] - 6.0) < 1e-5

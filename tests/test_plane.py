@@ -192,3 +192,27 @@ def test_node_p2_discretization():
     with pytest.raises(NodeError):
         run_node(FormStressOptimize, inputs={"mesh": m, "boundary": b, "strip": s},
                  params={"discretization": "p2", "solver": "guided_projection"})
+
+
+def test_sharp_spike_corner_is_fitted():
+    """A polygon with a 23 deg spike (and a 6 deg nearly straight corner): at 3000 vertices the spike's
+    vertex sees its rings only inside a narrow wedge, the cubic fit's normal matrix has a condition number
+    between 1e8 and 1e10 ("derivative fit under-determined" before); it is fitted, and the plane problem
+    keeps the equilibrium identity of the strip: the target at φ of the strip's interpolation is finite."""
+    P = [[9.6457, 1.7364], [3.5163, 0.8219], [0.7429, 3.0173], [-5.1465, 0.3452], [-9.9775, 0.4743],
+         [-3.9849, -5.3916], [5.204, -1.0036]]
+    f = np.array([[0.0, 0.0], [0.0, 0.0], [-1.0, 0.3], [0.4, -0.8], [0.0, 0.0], [0.2, 1.0], [0.0, 0.0]])
+    # self-equilibrated loads at vertices 2, 3, 5 (net force and moment removed)
+    Pa = np.asarray(P)
+    idx = np.array([2, 3, 5])
+    A = np.zeros((3, 6))
+    A[0, 0::2] = A[1, 1::2] = 1.0
+    r = Pa[idx] - Pa.mean(axis=0)
+    A[2, 0::2], A[2, 1::2] = -r[:, 1], r[:, 0]
+    x = f[idx].ravel()
+    f[idx] = (x - A.T @ np.linalg.solve(A @ A.T, A @ x)).reshape(-1, 2)
+    b = make_boundary(P, forces=f.tolist())
+    m = triangulate_domain(b, target_vertices=3000)
+    s = airy_strip(b["polygon"], b["forces"])
+    pb = build_plane_problem(m["V"], m["F"], m["boundary_vertex"], m["vertex_edge"], s)
+    assert pb.n == len(m["V"]) and np.isfinite(pb.target(np.zeros(len(pb.interior))))
