@@ -591,7 +591,7 @@ def mesh_summary(mesh: dict) -> dict:
 
 class BoundaryInput(Node):
     type_id = "BoundaryInput"
-    version = 4
+    version = 5
     doc = """The boundary polygon with heights, support kinds (Fig. 10) and, for 2D trusses, boundary
     forces; plus a quality triangulation of the domain with boundary markers (libigl / Triangle).
     Clockwise polygons are reoriented counter-clockwise (vertex 0 stays first)."""
