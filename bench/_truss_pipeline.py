@@ -68,3 +68,59 @@ def truss_pipeline(name, P, f, target_vertices=3000, cells_across=20):
            }}
     print(f"  {name}: truss pipeline {out} ({t:.1f} s)", flush=True)
     return out
+
+
+def random_truss_cases(seeds, layout_nodes=800, cells_across=20, cache_dir=None):
+    """The graph of graphs/truss2d_bridge.json (BoundaryInput -> AiryStrip -> FormStressOptimize (guided
+    projection) -> CrossField -> QuadExtract (span / ``cells_across``) -> Planarize -> TrussLP with cell
+    diagonals and geometry optimization) on the seeded random polygons of tests/random_polygons.py, each
+    checked: exit without error, every member in the closed domain (``max_outside_distance``), equilibrium
+    residual / largest load (independent sum, nodes.planarize_check), gap to the layout optimum on a grid
+    of about ``layout_nodes`` nodes. ``cache_dir``: a node cache to reuse (default: a fresh one per case).
+    Returns one dict per seed."""
+    import json
+    import os
+    import sys
+    import tempfile
+
+    import shapely
+
+    import nodegraph
+    from nodes.oracle.layout import layout_optimize
+    from nodes.planarize_check import equilibrium_residuals
+    from nodes.truss2d import max_outside_distance
+
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
+    from random_polygons import random_truss_case
+
+    here = os.path.dirname(__file__)
+    rows = []
+    for seed in seeds:
+        P, f, info = random_truss_case(seed)
+        g = json.load(open(os.path.join(here, "..", "graphs", "truss2d_bridge.json")))
+        g["nodes"].pop("usd", None)
+        g.pop("summary", None)
+        g["outputs"] = {"truss": "truss.structure"}
+        g["nodes"]["boundary"]["params"].update(polygon=P.tolist(), forces=f.tolist())
+        g["nodes"]["quads"]["params"]["edge_length"] = float(np.ptp(P, axis=0).max()) / cells_across
+        row = {"seed": seed, "n": len(P), "convex": info["convex"]}
+        t0 = time.perf_counter()
+        try:
+            with tempfile.TemporaryDirectory() as cache:
+                r = nodegraph.run(g, cache_dir=cache_dir or cache)
+            s = r.node_outputs["truss"]["structure"]
+            m = r.report["nodes"]["truss"]["metrics"]
+            R = equilibrium_residuals(s["V"], s["edges"], s["axial_force"], s["vertex_load"])
+            row.update(ok=True, sum_fl=m["sum_abs_f_l_n_m"], converged=m.get("geometry_converged"),
+                       stopped=m.get("geometry_stopped"), steps=m.get("geometry_steps"),
+                       outside_m=max_outside_distance(s["V"], s["edges"], P),
+                       eq_rel=float(np.abs(R).max() / np.abs(f).max()), warnings=r.report.get("warnings", []))
+        except Exception as e:  # reported, the others go on
+            row.update(ok=False, error=f"{type(e).__name__}: {e}"[:300])
+        row["time_s"] = time.perf_counter() - t0
+        if row["ok"]:
+            lay = layout_optimize(P, f, float(np.sqrt(shapely.Polygon(P).area / layout_nodes)))
+            row.update(layout=lay["volume"], gap=row["sum_fl"] / lay["volume"] - 1.0)
+        print(f"  random {seed}: {row}", flush=True)
+        rows.append(row)
+    return rows

@@ -20,6 +20,8 @@ beside it): P2 on the crease-conforming mesh at the 7000 target (must have <= 10
 |P2 - layout(finest grid)| / layout(finest grid). The second session's rule (P2 on the plain mesh) and
 the local-fit gap are reported beside it.
 Run: /work/main/.venv/bin/python bench/michell2d.py [--quick] [--no-truss]
+     /work/main/.venv/bin/python bench/michell2d.py --random N   (the pipeline truss on N seeded random
+     polygons, tests/random_polygons.py: ok fraction, gap to the layout optimum, members outside)
 """
 from __future__ import annotations
 
@@ -32,7 +34,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
 from _cases import michell_cases
-from _truss_pipeline import truss_pipeline
+from _truss_pipeline import random_truss_cases, truss_pipeline
 
 from nodes.airy import airy_strip
 from nodes.boundary import make_boundary, signed_area, triangulate_domain
@@ -148,5 +150,30 @@ def main(quick=False, truss=True):
                                                   if all(np.isfinite(r["truss_gap"]) for r in results) else None)}))
 
 
+def main_random(n):
+    """The pipeline truss on the first n seeded random polygons; prints a table and one line of JSON."""
+    rows = random_truss_cases(range(n))
+    print("| seed | vertices | convex | ok | Σ|f|ℓ (N·m) | layout | gap | stopped (steps) | outside (m) | residual / max load | time (s) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        if r["ok"]:
+            print(f"| {r['seed']} | {r['n']} | {r['convex']} | yes | {r['sum_fl']:.6g} | {r['layout']:.6g} | "
+                  f"{100 * r['gap']:.2f} % | {r['stopped']} ({r['steps']}) | {r['outside_m']:.1e} | {r['eq_rel']:.1e} | "
+                  f"{r['time_s']:.0f} |")
+        else:
+            print(f"| {r['seed']} | {r['n']} | {r['convex']} | no: {r['error']} | | | | | | | {r['time_s']:.0f} |")
+    ok = [r for r in rows if r["ok"] and r["outside_m"] <= 1e-9 and r["eq_rel"] <= 1e-8]
+    gaps = [r["gap"] for r in rows if r["ok"]]
+    print(json.dumps({"bench": "michell2d_random", "cases": len(rows), "truss_ok_fraction": len(ok) / max(len(rows), 1),
+                      "truss_gap_median": float(np.median(gaps)) if gaps else None,
+                      "truss_gap_max": float(np.max(gaps)) if gaps else None,
+                      "max_outside_m": float(max((r["outside_m"] for r in rows if r["ok"]), default=0.0)),
+                      "converged_fraction": float(np.mean([bool(r["converged"]) for r in rows if r["ok"]])) if gaps else None,
+                      "crashes": sum(not r["ok"] for r in rows)}))
+
+
 if __name__ == "__main__":
-    main(quick="--quick" in sys.argv, truss="--no-truss" not in sys.argv)
+    if "--random" in sys.argv:
+        main_random(int(sys.argv[sys.argv.index("--random") + 1]))
+    else:
+        main(quick="--quick" in sys.argv, truss="--no-truss" not in sys.argv)
