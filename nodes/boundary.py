@@ -240,7 +240,7 @@ def _crease_pairs(creases, boundary: dict) -> np.ndarray:
 
 
 def select_creases(P: np.ndarray, C: np.ndarray, h: float, forces: np.ndarray | None = None,
-                   min_angle_deg: float = 20.0, min_gap: float = 0.5, max_points: int | None = None
+                   min_angle_deg: float = 15.0, min_gap: float = 0.5, max_points: int | None = None
                    ) -> tuple[np.ndarray, np.ndarray]:
     """The crease segments a quality mesh of edge length h can contain: greedily, candidates (m,2) polygon
     vertex pairs in the order (both ends loaded, one end loaded, none; longer first), each kept only if
@@ -483,7 +483,8 @@ def triangulate_domain(boundary: dict, edge_length: float | None = None, target_
     the same edge length. The crease lines are cut at their crossings and split at spacing <= h here
     (:func:`crease_pslg`), so Triangle gets a graph whose segments meet only at end points
     (:func:`check_pslg`); "corner_diagonals" keeps only the diagonals a quality mesh can hold
-    (:func:`select_creases`: no crossing at < 10 deg, no crossing or vertex within 0.3 h of another node);
+    (:func:`select_creases`: no crossing or end angle < 15 deg, no crossing or vertex within 0.5 h of another
+    node, at most 35 % of the mesh points on creases);
     a crease list given by the user that breaks these rules is an error naming the crease. Triangle runs in a
     forked child process, so a crash of it is an error, not the end of the process. ``info`` (optional
     dict) receives n_creases, n_creases_dropped.
@@ -516,7 +517,7 @@ def triangulate_domain(boundary: dict, edge_length: float | None = None, target_
             kept, dropped = select_creases(P, C, h, forces)
             if len(dropped):
                 raise BoundaryError(f"creases: the segment between polygon vertices {dropped[0].tolist()} crosses "
-                                    "another crease or a polygon edge at less than 20 deg, or passes within 0.5 edge "
+                                    "another crease or a polygon edge at less than 15 deg, or passes within 0.5 edge "
                                     "lengths of a vertex or crossing that is not on it: no quality mesh contains it",
                                     "creases")
         n_creases, n_dropped = len(kept), len(dropped)

@@ -207,7 +207,7 @@ def test_corner_diagonals_mesh_is_bounded_and_of_quality(case):
 
     out, m = run(polygon=case[0], forces=case[1], target_vertices=3000, creases="corner_diagonals")
     mesh = out["mesh"]
-    assert m["vertices"] <= 1.3 * 3000 and m["min_angle_deg"] >= 15.0
+    assert m["vertices"] <= 1.2 * 3000 and m["min_angle_deg"] >= 12.0
     assert m["n_creases"] >= 8 and m["n_creases_dropped"] > 0
     # the creases kept are chains of mesh edges: every crease point is a mesh vertex (spot check: the
     # polygon vertices are, and the mesh is a valid planar graph)
@@ -255,6 +255,6 @@ def test_user_creases_too_close_are_an_error():
     P = [[0, 0], [10, 0], [10, 1], [0, 1.3]]
     with pytest.raises(NodeError) as e:
         run(polygon=P, target_vertices=500, creases=[[0, 2], [1, 3]])
-    assert e.value.param == "creases" and "less than 20 deg" in str(e.value)
+    assert e.value.param == "creases" and "less than 15 deg" in str(e.value)
     _, m = run(polygon=P, target_vertices=500, creases="corner_diagonals")  # drops them, meshes the rest
     assert m["n_creases"] == 0 and m["n_creases_dropped"] == 2 and m["min_angle_deg"] >= 20.0
