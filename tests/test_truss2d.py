@@ -485,3 +485,26 @@ def test_random_polygons_triangle_net_inside_and_in_equilibrium(seed):
     assert np.abs(R).max() <= 1e-8 * np.abs(f).max()
     assert np.array_equal(S["V"][corner, :2], b["polygon"][mesh["vertex_corner"][corner]])
     assert m["sum_abs_f_l_n_m"] <= m["sum_abs_f_l_fixed_geometry_n_m"] * (1 + 1e-9)
+
+
+def test_domain_rows_member_linearization_by_finite_differences():
+    # the member row near a re-entrant corner c: w = (x_j - x_i) x (c - x_i); the row's coefficients are
+    # -σ ∂w/∂x (G δx <= h), checked against central differences of w
+    from nodes.truss2d import domain_rows
+
+    X = np.array([[0.5, 1.3], [1.4, 0.7]])   # a member passing below-left of the corner (1, 1)
+    E = np.array([[0, 1]])
+    G, h = domain_rows(X, E, np.array([False, False]), L_POLY, 1.0, member_movable=np.array([True, True]))
+    assert G.shape[0] == 1
+    c = L_POLY[3]
+
+    def w(x):
+        Y = x.reshape(2, 2)
+        d, u = Y[1] - Y[0], c - Y[0]
+        return d[0] * u[1] - d[1] * u[0]
+
+    x0 = X.ravel()
+    g = np.array([(w(x0 + 1e-6 * e) - w(x0 - 1e-6 * e)) / 2e-6 for e in np.eye(4)])
+    sig = np.sign(w(x0))
+    assert G.toarray()[0] == pytest.approx(-sig * g, abs=1e-8)
+    assert h[0] == pytest.approx(sig * w(x0), rel=1e-12)  # margin 0: the corner may come up to the line
