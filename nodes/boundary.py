@@ -455,7 +455,12 @@ def _triangle_guarded(V, E, flags):
             send.close()
 
     proc = ctx.Process(target=child, daemon=True)
-    proc.start()
+    try:
+        proc.start()
+    except (AssertionError, OSError):  # e.g. inside a daemonic worker process, which may not have children
+        send.close()
+        recv.close()
+        return igl.triangle.triangulate(V, E, flags=flags)[:2]
     send.close()
     try:
         msg = recv.recv()
