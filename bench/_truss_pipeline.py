@@ -36,7 +36,8 @@ def truss_pipeline(name, P, f, target_vertices=3000, cells_across=20):
         "quads": {"type": "QuadExtract", "params": {"edge_length": span / cells_across},
                   "inputs": {"cross": {"from": "cross.cross"}, "boundary": {"from": "boundary.boundary"}}},
         "planar": {"type": "Planarize", "inputs": {"mesh": {"from": "quads.mesh"}, "boundary": {"from": "boundary.boundary"}}},
-        "lp_diag": {"type": "TrussLP", "params": {"add_cell_diagonals": True, "optimize_geometry": True},
+        "lp_diag": {"type": "TrussLP", "params": {"add_cell_diagonals": True, "optimize_geometry": True,
+                                                  "extra_members_radius": 2.5},
                     "inputs": {"structure": {"from": "planar.structure"}, "boundary": {"from": "boundary.boundary"}}},
     }, "outputs": {"truss": "lp_diag.structure"}}
     with tempfile.TemporaryDirectory() as cache:

@@ -33,6 +33,7 @@ from nodegraph.node import Input, Node, Output, Param
 __all__ = [
     "TrussLP",
     "boundary_glide",
+    "add_near_members",
     "cell_diagonals",
     "domain_rows",
     "equilibrium_operator",
@@ -607,6 +608,41 @@ def optimize_truss_geometry(V2: np.ndarray, edges: np.ndarray, loads: np.ndarray
     return X, f, hist
 
 
+def add_near_members(X: np.ndarray, edges: np.ndarray, f: np.ndarray, volume: float, loads: np.ndarray,
+                     radius: float, polygon: np.ndarray | None = None):
+    """A local ground structure at fixed nodes: every pair of vertices used by ``edges`` closer than
+    ``radius`` (m; cKDTree) that is not a member yet, lies in the closed ``polygon`` (if given) and has a
+    length > 0, offered to the least-volume LP together with the members. Returns (edges, f, Σ|f|ℓ,
+    number of new members carrying force); the input unchanged if the LP does not improve."""
+    from scipy.spatial import cKDTree
+
+    X = np.asarray(X, dtype=np.float64)[:, :2]
+    E = np.asarray(edges, dtype=np.int64)
+    used = np.unique(E.ravel())
+    pairs = used[cKDTree(X[used]).query_pairs(radius, output_type="ndarray")].reshape(-1, 2)
+    pairs = np.sort(pairs, axis=1)
+    if len(pairs):
+        known = np.sort(E, axis=1)
+        code = lambda a: a[:, 0] * (len(X) + 1) + a[:, 1]  # noqa: E731 - pair -> one integer
+        pairs = pairs[~np.isin(code(pairs), code(known))]
+    if len(pairs):
+        ell = np.linalg.norm(X[pairs[:, 1]] - X[pairs[:, 0]], axis=1)
+        pairs = pairs[ell > 1e-6 * radius]
+    if polygon is not None and len(pairs):
+        pairs = pairs[members_inside(X, pairs, polygon)]
+    if not len(pairs):
+        return E, f, volume, 0
+    E2 = np.r_[E, pairs]
+    try:
+        f2, v2, _ = min_volume_forces(X, E2, loads)
+    except ValueError:
+        return E, f, volume, 0
+    if v2 >= volume:
+        return E, f, volume, 0
+    n_new = int(np.sum(np.abs(f2[len(E):]) > 1e-9 * np.abs(f2).max(initial=1e-300)))
+    return E2, f2, v2, n_new
+
+
 def _recent_gain(volume: list) -> float:
     """Relative decrease of the volume over the last 10 accepted steps (or all of them)."""
     v = np.asarray(volume, dtype=np.float64)
@@ -788,7 +824,7 @@ def mechanism_report(V2: np.ndarray, edges: np.ndarray, loads: np.ndarray, rel_t
 
 class TrussLP(Node):
     type_id = "TrussLP"
-    version = 4
+    version = 5
     doc = """The paper's final round of direct optimization of a 2D truss (section 2.3, step 4). On the fixed
     topology of the structure: the member forces that balance its vertex loads with the least sum |f| l
     (a linear program, HiGHS); with optimize_geometry also the node positions (sequential linear
@@ -804,6 +840,11 @@ class TrussLP(Node):
                                     doc="also offer the diagonals of every face as members; the LP keeps those it "
                                         "needs (a quad net alone is a mechanism: it carries the loads only in the "
                                         "one geometry Planarize tuned, with no choice of forces)"),
+        "extra_members_radius": Param("float", default=0.0, min=0.0, max=10.0, unit="1",
+                                      doc="after the geometry optimization, also offer every pair of the truss's "
+                                          "vertices closer than this times the mean member length whose segment "
+                                          "lies in the polygon (a local ground structure at the optimized nodes); "
+                                          "the LP keeps those it uses. 0: off"),
         "optimize_geometry": Param("bool", default=False,
                                    doc="also move the nodes to minimize sum |f| l (the paper's direct optimization "
                                        "of the truss; see optimize_truss_geometry). Off: forces only, at the "
@@ -823,7 +864,7 @@ class TrussLP(Node):
     }
 
     def run(self, ctx, structure, add_cell_diagonals, optimize_geometry, geometry_iterations, move_limit,
-            min_length_ratio, allowable_stress_pa, density_kg_per_m3, boundary=None):
+            min_length_ratio, extra_members_radius, allowable_stress_pa, density_kg_per_m3, boundary=None):
         V, E = np.asarray(structure["V"], np.float64), np.asarray(structure["edges"], np.int64)
         if np.abs(V[:, 2]).max(initial=0.0) > 1e-9 * max(1.0, float(np.ptp(V[:, :2]))):
             raise NodeError("TrussLP needs a planar truss (z = 0); got a structure with heights", input="structure")
@@ -906,7 +947,12 @@ class TrussLP(Node):
                 ctx.warn(f"geometry optimization stopped at its budget of {int(geometry_iterations)} step proposals "
                          f"without converging (last 10 accepted steps gained "
                          f"{_recent_gain(hist['volume']):.2e} of the volume); raise geometry_iterations")
-        if add_cell_diagonals:  # keep the net's members and the diagonals the LP uses
+        n_extra = 0
+        before_extra = sum_fl
+        if extra_members_radius > 0:
+            E, f, sum_fl, n_extra = add_near_members(X, E, f, sum_fl, loads, float(extra_members_radius) * L_mean,
+                                                     polygon)
+        if len(E) > n_net:  # keep the net's members and the other members the LP uses
             keep = np.r_[np.ones(n_net, bool), np.abs(f[n_net:]) > 1e-9 * np.abs(f).max(initial=1e-300)]
             E, f = E[keep], f[keep]
         ell = np.linalg.norm(X[E[:, 1]] - X[E[:, 0]], axis=1)
@@ -933,6 +979,7 @@ class TrussLP(Node):
             "equilibrium_residual_rel_max_load": float(residual.max(initial=0.0))
             / max(float(np.linalg.norm(loads, axis=1).max(initial=0.0)), 1e-300),
             "n_merged_vertices": n_merged,
+            "n_extra_members_used": int(n_extra), "sum_abs_f_l_before_extra_n_m": float(before_extra),
             "mean_movement_rel": float(move.mean() / L_mean), "max_movement_rel": float(move.max() / L_mean),
         }
         if polygon is not None:

@@ -508,3 +508,23 @@ def test_domain_rows_member_linearization_by_finite_differences():
     sig = np.sign(w(x0))
     assert G.toarray()[0] == pytest.approx(-sig * g, abs=1e-8)
     assert h[0] == pytest.approx(sig * w(x0), rel=1e-12)  # margin 0: the corner may come up to the line
+
+
+def test_near_members_reach_the_michell_x_at_fixed_jittered_nodes():
+    # a jittered 2 x 2 net of the square in shear with cell diagonals, geometry fixed: above the optimum 2;
+    # the local ground structure within 3 mean member lengths holds the corner-to-corner X (length √2
+    # each, through the jittered centre only if it is on it: it is not, so the X is two straight members)
+    X, E0, fv, fo, idx = _grid(2, 0.25, 5)
+    p = _shear_loads(len(X), idx, 2)
+    s = {"V": np.c_[X, np.zeros(len(X))], "edges": E0, "axial_force": np.zeros(len(E0)),
+         "vertex_load": np.c_[p, np.zeros(len(X))], "face_vertices": fv, "face_offsets": fo}
+    b = make_boundary([[0, 0], [1, 0], [1, 1], [0, 1]], forces=[[-0.5, -0.5], [-0.5, 0.5], [0.5, 0.5], [0.5, -0.5]])
+    _, m0 = run_node(TrussLP, inputs={"structure": s, "boundary": b}, params={"add_cell_diagonals": True})
+    assert m0["sum_abs_f_l_n_m"] > 2.01 and m0["n_extra_members_used"] == 0
+    out, m = run_node(TrussLP, inputs={"structure": s, "boundary": b},
+                      params={"add_cell_diagonals": True, "extra_members_radius": 3.0})
+    assert m["sum_abs_f_l_n_m"] == pytest.approx(2.0, rel=1e-9) and m["n_extra_members_used"] == 2
+    assert m["sum_abs_f_l_before_extra_n_m"] == pytest.approx(m0["sum_abs_f_l_n_m"], rel=1e-12)
+    S = out["structure"]
+    R = equilibrium_residuals(S["V"], S["edges"], S["axial_force"], S["vertex_load"])
+    assert np.abs(R).max() < 1e-12 and m["max_outside_m"] <= 1e-12
