@@ -539,7 +539,9 @@ def size_iterative(structure: dict, *, grade="S355", section_kind="hot_finished"
 class MemberSizing(Node):
     type_id = "MemberSizing"
     version = 2
-    allow_nonfinite = ("sizing.utilization",)  # inf for a class-4 (inadmissible) section
+    # inf: a class-4 (inadmissible) section; nan: alpha_cr of a combination without compression (SLS) and
+    # the history of a round that was not analysed
+    allow_nonfinite = ("sizing.utilization", "sizing.alpha_cr", "sizing.history")
     doc = """Steel circular hollow sections per member (EN 10210/10219 sizes, EN 1993-1-1 checks), the lightest
     that carries the member's force (paper section 3.3 step 3); 'iterative' mode resizes with a rigid-jointed
     frame analysis until utilization <= 1 and the displacement limit holds (paper Fig. 12, Karamba's loop), for

@@ -30,7 +30,7 @@ def _tiny_graph() -> dict:
                                       "doc": "approximate vertex count of the triangulation"}
     d["params"]["edge_length"]["default"] = 5.0
     d["nodes"]["boundary"]["params"]["target_vertices"] = {"param": "target_vertices"}
-    d["nodes"]["opt"]["params"]["iterations"] = 10
+    d["nodes"]["opt"]["params"]["max_iterations"] = 10
     usd = d["nodes"].pop("usd")
     d["nodes"]["rhino"] = {"type": "ExportRhino", "inputs": usd["inputs"], "params": {"filename": "tiny.3dm"}}
     d["outputs"].pop("scene")
