@@ -52,6 +52,10 @@ def cmd_nodes(args) -> int:
     from .registry import default_registry
 
     reg = default_registry()
+    if args.markdown:
+        from .docgen import markdown_command
+
+        return markdown_command(reg, args.type, args.out)
     types = reg.types()
     if args.type:
         cls = types.get(args.type)
@@ -336,6 +340,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("nodes", help="list the node catalogue, or show one node type")
     sp.add_argument("type", nargs="?", metavar="TYPE")
     sp.add_argument("--json", action="store_true")
+    sp.add_argument("--markdown", action="store_true",
+                    help="the node reference as Markdown: one page per node type and README.md (with TYPE: that page)")
+    sp.add_argument("--out", metavar="DIR", help="with --markdown: folder of the pages (default docs/nodes)")
     sp.set_defaults(func=cmd_nodes)
 
     sp = sub.add_parser("validate", help="check a graph without running it (exit 2 if invalid)")
