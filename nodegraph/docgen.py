@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import inspect
 import json
+import re
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -31,14 +32,23 @@ def describe_node(cls) -> dict:
     return d
 
 
+def _escape(text: str) -> str:
+    """Plain text as Markdown that renders as written: ``*`` (N*m, rho*h*g) and ``<`` before a letter (an
+    HTML tag otherwise) are escaped, except inside code spans."""
+    parts = text.split("`")
+    for i in range(0, len(parts), 2 if len(parts) % 2 else 1):  # unbalanced backticks: escape everything
+        parts[i] = re.sub(r"<(?=[A-Za-z/!?])", r"\\<", parts[i].replace("*", "\\*"))
+    return "`".join(parts)
+
+
 def _doc(text: str) -> str:
     """A doc string as Markdown paragraphs: common indentation removed, blank lines kept."""
-    return inspect.cleandoc(text or "")
+    return _escape(inspect.cleandoc(text or ""))
 
 
 def _cell(text: Any) -> str:
     """One table cell: a single line, pipes escaped."""
-    s = " ".join(str(text).split())
+    s = _escape(" ".join(str(text).split()))
     return s.replace("|", "\\|") if s else "—"
 
 
@@ -60,7 +70,7 @@ _SUMMARY_CHARS = 160
 
 def _summary(doc: str) -> str:
     """The first sentence of a doc string's first paragraph (for the index)."""
-    text = " ".join(_doc(doc).split("\n\n")[0].split())
+    text = " ".join(inspect.cleandoc(doc or "").split("\n\n")[0].split())
     start = 0
     while (i := text.find(". ", start)) > 0:
         word = text[:i].rsplit(" ", 1)[-1].lstrip("(")

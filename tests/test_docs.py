@@ -88,6 +88,16 @@ def test_page_rows_render_the_declaration():
     assert "| [DocDemo](DocDemo.md) | 7 | x, o | y | Scale a value. |" in idx
 
 
+def test_text_renders_as_written():
+    """Markdown specials in docs are escaped (N*m would start emphasis, <x> a tag), code spans kept."""
+    desc = {"type": "T", "version": 1, "doc": "load rho*h*g in N*m; <grad_j, x> = `a*b <c>`", "inputs": {},
+            "outputs": {}, "params": {"p": Param("float", default=1.0, doc="x|y in N*m", choices=None).describe()}}
+    page = node_page(desc, TYPES)
+    assert "load rho\\*h\\*g in N\\*m; \\<grad_j, x> = `a*b <c>`" in page
+    assert "| x\\|y in N\\*m |" in page
+    assert "| [T](T.md) | 1 | — | — | load rho\\*h\\*g in N\\*m; \\<grad_j, x> = `a*b <c>` |" in index_page([desc])
+
+
 def test_write_pages_replaces_only_generated_files(tmp_path):
     reg = Registry(discover=False)
     reg.register(_Demo)
