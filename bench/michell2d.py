@@ -19,8 +19,8 @@ Headline gap (third session; the rule was changed after the second session's res
 beside it): P2 on the crease-conforming mesh at the 7000 target (must have <= 10k vertices),
 |P2 - layout(finest grid)| / layout(finest grid). The second session's rule (P2 on the plain mesh) and
 the local-fit gap are reported beside it.
-Run: /work/main/.venv/bin/python bench/michell2d.py [--quick] [--no-truss]
-     /work/main/.venv/bin/python bench/michell2d.py --random N   (the pipeline truss on N seeded random
+Run from the repository root: .venv/bin/python bench/michell2d.py [--quick] [--no-truss]
+     .venv/bin/python bench/michell2d.py --random N   (the pipeline truss on N seeded random
      polygons, tests/random_polygons.py: ok fraction, gap to the layout optimum, members outside)
 """
 from __future__ import annotations

@@ -152,7 +152,7 @@ def least_distance_projection(constraints, X, X_ref, metric, *, iterations: int 
     on the vertices only), where the single factorization of J^T J + damping M is ill-conditioned: with
     aux_metric 1e-2..1e-4 the plain iteration stalled at a largest family RMS of 6e-4..1.3e-3 on the
     shell graphs (equilibrium family) and left the rest to the GP polish (measured, docs/planarize.md
-    "Mesh movement, third round"). In directions that J does not determine, each refinement contracts
+    "Measured"). In directions that J does not determine, each refinement contracts
     y towards the damped solution by the factor proximal / (damping m + proximal) per variable of
     metric m: with proximal = damping (the graphs' 1e-6) the vertices (m = 1) converge by 2^-20 in 20
     refinements, while variables of metric 0 (normals, force densities with aux_metric = 0) stay at
