@@ -335,7 +335,7 @@ def fem_member_fields(fem: dict | None, structure_force: np.ndarray, n_vertices:
     m = len(structure_force)
     out = {"colour_force": np.asarray(structure_force, float), "colour_source": "planarize", "fem_axial_force": None,
            "governing_force": None, "governing_index": None, "governing_name": None, "combination_names": None,
-           "alpha_cr": None, "buckling_mode": None, "buckling_alpha_cr": None}
+           "alpha_cr": None, "alpha_cr_names": None, "buckling_mode": None, "buckling_alpha_cr": None}
     if fem is None:
         return out
 
@@ -355,10 +355,17 @@ def fem_member_fields(fem: dict | None, structure_force: np.ndarray, n_vertices:
     if names is not None:
         out["combination_names"] = [str(x) for x in np.asarray(names).reshape(-1)]
     if fem.get("alpha_cr") is not None:
+        # one alpha_cr per ULS combination (FEMCheck: in the order of the ULS names; an SLS combination has
+        # no buckling analysis), or per combination when the FEMResult gives no combination_types
         out["alpha_cr"] = np.asarray(fem["alpha_cr"], float).reshape(-1)
-        if names is not None and len(out["alpha_cr"]) != len(out["combination_names"]):
-            raise ValueError(f"FEMResult alpha_cr has {len(out['alpha_cr'])} values for "
-                             f"{len(out['combination_names'])} combination_names")
+        types = fem.get("combination_types")
+        if names is not None:
+            uls = ([n for n, t in zip(out["combination_names"], types) if str(t).upper() == "ULS"]
+                   if types is not None else out["combination_names"])
+            if len(out["alpha_cr"]) != len(uls):
+                raise ValueError(f"FEMResult alpha_cr has {len(out['alpha_cr'])} values for {len(uls)} "
+                                 + ("ULS combinations" if types is not None else "combination_names"))
+            out["alpha_cr_names"] = list(uls)
     if fem.get("governing_combination") is not None:
         gi = per_member("governing_combination", np.int64)
         k = len(out["combination_names"]) if names is not None else None
@@ -508,6 +515,9 @@ def build_stage(structure: dict, sizing: dict | None = None, fem: dict | None = 
             femf["combination_names"])
     if femf["alpha_cr"] is not None:
         mp.CreateAttribute("nodegraph:alphaCr", Sdf.ValueTypeNames.DoubleArray).Set(_vt(femf["alpha_cr"], "double"))
+        if femf["alpha_cr_names"] is not None:
+            mp.CreateAttribute("nodegraph:alphaCrCombinations", Sdf.ValueTypeNames.StringArray).Set(
+                femf["alpha_cr_names"])
     tube = unit_tube(segments)
     protos = {"Compression": (*tube, "Compression"), "Tension": (*tube, "Tension")}
     sign_index = (femf["colour_force"] >= 0).astype(np.int32)  # 0 compression, 1 tension
@@ -595,7 +605,7 @@ def stage_bytes(stage, filename: str) -> bytes:
 # ------------------------------------------------------------------------------------------------
 class ExportUSD(Node):
     type_id = "ExportUSD"
-    version = 3
+    version = 4
     doc = """Export the structure as a USD stage (Z up, metres): boundary, design surface with principal
     stress primvars, glass panels with planarity, members as tubes sized by their sections (force,
     section, utilization, length, governing combination per member; red tension, blue compression by
