@@ -350,7 +350,10 @@ def fem_member_fields(fem: dict | None, structure_force: np.ndarray, n_vertices:
         out.update(colour_force=out["fem_axial_force"], colour_source="fem")
     if fem.get("axial_force_governing") is not None:
         out["governing_force"] = per_member("axial_force_governing", float)
-        out.update(colour_force=out["governing_force"], colour_source="fem_governing")
+        # inf where the second-order analysis found no equilibrium (FEMCheck warns): coloured by the
+        # first-order force there
+        colour = np.where(np.isfinite(out["governing_force"]), out["governing_force"], out["colour_force"])
+        out.update(colour_force=colour, colour_source="fem_governing")
     names = fem.get("combination_names")
     if names is not None:
         out["combination_names"] = [str(x) for x in np.asarray(names).reshape(-1)]

@@ -654,7 +654,9 @@ class FEMCheck(Node):
     # inf: a class-4 section; nan: a case without elastic energy
     allow_nonfinite = ("result.utilization", "result.utilization_cases", "result.axial_energy_fraction",
                        "result.case_axial_energy_fraction", "result.utilization_combinations",
-                       "result.utilization_first_order")
+                       "result.utilization_first_order",
+                       # inf where the second-order analysis found no equilibrium (a failed design, warned)
+                       "result.axial_force_governing", "result.combination_max_displacement")
     doc = """Rigid-jointed 3D frame analysis of the structure with the chosen sections (paper section 3.3 step 3
     and section 5: >90% of the elastic energy axial in the basic load case), and its design checks:
     EN 1990 load combinations (ULS 1.35 G + 1.5 Q on the full plan and on each half, SLS G + Q), linear
@@ -778,8 +780,17 @@ class FEMCheck(Node):
         if not d["sls_ratio"] <= 1.0:
             ctx.warn(f"SLS displacement {d['max_displacement']:.4g} m exceeds the limit {d['displacement_limit']:.4g} m")
         if stability and not np.all(d["second_order_converged"]):
-            ctx.warn("the second-order analysis did not converge for: "
-                     + ", ".join(n for n, ok in zip(names, d["second_order_converged"]) if not ok))
+            failed = [n for n, ok in zip(names, d["second_order_converged"]) if not ok]
+            if not np.all(np.isfinite(result["axial_force_governing"])):
+                # no finite second-order state (alpha_cr <= 1, or K + K_G of the imperfect structure not
+                # positive definite): the forces and utilizations of those members are inf, the design fails
+                ctx.warn("the second-order analysis with the equivalent imperfection "
+                         f"({metrics.get('imperfection_m', float('nan')):.3g} m in the first buckling mode) found "
+                         "no equilibrium for: " + ", ".join(failed) + f" (lowest alpha_cr {a_min:.3g}): the "
+                         "structure does not carry the design load (utilization inf); stiffen it (MemberSizing "
+                         "mode 'iterative'), brace it (bracing='both') or use shorter members")
+            else:
+                ctx.warn("the second-order analysis did not converge for: " + ", ".join(failed))
         return {"result": result}, metrics
 
 

@@ -26,9 +26,9 @@ def _tiny_graph() -> dict:
     10 optimizer iterations, ExportRhino instead of USD, and a summary."""
     d = json.loads((ROOT / "graphs" / "shell_square.json").read_text())
     d["name"] = "tiny_shell"
-    d["params"]["target_vertices"] = {"type": "int", "default": 120, "min": 30, "max": 5000, "unit": "1",
+    d["params"]["target_vertices"] = {"type": "int", "default": 300, "min": 30, "max": 5000, "unit": "1",
                                       "doc": "approximate vertex count of the triangulation"}
-    d["params"]["edge_length"]["default"] = 5.0
+    d["params"]["edge_length"]["default"] = 2.5
     d["nodes"]["boundary"]["params"]["target_vertices"] = {"param": "target_vertices"}
     d["nodes"]["opt"]["params"]["max_iterations"] = 10
     usd = d["nodes"].pop("usd")
@@ -156,7 +156,11 @@ def _check_against_run(body, rep, st):
         assert np.allclose(P, st["V"][st["face_vertices"][fo[f]:fo[f + 1]]], rtol=0, atol=1e-12)
     for label, value in rep["summary"].items():
         name = label if label != "members" else "members (summary)"
-        assert float(out[name][0]["data"]) == pytest.approx(value, rel=1e-12)
+        served = float(out[name][0]["data"])
+        if value is None:  # report.json writes a non-finite figure as null (a failed design: utilization inf)
+            assert not np.isfinite(served)
+        else:
+            assert served == pytest.approx(value, rel=1e-12)
 
 
 def test_description_lists_inputs_with_units_and_bounds(server):
@@ -167,7 +171,7 @@ def test_description_lists_inputs_with_units_and_bounds(server):
     ins = {p["Name"]: p for p in d["Inputs"]}
     assert set(ins) == {"edge_length", "member_weight", "target_vertices", "boundary"}
     assert ins["edge_length"]["ParamType"] == "Number" and "unit m" in ins["edge_length"]["Description"]
-    assert "range [0.2, inf]" in ins["edge_length"]["Description"] and ins["edge_length"]["Default"] == 5.0
+    assert "range [0.2, inf]" in ins["edge_length"]["Description"] and ins["edge_length"]["Default"] == 2.5
     assert ins["target_vertices"]["ParamType"] == "Integer" and "range [30, 5000]" in ins["target_vertices"][
         "Description"]
     assert ins["boundary"]["ParamType"] == "Curve"
@@ -177,7 +181,7 @@ def test_description_lists_inputs_with_units_and_bounds(server):
 
 
 def test_solve_matches_nodegraph_run_and_repeats_from_the_cache(server):
-    body = _request({"edge_length": 5.0, "member_weight": None, "target_vertices": 120})
+    body = _request({"edge_length": 2.5, "member_weight": None, "target_vertices": 300})
     status, first = _post(server["base"], body)
     assert status == 200, first
     rep, st, out = _run(server, "run_default")
@@ -208,15 +212,15 @@ def test_boundary_curve_and_params_as_grasshopper_sends_them(server):
 
 def test_bad_inputs_give_error_messages_and_the_server_keeps_serving(server):
     base = server["base"]
-    status, r = _post(base, _request({"edge_length": 0.01, "member_weight": None, "target_vertices": 120}))
+    status, r = _post(base, _request({"edge_length": 0.01, "member_weight": None, "target_vertices": 300}))
     assert status == 500 and r["values"] == [] and "edge_length" in r["errors"][0] and ">= 0.2" in r["errors"][0]
     assert "Traceback" not in r["errors"][0]
     open_curve = rh.PolylineCurve([rh.Point3d(0, 0, 0), rh.Point3d(5, 0, 0), rh.Point3d(5, 5, 0)])
-    status, r = _post(base, _request({"edge_length": 5.0, "member_weight": None, "target_vertices": 120},
+    status, r = _post(base, _request({"edge_length": 2.5, "member_weight": None, "target_vertices": 300},
                                      open_curve))
     assert status == 500 and "closed polyline" in r["errors"][0]
     status, r = _post(base, b"{not json")
     assert status == 500 and "not JSON" in r["errors"][0]
     assert server["proc"].poll() is None
-    status, r = _post(base, _request({"edge_length": 5.0, "member_weight": None, "target_vertices": 120}))
+    status, r = _post(base, _request({"edge_length": 2.5, "member_weight": None, "target_vertices": 300}))
     assert status == 200 and len(_outputs(r)["members"]) > 0
