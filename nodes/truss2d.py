@@ -824,7 +824,7 @@ def mechanism_report(V2: np.ndarray, edges: np.ndarray, loads: np.ndarray, rel_t
 
 class TrussLP(Node):
     type_id = "TrussLP"
-    version = 5
+    version = 6
     doc = """The paper's final round of direct optimization of a 2D truss (section 2.3, step 4). On the fixed
     topology of the structure: the member forces that balance its vertex loads with the least sum |f| l
     (a linear program, HiGHS); with optimize_geometry also the node positions (sequential linear
@@ -926,11 +926,20 @@ class TrussLP(Node):
         if n_outside_net:
             ctx.warn(f"{n_outside_net} member(s) of the net leave the polygon and were left out")
         L_mean = float(np.linalg.norm(X[E[:n_net, 1]] - X[E[:n_net, 0]], axis=1).mean())
+        n_rescue = 0
         try:
             f, sum_fl, _ = min_volume_forces(X, E, loads)
         except ValueError as e:
-            raise NodeError(str(e) + ("" if add_cell_diagonals else " (a quad net alone is a mechanism; try "
-                                      "add_cell_diagonals)"), input="structure") from None
+            # an upstream geometry put back on the polygon can leave a mechanism (vertices projected onto one
+            # boundary point or edge): the near members inside the polygon (2.5 mean member lengths) brace it
+            E2 = E
+            if polygon is not None and add_cell_diagonals:
+                E2, f, sum_fl, _ = add_near_members(X, E, None, np.inf, loads, 2.5 * L_mean, polygon)
+            if E2 is E:
+                raise NodeError(str(e) + ("" if add_cell_diagonals else " (a quad net alone is a mechanism; try "
+                                          "add_cell_diagonals)"), input="structure") from None
+            n_rescue = len(E2) - len(E)
+            E = E2
         fixed_geometry = sum_fl
         hist = None
         if optimize_geometry:
@@ -979,7 +988,7 @@ class TrussLP(Node):
             "equilibrium_residual_rel_max_load": float(residual.max(initial=0.0))
             / max(float(np.linalg.norm(loads, axis=1).max(initial=0.0)), 1e-300),
             "n_merged_vertices": n_merged,
-            "n_extra_members_used": int(n_extra), "sum_abs_f_l_before_extra_n_m": float(before_extra),
+            "n_extra_members_used": int(n_extra), "n_bracing_members_offered": int(n_rescue), "sum_abs_f_l_before_extra_n_m": float(before_extra),
             "mean_movement_rel": float(move.mean() / L_mean), "max_movement_rel": float(move.max() / L_mean),
         }
         if polygon is not None:
