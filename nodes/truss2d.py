@@ -888,6 +888,18 @@ class TrussLP(Node):
                 corner, glide = np.zeros(len(X), bool), np.full(len(X), -1, np.int64)
                 cv = np.argmin(np.linalg.norm(X[:, None] - polygon[None], axis=2), axis=0)
                 corner[cv] = True
+            # a loaded polygon corner's vertex is the vertex that carries its force (Planarize may have moved
+            # another vertex nearer to the corner)
+            li = np.flatnonzero(np.linalg.norm(loads, axis=1) > 0)
+            Fk = np.asarray(boundary.get("forces", np.zeros((len(polygon), 2))), np.float64)[:, :2]
+            if len(li) and len(Fk) == len(polygon):
+                kk = np.flatnonzero(np.linalg.norm(Fk, axis=1) > 0)
+                j = li[np.argmin(np.linalg.norm(X[li][None] - polygon[kk][:, None], axis=2), axis=1)]
+                same = np.linalg.norm(loads[j] - Fk[kk], axis=1) <= 1e-9 * np.linalg.norm(Fk[kk], axis=1)
+                corner[cv[kk[same]]] = False
+                cv[kk[same]] = j[same]
+                corner[cv] = True
+                glide[cv] = -1
             X, snap_move = snap_to_polygon(X, polygon, cv, glide)
         if optimize_geometry:
             if not has_faces:
