@@ -824,7 +824,7 @@ def mechanism_report(V2: np.ndarray, edges: np.ndarray, loads: np.ndarray, rel_t
 
 class TrussLP(Node):
     type_id = "TrussLP"
-    version = 6
+    version = 7
     doc = """The paper's final round of direct optimization of a 2D truss (section 2.3, step 4). On the fixed
     topology of the structure: the member forces that balance its vertex loads with the least sum |f| l
     (a linear program, HiGHS); with optimize_geometry also the node positions (sequential linear
