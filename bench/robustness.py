@@ -6,7 +6,7 @@ heights, 2D trusses 4-16 vertices with random self-equilibrated vertex loads; co
 nearly straight corners, short edges, spans 10-60 m).
 
 Shells: graphs/demo.json with its BoundaryInput params replaced, run to FormStressOptimize (shell mode, the
-demo's parameters) at the default budget (the demo's `iterations`, else the node's default), and twice
+demo's parameters) at the default budget (the demo's `max_iterations`, else the node's default), and twice
 more with 5x that budget and 10x tighter stopping tolerances (tol, target_rtol): start 1 from the node's
 initial surface, start 2 from an initial surface with twice the default rise (initial_rise_m = 0.3 x the
 smaller side of the planform's bounding box; the rise also moves the reference surface of the weak
@@ -165,7 +165,8 @@ def shell_worker(case: dict, cache: str, long_runs: bool = True) -> dict:
     g = shell_graph(json.loads(Path(case.get("template", SHELL_TEMPLATE)).read_text()), case)
     opt = g["nodes"]["opt"]["params"]
     node_params = FormStressOptimize.params
-    budget = int(opt.get("iterations", node_params["iterations"].default))
+    budget_key = "max_iterations" if "max_iterations" in node_params else "iterations"
+    budget = int(opt.get(budget_key, node_params[budget_key].default))
     tol = float(opt.get("tol", node_params["tol"].default)) if "tol" in node_params else None
     b = case["boundary"]
     P = np.asarray(b["polygon"], dtype=np.float64)
@@ -200,7 +201,7 @@ def shell_worker(case: dict, cache: str, long_runs: bool = True) -> dict:
     if not long_runs:
         out["ratio"] = None
         return out
-    long_ov = {"opt.iterations": LONG_FACTOR * budget}
+    long_ov = {f"opt.{budget_key}": LONG_FACTOR * budget}
     for k in ("tol", "target_rtol"):
         if k in node_params:
             long_ov[f"opt.{k}"] = LONG_TOL_FACTOR * float(opt.get(k, node_params[k].default))
