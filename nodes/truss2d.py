@@ -761,6 +761,42 @@ def snap_to_polygon(V2: np.ndarray, polygon: np.ndarray, corner_vertex: np.ndarr
     return X, float(np.linalg.norm(X - X0, axis=1).max(initial=0.0))
 
 
+def weld_coincident_nodes(X: np.ndarray, edges: np.ndarray, axial: np.ndarray, loads: np.ndarray,
+                          tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """Join truss nodes that lie within ``tol`` (m) of each other into one joint: their members and loads
+    move to the group's lowest-index vertex (the others stay in the vertex list without members or load),
+    members that became one pair are one member with the sum of the forces, and members of zero length go.
+    Nodal equilibrium is kept exactly: the merged node's residual is the sum of the group's residuals, at
+    the same point. Two nodes at one point, each with its own members (left by snapping vertices onto a
+    polygon corner), are two joints that cannot be built. Returns ``(edges, axial, loads, n_welded)``."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(X).query_pairs(tol, output_type="ndarray")
+    if len(pairs) == 0:
+        return edges, axial, loads, 0
+    n = len(X)
+    _, label = connected_components(coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)),
+                                    directed=False)
+    rep = np.full(label.max() + 1, n, np.int64)
+    np.minimum.at(rep, label, np.arange(n))
+    rep = rep[label]  # (n,) the lowest index of each vertex's group
+    loads = np.array(loads, dtype=np.float64)
+    moved = rep != np.arange(n)
+    np.add.at(loads, rep[moved], loads[moved])
+    loads[moved] = 0.0
+    E = rep[edges]
+    live = E[:, 0] != E[:, 1]
+    E, f = E[live], np.asarray(axial, np.float64)[live]
+    # one member per pair (orientation kept from the first: a force is the same either way)
+    key = np.sort(E, axis=1)
+    uniq, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    f_sum = np.zeros(len(uniq))
+    np.add.at(f_sum, inv.ravel(), f)
+    return E[first], f_sum, loads, int(moved.sum())
+
+
 def merge_coincident_vertices(V2: np.ndarray, edges: np.ndarray, face_vertices: np.ndarray, face_offsets: np.ndarray,
                               keep_first: np.ndarray | None = None, tol: float = 1e-6):
     """Collapse the members shorter than ``tol`` × the mean member length (coincident vertices left by the
@@ -824,7 +860,7 @@ def mechanism_report(V2: np.ndarray, edges: np.ndarray, loads: np.ndarray, rel_t
 
 class TrussLP(Node):
     type_id = "TrussLP"
-    version = 7
+    version = 8
     doc = """The paper's final round of direct optimization of a 2D truss (section 2.3, step 4). On the fixed
     topology of the structure: the member forces that balance its vertex loads with the least sum |f| l
     (a linear program, HiGHS); with optimize_geometry also the node positions (sequential linear
@@ -976,6 +1012,8 @@ class TrussLP(Node):
         if len(E) > n_net:  # keep the net's members and the other members the LP uses
             keep = np.r_[np.ones(n_net, bool), np.abs(f[n_net:]) > 1e-9 * np.abs(f).max(initial=1e-300)]
             E, f = E[keep], f[keep]
+        # nodes at one point (e.g. two vertices snapped onto one polygon corner) are one joint
+        E, f, loads, n_welded = weld_coincident_nodes(X, E, f, loads, 1e-9 * max(L_mean, 1e-300))
         ell = np.linalg.norm(X[E[:, 1]] - X[E[:, 0]], axis=1)
         Vout = np.c_[X, np.zeros(len(X))]
         out["V"] = Vout
@@ -992,7 +1030,7 @@ class TrussLP(Node):
             "sum_abs_f_l_n_m": float(np.sum(np.abs(f) * ell)), "sum_abs_f_l_before_n_m": before,
             "sum_abs_f_l_fixed_geometry_n_m": fixed_geometry,
             "volume_m3": sum_fl / allowable_stress_pa, "mass_kg": density_kg_per_m3 * sum_fl / allowable_stress_pa,
-            "n_members": len(E),
+            "n_members": len(E), "n_welded_nodes": n_welded,
             "n_diagonals_used": int(len(E) - n_net),
             "n_active_members": int(np.sum(np.abs(f) > 1e-9 * max(np.abs(f).max(initial=0.0), 1e-300))),
             "equilibrium_residual_max_n": float(residual.max(initial=0.0)),

@@ -528,3 +528,26 @@ def test_near_members_reach_the_michell_x_at_fixed_jittered_nodes():
     S = out["structure"]
     R = equilibrium_residuals(S["V"], S["edges"], S["axial_force"], S["vertex_load"])
     assert np.abs(R).max() < 1e-12 and m["max_outside_m"] <= 1e-12
+
+
+def test_coincident_nodes_are_welded_into_one_joint():
+    """Two nodes at one point, each with its own members and load, become one joint: the members and the
+    load move to the lower index, a member doubled by the merge carries the sum, and equilibrium holds."""
+    from nodes.truss2d import weld_coincident_nodes
+
+    # a tie 0-1 pulled by +-F, split at its middle into two coincident nodes 1 and 2 (members 0-1, 2-3),
+    # plus members 1-3 and 2-3 that become one pair after the merge; the group {1, 2} is in equilibrium
+    # as a whole, not each node alone
+    X = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
+    E = np.array([[0, 1], [2, 3], [1, 3], [2, 3]])
+    f = np.array([5.0, 2.0, 2.5, 0.5])
+    loads = np.array([[-5.0, 0.0], [0.0, 0.0], [0.0, 0.0], [5.0, 0.0]])
+    E2, f2, l2, n = weld_coincident_nodes(X, E, f, loads, 1e-9)
+    assert n == 1 and not np.any(E2 == 2)
+    pairs = {tuple(sorted(e)): x for e, x in zip(E2.tolist(), f2)}
+    assert pairs == {(0, 1): 5.0, (1, 3): 5.0}
+    B, _ = equilibrium_operator(X, E2)
+    assert np.abs((B @ f2).reshape(-1, 2) + l2).max() < 1e-12
+    # nothing within the tolerance: unchanged
+    E3, f3, l3, n3 = weld_coincident_nodes(X + np.array([[0, 0], [0, 0], [1e-6, 0], [0, 0]]), E, f, loads, 1e-9)
+    assert n3 == 0 and E3 is E and f3 is f
