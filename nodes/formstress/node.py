@@ -36,7 +36,7 @@ PLANE_PARAMS: dict[str, Param] = {
                                doc="(plane mode) nuclear: eigenvalues eliminated, energy tr(H W H) (default, "
                                    "faster); eigen: the paper's variables lambda_1, lambda_2 with constraints C5"),
     "plane_irls_eps": Param("float", default=1e-2, min=1e-16, unit="1",
-                            doc="(plane mode) epsilon of Equ. (15) in units of (max|f| / span)^2, first round"),
+                            doc="(plane mode) epsilon of Equ. (15) in units of (max|f| / span)^2, at the first IRLS iteration"),
     "plane_irls_eps_decay": Param("float", default=0.5, min=0.0, max=1.0, unit="1",
                                   doc="(plane mode) factor applied to epsilon every round (down to 1e-8)"),
     "plane_fit_degree": Param("int", default=3, min=2, max=3, unit="1",
