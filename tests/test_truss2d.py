@@ -261,13 +261,19 @@ def test_merge_coincident_vertices():
     assert not np.any(fv2 == 9) and len(kept) == 4 and np.array_equal(fo2, fo)
 
 
-def test_node_optimizes_geometry_with_the_boundary():
-    k = 4
+def _square_in_shear_net(k=4):
+    """A k x k quad net on the unit square with the shear couples at its corners, and its boundary."""
     X, E0, fv, fo, idx = _grid(k, 0.25, 5)
     p = _shear_loads(len(X), idx, k)
     s = {"V": np.c_[X, np.zeros(len(X))], "edges": E0, "axial_force": np.zeros(len(E0)),
          "vertex_load": np.c_[p, np.zeros(len(X))], "face_vertices": fv, "face_offsets": fo}
     b = make_boundary([[0, 0], [1, 0], [1, 1], [0, 1]], forces=[[-0.5, -0.5], [-0.5, 0.5], [0.5, 0.5], [0.5, -0.5]])
+    return s, b, idx
+
+
+def test_node_optimizes_geometry_with_the_boundary():
+    k = 4
+    s, b, idx = _square_in_shear_net(k)
     out, m = run_node(TrussLP, inputs={"structure": s, "boundary": b},
                       params={"add_cell_diagonals": True, "optimize_geometry": True, "geometry_iterations": 150})
     S = out["structure"]
@@ -440,11 +446,7 @@ def test_loaded_corner_off_by_a_millimetre_is_put_back():
 
 def test_geometry_budget_too_small_warns_and_default_converges():
     k = 4
-    X, E0, fv, fo, idx = _grid(k, 0.25, 5)
-    p = _shear_loads(len(X), idx, k)
-    s = {"V": np.c_[X, np.zeros(len(X))], "edges": E0, "axial_force": np.zeros(len(E0)),
-         "vertex_load": np.c_[p, np.zeros(len(X))], "face_vertices": fv, "face_offsets": fo}
-    b = make_boundary([[0, 0], [1, 0], [1, 1], [0, 1]], forces=[[-0.5, -0.5], [-0.5, 0.5], [0.5, 0.5], [0.5, -0.5]])
+    s, b, idx = _square_in_shear_net(k)
     prm = {"add_cell_diagonals": True, "optimize_geometry": True}
     _, m = run_node(TrussLP, inputs={"structure": s, "boundary": b}, params=dict(prm, geometry_iterations=2))
     assert not m["geometry_converged"] and m["geometry_stopped"] == "budget"
