@@ -6,9 +6,8 @@ import numpy as np
 import pytest
 
 from nodegraph.testing import run_node
+from nodes.formstress import shell_examples
 from nodes.quad.node import CrossField, QuadExtract
-
-shell_examples = pytest.importorskip("nodes.formstress.shell_examples")
 
 
 @pytest.fixture(scope="module")

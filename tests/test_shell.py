@@ -5,8 +5,10 @@ import json
 import numpy as np
 import pytest
 
+from nodegraph.testing import run_node
 from nodes.boundary import make_boundary, triangulate_domain
 from nodes.formstress.check import lumped_loads, weak_equilibrium
+from nodes.formstress.node import FormStressOptimize
 from nodes.formstress.shell import (
     NAMES,
     G,
@@ -251,11 +253,8 @@ def test_alignment_off_removes_C7_and_handles_pull():
 
 
 def test_node_dispatch():
-    node_mod = pytest.importorskip("nodes.formstress.node")
-    from nodegraph.testing import run_node
-
     b, m = square(150, size=12.0)
-    out, _ = run_node(node_mod.FormStressOptimize, inputs={"mesh": m, "boundary": b},
-                            params={"mode": "shell", "max_iterations": 30})
+    out, _ = run_node(FormStressOptimize, inputs={"mesh": m, "boundary": b},
+                      params={"mode": "shell", "max_iterations": 30})
     f = out["field"]
     assert f["V"].shape == m["V"].shape and np.all(f["sigma1"] >= f["sigma2"])

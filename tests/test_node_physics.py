@@ -1,0 +1,264 @@
+"""Node-level physics tests: every paper node run through its node class (``nodegraph.testing.run_node``),
+its output checked against a physical property recomputed here, independently of the node's own code and
+metrics (equilibrium of the output, an analytic case, an independent solver or recomputation). Each test
+would fail if the node returned a plausible-looking wrong answer (a stub with the right shapes).
+
+The helpers below (finite differences, cut integrals, section properties, the Airy strip of the loads,
+mesh topology) are written for these tests from the paper's and EN 1993-1-1's formulas; they share no
+code with nodes/.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_fem_structures import funicular_gridshell, vault
+
+from nodegraph.testing import run_node
+from nodes.airy import AiryStrip
+from nodes.boundary import BoundaryInput
+from nodes.fem import FEMCheck
+from nodes.formstress.node import FormStressOptimize
+from nodes.quad.node import CrossField, QuadExtract
+from nodes.sizing import MemberSizing
+
+G_ACC = 9.81           # m/s^2 (the project's gravity)
+STEEL_E = 210e9        # Pa, EN 1993-1-1 3.2.6
+STEEL_RHO = 7850.0     # kg/m^3, EN 1991-1-1 Table A.4
+J90 = np.array([[0.0, -1.0], [1.0, 0.0]])  # counter-clockwise quarter turn
+
+TIE = ([[-1.0, 0.0], [0.0, -0.5], [1.0, 0.0], [0.0, 0.5]], [[-1.0, 0.0], [0.0, 0.0], [1.0, 0.0], [0.0, 0.0]])
+
+
+# ------------------------------------------------------------------------------------------------ helpers
+def tri_areas(V2, F):
+    a, b, c = V2[F[:, 0]], V2[F[:, 1]], V2[F[:, 2]]
+    return 0.5 * ((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0])
+
+
+def hat_gradients(V2, F):
+    """(3, nf, 2): gradient of the barycentric coordinate of each triangle corner (P1 hat functions)."""
+    A = tri_areas(V2, F)
+    out = []
+    for k in range(3):
+        p1, p2 = V2[F[:, (k + 1) % 3]], V2[F[:, (k + 2) % 3]]
+        e = p2 - p1
+        out.append(np.c_[-e[:, 1], e[:, 0]] / (2 * A)[:, None])
+    return np.array(out)
+
+
+def cofactor(H):
+    """sigma = [[phi_yy, -phi_xy], [-phi_xy, phi_xx]] (Equ. (5): the stress tensor of the Airy potential)."""
+    return np.stack([np.stack([H[:, 1, 1], -H[:, 0, 1]], -1), np.stack([-H[:, 0, 1], H[:, 0, 0]], -1)], -2)
+
+
+def cut_integrals(V2, F, vals, x0):
+    """Integrals along the line x = x0 through the mesh of the piecewise-linear interpolants of the columns of
+    ``vals`` (nv, k): (integral of v dy, integral of y v dy) (Simpson per triangle: exact for linear v)."""
+    X = V2[:, 0] - x0
+    tot = np.zeros(vals.shape[1])
+    mom = np.zeros(vals.shape[1])
+    for tri in F:
+        pts, vv = [], []
+        for i, j in ((0, 1), (1, 2), (2, 0)):
+            a, b = tri[i], tri[j]
+            if (X[a] < 0) != (X[b] < 0):
+                t = X[a] / (X[a] - X[b])
+                pts.append(V2[a, 1] + t * (V2[b, 1] - V2[a, 1]))
+                vv.append(vals[a] + t * (vals[b] - vals[a]))
+        if len(pts) == 2:
+            (y0, y1), (v0, v1) = pts, vv
+            ln = abs(y1 - y0)
+            tot += ln * (v0 + v1) / 2
+            mom += ln / 6 * (y0 * v0 + 2 * (y0 + y1) * (v0 + v1) / 2 + y1 * v1)
+    return tot, mom
+
+
+def strip_potential(P, f):
+    """The Airy potential of the loads along the boundary, written out from section 2.3 step 1: on polygon edge
+    j the potential is linear with gradient g_j, g_j = g_{j-1} + J f_j (g_0 = 0), continuous at the vertices.
+    Returns (g (n,2), value at each polygon vertex (n,))."""
+    P = np.asarray(P, float)
+    f = np.asarray(f, float)
+    n = len(P)
+    g = np.zeros((n, 2))
+    for j in range(1, n):
+        g[j] = g[j - 1] + J90 @ f[j]
+    val = np.zeros(n)
+    for j in range(1, n):
+        val[j] = val[j - 1] + g[j - 1] @ (P[j] - P[j - 1])
+    return g, val
+
+
+def boundary_potential(P, f, X):
+    """The strip potential at points X (k,2) on the polygon boundary (each on its nearest edge)."""
+    g, val = strip_potential(P, f)
+    P = np.asarray(P, float)
+    n = len(P)
+    out = np.empty(len(X))
+    for k, x in enumerate(X):
+        d = []
+        for j in range(n):
+            a, b = P[j], P[(j + 1) % n]
+            t = np.clip((x - a) @ (b - a) / ((b - a) @ (b - a)), 0, 1)
+            d.append(np.linalg.norm(a + t * (b - a) - x))
+        j = int(np.argmin(d))
+        out[k] = val[j] + g[j] @ (x - P[j])
+    return out
+
+
+def remove_affine(V2, u):
+    """u minus its least-squares affine part (the Airy potential is defined up to an affine function)."""
+    A = np.c_[np.ones(len(V2)), V2]
+    return u - A @ np.linalg.lstsq(A, u, rcond=None)[0]
+
+
+def run_plane(P, f, h, **params):
+    o, _ = run_node(BoundaryInput, params={"polygon": P, "forces": f, "edge_length": h})
+    s, _ = run_node(AiryStrip, inputs={"boundary": o["boundary"]})
+    out, met = run_node(FormStressOptimize, inputs={"mesh": o["mesh"], "boundary": o["boundary"],
+                                                    "strip": s["strip"]}, params=params)
+    return out["field"], met
+
+
+# ------------------------------------------------------------------------------ FormStressOptimize, plane
+@pytest.fixture(scope="module")
+def tie_field():
+    return run_plane(*TIE, 0.08)
+
+
+def test_plane_boundary_values_are_the_airy_potential_of_the_loads(tie_field):
+    """The boundary condition of the plane problem: phi on the boundary equals the Airy potential of the
+    given loads (up to an affine function), i.e. the boundary tractions are the loads. The potential is
+    recomputed here from the forces; the wrong answer 'phi of other loads' (here: forces scaled by 1.5)
+    is far off."""
+    f, _ = tie_field
+    bv = f["boundary_vertex"]
+    V2 = f["V"][bv, :2]
+    ref = boundary_potential(TIE[0], TIE[1], V2)
+    err = remove_affine(V2, f["phi"][bv] - ref)
+    scale = np.ptp(ref)
+    assert scale > 0.1
+    assert np.abs(err).max() < 1e-9 * scale
+    wrong = remove_affine(V2, f["phi"][bv] - 1.5 * ref)
+    assert np.abs(wrong).max() > 0.1 * scale
+
+
+def test_plane_tie_stress_transmits_the_load(tie_field):
+    """Two opposite unit forces at the tips of a rhombus: across the cut x = 0 the stresses of the output
+    (sigma from the output Hessian by Equ. (5)) carry the normal force 1 N, no shear and no moment about the
+    axis; the target lies between the Michell bound |F| d = 2 N m and 10 % above it."""
+    f, _ = tie_field
+    S = cofactor(f["hessian_phi"])
+    vals = np.c_[S[:, 0, 0], S[:, 0, 1]]       # sigma_xx, sigma_xy: traction on a cut with normal +x
+    (N, Q), (M, _) = cut_integrals(f["V"][:, :2], f["F"], vals, 0.0)
+    assert N == pytest.approx(1.0, abs=0.05)
+    assert abs(Q) < 0.02 and abs(M) < 0.02
+    assert 2.0 * (1 - 1e-6) <= f["target"] <= 2.2
+
+
+def test_plane_principal_stresses_and_directions_are_those_of_sigma(tie_field):
+    """sigma1 >= sigma2 are the eigenvalues of the stress tensor sigma = cof(Hessian) and dir1, dir2 its unit
+    eigenvectors (not those of the Hessian, which are turned by 90 degrees); near the tie's axis the tension
+    points along x."""
+    f, _ = tie_field
+    S = cofactor(f["hessian_phi"])
+    ev = np.linalg.eigvalsh(S)
+    scale = np.abs(ev).max()
+    assert np.allclose(f["sigma1"], ev[:, 1], atol=1e-9 * scale)
+    assert np.allclose(f["sigma2"], ev[:, 0], atol=1e-9 * scale)
+    d1, d2 = f["dir1"][:, :2], f["dir2"][:, :2]
+    big = np.abs(f["sigma1"] - f["sigma2"]) > 1e-3 * scale
+    r1 = np.einsum("nij,nj->ni", S, d1) - f["sigma1"][:, None] * d1
+    assert np.abs(r1[big]).max() < 1e-6 * scale
+    assert np.allclose(np.linalg.norm(d1, axis=1), 1.0) and np.abs(np.sum(d1 * d2, axis=1)).max() < 1e-9
+    V = f["V"]
+    axis = ~f["boundary_vertex"] & (np.abs(V[:, 1]) < 0.06) & (np.abs(V[:, 0]) < 0.5)
+    assert axis.sum() > 5 and np.abs(d1[axis, 0]).min() > 0.95 and f["sigma1"][axis].min() > 0
+
+
+@pytest.mark.xfail(strict=True, reason="FormStressOptimize plane mode with boundary_members=false neither counts "
+                   "nor forbids the normal-derivative jump of phi at the boundary (nodes/formstress/plane.py "
+                   "build_plane_problem drops the jump rows): the boundary members are free, the target of the "
+                   "tie is 0.56 N m, below the Michell bound 2 N m, and the interior stresses carry ~0 of the "
+                   "load at x = +-0.5")
+def test_plane_without_boundary_members_keeps_the_michell_bound():
+    """Without boundary members the whole load goes through the interior: the target is >= |F| d = 2 N m and
+    the cut x = 0.5 carries the unit force."""
+    f, _ = run_plane(*TIE, 0.08, boundary_members=False)
+    S = cofactor(f["hessian_phi"])
+    (N, _), _ = cut_integrals(f["V"][:, :2], f["F"], np.c_[S[:, 0, 0], S[:, 0, 1]], 0.5)
+    assert f["target"] >= 2.0 * (1 - 1e-6)
+    assert N == pytest.approx(1.0, abs=0.1)
+
+
+# ------------------------------------------------------------------------------ FormStressOptimize, shell
+Q_PLAN = 1000.0   # N/m^2 of plan area
+SIDE = 12.0       # m
+
+
+@pytest.fixture(scope="module")
+def shell_field():
+    o, _ = run_node(BoundaryInput, params={"polygon": [[0, 0], [SIDE, 0], [SIDE, SIDE], [0, SIDE]],
+                                           "support": "fixed", "target_vertices": 250})
+    out, met = run_node(FormStressOptimize, inputs={"mesh": o["mesh"], "boundary": o["boundary"]},
+                        params={"mode": "shell", "panel_load_n_per_m2": 0.0, "area_load_n_per_m2": Q_PLAN,
+                                "include_member_weight": False})
+    return out["field"], met
+
+
+def shell_flux(f):
+    """Per triangle: (area, centroid, sigma grad s) with sigma = cof(output Hessian) averaged over the corners
+    and grad s the exact gradient of the piecewise-linear output surface."""
+    V2, F = f["V"][:, :2], f["F"]
+    A = tri_areas(V2, F)
+    g = hat_gradients(V2, F)
+    z = f["V"][:, 2]
+    gs = sum(g[k] * z[F[:, k], None] for k in range(3))
+    S = cofactor(f["hessian_phi"])[F].mean(axis=1)
+    return A, V2[F].mean(axis=1), np.einsum("fij,fj->fi", S, gs), g
+
+
+def test_shell_vertical_equilibrium_weak_form(shell_field):
+    """Equ. (10), div(sigma grad s) = q (q: downward load per plan area), in weak form with smooth test
+    functions w = sin(m pi x / a) sin(n pi y / a) vanishing on the supported boundary:
+    -integral grad w . sigma grad s dA = integral q w dA. The symmetric modes match to 3 %, the
+    antisymmetric ones (load integral 0) vanish to 1 % of the load; a stub (flat s, or phi of the wrong
+    scale or sign) fails."""
+    f, met = shell_field
+    assert not met.get("warnings")
+    A, c, flux, _ = shell_flux(f)
+    k = np.pi / SIDE
+    ref = None
+    for m, n in [(1, 1), (1, 3), (3, 1), (3, 3), (1, 2), (2, 1), (2, 2)]:
+        w = np.sin(m * k * c[:, 0]) * np.sin(n * k * c[:, 1])
+        gw = np.c_[m * k * np.cos(m * k * c[:, 0]) * np.sin(n * k * c[:, 1]),
+                   n * k * np.sin(m * k * c[:, 0]) * np.cos(n * k * c[:, 1])]
+        lhs = -np.sum(A * np.einsum("ij,ij->i", gw, flux))
+        rhs = Q_PLAN * np.sum(A * w)
+        ref = rhs if ref is None else ref
+        if m % 2 and n % 2:
+            assert lhs == pytest.approx(rhs, rel=0.03), (m, n)
+        else:
+            assert abs(lhs) < 0.01 * ref, (m, n)
+
+
+def test_shell_interior_vertices_carry_their_load_and_supports_the_rest(shell_field):
+    """The same weak form with the hat function of each interior vertex: its residual is its share of the
+    load (mean within 6 %, RMS spread < 30 % on this coarse mesh), and all of them together carry the
+    interior vertices' load to 5 % (what is left goes into the supports)."""
+    f, _ = shell_field
+    A, _, flux, g = shell_flux(f)
+    F = f["F"]
+    n = len(f["V"])
+    R = np.zeros(n)
+    Av = np.zeros(n)
+    for k in range(3):
+        np.add.at(R, F[:, k], -A * np.einsum("ij,ij->i", g[k], flux))
+        np.add.at(Av, F[:, k], A / 3)
+    inner = ~f["boundary_vertex"]
+    ratio = R[inner] / (Q_PLAN * Av[inner])
+    assert np.mean(ratio) == pytest.approx(1.0, abs=0.06)
+    assert np.sqrt(np.mean((ratio - 1) ** 2)) < 0.3
+    assert R[inner].sum() == pytest.approx(Q_PLAN * Av[inner].sum(), rel=0.05)
+    # a dome in compression under a downward load
+    assert np.all(f["V"][inner, 2] > 0) and np.median(f["sigma2"][inner]) < 0
