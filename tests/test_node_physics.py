@@ -262,3 +262,170 @@ def test_shell_interior_vertices_carry_their_load_and_supports_the_rest(shell_fi
     assert R[inner].sum() == pytest.approx(Q_PLAN * Av[inner].sum(), rel=0.05)
     # a dome in compression under a downward load
     assert np.all(f["V"][inner, 2] > 0) and np.median(f["sigma2"][inner]) < 0
+
+
+# ------------------------------------------------------------------------------------------ MemberSizing
+def csv_catalogue():
+    """The section table nodes/data/chs.csv read here: (D, t) in m of every listed CHS."""
+    from importlib import resources
+
+    text = resources.files("nodes").joinpath("data/chs.csv").read_text()
+    rows = [ln.split(",") for ln in text.splitlines() if ln.strip() and ln[0].isdigit()]
+    return np.array(rows, dtype=float) * 1e-3
+
+
+def annulus(D, t):
+    """Area (m^2), second moment (m^4) of the idealized annulus (EN 10210-2 formulas without corner radii)."""
+    d = D - 2 * t
+    return np.pi / 4 * (D**2 - d**2), np.pi / 64 * (D**4 - d**4)
+
+
+def axial_resistance(N, L_cr, D, t, f_y, alpha):
+    """EN 1993-1-1 6.2.3 (tension, N_pl = A f_y) and 6.3.1 (flexural buckling, N_b = chi A f_y;
+    lambda_bar = sqrt(A f_y / N_cr), N_cr = pi^2 E I / L_cr^2, Phi = 0.5 [1 + alpha (lambda_bar - 0.2) +
+    lambda_bar^2], chi = 1 / (Phi + sqrt(Phi^2 - lambda_bar^2)) <= 1), gamma_M0 = gamma_M1 = 1."""
+    A, I = annulus(D, t)
+    lam = np.sqrt(A * f_y / (np.pi**2 * STEEL_E * I / L_cr**2))
+    ph = 0.5 * (1 + alpha * (lam - 0.2) + lam**2)
+    chi = np.minimum(1.0, 1.0 / (ph + np.sqrt(ph**2 - lam**2)))
+    return np.where(N >= 0, A * f_y, chi * A * f_y)
+
+
+@pytest.mark.parametrize("grade,f_y,kind,alpha", [("S355", 355e6, "hot_finished", 0.21),
+                                                   ("S235", 235e6, "cold_formed", 0.49)])
+def test_member_sizing_node_sections_carry_their_forces_and_are_the_lightest(grade, f_y, kind, alpha):
+    """Every member's utilization recomputed from its section (D, t of the output, EN 1993-1-1 6.2 / 6.3.1,
+    buckling length = member length) is <= 1 and equals the reported one; the mass is sum rho A L; every
+    lighter section of the table that is not class 4 (D/t > 90 * 235 MPa / f_y, Table 5.2) fails for the
+    member, so one size smaller does not do."""
+    s = funicular_gridshell()
+    s = dict(s, axial_force=s["axial_force"] * 8.0)
+    s["axial_force"][:6] = np.abs(s["axial_force"][:6])   # some tension members
+    out, met = run_node(MemberSizing, inputs={"structure": s}, params={"grade": grade, "section_kind": kind})
+    sz = out["sizing"]
+    V, E = s["V"], s["edges"]
+    L = np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1)
+    N = s["axial_force"]
+    D, t = sz["outer_diameter"], sz["wall_thickness"]
+    names = np.array([f"CHS {1e3 * d:g}x{1e3 * w:g}" for d, w in zip(D, t)])
+    assert np.array_equal(names, sz["section"])
+    tab = csv_catalogue()
+    assert all(np.any(np.all(np.isclose(tab, [d, w], rtol=0, atol=1e-9), axis=1)) for d, w in zip(D, t))
+    R = axial_resistance(N, L, D, t, f_y, alpha)
+    u = np.abs(N) / R
+    assert u.max() <= 1.0 + 1e-12 and u.max() > 0.5
+    assert np.allclose(sz["utilization"], u, rtol=1e-9, atol=1e-12)
+    A, _ = annulus(D, t)
+    assert np.allclose(sz["area"], A, rtol=1e-12)
+    assert np.allclose(sz["mass"], STEEL_RHO * A * L, rtol=1e-12)
+    assert sz["total_mass_kg"] == pytest.approx(np.sum(STEEL_RHO * A * L), rel=1e-12)
+    assert met["total_mass_kg"] == pytest.approx(sz["total_mass_kg"], rel=1e-12)
+    assert sz["continuous_mass_kg"] == pytest.approx(np.sum(np.abs(N) * L) * STEEL_RHO / f_y, rel=1e-12)
+    # one size smaller fails: every lighter admissible section of the table is over-utilized
+    tD, tt = tab[:, 0], tab[:, 1]
+    tA, _ = annulus(tD, tt)
+    admissible = tD / tt <= 90 * 235e6 / f_y
+    loaded = np.flatnonzero(np.abs(N) > 0)
+    assert len(loaded) > 0.5 * len(N)
+    n_checked = 0
+    for e in loaded:
+        lighter = admissible & (tA < A[e] * (1 - 1e-9))
+        if not lighter.any():
+            continue
+        Rl = axial_resistance(np.full(lighter.sum(), N[e]), L[e], tD[lighter], tt[lighter], f_y, alpha)
+        assert np.all(np.abs(N[e]) > Rl), e
+        n_checked += 1
+    assert n_checked > 0.5 * len(loaded)
+
+
+# --------------------------------------------------------------------------------------------- FEMCheck
+def polygon_areas(V, fv, fo):
+    """Area of each (planar or not) polygon face: |1/2 sum (v_k - c) x (v_k+1 - c)|, c the face centroid."""
+    out = []
+    for f in range(len(fo) - 1):
+        P = V[fv[fo[f]:fo[f + 1]]]
+        c = P.mean(axis=0)
+        out.append(0.5 * np.linalg.norm(np.cross(P - c, np.roll(P, -1, axis=0) - c).sum(axis=0)))
+    return np.array(out)
+
+
+def standard_load_case(s, sz):
+    """The FEMCheck standard load case written out: member self-weight rho A g per metre (downwards, on the
+    member), face area x area load shared equally by the face's vertices (downwards). Returns nodal loads
+    (nv,3) N and the member weights (m,) N acting at the members' midpoints."""
+    V, E = s["V"], s["edges"]
+    fv, fo = s["face_vertices"], s["face_offsets"]
+    P = np.zeros_like(V)
+    a = polygon_areas(V, fv, fo) * s["area_load_n_per_m2"]
+    for f in range(len(fo) - 1):
+        idx = fv[fo[f]:fo[f + 1]]
+        P[idx, 2] -= a[f] / len(idx)
+    A, _ = annulus(sz["outer_diameter"], sz["wall_thickness"])
+    L = np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1)
+    return P, STEEL_RHO * A * L * G_ACC
+
+
+@pytest.fixture(scope="module")
+def small_frame():
+    from nodes.sizing import size_members
+
+    s = funicular_gridshell(nx=4, ny=4, lx=8.0, ly=8.0, rise=1.5)
+    sz = size_members(s)
+    out, met = run_node(FEMCheck, inputs={"structure": s, "sizing": sz}, params={"stability": False})
+    return s, sz, out["result"], met
+
+
+def test_femcheck_reactions_balance_the_applied_loads(small_frame):
+    """Sum of the support reactions + all applied loads = 0 in force and in moment about the origin (the
+    member weights act at the members' midpoints); the reactions sit on the supported vertices only. A
+    solution that is not in equilibrium (e.g. u = 0: reactions = minus the loads at the supports) fails."""
+    s, sz, r, _ = small_frame
+    P, Wm = standard_load_case(s, sz)
+    V, E = s["V"], s["edges"]
+    R = r["reactions"]
+    assert np.all(R[~s["supported"]] == 0)
+    mid = 0.5 * (V[E[:, 0]] + V[E[:, 1]])
+    Fm = np.zeros((len(E), 3))
+    Fm[:, 2] = -Wm
+    total = P.sum(axis=0) + Fm.sum(axis=0)
+    assert total[2] < 0
+    scale = np.abs(total[2])
+    assert np.abs(R[:, :3].sum(axis=0) + total).max() < 1e-8 * scale
+    moment = (np.cross(V, R[:, :3]).sum(axis=0) + R[:, 3:].sum(axis=0) + np.cross(V, P).sum(axis=0)
+              + np.cross(mid, Fm).sum(axis=0))
+    assert np.abs(moment).max() < 1e-8 * scale * np.ptp(V[:, 0])
+    # the supports do carry load and the load at the supports alone is much less than the total
+    assert abs(P[s["supported"], 2].sum()) < 0.7 * scale
+
+
+def test_femcheck_small_frame_matches_pynite(small_frame):
+    """The same frame and load case solved by PyNite (an independent FEM program; sections from the annulus
+    formulas, J = 2 I, pinned supports): displacements and reactions agree to 1e-6 relative."""
+    pytest.importorskip("Pynite")
+    from Pynite import FEModel3D
+
+    s, sz, r, _ = small_frame
+    V, E = s["V"], s["edges"]
+    P, Wm = standard_load_case(s, sz)
+    A, I = annulus(sz["outer_diameter"], sz["wall_thickness"])
+    L = np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1)
+    model = FEModel3D()
+    model.add_material("steel", STEEL_E, STEEL_E / 2.6, 0.3, 0.0)
+    for i, (x, y, z) in enumerate(V):
+        model.add_node(f"N{i}", float(x), float(y), float(z))
+    for e, (a, b) in enumerate(E):
+        model.add_section(f"X{e}", float(A[e]), float(I[e]), float(I[e]), float(2 * I[e]))
+        model.add_member(f"M{e}", f"N{a}", f"N{b}", "steel", f"X{e}")
+        w = -float(Wm[e] / L[e])
+        model.add_member_dist_load(f"M{e}", "FZ", w, w)
+    for i in np.flatnonzero(s["supported"]):
+        model.def_support(f"N{i}", True, True, True, False, False, False)
+    for i in np.flatnonzero(P[:, 2]):
+        model.add_node_load(f"N{i}", "FZ", float(P[i, 2]))
+    model.analyze_linear(check_stability=False)
+    nodes = [model.nodes[f"N{i}"] for i in range(len(V))]
+    u = np.array([[n.DX["Combo 1"], n.DY["Combo 1"], n.DZ["Combo 1"]] for n in nodes])
+    R = np.array([[n.RxnFX["Combo 1"], n.RxnFY["Combo 1"], n.RxnFZ["Combo 1"]] for n in nodes])
+    assert np.abs(r["displacement"] - u).max() < 1e-6 * np.abs(u).max()
+    assert np.abs(r["reactions"][:, :3] - R).max() < 1e-6 * np.abs(R).max()
+    assert np.abs(u).max() > 1e-4   # a real deflection (m), not a stub's zeros
