@@ -429,3 +429,136 @@ def test_femcheck_small_frame_matches_pynite(small_frame):
     assert np.abs(r["displacement"] - u).max() < 1e-6 * np.abs(u).max()
     assert np.abs(r["reactions"][:, :3] - R).max() < 1e-6 * np.abs(R).max()
     assert np.abs(u).max() > 1e-4   # a real deflection (m), not a stub's zeros
+
+
+# ------------------------------------------------------------------------------------------- QuadExtract
+def locate(V2, F, X, k=12):
+    """Containing triangle and barycentric coordinates of points X (n,2) in the triangle mesh (V2, F)
+    (the best of the k triangles with the nearest centroids; points on the boundary get the nearest)."""
+    from scipy.spatial import cKDTree
+
+    c = V2[F].mean(axis=1)
+    _, cand = cKDTree(c).query(X, k=k)
+    a, b, cc = V2[F[cand, 0]], V2[F[cand, 1]], V2[F[cand, 2]]
+    det = (b - a)[..., 0] * (cc - a)[..., 1] - (b - a)[..., 1] * (cc - a)[..., 0]
+    d = X[:, None, :] - a
+    l1 = (d[..., 0] * (cc - a)[..., 1] - d[..., 1] * (cc - a)[..., 0]) / det
+    l2 = ((b - a)[..., 0] * d[..., 1] - (b - a)[..., 1] * d[..., 0]) / det
+    lam = np.stack([1 - l1 - l2, l1, l2], -1)
+    best = np.argmax(lam.min(axis=-1), axis=1)
+    r = np.arange(len(X))
+    return cand[r, best], lam[r, best], lam.min(axis=-1)[r, best]
+
+
+def poly_faces(mesh):
+    fv, fo = mesh["face_vertices"], mesh["face_offsets"]
+    return [fv[fo[f]:fo[f + 1]] for f in range(len(fo) - 1)]
+
+
+# a square with a straight-angled loaded vertex on its lower edge (polygon vertex 1) and a reflex corner
+QUAD_POLYGON = [[-2.0, -2.0], [0.3, -2.0], [2.0, -2.0], [2.0, 0.4], [0.4, 0.4], [0.4, 2.0], [-2.0, 2.0]]
+
+
+@pytest.fixture(scope="module")
+def quad_case():
+    from nodes.quad.synthetic import make_case
+
+    rec, b, _ = make_case("lemon", "dome", polygon=QUAD_POLYGON, target_vertices=700)
+    cf, _ = run_node(CrossField, inputs={"field": rec})
+    out, met = run_node(QuadExtract, inputs={"cross": cf["cross"], "boundary": b}, params={"edge_length": 0.3})
+    return rec, b, cf["cross"], out["mesh"], met
+
+
+def test_quad_mesh_is_a_consistently_oriented_manifold_disk(quad_case):
+    """Every edge lies in one or two faces, interior edges are used once in each direction (consistent
+    orientation), the boundary edges form one closed loop, Euler characteristic V - E + F = 1 (a disk), no
+    vertex repeated in a face, every face counter-clockwise in xy (shoelace here), nearly all interior
+    faces are quads, and the faces tile the polygon (areas add up to its area)."""
+    _, b, _, mesh, _ = quad_case
+    faces = poly_faces(mesh)
+    V = mesh["V"]
+    half = {}
+    for f in faces:
+        assert len(set(f.tolist())) == len(f) >= 3
+        for i, j in zip(f, np.roll(f, -1)):
+            assert (int(i), int(j)) not in half
+            half[(int(i), int(j))] = True
+    und = {tuple(sorted(k)) for k in half}
+    boundary = [k for k in half if (k[1], k[0]) not in half]
+    assert len(V) - len(und) + len(faces) == 1
+    nxt = dict(boundary)
+    assert len(nxt) == len(boundary)          # one outgoing boundary edge per boundary vertex
+    start = boundary[0][0]
+    loop, v = [start], nxt[start]
+    while v != start:
+        loop.append(v)
+        v = nxt[v]
+        assert len(loop) <= len(boundary)
+    assert len(loop) == len(boundary)
+    used = np.zeros(len(V), bool)
+    used[np.concatenate(faces)] = True
+    assert used.all()
+    area = np.array([0.5 * np.sum(V[f, 0] * np.roll(V[f, 1], -1) - np.roll(V[f, 0], -1) * V[f, 1]) for f in faces])
+    assert area.min() > 0
+    P = np.asarray(QUAD_POLYGON)
+    poly_area = 0.5 * np.sum(P[:, 0] * np.roll(P[:, 1], -1) - np.roll(P[:, 0], -1) * P[:, 1])
+    assert area.sum() == pytest.approx(poly_area, rel=1e-9)
+    on_bnd = np.zeros(len(V), bool)
+    on_bnd[loop] = True
+    inner = [f for f in faces if not on_bnd[f].any()]
+    assert len(inner) > 40 and np.mean([len(f) == 4 for f in inner]) >= 0.98
+
+
+def test_quad_mesh_keeps_the_corners_and_loaded_vertices(quad_case):
+    """Every polygon vertex (corners, the reflex corner and the straight-angled vertex on the lower edge,
+    where a load would act) is a vertex of the quad mesh, and the boundary of the mesh lies on the polygon."""
+    _, b, _, mesh, _ = quad_case
+    V2 = mesh["V"][:, :2]
+    P = np.asarray(b["polygon"])
+    d = np.linalg.norm(V2[None] - P[:, None], axis=2).min(axis=1)
+    assert d.max() < 1e-9
+    import shapely
+
+    ring = shapely.LinearRing(P)
+    bv = mesh["boundary_vertex"]
+    assert bv.sum() > 20
+    assert shapely.distance(ring, shapely.points(V2[bv])).max() < 1e-9
+    assert shapely.distance(ring, shapely.points(V2[~bv])).min() > 1e-6
+
+
+def test_quad_edges_follow_the_cross_field(quad_case):
+    """Each interior edge of the quad mesh, at its midpoint, makes a small angle with the nearest arm of the
+    input cross field (d1 or n x d1 of the triangle containing the midpoint; angle in the tangent plane):
+    median < 3 deg, 90 % < 8 deg; the quads also sit on the design surface (z = the field's s interpolated
+    at x, y, to the triangle mesh's resolution). A field turned by 30 degrees is far off."""
+    rec, _, cross, mesh, _ = quad_case
+    V = mesh["V"]
+    faces = poly_faces(mesh)
+    bnd = mesh["boundary_vertex"]
+    E = np.array(sorted({tuple(sorted((int(i), int(j)))) for f in faces for i, j in zip(f, np.roll(f, -1))}))
+    E = E[~(bnd[E[:, 0]] & bnd[E[:, 1]])]
+    mid = 0.5 * (V[E[:, 0]] + V[E[:, 1]])
+    tri, lam, _ = locate(cross["V"][:, :2], cross["F"], mid[:, :2])
+    CV, CF = cross["V"], cross["F"]
+    n = np.cross(CV[CF[tri, 1]] - CV[CF[tri, 0]], CV[CF[tri, 2]] - CV[CF[tri, 0]])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    d1 = cross["d1"][tri]
+    d2 = np.cross(n, d1)
+    e = V[E[:, 1]] - V[E[:, 0]]
+    e -= np.sum(e * n, axis=1, keepdims=True) * n
+    e /= np.linalg.norm(e, axis=1, keepdims=True)
+
+    def angle(d1, d2):
+        c = np.maximum(np.abs(np.sum(e * d1, axis=1)), np.abs(np.sum(e * d2, axis=1)))
+        return np.degrees(np.arccos(np.clip(c, -1, 1)))
+
+    ang = angle(d1, d2)
+    assert len(ang) > 100
+    assert np.median(ang) < 3.0 and np.quantile(ang, 0.9) < 8.0
+    rot = np.radians(30)
+    assert np.median(angle(np.cos(rot) * d1 + np.sin(rot) * d2, -np.sin(rot) * d1 + np.cos(rot) * d2)) > 10
+    # lifted onto z = s(x, y)
+    t2, l2, _ = locate(rec["V"][:, :2], rec["F"], V[:, :2])
+    z = np.sum(l2 * rec["V"][rec["F"][t2], 2], axis=1)
+    assert np.ptp(z) > 0.2
+    assert np.abs(V[:, 2] - z).max() < 0.01 * np.ptp(z)
