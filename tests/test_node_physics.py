@@ -562,3 +562,153 @@ def test_quad_edges_follow_the_cross_field(quad_case):
     z = np.sum(l2 * rec["V"][rec["F"][t2], 2], axis=1)
     assert np.ptp(z) > 0.2
     assert np.abs(V[:, 2] - z).max() < 0.01 * np.ptp(z)
+
+
+# -------------------------------------------------------------------------------------------- CrossField
+@pytest.fixture(scope="module")
+def cross_case():
+    from nodes.quad.synthetic import make_case
+
+    rec, _, _ = make_case("lemon", "flat", target_vertices=600)
+    out, met = run_node(CrossField, inputs={"field": rec}, params={"smoothing": 0.05})
+    return rec, out["cross"], met
+
+
+def vertex_indices_flat(V2, F, theta):
+    """Index (quarter turns) of a per-face cross field at every interior vertex of a flat mesh: the turning of
+    4 theta around the vertex's ring of faces (ordered by angle), each step wrapped to (-pi, pi]."""
+    n = len(V2)
+    boundary = np.zeros(n, bool)
+    E = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    u, cnt = np.unique(E, axis=0, return_counts=True)
+    boundary[u[cnt == 1].ravel()] = True
+    c = V2[F].mean(axis=1)
+    idx = np.zeros(n, int)
+    for v in np.flatnonzero(~boundary):
+        ring = np.flatnonzero((F == v).any(axis=1))
+        ring = ring[np.argsort(np.arctan2(c[ring, 1] - V2[v, 1], c[ring, 0] - V2[v, 0]))]
+        w = 4 * theta[ring]
+        d = np.diff(np.r_[w, w[0]])
+        d = np.pi - np.mod(np.pi - d, 2 * np.pi)
+        idx[v] = int(np.rint(d.sum() / (2 * np.pi)))
+    return idx
+
+
+def test_crossfield_singularities_and_alignment(cross_case):
+    """The singular vertices and their indices are those found here by summing the turning of the cross
+    around every interior vertex (Poincare-Hopf on the flat lemon field: two +1/4 singularities), and away
+    from them the cross follows the input principal stress directions where the stress is anisotropic;
+    the crosses are unit tangent vectors."""
+    rec, cross, _ = cross_case
+    V2, F = cross["V"][:, :2], cross["F"]
+    d1 = cross["d1"]
+    assert np.allclose(np.linalg.norm(d1, axis=1), 1.0) and np.abs(d1[:, 2]).max() < 1e-12
+    theta = np.arctan2(d1[:, 1], d1[:, 0])
+    idx = vertex_indices_flat(V2, F, theta)
+    sv = np.flatnonzero(idx)
+    order = np.argsort(cross["singular_vertices"])
+    assert np.array_equal(sv, cross["singular_vertices"][order])
+    assert np.array_equal(idx[sv], cross["singular_index"][order])
+    assert idx.sum() == 2 and len(sv) == 2
+    # alignment with the input principal directions (vertex directions averaged per face as crosses)
+    th_v = np.arctan2(rec["dir1"][:, 1], rec["dir1"][:, 0])
+    w_f = np.exp(4j * th_v[F]).mean(axis=1)
+    aniso = np.abs(rec["sigma1"] - rec["sigma2"])[F].min(axis=1)
+    dist = np.linalg.norm(V2[F].mean(axis=1)[:, None] - V2[sv][None], axis=2).min(axis=1)
+    good = (aniso > np.median(aniso)) & (np.abs(w_f) > 0.9) & (dist > 0.5)
+    dev = np.degrees(np.abs(np.angle(np.exp(4j * theta[good]) / w_f[good]))) / 4
+    assert good.sum() > 100
+    assert np.median(dev) < 2.0 and np.quantile(dev, 0.95) < 6.0
+
+
+# ------------------------------------------------------------------------------- BoundaryInput, AiryStrip
+PENTAGON = [[0.0, 0.0], [6.0, -1.0], [8.0, 3.0], [4.0, 6.0], [-1.0, 4.0]]
+
+
+def balanced_forces(P, seed=2):
+    """Random forces at the polygon vertices made self-equilibrated (net force and moment zero) by a least-
+    squares correction."""
+    rng = np.random.default_rng(seed)
+    P = np.asarray(P, float)
+    f = rng.standard_normal((len(P), 2)) * 1000.0
+    C = np.zeros((3, 2 * len(P)))
+    C[0, 0::2] = 1
+    C[1, 1::2] = 1
+    C[2, 0::2] = -P[:, 1]
+    C[2, 1::2] = P[:, 0]
+    x = f.ravel()
+    x -= C.T @ np.linalg.solve(C @ C.T, C @ x)
+    return x.reshape(-1, 2)
+
+
+def test_airystrip_node_is_the_potential_of_the_loads():
+    """AiryStrip on an irregular pentagon with random balanced forces: the edge gradients and vertex values
+    are those written out here (g_j = g_{j-1} + J f_j, continuous values); the force at each vertex is the
+    quarter-turned jump of the gradient there, and the last edge closes (g_{n-1} + J f_0 = g_0 = 0)."""
+    f = balanced_forces(PENTAGON)
+    o, _ = run_node(BoundaryInput, params={"polygon": PENTAGON, "forces": f.tolist(), "edge_length": 2.0})
+    out, _ = run_node(AiryStrip, inputs={"boundary": o["boundary"]})
+    st = out["strip"]
+    g, val = strip_potential(PENTAGON, f)
+    assert np.allclose(st["grad"], g, atol=1e-9 * np.abs(g).max())
+    assert np.allclose(st["phi_vertex"], val, atol=1e-9 * np.abs(val).max())
+    jump = np.roll(st["grad"], -1, axis=0) - st["grad"]          # g_{j+1} - g_j = J f_{j+1}, so f = J^T jump
+    assert np.allclose(jump @ J90, np.roll(f, -1, axis=0), atol=1e-9 * np.abs(f).max())
+    # phi^j(x) = <grad_j, x> + gamma_j reproduces the vertex values at both ends of every edge
+    P = np.asarray(PENTAGON)
+    lin = np.sum(st["grad"] * P, axis=1) + st["gamma"]
+    lin_next = np.sum(st["grad"] * np.roll(P, -1, axis=0), axis=1) + st["gamma"]
+    assert np.allclose(lin, val, atol=1e-9 * np.abs(val).max())
+    assert np.allclose(lin_next, np.roll(val, -1), atol=1e-9 * np.abs(val).max())
+
+
+def test_boundary_input_mesh_tiles_the_polygon_with_its_markers():
+    """BoundaryInput's triangulation covers the polygon exactly (counter-clockwise triangles whose areas add
+    up to the polygon's), every boundary edge of the mesh lies on the polygon, the polygon vertices are mesh
+    vertices (vertex_corner), the boundary vertices carry their polygon edge and its support code, the
+    boundary heights interpolate z linearly along the edges, the smallest angle meets min_angle_deg and the
+    edge lengths are near the target."""
+    z = [0.0, 1.0, 2.0, 0.5, 0.0]
+    support = ["fixed", "free_z", "none", "fixed", "fixed"]
+    o, met = run_node(BoundaryInput, params={"polygon": PENTAGON, "z": z, "support": support, "edge_length": 0.8,
+                                             "min_angle_deg": 28.0})
+    m = o["mesh"]
+    V, F = m["V"], m["F"]
+    P = np.asarray(PENTAGON)
+    A = tri_areas(V[:, :2], F)
+    poly_area = 0.5 * np.sum(P[:, 0] * np.roll(P[:, 1], -1) - np.roll(P[:, 0], -1) * P[:, 1])
+    assert A.min() > 0 and A.sum() == pytest.approx(poly_area, rel=1e-12)
+    # boundary edges of the triangulation (used by one triangle) lie on the polygon edge of their start
+    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    key = {tuple(e) for e in E.tolist()}
+    bE = np.array([e for e in E.tolist() if (e[1], e[0]) not in key])
+    bv = np.zeros(len(V), bool)
+    bv[bE.ravel()] = True
+    assert np.array_equal(bv, m["boundary_vertex"])
+    n = len(P)
+    for i in np.flatnonzero(bv):
+        j = m["vertex_edge"][i]
+        a, b = P[j], P[(j + 1) % n]
+        t = (V[i, :2] - a) @ (b - a) / ((b - a) @ (b - a))
+        assert -1e-12 <= t <= 1 + 1e-12
+        assert np.linalg.norm(a + t * (b - a) - V[i, :2]) < 1e-9
+        assert V[i, 2] == pytest.approx(z[j] + t * (z[(j + 1) % n] - z[j]), abs=1e-9)
+    corners = m["vertex_corner"]
+    assert np.allclose(V[corners >= 0, :2][np.argsort(corners[corners >= 0])], P, atol=1e-12)
+    code = {"none": 0, "free_z": 1, "fixed": 2}
+    edge_code = np.array([code[s] for s in support])
+    side = bv & (corners < 0)
+    assert np.array_equal(m["vertex_support"][side], edge_code[m["vertex_edge"][side]])
+    for c in range(n):   # a corner takes the stronger of its two edges
+        (i,) = np.flatnonzero(corners == c)
+        assert m["vertex_support"][i] == max(edge_code[c], edge_code[c - 1])
+    assert np.all(m["vertex_support"][~bv] == -1)
+    # quality
+    ang = []
+    for k in range(3):
+        u = V[F[:, (k + 1) % 3], :2] - V[F[:, k], :2]
+        w = V[F[:, (k + 2) % 3], :2] - V[F[:, k], :2]
+        ang.append(np.degrees(np.arccos(np.sum(u * w, 1) / np.linalg.norm(u, axis=1) / np.linalg.norm(w, axis=1))))
+    assert np.min(ang) >= 28.0 - 1e-6
+    lengths = np.linalg.norm(V[E[:, 1], :2] - V[E[:, 0], :2], axis=1)
+    assert 0.6 < np.median(lengths) / 0.8 < 1.3
