@@ -712,3 +712,62 @@ def test_boundary_input_mesh_tiles_the_polygon_with_its_markers():
     assert np.min(ang) >= 28.0 - 1e-6
     lengths = np.linalg.norm(V[E[:, 1], :2] - V[E[:, 0], :2], axis=1)
     assert 0.6 < np.median(lengths) / 0.8 < 1.3
+
+
+# --------------------------------------------------------------------------------------------- Planarize
+def plane_deviation(V, faces):
+    """Per face with >= 4 vertices: largest distance of its vertices from their least-squares plane (m)."""
+    out = []
+    for f in faces:
+        if len(f) < 4:
+            continue
+        X = V[f] - V[f].mean(axis=0)
+        out.append(np.abs(X @ np.linalg.svd(X)[2][2]).max())
+    return np.array(out)
+
+
+def test_planarize_node_panels_planar_and_vertices_in_equilibrium():
+    """Planarize on a perturbed barrel vault (fixed on x = 0 and x = a, free edges y = 0 and y = a): every quad
+    is planar (vertex distance from its best-fit plane < 1e-4 of the mean edge length, the input was 50x
+    further off), and every vertex that is not supported is in equilibrium, sum_j N_ij e_ij + P_i = 0,
+    under the loads written out here (panel + area load x face area shared equally by the face's
+    vertices, member weight x length half to each end, all downwards); the loads reported are those."""
+    from nodes.planarize.node import Planarize
+    from nodes.planarize.synthetic import barrel_case, polymesh
+
+    a = 10.0
+    V0, fv, fo, bnd, vs, B = barrel_case(nx=6, bump=0.05, a=a)
+    out, _ = run_node(Planarize, inputs={"mesh": polymesh(V0, fv, fo, bnd, vs), "boundary": B},
+                      params={"panel_load_n_per_m2": 400.0, "area_load_n_per_m2": 100.0})
+    S = out["structure"]
+    V, E, N = S["V"], S["edges"], S["axial_force"]
+    faces = [S["face_vertices"][S["face_offsets"][k]:S["face_offsets"][k + 1]] for k in range(len(S["face_offsets"]) - 1)]
+    L = np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1)
+    h = L.mean()
+    dev = plane_deviation(V, faces)
+    dev0 = plane_deviation(V0, [fv[fo[k]:fo[k + 1]] for k in range(len(fo) - 1)])
+    assert len(dev) == len(faces) and dev.max() < 1e-4 * h and dev0.max() > 50 * dev.max()
+    # loads
+    P = np.zeros_like(V)
+    area = polygon_areas(V, S["face_vertices"], S["face_offsets"])
+    for f, ar in zip(faces, area):
+        P[f, 2] -= 500.0 * ar / len(f)
+    np.subtract.at(P[:, 2], E[:, 0], 165.0 * L / 2)
+    np.subtract.at(P[:, 2], E[:, 1], 165.0 * L / 2)
+    assert np.allclose(S["vertex_load"], P, rtol=1e-9, atol=1e-9 * np.abs(P).max())
+    # equilibrium of the member forces (tension positive) and the loads
+    e = (V[E[:, 1]] - V[E[:, 0]]) / L[:, None]
+    R = P.copy()
+    np.add.at(R, E[:, 0], N[:, None] * e)
+    np.subtract.at(R, E[:, 1], N[:, None] * e)
+    free = ~S["supported"]
+    total = np.abs(P[:, 2]).sum()
+    assert free.sum() > 30 and np.abs(R[free]).max() < 1e-6 * total
+    assert np.abs(N).max() > 0.05 * total      # the members do carry the load
+    # supports: fixed on x = 0, a at z = 0 (the polygon's heights); the free edges glide along y = 0, a
+    sup = S["supported"]
+    assert np.array_equal(sup, np.isin(vs, (1, 2)))
+    assert np.allclose(V[sup, 2], 0.0, atol=1e-9) and np.allclose(np.minimum(V[sup, 0], a - V[sup, 0]), 0, atol=1e-9)
+    edge = bnd & ~sup
+    assert np.allclose(np.minimum(V[edge, 1], a - V[edge, 1]), 0, atol=1e-9)
+    assert np.allclose(S["force_density"] * L, N)
