@@ -196,37 +196,41 @@ Q_PLAN = 1000.0   # N/m^2 of plan area
 SIDE = 12.0       # m
 
 
-@pytest.fixture(scope="module")
-def shell_field():
+@pytest.fixture(scope="module", params=[0.0, 500.0], ids=["plan_load", "plan_and_panel_load"])
+def shell_field(request):
+    """A square shell fixed on its boundary under a plan load Q_PLAN and (second case) a panel load per
+    SURFACE area; no member self-weight, so that the load is known here exactly."""
     o, _ = run_node(BoundaryInput, params={"polygon": [[0, 0], [SIDE, 0], [SIDE, SIDE], [0, SIDE]],
                                            "support": "fixed", "target_vertices": 250})
     out, met = run_node(FormStressOptimize, inputs={"mesh": o["mesh"], "boundary": o["boundary"]},
-                        params={"mode": "shell", "panel_load_n_per_m2": 0.0, "area_load_n_per_m2": Q_PLAN,
+                        params={"mode": "shell", "panel_load_n_per_m2": request.param, "area_load_n_per_m2": Q_PLAN,
                                 "include_member_weight": False})
-    return out["field"], met
+    return out["field"], met, request.param
 
 
-def shell_flux(f):
-    """Per triangle: (area, centroid, sigma grad s) with sigma = cof(output Hessian) averaged over the corners
-    and grad s the exact gradient of the piecewise-linear output surface."""
+def shell_flux(f, panel_load):
+    """Per triangle: (area, centroid, sigma grad s, downward load per plan area, hat gradients) with sigma =
+    cof(output Hessian) averaged over the corners, grad s the exact gradient of the piecewise-linear output
+    surface and the load Q_PLAN + panel_load * sqrt(1 + |grad s|^2) (surface load per plan area)."""
     V2, F = f["V"][:, :2], f["F"]
     A = tri_areas(V2, F)
     g = hat_gradients(V2, F)
     z = f["V"][:, 2]
     gs = sum(g[k] * z[F[:, k], None] for k in range(3))
     S = cofactor(f["hessian_phi"])[F].mean(axis=1)
-    return A, V2[F].mean(axis=1), np.einsum("fij,fj->fi", S, gs), g
+    load = Q_PLAN + panel_load * np.sqrt(1 + np.sum(gs * gs, axis=1))
+    return A, V2[F].mean(axis=1), np.einsum("fij,fj->fi", S, gs), load, g
 
 
 def test_shell_vertical_equilibrium_weak_form(shell_field):
-    """Equ. (10), div(sigma grad s) = q (q: downward load per plan area), in weak form with smooth test
+    """Equ. (10), div(sigma grad s) = F (F: downward load per plan area), in weak form with smooth test
     functions w = sin(m pi x / a) sin(n pi y / a) vanishing on the supported boundary:
-    -integral grad w . sigma grad s dA = integral q w dA. The symmetric modes match to 3 %, the
+    -integral grad w . sigma grad s dA = integral F w dA. The symmetric modes match to 3 %, the
     antisymmetric ones (load integral 0) vanish to 1 % of the load; a stub (flat s, or phi of the wrong
     scale or sign) fails."""
-    f, met = shell_field
+    f, met, panel = shell_field
     assert not met.get("warnings")
-    A, c, flux, _ = shell_flux(f)
+    A, c, flux, load, _ = shell_flux(f, panel)
     k = np.pi / SIDE
     ref = None
     for m, n in [(1, 1), (1, 3), (3, 1), (3, 3), (1, 2), (2, 1), (2, 2)]:
@@ -234,7 +238,7 @@ def test_shell_vertical_equilibrium_weak_form(shell_field):
         gw = np.c_[m * k * np.cos(m * k * c[:, 0]) * np.sin(n * k * c[:, 1]),
                    n * k * np.sin(m * k * c[:, 0]) * np.cos(n * k * c[:, 1])]
         lhs = -np.sum(A * np.einsum("ij,ij->i", gw, flux))
-        rhs = Q_PLAN * np.sum(A * w)
+        rhs = np.sum(A * load * w)
         ref = rhs if ref is None else ref
         if m % 2 and n % 2:
             assert lhs == pytest.approx(rhs, rel=0.03), (m, n)
@@ -242,27 +246,46 @@ def test_shell_vertical_equilibrium_weak_form(shell_field):
             assert abs(lhs) < 0.01 * ref, (m, n)
 
 
-def test_shell_interior_vertices_carry_their_load_and_supports_the_rest(shell_field):
+def test_shell_interior_vertices_carry_their_load(shell_field):
     """The same weak form with the hat function of each interior vertex: its residual is its share of the
     load (mean within 6 %, RMS spread < 30 % on this coarse mesh), and all of them together carry the
     interior vertices' load to 5 % (what is left goes into the supports)."""
-    f, _ = shell_field
-    A, _, flux, g = shell_flux(f)
+    f, _, panel = shell_field
+    A, _, flux, load, g = shell_flux(f, panel)
     F = f["F"]
     n = len(f["V"])
     R = np.zeros(n)
-    Av = np.zeros(n)
+    Wv = np.zeros(n)
     for k in range(3):
         np.add.at(R, F[:, k], -A * np.einsum("ij,ij->i", g[k], flux))
-        np.add.at(Av, F[:, k], A / 3)
+        np.add.at(Wv, F[:, k], A * load / 3)
     inner = ~f["boundary_vertex"]
-    ratio = R[inner] / (Q_PLAN * Av[inner])
+    ratio = R[inner] / Wv[inner]
     assert np.mean(ratio) == pytest.approx(1.0, abs=0.06)
     assert np.sqrt(np.mean((ratio - 1) ** 2)) < 0.3
-    assert R[inner].sum() == pytest.approx(Q_PLAN * Av[inner].sum(), rel=0.05)
+    assert R[inner].sum() == pytest.approx(Wv[inner].sum(), rel=0.05)
     # a dome in compression under a downward load
     assert np.all(f["V"][inner, 2] > 0) and np.median(f["sigma2"][inner]) < 0
 
+
+
+def test_shell_total_vertical_reaction_is_the_total_load(shell_field):
+    """Global vertical equilibrium: the reaction flux through the boundary, the line integral of
+    n . sigma grad s over the boundary edges (sigma grad s of the boundary triangles), is the total load
+    integral F dA. The flux is taken half a triangle inside the boundary, where the membrane force of the
+    dome is smaller: on this coarse mesh it comes out 10-11 % low (first order in the mesh size), so the
+    bound is 0.85 ... 1.02; half the stress or a flat surface would fail."""
+    f, _, panel = shell_field
+    A, _, flux, load, _ = shell_flux(f, panel)
+    F, V2 = f["F"], f["V"][:, :2]
+    half = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    face = np.tile(np.arange(len(F)), 3)
+    keys = set(map(tuple, half.tolist()))
+    outer = np.array([(j, i) not in keys for i, j in half.tolist()])
+    t = V2[half[outer, 1]] - V2[half[outer, 0]]
+    n_len = np.c_[t[:, 1], -t[:, 0]]          # outward normal x edge length (interior on the left)
+    reaction = np.sum(n_len * flux[face[outer]])
+    assert 0.85 < reaction / np.sum(A * load) < 1.02
 
 # ------------------------------------------------------------------------------------------ MemberSizing
 def csv_catalogue():
@@ -771,3 +794,57 @@ def test_planarize_node_panels_planar_and_vertices_in_equilibrium():
     edge = bnd & ~sup
     assert np.allclose(np.minimum(V[edge, 1], a - V[edge, 1]), 0, atol=1e-9)
     assert np.allclose(S["force_density"] * L, N)
+
+
+# ------------------------------------------------------------------------------------------------ TrussLP
+def truss_residual(V2, E, f, P2):
+    """sum_j f_ij e_ij + P_i per vertex (N), tension positive."""
+    d = V2[E[:, 1]] - V2[E[:, 0]]
+    e = d / np.linalg.norm(d, axis=1, keepdims=True)
+    R = np.array(P2, dtype=float)
+    np.add.at(R, E[:, 0], f[:, None] * e)
+    np.subtract.at(R, E[:, 1], f[:, None] * e)
+    return R
+
+
+def test_trusslp_node_forces_are_the_lp_optimum_solved_here():
+    """TrussLP at fixed geometry on a jittered 4 x 4 net in shear with the cells' diagonals offered: its
+    forces balance the loads at every vertex (recomputed here) and their sum |f| l is the optimum of the
+    same least-volume LP set up here (net members + both diagonals of every cell, scipy linprog with
+    f = f+ - f-), which lies above the Michell optimum 2 N m of the square in shear; the volume is
+    sum |f| l / sigma."""
+    from scipy.optimize import linprog
+    from test_truss2d import _square_in_shear_net
+
+    from nodes.truss2d import TrussLP
+
+    s, _, _ = _square_in_shear_net(4)
+    out, met = run_node(TrussLP, inputs={"structure": s}, params={"add_cell_diagonals": True,
+                                                                 "allowable_stress_pa": 2.0e8})
+    S = out["structure"]
+    V2, E, f = S["V"][:, :2], S["edges"], S["axial_force"]
+    P2 = s["vertex_load"][:, :2]
+    assert np.allclose(S["V"][:, :2], s["V"][:, :2])
+    R = truss_residual(V2, E, f, P2)
+    assert np.abs(R).max() < 1e-9 * np.abs(P2).max()
+    L = np.linalg.norm(V2[E[:, 1]] - V2[E[:, 0]], axis=1)
+    sum_fl = np.sum(np.abs(f) * L)
+    # the LP written out: candidates = net members + cell diagonals
+    fv, fo = s["face_vertices"], s["face_offsets"]
+    diag = [(fv[fo[k]], fv[fo[k] + 2]) for k in range(len(fo) - 1)] + \
+           [(fv[fo[k] + 1], fv[fo[k] + 3]) for k in range(len(fo) - 1)]
+    C = np.r_[s["edges"], np.array(diag)]
+    d = V2[C[:, 1]] - V2[C[:, 0]]
+    Lc = np.linalg.norm(d, axis=1)
+    e = d / Lc[:, None]
+    n, m = len(V2), len(C)
+    B = np.zeros((2 * n, m))
+    for k, (i, j) in enumerate(C):
+        B[2 * i:2 * i + 2, k] += e[k]
+        B[2 * j:2 * j + 2, k] -= e[k]
+    res = linprog(np.r_[Lc, Lc], A_eq=np.c_[B, -B], b_eq=-P2.ravel(), bounds=(0, None), method="highs")
+    assert res.status == 0
+    assert sum_fl == pytest.approx(res.fun, rel=1e-7)
+    assert met["sum_abs_f_l_n_m"] == pytest.approx(sum_fl, rel=1e-9)
+    assert 2.0 < sum_fl < 2.5
+    assert met["volume_m3"] == pytest.approx(sum_fl / 2.0e8, rel=1e-9)
