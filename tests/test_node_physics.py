@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_fem_structures import funicular_gridshell, vault
+from test_fem_structures import funicular_gridshell
 
 from nodegraph.testing import run_node
 from nodes.airy import AiryStrip
@@ -71,6 +71,23 @@ def cut_integrals(V2, F, vals, x0):
             tot += ln * (v0 + v1) / 2
             mom += ln / 6 * (y0 * v0 + 2 * (y0 + y1) * (v0 + v1) / 2 + y1 * v1)
     return tot, mom
+
+
+def poly_faces(rec):
+    """The faces of a PolyMesh / Structure record (flat storage) as a list of vertex index arrays."""
+    fv, fo = rec["face_vertices"], rec["face_offsets"]
+    return [fv[fo[f]:fo[f + 1]] for f in range(len(fo) - 1)]
+
+
+def lumped_area_loads(V, faces, q):
+    """Vertical nodal loads (nv,3) N of an area load q (N/m^2, downwards) on polygon faces: face area
+    |1/2 sum (v_k - c) x (v_k+1 - c)| (c the face centroid) x q, shared equally by the face's vertices."""
+    P = np.zeros_like(V)
+    for f in faces:
+        X = V[f] - V[f].mean(axis=0)
+        area = 0.5 * np.linalg.norm(np.cross(X, np.roll(X, -1, axis=0)).sum(axis=0))
+        P[f, 2] -= q * area / len(f)
+    return P
 
 
 def strip_potential(P, f):
@@ -362,27 +379,12 @@ def test_member_sizing_node_sections_carry_their_forces_and_are_the_lightest(gra
 
 
 # --------------------------------------------------------------------------------------------- FEMCheck
-def polygon_areas(V, fv, fo):
-    """Area of each (planar or not) polygon face: |1/2 sum (v_k - c) x (v_k+1 - c)|, c the face centroid."""
-    out = []
-    for f in range(len(fo) - 1):
-        P = V[fv[fo[f]:fo[f + 1]]]
-        c = P.mean(axis=0)
-        out.append(0.5 * np.linalg.norm(np.cross(P - c, np.roll(P, -1, axis=0) - c).sum(axis=0)))
-    return np.array(out)
-
-
 def standard_load_case(s, sz):
     """The FEMCheck standard load case written out: member self-weight rho A g per metre (downwards, on the
     member), face area x area load shared equally by the face's vertices (downwards). Returns nodal loads
     (nv,3) N and the member weights (m,) N acting at the members' midpoints."""
     V, E = s["V"], s["edges"]
-    fv, fo = s["face_vertices"], s["face_offsets"]
-    P = np.zeros_like(V)
-    a = polygon_areas(V, fv, fo) * s["area_load_n_per_m2"]
-    for f in range(len(fo) - 1):
-        idx = fv[fo[f]:fo[f + 1]]
-        P[idx, 2] -= a[f] / len(idx)
+    P = lumped_area_loads(V, poly_faces(s), s["area_load_n_per_m2"])
     A, _ = annulus(sz["outer_diameter"], sz["wall_thickness"])
     L = np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1)
     return P, STEEL_RHO * A * L * G_ACC
@@ -471,11 +473,6 @@ def locate(V2, F, X, k=12):
     best = np.argmax(lam.min(axis=-1), axis=1)
     r = np.arange(len(X))
     return cand[r, best], lam[r, best], lam.min(axis=-1)[r, best]
-
-
-def poly_faces(mesh):
-    fv, fo = mesh["face_vertices"], mesh["face_offsets"]
-    return [fv[fo[f]:fo[f + 1]] for f in range(len(fo) - 1)]
 
 
 # a square with a straight-angled loaded vertex on its lower edge (polygon vertex 1) and a reflex corner
@@ -764,17 +761,14 @@ def test_planarize_node_panels_planar_and_vertices_in_equilibrium():
                       params={"panel_load_n_per_m2": 400.0, "area_load_n_per_m2": 100.0})
     S = out["structure"]
     V, E, N = S["V"], S["edges"], S["axial_force"]
-    faces = [S["face_vertices"][S["face_offsets"][k]:S["face_offsets"][k + 1]] for k in range(len(S["face_offsets"]) - 1)]
+    faces = poly_faces(S)
     L = np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1)
     h = L.mean()
     dev = plane_deviation(V, faces)
-    dev0 = plane_deviation(V0, [fv[fo[k]:fo[k + 1]] for k in range(len(fo) - 1)])
+    dev0 = plane_deviation(V0, poly_faces({"face_vertices": fv, "face_offsets": fo}))
     assert len(dev) == len(faces) and dev.max() < 1e-4 * h and dev0.max() > 50 * dev.max()
     # loads
-    P = np.zeros_like(V)
-    area = polygon_areas(V, S["face_vertices"], S["face_offsets"])
-    for f, ar in zip(faces, area):
-        P[f, 2] -= 500.0 * ar / len(f)
+    P = lumped_area_loads(V, faces, 500.0)
     np.subtract.at(P[:, 2], E[:, 0], 165.0 * L / 2)
     np.subtract.at(P[:, 2], E[:, 1], 165.0 * L / 2)
     assert np.allclose(S["vertex_load"], P, rtol=1e-9, atol=1e-9 * np.abs(P).max())
