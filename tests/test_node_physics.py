@@ -173,6 +173,24 @@ def test_plane_tie_stress_transmits_the_load(tie_field):
     assert 2.0 * (1 - 1e-6) <= f["target"] <= 2.2
 
 
+CANTILEVER = ([[0.0, 0.0], [2.0, 0.0], [2.0, 1.0], [0.0, 1.0]], [[2.0, 0.5], [0.0, -1.0], [0.0, 0.0], [-2.0, 0.5]])
+
+
+def test_plane_cantilever_shear_and_boundary_values():
+    """A 2 m x 1 m cantilever: a unit downward load at the free bottom corner, held by a couple and the
+    vertical reaction at the left corners. Shear can only pass through the interior (the boundary members
+    along the top and bottom edges are horizontal): across every cut x = 0.5, 1, 1.5 the output stresses
+    carry the shear force -1 N within 10 % (the discretization of the fan at the load); phi on the boundary
+    is the Airy potential of these loads."""
+    f, _ = run_plane(*CANTILEVER, 0.08)
+    S = cofactor(f["hessian_phi"])
+    for x0 in (0.5, 1.0, 1.5):
+        (_, Q), _ = cut_integrals(f["V"][:, :2], f["F"], np.c_[S[:, 0, 0], S[:, 0, 1]], x0)
+        assert Q == pytest.approx(-1.0, abs=0.1), x0
+    bv = f["boundary_vertex"]
+    ref = boundary_potential(*CANTILEVER, f["V"][bv, :2])
+    assert np.abs(remove_affine(f["V"][bv, :2], f["phi"][bv] - ref)).max() < 1e-9 * np.ptp(ref)
+
 def test_plane_principal_stresses_and_directions_are_those_of_sigma(tie_field):
     """sigma1 >= sigma2 are the eigenvalues of the stress tensor sigma = cof(Hessian) and dir1, dir2 its unit
     eigenvectors (not those of the Hessian, which are turned by 90 degrees); near the tie's axis the tension
