@@ -507,12 +507,11 @@ def quad_case():
     return rec, b, cf["cross"], out["mesh"], met
 
 
-def test_quad_mesh_is_a_consistently_oriented_manifold_disk(quad_case):
+def check_manifold_disk(mesh, polygon):
     """Every edge lies in one or two faces, interior edges are used once in each direction (consistent
     orientation), the boundary edges form one closed loop, Euler characteristic V - E + F = 1 (a disk), no
-    vertex repeated in a face, every face counter-clockwise in xy (shoelace here), nearly all interior
-    faces are quads, and the faces tile the polygon (areas add up to its area)."""
-    _, b, _, mesh, _ = quad_case
+    vertex repeated in a face, every vertex used, every face counter-clockwise in xy (shoelace here), the
+    faces tile the polygon (areas add up to its area). Returns the faces and the boundary loop."""
     faces = poly_faces(mesh)
     V = mesh["V"]
     half = {}
@@ -538,10 +537,32 @@ def test_quad_mesh_is_a_consistently_oriented_manifold_disk(quad_case):
     assert used.all()
     area = np.array([0.5 * np.sum(V[f, 0] * np.roll(V[f, 1], -1) - np.roll(V[f, 0], -1) * V[f, 1]) for f in faces])
     assert area.min() > 0
-    P = np.asarray(QUAD_POLYGON)
+    P = np.asarray(polygon, float)
     poly_area = 0.5 * np.sum(P[:, 0] * np.roll(P[:, 1], -1) - np.roll(P[:, 0], -1) * P[:, 1])
     assert area.sum() == pytest.approx(poly_area, rel=1e-9)
-    on_bnd = np.zeros(len(V), bool)
+    return faces, loop
+
+
+def check_polygon_vertices_kept(mesh, polygon):
+    """Every polygon vertex is a vertex of the mesh; the mesh's boundary vertices lie on the polygon and
+    the others do not."""
+    import shapely
+
+    V2 = mesh["V"][:, :2]
+    P = np.asarray(polygon, float)
+    assert np.linalg.norm(V2[None] - P[:, None], axis=2).min(axis=1).max() < 1e-9
+    ring = shapely.LinearRing(P)
+    bv = mesh["boundary_vertex"]
+    assert shapely.distance(ring, shapely.points(V2[bv])).max() < 1e-9
+    assert shapely.distance(ring, shapely.points(V2[~bv])).min() > 1e-6
+
+
+def test_quad_mesh_is_a_consistently_oriented_manifold_disk(quad_case):
+    """The quad mesh of the lemon field over the notched square is a consistently oriented manifold disk
+    tiling the polygon (check_manifold_disk); nearly all faces away from the boundary are quads."""
+    _, b, _, mesh, _ = quad_case
+    faces, loop = check_manifold_disk(mesh, b["polygon"])
+    on_bnd = np.zeros(len(mesh["V"]), bool)
     on_bnd[loop] = True
     inner = [f for f in faces if not on_bnd[f].any()]
     assert len(inner) > 40 and np.mean([len(f) == 4 for f in inner]) >= 0.98
@@ -551,17 +572,26 @@ def test_quad_mesh_keeps_the_corners_and_loaded_vertices(quad_case):
     """Every polygon vertex (corners, the reflex corner and the straight-angled vertex on the lower edge,
     where a load would act) is a vertex of the quad mesh, and the boundary of the mesh lies on the polygon."""
     _, b, _, mesh, _ = quad_case
-    V2 = mesh["V"][:, :2]
-    P = np.asarray(b["polygon"])
-    d = np.linalg.norm(V2[None] - P[:, None], axis=2).min(axis=1)
-    assert d.max() < 1e-9
-    import shapely
+    assert mesh["boundary_vertex"].sum() > 20
+    check_polygon_vertices_kept(mesh, b["polygon"])
 
-    ring = shapely.LinearRing(P)
-    bv = mesh["boundary_vertex"]
-    assert bv.sum() > 20
-    assert shapely.distance(ring, shapely.points(V2[bv])).max() < 1e-9
-    assert shapely.distance(ring, shapely.points(V2[~bv])).min() > 1e-6
+
+def test_quad_mesh_of_a_2d_truss_keeps_its_loaded_vertices():
+    """The 2D truss pipeline (BoundaryInput with forces, AiryStrip, FormStressOptimize plane, CrossField,
+    QuadExtract) on a beam loaded at the middle of its lower edge (a straight-angled polygon vertex) and
+    held at its lower corners: the loaded vertex and the supports are mesh vertices, and the mesh is a
+    manifold disk tiling the polygon."""
+    P = [[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [2.0, 1.0], [0.0, 1.0]]
+    forces = [[0.0, 0.5], [0.0, -1.0], [0.0, 0.5], [0.0, 0.0], [0.0, 0.0]]
+    o, _ = run_node(BoundaryInput, params={"polygon": P, "forces": forces, "edge_length": 0.06})
+    s, _ = run_node(AiryStrip, inputs={"boundary": o["boundary"]})
+    fs, _ = run_node(FormStressOptimize, inputs={"mesh": o["mesh"], "boundary": o["boundary"], "strip": s["strip"]})
+    cf, _ = run_node(CrossField, inputs={"field": fs["field"]})
+    q, _ = run_node(QuadExtract, inputs={"cross": cf["cross"], "boundary": o["boundary"]}, params={"edge_length": 0.15})
+    mesh = q["mesh"]
+    faces, _ = check_manifold_disk(mesh, P)
+    check_polygon_vertices_kept(mesh, P)
+    assert len(faces) > 40 and np.mean([len(f) == 4 for f in faces]) > 0.6
 
 
 def test_quad_edges_follow_the_cross_field(quad_case):
