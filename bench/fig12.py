@@ -78,7 +78,7 @@ from nodes.planarize_check import load_path
 from nodes.quad import metrics as QM
 from nodes.quad.crossfield import cross_field
 from nodes.quad.extract import lift_to_surface
-from nodes.quad.quadmesh import quad_extract
+from nodes.quad.quadmesh import QuadExtractOptions, quad_extract
 from nodes.sections import buckling_reduction, chs_properties
 from nodes.sizing import catalogue_for, size_iterative
 
@@ -265,7 +265,7 @@ def run_case(name, angles, out, failed, remesh=True, curvature=True):
                                    max_iterations=SHELL_ITERATIONS.get(name, 150))
     cr = cross_field(field["V"], field["F"], field["dir1"], field.get("sigma1"), field.get("sigma2"),
                      field.get("boundary_vertex"))
-    meshA, _ = quad_extract(cr, b, edge)
+    meshA, _ = quad_extract(cr, b, QuadExtractOptions(edge_length=edge))
     t_a = time.perf_counter() - t0
     hA = planform_mean_height(field["V"], field["F"])
     # same supported heights as A's design surface (free_z supports are chosen by the optimizer)

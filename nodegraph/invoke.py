@@ -48,7 +48,7 @@ def invoke(cls: type[Node], node_id: str, params: dict, inputs: dict, on_progres
     t0 = time.perf_counter()
     try:
         ctx.check_cancelled()
-        result = cls().run(ctx, **inputs, **params)
+        result = cls.call_run(ctx, inputs, params)
         if not (isinstance(result, tuple) and len(result) == 2 and isinstance(result[0], dict)):
             raise RuntimeError(f"run() must return (outputs: dict, metrics: dict), got {type(result).__name__}")
         outputs, metrics = result

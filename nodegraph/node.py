@@ -15,7 +15,8 @@ ports and parameters and calls pure numeric functions (arrays in, arrays out) li
             return {"y": x * factor}, {"factor": factor}
 
 ``run`` receives the node's inputs and parameters as keyword arguments (inputs first, by port
-name; parameters by name) and returns ``(outputs, metrics)``: ``outputs`` maps every declared
+name; parameters by name; or, for a node that declares ``options``, a frozen dataclass of its parameters
+as ``opts``: :mod:`nodegraph.options`) and returns ``(outputs, metrics)``: ``outputs`` maps every declared
 output port to its value; ``metrics`` is a small JSON-able dict (counts, residuals, masses) that
 goes into ``report.json``. Expected failures (bad input, a diverging solver) are raised as
 :class:`nodegraph.errors.NodeError`; the engine adds the node id and JSON pointer.
@@ -139,11 +140,34 @@ class Node:
     inputs: ClassVar[dict[str, Input]] = {}
     outputs: ClassVar[dict[str, Output]] = {}
     params: ClassVar[dict[str, Param]] = {}
+    #: a frozen dataclass of options (fields made with :func:`nodegraph.options.option`): when set, ``params``
+    #: is generated from its fields and ``run`` receives one instance of it as ``opts`` instead of one keyword
+    #: argument per parameter (each parameter is declared once, in the dataclass)
+    options: ClassVar[type | None] = None
     #: pure nodes are cached; an impure node (reads a clock, a file by name...) always reruns
     pure: ClassVar[bool] = True
     #: outputs that may hold NaN or infinite floats by design ("port" or "port.field", e.g. a utilization
     #: that is inf for an inadmissible section); any other non-finite output value fails the node
     allow_nonfinite: ClassVar[tuple[str, ...]] = ()
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if cls.__dict__.get("options") is not None:
+            from .options import declare_params
+
+            if "params" in cls.__dict__:
+                raise TypeError(f"{cls.__name__} declares both 'options' and 'params': declare each parameter once")
+            cls.params = declare_params(cls.options)
+
+    @classmethod
+    def call_run(cls, ctx: Context, inputs: dict, params: dict) -> Any:
+        """Call ``run`` with the inputs and the resolved parameters, bound as the node declares them: one
+        keyword argument per parameter, or (``options`` set) one options instance ``opts``."""
+        if cls.options is not None:
+            from .options import make_options
+
+            return cls().run(ctx, **inputs, opts=make_options(cls.options, params))
+        return cls().run(ctx, **inputs, **params)
 
     @classmethod
     def check_params(cls, params: dict) -> list:

@@ -23,7 +23,7 @@ def run_node(node_cls: type[Node], inputs: dict[str, Any] | None = None, params:
             inputs[name] = None
     resolved = resolve_params(node_cls, dict(params or {}), node_id=node_id)
     ctx = Context(node_id)
-    outputs, metrics = node_cls().run(ctx, **inputs, **resolved)
+    outputs, metrics = node_cls.call_run(ctx, inputs, resolved)
     check_outputs(node_cls, outputs, node_id)
     from .invoke import with_warnings
 

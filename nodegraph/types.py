@@ -160,6 +160,9 @@ class PortType:
                     raise TypeError(f"{self.name}: field names must be strings, got {str(k)[:40]!r}")
                 if k.startswith("__nested_"):
                     raise TypeError(f"{self.name}: field name {k!r} is reserved by the store")
+            missing = [k for k, doc in self.fields.items() if k not in value and not _optional(doc)]
+            if missing:
+                raise TypeError(f"{self.name} record lacks its required field(s) {', '.join(map(repr, missing))}")
         arrays, meta = self.encode(value)
         canonical_json(meta)
 
@@ -259,8 +262,14 @@ _register(
 ANY = "any"
 
 
+def _optional(field_doc: str) -> bool:
+    return str(field_doc).lstrip().lower().startswith("optional")
+
+
 def register_record(name: str, doc: str, fields: dict[str, str]) -> PortType:
-    """Declare a record port type (a dict of arrays and small JSON values) with its field docs."""
+    """Declare a record port type (a dict of arrays and small JSON values) with its field docs. Every
+    declared field is required (a node's output lacking one fails the node), except those whose doc starts
+    with "optional"; fields beyond the declared ones are allowed."""
     existing = TYPES.get(name)
     if existing is not None and existing.kind != "record":
         raise ValueError(f"type {name!r} already registered as {existing.kind}")

@@ -15,12 +15,15 @@ Conventions (checked in tests/test_airy.py):
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from nodegraph.errors import NodeError
-from nodegraph.node import Input, Node, Output, Param
+from nodegraph.node import Input, Node, Output
+from nodegraph.options import option
 
-__all__ = ["AiryStrip", "EquilibriumError", "J", "airy_strip", "strip_boundary_data"]
+__all__ = ["AiryStrip", "AiryStripOptions", "EquilibriumError", "J", "airy_strip", "strip_boundary_data"]
 
 J = np.array([[0.0, -1.0], [1.0, 0.0]])
 
@@ -42,10 +45,19 @@ def load_residual(polygon: np.ndarray, forces: np.ndarray) -> np.ndarray:
     return np.array([net[0], net[1], float(np.sum(r[:, 0] * Fo[:, 1] - r[:, 1] * Fo[:, 0]))])
 
 
-def airy_strip(polygon, forces, rel_tol: float = 1e-6) -> dict:
+@dataclass(frozen=True)
+class AiryStripOptions:
+    """Settings of :func:`airy_strip` (the AiryStrip node's parameters)."""
+
+    rel_tol: float = option(1e-6, min=0.0, unit="1",
+                            doc="equilibrium tolerance relative to the sum of |f_i| (moment: times the span)")
+
+
+def airy_strip(polygon, forces, opts: AiryStripOptions = AiryStripOptions()) -> dict:
     """AiryStrip record (nodes/records.py) from a counter-clockwise polygon (n,2) in m and vertex forces
     (n,2) in N. Raises :class:`EquilibriumError` (stating the residual) if the loads are not in
-    equilibrium: |net force| > rel_tol Σ|f| or |net moment| > rel_tol Σ|f| · span."""
+    equilibrium: |net force| > rel_tol Σ|f| or |net moment| > rel_tol Σ|f| · span (rel_tol: ``opts``)."""
+    rel_tol = opts.rel_tol
     P = np.asarray(polygon, dtype=np.float64)
     Fo = np.asarray(forces, dtype=np.float64)
     if P.ndim != 2 or P.shape[1] != 2 or Fo.shape != P.shape:
@@ -88,15 +100,14 @@ class AiryStrip(Node):
     grad_j = grad_{j-1} + J f_j (J: counter-clockwise 90° rotation), matching values at the vertices."""
     inputs = {"boundary": Input("Boundary", "boundary polygon with forces (has_forces true)")}
     outputs = {"strip": Output("AiryStrip", "gradients grad (N), offsets gamma (N*m), phi at the vertices")}
-    params = {"rel_tol": Param("float", default=1e-6, min=0.0, unit="1",
-                               doc="equilibrium tolerance relative to the sum of |f_i| (moment: times the span)")}
+    options = AiryStripOptions
 
-    def run(self, ctx, boundary, rel_tol):
+    def run(self, ctx, boundary, opts):
         if not boundary.get("has_forces", False):
             raise NodeError("the boundary has no forces: AiryStrip needs a 2D load case (BoundaryInput 'forces')",
                             input="boundary")
         try:
-            strip = airy_strip(boundary["polygon"], boundary["forces"], rel_tol=rel_tol)
+            strip = airy_strip(boundary["polygon"], boundary["forces"], opts)
         except EquilibriumError as e:
             raise NodeError(str(e), input="boundary") from None
         r = strip["equilibrium_residual"]

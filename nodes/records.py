@@ -2,7 +2,8 @@
 
 A record is a plain ``dict`` of numpy arrays and small JSON values (see :mod:`nodegraph.types`).
 Units are SI. Index arrays are ``int64``, coordinates ``float64``. Extra fields are allowed
-(a node may pass through what it received); the fields below are the guaranteed ones.
+(a node may pass through what it received); the fields below are the guaranteed ones: the engine
+fails a node whose output record lacks one, except fields documented as "optional".
 
 Sign convention everywhere: tension positive, compression negative.
 """
@@ -141,9 +142,9 @@ SIZING = register_record(
         "G": "float, Pa",
         "density": "float, kg/m^3",
         "f_y": "float, Pa",
-        "mass_first_order_kg": "float, kg (iterative mode): mass after the first-order checks, before the "
+        "mass_first_order_kg": "optional (iterative mode): float, kg, mass after the first-order checks, before the "
         "stability design",
-        "alpha_cr_min": "float (iterative mode with stability): lowest alpha_cr of the ULS combinations",
+        "alpha_cr_min": "optional (iterative mode with stability): float, lowest alpha_cr of the ULS combinations",
     },
 )
 
@@ -169,8 +170,8 @@ FEM_RESULT = register_record(
         "buckling_mode": "(nv,3) float64: translations of the vertices in the first buckling mode of the "
         "combination with the lowest alpha_cr, max norm 1",
         "buckling_alpha_cr": "float: that lowest alpha_cr",
-        "cable_axial_force": "(nc,k) float64, N (only with bracing cables in the Sizing): cable forces per "
+        "cable_axial_force": "optional (only with bracing cables in the Sizing): (nc,k) float64, N, cable forces per "
         "combination, 0 where a cable went slack and was dropped",
-        "cable_active": "(nc,k) bool (only with bracing cables): the cables taut in each combination",
+        "cable_active": "optional (only with bracing cables): (nc,k) bool, the cables taut in each combination",
     },
 )

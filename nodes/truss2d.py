@@ -1024,6 +1024,11 @@ class TrussLP(Node):
         B, _ = equilibrium_operator(X, E)
         residual = np.linalg.norm((B @ f).reshape(-1, 2) + loads, axis=1)
         out["residual"] = residual
+        # a 2D truss from boundary forces is self-equilibrated: no supports, no area load (kept if given)
+        out.setdefault("supported", np.zeros(len(X), bool))
+        out.setdefault("vertex_support", np.full(len(X), -1, np.int8))
+        out.setdefault("planarity", np.zeros(len(out["face_offsets"]) - 1))
+        out.setdefault("area_load_n_per_m2", 0.0)
         total = float(np.linalg.norm(loads, axis=1).sum())
         move = np.linalg.norm(X - V[:, :2], axis=1)
         metrics = {

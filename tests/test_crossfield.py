@@ -6,13 +6,14 @@ import numpy as np
 import pytest
 
 from nodegraph.testing import run_node
-from nodes.quad.crossfield import cross_field, wrap
+from nodes.quad.crossfield import CrossFieldOptions, cross_field, wrap
 from nodes.quad.node import CrossField
 from nodes.quad.synthetic import make_case, principal_directions
 
 
 def _cf(rec, **kw):
-    return cross_field(rec["V"], rec["F"], rec["dir1"], rec["sigma1"], rec["sigma2"], rec["boundary_vertex"], **kw)
+    return cross_field(rec["V"], rec["F"], rec["dir1"], rec["sigma1"], rec["sigma2"], rec["boundary_vertex"],
+                       CrossFieldOptions(**kw))
 
 
 def test_principal_directions_generalized_eigenproblem():

@@ -10,7 +10,7 @@ from nodegraph.errors import InternalNodeError, NodeError
 from nodegraph.node import Node, Output, Param
 from nodegraph.types import get_type, register_record
 
-register_record("test.Rec", "a record for these tests", {"x": "anything"})
+register_record("test.Rec", "a record for these tests", {"x": "optional: anything"})
 
 
 class MakeRec(Node):

@@ -8,17 +8,18 @@ from shapely.geometry import LinearRing
 
 from nodegraph.testing import run_node
 from nodes.quad import metrics as M
-from nodes.quad.crossfield import cross_field
+from nodes.quad.crossfield import CrossFieldOptions, cross_field
 from nodes.quad.miq import cut_and_seams, seamless_parametrization
 from nodes.quad.node import CrossField, QuadExtract
-from nodes.quad.quadmesh import quad_extract
+from nodes.quad.quadmesh import QuadExtractOptions, quad_extract
 from nodes.quad.synthetic import L_SHAPE, _height, make_case
 
 ELL = 0.25
 
 
 def _cf(rec, **kw):
-    return cross_field(rec["V"], rec["F"], rec["dir1"], rec["sigma1"], rec["sigma2"], rec["boundary_vertex"], **kw)
+    return cross_field(rec["V"], rec["F"], rec["dir1"], rec["sigma1"], rec["sigma2"], rec["boundary_vertex"],
+                       CrossFieldOptions(**kw))
 
 
 CASES = {
@@ -37,7 +38,7 @@ def results():
         # 20 quads across the 4 m domain, 2000 triangle vertices
         rec, b, _ = make_case(target_vertices=2000, **kw)
         cf = _cf(rec)
-        mesh, m = quad_extract(cf, b, 0.2)
+        mesh, m = quad_extract(cf, b, QuadExtractOptions(edge_length=0.2))
         out[name] = (rec, b, cf, mesh, m)
     return out
 
@@ -97,7 +98,7 @@ def test_planarity_small_when_field_follows_curvature():
     pl = {}
     for rot in (0.0, 45.0):
         rec, b, _ = make_case("curvature", "dome", target_vertices=1500, rotate_deg=rot)
-        _, m = quad_extract(_cf(rec), b, ELL)
+        _, m = quad_extract(_cf(rec), b, QuadExtractOptions(edge_length=ELL))
         assert m["interior_quad_fraction"] >= 0.98
         pl[rot] = m["planarity_mean"]
     assert pl[0.0] < 1e-3
@@ -106,7 +107,7 @@ def test_planarity_small_when_field_follows_curvature():
 
 def test_boundary_attributes_and_lift():
     rec, b, _ = make_case("star", "saddle", target_vertices=1200, support=["fixed", "free_z", "none", "fixed"])
-    mesh, _ = quad_extract(_cf(rec), b, ELL)
+    mesh, _ = quad_extract(_cf(rec), b, QuadExtractOptions(edge_length=ELL))
     V = mesh["V"]
     P = b["polygon"]
     # every polygon corner is a vertex, flagged
@@ -178,11 +179,11 @@ def test_boundary_aligned_design_is_all_quads():
     plus integer boundary isolines: every face, boundary cells included, is a quad."""
     rec, b, _ = make_case("curvature", "dome", target_vertices=2000)
     cf = _cf(rec, align_boundary=True)
-    _, m = quad_extract(cf, b, 0.2, boundary_align_deg=20.0)
+    _, m = quad_extract(cf, b, QuadExtractOptions(edge_length=0.2, align_boundary=True, boundary_align_deg=20.0))
     assert m["n_boundary_constraints"] > 0
     assert m["quad_fraction"] == 1.0 and m["n_flipped"] == 0
     assert m["mean_corner_deviation_deg"] < 4.0 and m["mean_misalignment_deg"] < 2.0
-    free, _ = quad_extract(cf, b, 0.2)
+    free, _ = quad_extract(cf, b, QuadExtractOptions(edge_length=0.2))
     assert free["is_quad"].mean() < 0.99  # without the constraints the clipped boundary cells are polygons
 
 
@@ -220,7 +221,7 @@ def test_nearly_straight_loaded_corners_are_mesh_vertices(seed, field):
     P, _, _ = random_truss_case(seed)
     P = P / np.ptp(P, axis=0).max() * 4.0
     rec, b, _ = make_case(field=field, height="flat", polygon=P, target_vertices=1500)
-    mesh, m = quad_extract(_cf(rec), b, 0.2)
+    mesh, m = quad_extract(_cf(rec), b, QuadExtractOptions(edge_length=0.2))
     Pb = b["polygon"]
     pc = mesh["polygon_corner"]
     assert sorted(pc[pc >= 0].tolist()) == list(range(len(Pb)))

@@ -237,17 +237,17 @@ def curvature_quad_mesh(surface: dict, boundary: dict, edge_length: float, *, ra
     :func:`fair_surface`) at ``edge_length`` (m): principal directions by ``igl.principal_curvature`` (k-ring
     ``radius``, in mean edge lengths), the cross field of :func:`nodes.quad.crossfield.cross_field` (its
     anisotropy weight from |kappa1 - kappa2|, so near-umbilic regions follow their neighbours), then
-    :func:`nodes.quad.quadmesh.quad_extract` (``quad_kw``: its parameters) on the Boundary. Returns (PolyMesh
+    :func:`nodes.quad.quadmesh.quad_extract` (``quad_kw``: further fields of its QuadExtractOptions) on the Boundary. Returns (PolyMesh
     record with the extra ``n_corner_ears``, the cross field record). When ears were cut, QuadExtract's per-face
     ``interior_face`` and ``corner_angle_deg`` are dropped (planarity, is_quad, flipped, n_sides recomputed)."""
     from nodes.quad.crossfield import cross_field
-    from nodes.quad.quadmesh import quad_extract
+    from nodes.quad.quadmesh import QuadExtractOptions, quad_extract
 
     V = np.ascontiguousarray(surface["V"], dtype=np.float64)
     F = np.ascontiguousarray(surface["F"], dtype=np.int64)
     pd1, _, k1, k2, _ = igl.principal_curvature(V, F, int(radius))
     cr = cross_field(V, F, pd1, k1, k2, surface.get("boundary_vertex"))
-    mesh, _ = quad_extract(cr, boundary, float(edge_length), **quad_kw)
+    mesh, _ = quad_extract(cr, boundary, QuadExtractOptions(edge_length=float(edge_length), **quad_kw))
     mesh = dict(mesh)
     _finish_corner_ears(mesh, cut_corner_ears, always=False)
     return mesh, cr

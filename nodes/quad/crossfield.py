@@ -20,13 +20,17 @@ edge; the field is averaged over about 1/sqrt(lambda) faces (lambda = 0.05: ~4-5
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import igl
 import numpy as np
 import scipy.sparse as sp
 
+from nodegraph.options import option
 from nodes.solver.linalg import make_backend
 
 __all__ = [
+    "CrossFieldOptions",
     "cross_field",
     "face_frames",
     "interior_edges",
@@ -142,12 +146,29 @@ def signed_vertex_index(V, F, theta, edges, boundary_vertex):
     return kv
 
 
-def cross_field(V, F, dir1, sigma1=None, sigma2=None, boundary_vertex=None, smoothing=0.05,
-                align_boundary=False, boundary_weight=100.0) -> dict:
+@dataclass(frozen=True)
+class CrossFieldOptions:
+    """Settings of :func:`cross_field` (the CrossField node's parameters)."""
+
+    smoothing: float = option(0.05, min=1e-6, max=1e6, unit="1",
+                              doc="lambda: weight of the per-face data term against the per-edge smoothness term "
+                                  "(dimensionless); the field is averaged over about 1/sqrt(lambda) faces")
+    align_boundary: bool = option(False, unit="1",
+                                  doc="pull the faces along the boundary to the cross containing the boundary "
+                                      "direction")
+    boundary_weight: float = option(100.0, min=0.0, unit="1",
+                                    doc="weight of the boundary alignment term (replaces smoothing * c_f on boundary "
+                                        "faces)")
+
+
+def cross_field(V, F, dir1, sigma1=None, sigma2=None, boundary_vertex=None,
+                opts: CrossFieldOptions = CrossFieldOptions()) -> dict:
     """CrossField record from per-vertex principal directions on the lifted surface V = (x, y, s).
 
     dir1: (nv,3) unit tangents (any arm of the cross; dir2 = N x dir1 is implied).
-    sigma1, sigma2: principal stresses (N/m) used for the anisotropy weight (optional)."""
+    sigma1, sigma2: principal stresses (N/m) used for the anisotropy weight (optional).
+    opts: smoothing, boundary alignment (:class:`CrossFieldOptions`)."""
+    smoothing, align_boundary, boundary_weight = opts.smoothing, opts.align_boundary, opts.boundary_weight
     V = np.ascontiguousarray(V, float)
     F = np.ascontiguousarray(F, np.int64)
     if len(dir1) != len(V):

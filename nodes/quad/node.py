@@ -6,10 +6,10 @@ import time
 import numpy as np
 
 from nodegraph.errors import NodeError
-from nodegraph.node import Input, Node, Output, Param
+from nodegraph.node import Input, Node, Output
 
-from .crossfield import cross_field
-from .quadmesh import quad_extract
+from .crossfield import CrossFieldOptions, cross_field
+from .quadmesh import QuadExtractOptions, quad_extract
 
 __all__ = ["CrossField", "QuadExtract", "quad_count_error"]
 
@@ -40,25 +40,16 @@ class CrossField(Node):
     (docs/quad.md). Reports the singularities with their signed index in quarter turns."""
     inputs = {"field": Input("StressField", doc="principal directions dir1 per vertex on the design surface")}
     outputs = {"cross": Output("CrossField", doc="per-face cross d1 (d2 = n x d1), singularities")}
-    params = {
-        "smoothing": Param("float", default=0.05, min=1e-6, max=1e6, unit="1",
-                           doc="lambda: weight of the per-face data term against the per-edge smoothness term "
-                               "(dimensionless); the field is averaged over about 1/sqrt(lambda) faces"),
-        "align_boundary": Param("bool", default=False, unit="1",
-                                doc="pull the faces along the boundary to the cross containing the boundary direction"),
-        "boundary_weight": Param("float", default=100.0, min=0.0, unit="1",
-                                 doc="weight of the boundary alignment term (replaces smoothing * c_f on boundary faces)"),
-    }
+    options = CrossFieldOptions
 
-    def run(self, ctx, field, smoothing, align_boundary, boundary_weight):
+    def run(self, ctx, field, opts):
         t = time.perf_counter()
         for k in ("V", "F", "dir1"):
             if k not in field:
                 raise NodeError(f"StressField has no field {k!r}", input="field")
         try:
             rec = cross_field(field["V"], field["F"], field["dir1"], field.get("sigma1"), field.get("sigma2"),
-                              field.get("boundary_vertex"), smoothing=smoothing, align_boundary=align_boundary,
-                              boundary_weight=boundary_weight)
+                              field.get("boundary_vertex"), opts)
         except ValueError as e:
             raise NodeError(str(e), input="field") from None
         k = rec["singular_index"]
@@ -78,26 +69,10 @@ class QuadExtract(Node):
     inputs = {"cross": Input("CrossField", doc="cross field on the lifted surface"),
               "boundary": Input("Boundary", doc="the exact polygon to clip against, with support kinds")}
     outputs = {"mesh": Output("PolyMesh", doc="polygon mesh, mostly quads, counter-clockwise seen from +z")}
-    params = {
-        "edge_length": Param("float", unit="m", min=0.0, doc="target edge length of the quads"),
-        "alignment_weight": Param("float", default=10.0, min=0.0, max=1e4, unit="1",
-                                  doc="alpha: extra weight of the cross terms (grad u . d2)^2 + (grad v . d1)^2; "
-                                      "frees the scale along each family, improves alignment"),
-        "stiffening_passes": Param("int", default=10, min=0, max=50, unit="1",
-                                   doc="maximum number of stiffening re-solves while uv triangles are flipped"),
-        "min_cell_area": Param("float", default=0.25, min=0.0, max=1.0, unit="1",
-                               doc="boundary cells smaller than this times edge_length^2 are collapsed onto the boundary"),
-        "snap_distance": Param("float", default=0.4, min=0.0, max=1.0, unit="1",
-                               doc="how far (times edge_length) a corner may be moved onto the boundary when collapsing"),
-        "align_boundary": Param("bool", default=False, unit="1",
-                                doc="make boundary edges that follow the cross integer isolines (with CrossField "
-                                    "align_boundary: whole boundary cells become quads)"),
-        "boundary_align_deg": Param("float", default=20.0, min=0.0, max=45.0, unit="deg",
-                                    doc="a boundary edge within this angle of an arm of the cross is constrained"),
-    }
+    options = QuadExtractOptions
 
-    def run(self, ctx, cross, boundary, edge_length, alignment_weight, stiffening_passes, min_cell_area,
-            snap_distance, align_boundary, boundary_align_deg):
+    def run(self, ctx, cross, boundary, opts):
+        edge_length = opts.edge_length
         if not edge_length > 0:
             raise NodeError("edge_length must be positive", param="edge_length")
         if "polygon" not in boundary:
@@ -110,9 +85,7 @@ class QuadExtract(Node):
             raise NodeError(f"edge_length {edge_length:g} m is too small for a domain of {span:g} m",
                             param="edge_length")
         try:
-            mesh, metrics = quad_extract(cross, boundary, edge_length, alignment_weight, stiffening_passes,
-                                         min_cell_area, snap_distance,
-                                         boundary_align_deg if align_boundary else None)
+            mesh, metrics = quad_extract(cross, boundary, opts)
         except (ValueError, RuntimeError) as e:
             raise NodeError(f"quad extraction failed: {e}") from None
         return {"mesh": mesh}, metrics

@@ -3,30 +3,52 @@
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
+
+from nodegraph.options import option
 
 from . import metrics as M
 from .extract import extract_quad_mesh
 from .miq import seamless_parametrization
 
-__all__ = ["quad_extract"]
+__all__ = ["QuadExtractOptions", "quad_extract"]
 
 
-def quad_extract(cross: dict, boundary: dict, edge_length: float, alignment_weight: float = 10.0,
-                 stiffening_passes: int = 10, min_cell_area: float = 0.25, snap_distance: float = 0.4,
-                 boundary_align_deg: float | None = None):
-    """Field-aligned quad mesh of the domain of ``boundary`` following ``cross``.
+@dataclass(frozen=True)
+class QuadExtractOptions:
+    """Settings of :func:`quad_extract` (the QuadExtract node's parameters)."""
 
-    edge_length (m): target edge length; alignment_weight (1): alpha of the MIQ energy;
-    stiffening_passes: at most this many re-solves with stiffened flipped regions;
-    min_cell_area (1, times edge_length^2): boundary cells below it are collapsed onto the boundary
-    (or merged when thinner than 0.15 edge_length / smaller than 0.05 edge_length^2);
-    snap_distance (1, times edge_length): how far a corner may move onto the boundary;
-    boundary_align_deg (deg): if given, boundary edges within this angle of the cross become
-    integer isolines (use with CrossField align_boundary).
+    edge_length: float = option(unit="m", min=0.0, doc="target edge length of the quads")
+    alignment_weight: float = option(10.0, min=0.0, max=1e4, unit="1",
+                                     doc="alpha: extra weight of the cross terms (grad u . d2)^2 + (grad v . d1)^2; "
+                                         "frees the scale along each family, improves alignment")
+    stiffening_passes: int = option(10, min=0, max=50, unit="1",
+                                    doc="maximum number of stiffening re-solves while uv triangles are flipped")
+    min_cell_area: float = option(0.25, min=0.0, max=1.0, unit="1",
+                                  doc="boundary cells smaller than this times edge_length^2 are collapsed onto the "
+                                      "boundary (or merged when thinner than 0.15 edge_length / smaller than 0.05 "
+                                      "edge_length^2)")
+    snap_distance: float = option(0.4, min=0.0, max=1.0, unit="1",
+                                  doc="how far (times edge_length) a corner may be moved onto the boundary when "
+                                      "collapsing")
+    align_boundary: bool = option(False, unit="1",
+                                  doc="make boundary edges that follow the cross integer isolines (with CrossField "
+                                      "align_boundary: whole boundary cells become quads)")
+    boundary_align_deg: float = option(20.0, min=0.0, max=45.0, unit="deg",
+                                       doc="with align_boundary: a boundary edge within this angle of an arm of the "
+                                           "cross is constrained")
+
+
+def quad_extract(cross: dict, boundary: dict, opts: QuadExtractOptions):
+    """Field-aligned quad mesh of the domain of ``boundary`` following ``cross`` (settings: :class:`QuadExtractOptions`).
+
     Returns (PolyMesh record, metrics dict)."""
+    edge_length, alignment_weight, stiffening_passes = opts.edge_length, opts.alignment_weight, opts.stiffening_passes
+    min_cell_area, snap_distance = opts.min_cell_area, opts.snap_distance
+    boundary_align_deg = opts.boundary_align_deg if opts.align_boundary else None
     ell = float(edge_length)
     if not ell > 0:
         raise ValueError("edge_length must be positive")
