@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from test_fem_structures import funicular_gridshell
 
+from nodegraph.errors import NodeError
 from nodegraph.testing import run_node
 from nodes.airy import AiryStrip
 from nodes.boundary import BoundaryInput
@@ -211,11 +212,6 @@ def test_plane_principal_stresses_and_directions_are_those_of_sigma(tie_field):
     assert axis.sum() > 5 and np.abs(d1[axis, 0]).min() > 0.95 and f["sigma1"][axis].min() > 0
 
 
-@pytest.mark.xfail(strict=True, reason="FormStressOptimize plane mode with boundary_members=false neither counts "
-                   "nor forbids the normal-derivative jump of phi at the boundary (nodes/formstress/plane.py "
-                   "build_plane_problem drops the jump rows): the boundary members are free, the target of the "
-                   "tie is 0.56 N m, below the Michell bound 2 N m, and the interior stresses carry ~0 of the "
-                   "load at x = +-0.5")
 def test_plane_without_boundary_members_keeps_the_michell_bound():
     """Without boundary members the whole load goes through the interior: the target is >= |F| d = 2 N m and
     the cut x = 0.5 carries the unit force."""
@@ -224,6 +220,8 @@ def test_plane_without_boundary_members_keeps_the_michell_bound():
     (N, _), _ = cut_integrals(f["V"][:, :2], f["F"], np.c_[S[:, 0, 0], S[:, 0, 1]], 0.5)
     assert f["target"] >= 2.0 * (1 - 1e-6)
     assert N == pytest.approx(1.0, abs=0.1)
+    with pytest.raises(NodeError, match="guided_projection only"):
+        run_plane(*TIE, 0.08, boundary_members=False, solver="convex")
 
 
 # ------------------------------------------------------------------------------ FormStressOptimize, shell

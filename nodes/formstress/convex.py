@@ -62,10 +62,12 @@ def solve_plane_convex(pb: PlaneProblem, *, solver: str = "CLARABEL", verbose: b
     t = cp.Variable(pb.n)
     cons = [t >= cp.abs(a + c), cp.SOC(t, cp.vstack([a - c, 2 * b]), axis=0)]
     obj = pb.area @ t
-    if len(pb.jlen):
+    if len(pb.jlen) and pb.jumps_free:
         s = cp.Variable(len(pb.jlen))
         cons.append(s >= cp.abs(pb.Jn @ u + pb.jn0))
         obj = obj + pb.jlen @ s
+    elif len(pb.jlen):  # no boundary members: the normal derivative of phi follows the strip's
+        cons.append(pb.Jn @ u + pb.jn0 == 0)
     prob = cp.Problem(cp.Minimize(obj), cons)
     used = solve_conic(prob, solver=solver, verbose=verbose, **solver_opts)
     if u.value is None:

@@ -45,7 +45,9 @@ PLANE_PARAMS: dict[str, Param] = {
                              doc="(plane mode) k-ring of the local fits (enlarged where under-determined)"),
     "boundary_members": Param("bool", default=True,
                               doc="(plane mode) allow a normal-derivative jump of phi along boundary edges: a "
-                                  "boundary member, counted as |jump| x length in the target"),
+                                  "boundary member, counted as |jump| x length in the target; false: the jumps are "
+                                  "a constraint family held at 0 (guided_projection only; what remains is still "
+                                  "counted in the target)"),
     "linear_solver": Param("str", default="auto", choices=BACKENDS,
                            doc="(plane mode) SPD backend of the guided projection steps: 'auto' = 'banded' (LAPACK "
                                "banded Cholesky in RCM order, the sparse default where the band is too wide), "
@@ -65,6 +67,10 @@ def optimize_plane(mesh: dict, boundary: dict, strip: dict, *, solver="guided_pr
         if not boundary_members:
             raise ValueError("discretization 'p2' always counts the boundary members (boundary_members must be true)")
         return _optimize_plane_p2(mesh, strip)
+    if solver == "convex" and not boundary_members:
+        raise ValueError("boundary_members false is solved by guided_projection only: held exactly, the fitted "
+                         "normal derivatives at every boundary incidence over-constrain phi (set solver to "
+                         "'guided_projection' or boundary_members to true)")
     pb = build_plane_problem(mesh["V"], mesh["F"], mesh["boundary_vertex"], mesh["vertex_edge"], strip,
                              fit_degree=plane_fit_degree, rings=plane_fit_rings, boundary_jumps=boundary_members)
     scale = pb.Fs * pb.L
@@ -136,7 +142,7 @@ def _optimize_plane_p2(mesh: dict, strip: dict):
 
 class FormStressOptimize(Node):
     type_id = "FormStressOptimize"
-    version = 5
+    version = 6
     allow_nonfinite = ("history",)  # nan where a residual family is not evaluated (C7 without alignment)
     doc = """Optimal Airy stress potential phi (and, in shell mode, design surface s) on the triangulated
     planform. Plane mode (2D trusses, paper sections 2.3 and 4.2): phi minimizing the total absolute

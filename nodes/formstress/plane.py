@@ -88,6 +88,7 @@ class PlaneProblem:
     Fs: float                   # force scale (N)
     ops: dict                   # full (n, n) operators in scaled units
     origin: np.ndarray
+    jumps_free: bool = True     # boundary members allowed (counted in the target); False: jumps held at 0
 
     def phi_full(self, u: np.ndarray) -> np.ndarray:
         phi = np.empty(self.n)
@@ -163,34 +164,30 @@ def build_plane_problem(V2, F, boundary_vertex, vertex_edge, strip, *, fit_degre
     Dxx, hxx0 = split(ops["xx"])
     Dxy, hxy0 = split(ops["xy"])
     Dyy, hyy0 = split(ops["yy"])
-    if boundary_jumps:
-        from ..geometry.mesh import boundary_edges
+    # the jump rows: counted as boundary members, or (boundary_jumps False) held at zero
+    from ..geometry.mesh import boundary_edges
 
-        be = boundary_edges(F)  # ccw directed, interior on the left
-        a, b = be[:, 0], be[:, 1]
-        # the polygon edge of a boundary mesh edge: a corner "starts" its edge, so the start vertex decides
-        pe = ve[a]
-        t = P[(pe + 1) % npoly] - P[pe]
-        t /= np.linalg.norm(t, axis=1, keepdims=True)
-        nrm = -(t @ JROT.T)  # outward normal n = -J t
-        elen = np.linalg.norm(Xs[b] - Xs[a], axis=1)
-        inc_v = np.r_[a, b]
-        inc_n = np.r_[nrm, nrm]
-        inc_e = np.r_[pe, pe]
-        jlen = np.r_[elen, elen] / 2.0
-        Dx, Dy = ops["x"].tocsr(), ops["y"].tocsr()
-        Jfull = sp.diags(inc_n[:, 0]) @ Dx[inc_v] + sp.diags(inc_n[:, 1]) @ Dy[inc_v]
-        Jfull = Jfull.tocsc()
-        Jn = Jfull[:, interior].tocsr()
-        # strip normal derivative in scaled units: grad/Fs (φ/(Fs L) per x/L)
-        jn0 = Jfull[:, bnd] @ phi_b - np.sum(inc_n * grad[inc_e], axis=1) / Fs
-    else:
-        Jn = sp.csr_matrix((0, len(interior)))
-        jn0 = np.zeros(0)
-        jlen = np.zeros(0)
+    be = boundary_edges(F)  # ccw directed, interior on the left
+    a, b = be[:, 0], be[:, 1]
+    # the polygon edge of a boundary mesh edge: a corner "starts" its edge, so the start vertex decides
+    pe = ve[a]
+    t = P[(pe + 1) % npoly] - P[pe]
+    t /= np.linalg.norm(t, axis=1, keepdims=True)
+    nrm = -(t @ JROT.T)  # outward normal n = -J t
+    elen = np.linalg.norm(Xs[b] - Xs[a], axis=1)
+    inc_v = np.r_[a, b]
+    inc_n = np.r_[nrm, nrm]
+    inc_e = np.r_[pe, pe]
+    jlen = np.r_[elen, elen] / 2.0
+    Dx, Dy = ops["x"].tocsr(), ops["y"].tocsr()
+    Jfull = sp.diags(inc_n[:, 0]) @ Dx[inc_v] + sp.diags(inc_n[:, 1]) @ Dy[inc_v]
+    Jfull = Jfull.tocsc()
+    Jn = Jfull[:, interior].tocsr()
+    # strip normal derivative in scaled units: grad/Fs (φ/(Fs L) per x/L)
+    jn0 = Jfull[:, bnd] @ phi_b - np.sum(inc_n * grad[inc_e], axis=1) / Fs
     return PlaneProblem(n=n, interior=interior, bnd=bnd, phi_b=phi_b, Dxx=Dxx, Dxy=Dxy, Dyy=Dyy, hxx0=hxx0,
                         hxy0=hxy0, hyy0=hyy0, area=area, Jn=Jn, jn0=jn0, jlen=jlen, L=L, Fs=Fs, ops=ops,
-                        origin=origin)
+                        origin=origin, jumps_free=bool(boundary_jumps))
 
 
 def _pad_rows(M: sp.csr_matrix):
@@ -444,11 +441,14 @@ def build_plane_gp(pb: PlaneProblem, *, formulation: str = "nuclear", irls_eps: 
     N = var.size
     iu = slice(0, nI)
 
+    # without boundary members the jumps are a constraint family (held at 0), not part of the target
+    counted = np.ones(nj) if pb.jumps_free else np.zeros(nj)
+
     def jump_rows(X, k):
         u = X[iu]
         if nj == 0:
             return sp.csr_matrix((0, N)), np.zeros(0)
-        wj = np.ones(nj) if k == 0 else _irls_weight(pb.jumps(u), eps_at(k))
+        wj = counted * (np.ones(nj) if k == 0 else _irls_weight(pb.jumps(u), eps_at(k)))
         s = np.sqrt(pb.jlen * wj)
         Kj = sp.hstack([sp.diags(s) @ pb.Jn, sp.csr_matrix((nj, N - nI))]).tocsr()
         return Kj, -s * pb.jn0
@@ -462,7 +462,7 @@ def build_plane_gp(pb: PlaneProblem, *, formulation: str = "nuclear", irls_eps: 
             h = lq.hess(u)
             if k == 0:
                 w00, w01, w11 = np.ones(n), np.zeros(n), np.ones(n)
-                wj = np.ones(nj)
+                wj = counted.copy()
             else:
                 l1, l2, e1, e2 = principal(h[:, 0], h[:, 1], h[:, 2])
                 e = eps_at(k)
@@ -471,7 +471,7 @@ def build_plane_gp(pb: PlaneProblem, *, formulation: str = "nuclear", irls_eps: 
                 w00 = q1 * e1[:, 0] ** 2 + q2 * e2[:, 0] ** 2
                 w01 = q1 * e1[:, 0] * e1[:, 1] + q2 * e2[:, 0] * e2[:, 1]
                 w11 = q1 * e1[:, 1] ** 2 + q2 * e2[:, 1] ** 2
-                wj = _irls_weight(pb.jumps(u), e) if nj else np.zeros(0)
+                wj = counted * _irls_weight(pb.jumps(u), e) if nj else np.zeros(0)
             # tr(H W H) = hᵀ Q h for h = (a, b, c), Q = w00 B0 + w11 B1 + w01 B2 (LocalQuadratic.BASIS_TRACE)
             C = np.stack([w00, w11, w01], axis=1) * A[:, None]
             return lq.assemble(u, C, pb.jlen * wj, h=h)
@@ -512,6 +512,13 @@ def build_plane_gp(pb: PlaneProblem, *, formulation: str = "nuclear", irls_eps: 
             Kj, sj = jump_rows(X, k)
             return sp.vstack([K, Kj]).tocsr(), np.concatenate([np.zeros(2 * n), sj])
 
+    if nj and not pb.jumps_free:
+        Jn_full = sp.hstack([pb.Jn, sp.csr_matrix((nj, N - nI))]).tocsr()
+
+        def no_jump_fn(X):
+            return pb.jumps(X[iu]), Jn_full
+
+        constraints = constraints + [Constraint("no_boundary_member", no_jump_fn, constraint_weight)]
     energies = [Energy("target", energy, target_weight)]
     if formulation == "eigen":  # start λ at the eigenvalues of the initial Hessian
         a, b, c = pb.hessian(var.x0[iu])
