@@ -28,6 +28,8 @@ Procedure:
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -475,6 +477,541 @@ def planarize(V, face_vertices, face_offsets, *, robust: bool = True, projection
     return best
 
 
+# --- the stages of planarize_once ------------------------------------------------------------------
+# planarize_once runs, in order: options -> mesh -> loads and scales -> variables -> constraint
+# families -> energies -> projection (guided phase, least-distance projection, GP polish) -> exact
+# force densities -> verification and report. Each stage below is one of these steps.
+
+
+@dataclass(frozen=True)
+class _Mesh:
+    """The input mesh in the problem's terms (stage "mesh")."""
+
+    V: np.ndarray             # (n,3) m, the input positions
+    top: object               # nodes.planarize.topology.PolyTopology
+    E: np.ndarray             # (m,2) members (the mesh edges)
+    bnd: np.ndarray           # (n,) bool, boundary vertices
+    vs: np.ndarray            # (n,) int8 support codes (nodes.records; -1 inside)
+    mode: str                 # "shell" or "truss2d"
+    d: int                    # 3 (shell) or 2 (truss2d): coordinates that are variables
+    L: float                  # mean edge length, m (the length unit of the problem)
+    poly: np.ndarray | None   # (k,2) m, the boundary polygon
+    corners: np.ndarray       # mesh vertex of each polygon corner
+
+    @property
+    def n(self) -> int:
+        return len(self.V)
+
+    @property
+    def m(self) -> int:
+        return len(self.E)
+
+
+@dataclass(frozen=True)
+class _Loads:
+    """Supports, loads and the scales of the problem (stage "loads")."""
+
+    supported: np.ndarray     # (n,) bool
+    free: np.ndarray          # (n,) bool, the vertices whose equilibrium is a constraint
+    Pgeo: np.ndarray          # (n,3) N, loads at the input geometry
+    P_ext: np.ndarray         # (n,d) N, loads that do not follow the geometry (truss2d boundary forces)
+    P_scale: float            # N, the load unit
+    q_scale: float            # N/m per unit of the q block
+    mu: float                 # member weight in scaled units
+    p_area: float             # face load in scaled units
+    zero: np.ndarray          # (m,) bool, members between two supports (q = 0)
+    q0: np.ndarray            # (m,) initial force densities in units q_scale
+
+
+@dataclass(frozen=True)
+class _Unknowns:
+    """The variable vector of the guided projection and its start (stage "variables")."""
+
+    var: Variables
+    iV: np.ndarray            # (n,d) indices of the vertex block
+    Vn: np.ndarray            # (n,d) start positions / L
+    X0: np.ndarray            # (N,) start
+    f4: np.ndarray            # faces with >= 4 corners (planarity constraints; shell mode)
+    aux: bool                 # load_model "auxiliary"
+    sign: int                 # +1 tension only, -1 compression only, 0 both
+    n_plane_start: int        # vertices moved by the support-plane start
+    sp_E: np.ndarray          # (k,2) gliding boundary members with a spacing constraint
+    sp_t: np.ndarray | None   # (k,2) their input orientation
+    sp_gap: np.ndarray | None  # (k,) their minimal length along it (scaled)
+
+    @property
+    def N(self) -> int:
+        return self.var.size
+
+
+class _Projection(NamedTuple):
+    X: np.ndarray
+    r1: object                # guided phase result (nodes.solver.solve)
+    r2: object                # polish result, None without polish
+    nearest_hist: list
+    worst: float              # largest family RMS at the end
+    used: str                 # the path taken ("nearest", "gp", "gp (fallback)")
+
+
+class _Forces(NamedTuple):
+    Vout: np.ndarray          # (n,3) m
+    load: np.ndarray          # (n,3) N at the final geometry
+    q: np.ndarray             # (m,) N/m
+    lengths: np.ndarray       # (m,) m
+    axial: np.ndarray         # (m,) N
+    lin_res: float            # relative residual of the exact force-density solve
+
+
+def _merged_weights(weights: dict | None) -> dict:
+    """DEFAULT_WEIGHTS updated by the user's ``weights`` (unknown names are an error)."""
+    w = dict(DEFAULT_WEIGHTS)
+    if weights:
+        unknown = set(weights) - set(w)
+        if unknown:
+            raise PlanarizeError(f"unknown weights {sorted(unknown)}; known: {sorted(w)}", "weights")
+        w.update({k: float(v) for k, v in weights.items()})
+    return w
+
+
+def _check_projection_options(aux_metric, nearest_proximal, support_metric, compression_only, tension_only):
+    if not (aux_metric > 0 or nearest_proximal > 0):
+        raise PlanarizeError("aux_metric = 0 needs nearest_proximal > 0 (the projection's system is singular "
+                             "otherwise)", "aux_metric")
+    if aux_metric < 0 or nearest_proximal < 0 or support_metric <= 0:
+        raise PlanarizeError("aux_metric and nearest_proximal must be >= 0, support_metric > 0", "aux_metric")
+    if compression_only and tension_only:
+        raise PlanarizeError("compression_only and tension_only exclude each other", "compression_only")
+
+
+def _mesh_stage(V, face_vertices, face_offsets, boundary_vertex, vertex_support, polygon, polygon_forces,
+                polygon_corner, mode) -> _Mesh:
+    """The input mesh: topology, boundary vertices, supports, mode, length unit L, polygon corners."""
+    V = np.asarray(V, dtype=np.float64)
+    if V.ndim != 2 or V.shape[1] not in (2, 3):
+        raise PlanarizeError(f"V must be (n,3), got {V.shape}", "mesh")
+    if V.shape[1] == 2:
+        V = np.c_[V, np.zeros(len(V))]
+    n = len(V)
+    top = poly_topology(face_vertices, face_offsets, n)
+    used = np.zeros(n, bool)
+    used[top.face_vertices] = True
+    if not used.all():
+        raise PlanarizeError(f"{int((~used).sum())} vertices belong to no face; compact the mesh first", "mesh")
+    E = top.edges
+    bnd = np.zeros(n, bool)
+    bnd[E[top.edge_faces == 1].ravel()] = True
+    if boundary_vertex is not None:
+        bnd |= np.asarray(boundary_vertex, dtype=bool)
+    vs = np.full(n, -1, np.int8) if vertex_support is None else np.asarray(vertex_support, dtype=np.int8)
+    has_forces = polygon_forces is not None and np.any(np.asarray(polygon_forces) != 0)
+    if mode == "auto":
+        mode = "truss2d" if has_forces else "shell"
+    if mode not in ("shell", "truss2d"):
+        raise PlanarizeError(f"mode must be 'auto', 'shell' or 'truss2d', got {mode!r}", "mode")
+    d = 3 if mode == "shell" else 2
+    L = float(np.mean(np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1)))
+    if not L > 0:
+        raise PlanarizeError("degenerate mesh: zero mean edge length", "mesh")
+    poly = None if polygon is None else np.asarray(polygon, dtype=np.float64)
+    corners = np.zeros(0, np.int64)
+    if poly is not None:
+        corners = corner_vertices(V, bnd, poly, polygon_corner)
+    return _Mesh(V, top, E, bnd, vs, mode, d, L, poly, corners)
+
+
+def _load_scale(Pgeo: np.ndarray, free: np.ndarray, mode: str) -> float:
+    """The load unit P (N): the mean free-vertex load in shells, the mean |boundary force| in 2D."""
+    Pmag = np.linalg.norm(Pgeo, axis=1)
+    P_scale = float(Pmag[free].mean()) if Pmag[free].max() > 0 else 1.0
+    if mode == "truss2d":
+        if not np.any(Pmag > 0):
+            raise PlanarizeError("truss2d mode needs non-zero boundary forces", "boundary")
+        P_scale = float(Pmag[Pmag > 0].mean())
+    return P_scale
+
+
+def _load_stage(mesh: _Mesh, polygon_forces, face_load: float, member_weight: float, init_damp: float,
+                backend: str) -> _Loads:
+    """Supports and loads (``face_load`` N/m^2, ``member_weight`` N/m lumped to the vertices in -z in shell
+    mode; the polygon forces at the corners in truss2d mode), the load unit and the initial q."""
+    V, E, n, d, L = mesh.V, mesh.E, mesh.n, mesh.d, mesh.L
+    if mesh.mode == "shell":
+        supported = (mesh.vs == 1) | (mesh.vs == 2)
+        Pgeo = chk.lumped_loads(V, mesh.top.face_vertices, mesh.top.face_offsets, E, face_load, member_weight)
+        P_ext = np.zeros((n, 3))
+    else:
+        if mesh.poly is None or polygon_forces is None:
+            raise PlanarizeError("truss2d mode needs the Boundary's polygon and forces", "boundary")
+        supported = np.zeros(n, bool)
+        P_ext = np.zeros((n, 2))
+        np.add.at(P_ext, mesh.corners, np.asarray(polygon_forces, dtype=np.float64))
+        Pgeo = np.c_[P_ext, np.zeros(n)]
+    free = ~supported
+    if not free.any():
+        raise PlanarizeError("every vertex is supported: nothing to balance", "mesh")
+    P_scale = _load_scale(Pgeo, free, mesh.mode)
+    # initial q: least squares at the input geometry (GL lsqr_force_densities), in units P_scale / L
+    zero = supported[E[:, 0]] & supported[E[:, 1]]      # members between two supports: q = 0
+    keep = np.flatnonzero(~zero)
+    C0 = equilibrium_matrix(V[:, :d] / L, E, free)
+    b0 = -(Pgeo[:, :d] / P_scale)[free].ravel()
+    q0 = np.zeros(mesh.m)
+    q0[keep] = damped_least_squares(C0[:, keep], b0, init_damp ** 2, backend=backend)
+    # rescale so that the force densities are O(1): the load unit becomes the typical member force
+    # (shallow shells carry loads with member forces >> vertex loads; with q ~ 1 the step balances
+    # changes of q and of the geometry instead of moving vertices to fix equilibrium)
+    q_typ = float(np.sqrt(np.mean(q0[keep] ** 2))) if len(keep) else 0.0
+    if q_typ > 1.0:
+        P_scale *= q_typ
+        q0 /= q_typ
+    shell = mesh.mode == "shell"
+    mu = member_weight * L / P_scale if shell else 0.0
+    p_area = face_load * L * L / P_scale if shell else 0.0
+    return _Loads(supported, free, Pgeo, P_ext, P_scale, P_scale / L, mu, p_area, zero, q0)
+
+
+def _valid_vertices(fixed_vertices, n: int) -> np.ndarray:
+    return np.asarray([int(v) for v in fixed_vertices if 0 <= int(v) < n], dtype=np.int64)
+
+
+def _spacing_members(mesh: _Mesh, Vn: np.ndarray, glide: bool, boundary_spacing: float, fixed_vertices):
+    """Boundary members that glide (not both ends fixed in x, y): they keep their orientation and
+    ``boundary_spacing`` x their input length along the boundary (spacing family). Returns the members,
+    their unit directions, the minimal lengths and the start of the slack variables mu."""
+    sp_E = np.zeros((0, 2), np.int64)
+    if mesh.poly is None or not glide or not boundary_spacing > 0:
+        return sp_E, None, None, None
+    E, bnd, corners = mesh.E, mesh.bnd, mesh.corners
+    xy_fixed = np.zeros(mesh.n, bool)
+    xy_fixed[corners[corners >= 0]] = True
+    xy_fixed[_valid_vertices(fixed_vertices, mesh.n)] = True
+    be = E[(mesh.top.edge_faces == 1) & bnd[E[:, 0]] & bnd[E[:, 1]]]
+    be = be[~(xy_fixed[be[:, 0]] & xy_fixed[be[:, 1]])]
+    dxy = Vn[be[:, 1], :2] - Vn[be[:, 0], :2]
+    lxy = np.linalg.norm(dxy, axis=1)
+    ok = lxy > 0
+    sp_E, sp_t, sp_gap = be[ok], dxy[ok] / lxy[ok, None], float(boundary_spacing) * lxy[ok]
+    return sp_E, sp_t, sp_gap, np.sqrt(np.maximum(lxy[ok] - sp_gap, 0.0))
+
+
+def _variable_stage(mesh: _Mesh, loads: _Loads, *, support_plane: bool, glide: bool, polygon_z, fixed_vertices,
+                    load_model: str, sign: int, boundary_spacing: float) -> _Unknowns:
+    """The variables (positions / L, face normals, q, auxiliaries, sign and spacing slacks) and their start
+    (the input, or the support-plane start)."""
+    V, top, E, n, d, L = mesh.V, mesh.top, mesh.E, mesh.n, mesh.d, mesh.L
+    n_plane_start = 0
+    Vstart = V
+    if support_plane and mesh.mode == "shell" and glide and polygon_z is not None:
+        Vstart, n_plane_start = support_plane_start(V, top.face_vertices, top.face_offsets, mesh.vs, L)
+        keep_in = _valid_vertices(fixed_vertices, n)
+        Vstart[keep_in] = V[keep_in]                          # user-fixed vertices keep their input position
+    Vn = Vstart[:, :d] / L
+    var = Variables()
+    var.add("V", Vn)
+    iV = var.indices("V")
+    f4 = np.flatnonzero(top.deg >= 4) if mesh.mode == "shell" else np.zeros(0, np.int64)
+    cv, cf = top.face_vertices, top.corner_face
+    Pc = Vstart[cv] / L
+    vec_area = np.zeros((top.nf, 3))
+    np.add.at(vec_area, cf, 0.5 * np.cross(Pc, Pc[top.corner_next]))
+    area = np.linalg.norm(vec_area, axis=1)
+    if len(f4):
+        var.add("n", vec_area[f4] / np.maximum(area[f4], 1e-300)[:, None])
+    var.add("q", np.zeros(mesh.m))
+    if load_model not in ("auxiliary", "direct"):
+        raise PlanarizeError(f"load_model must be 'auxiliary' or 'direct', got {load_model!r}", "load_model")
+    aux = load_model == "auxiliary"
+    if loads.mu != 0.0 and aux:
+        var.add("l", np.linalg.norm(Vn[E[:, 1]] - Vn[E[:, 0]], axis=1))
+    if loads.p_area != 0.0 and aux:
+        var.add("A", vec_area)
+        var.add("a", area)
+    if sign:
+        var.add("lam", np.zeros(mesh.m))
+    sp_E, sp_t, sp_gap, mu0 = _spacing_members(mesh, Vn, glide, boundary_spacing, fixed_vertices)
+    if len(sp_E):
+        var.add("mu", mu0)
+    q0 = np.where(sign * loads.q0 > 0, loads.q0, 0.0) if sign else loads.q0
+    X0 = var.x0
+    X0[var["q"]] = q0
+    if sign:
+        X0[var["lam"]] = np.sqrt(np.abs(q0))
+    return _Unknowns(var, iV, Vn, X0, f4, aux, sign, n_plane_start, sp_E, sp_t, sp_gap)
+
+
+def _shape_constraints(mesh: _Mesh, loads: _Loads, unk: _Unknowns, w: dict) -> list[Constraint]:
+    """Planarity and unit normals, the auxiliary load variables, vertex equilibrium, the sign of q."""
+    top, E, N, iV, var, f4 = mesh.top, mesh.E, unk.N, unk.iV, unk.var, unk.f4
+    cv, cf = top.face_vertices, top.corner_face
+    mu, p_area, aux = loads.mu, loads.p_area, unk.aux
+    cons: list[Constraint] = []
+    if len(f4):
+        he = np.flatnonzero(np.isin(cf, f4))
+        fpos = np.searchsorted(f4, cf[he])
+        iN = var.indices("n")
+        cons.append(Constraint("planarity", fam.planarity_family(iV, iN, cv[he], cv[top.corner_next[he]], fpos, N),
+                               w["planarity"]))
+        cons.append(Constraint("unit_normal", fam.unit_normal_family(iN, N), w["unit_normal"]))
+    il = ia = None
+    if mu != 0.0 and aux:
+        il = var.indices("l")
+        cons.append(Constraint("edge_length", fam.edge_length_family(iV, il, E, N), w["auxiliary"]))
+    if p_area != 0.0 and aux:
+        iA, ia = var.indices("A"), var.indices("a")
+        cons.append(Constraint("vector_area", fam.vector_area_family(iV, iA, cv, cf, top.corner_next,
+                                                                     top.corner_prev, N), w["auxiliary"]))
+        cons.append(Constraint("area", fam.area_family(iA, ia, N), w["auxiliary"]))
+    iq = var.indices("q")
+    extra = None
+    if not aux and mesh.d == 3 and (mu != 0.0 or p_area != 0.0):
+        extra = fam.direct_load_family(iV, E, loads.free, N, mu=mu, p_area=p_area, corner_vertex=cv, corner_face=cf,
+                                       corner_next=top.corner_next, corner_prev=top.corner_prev, deg=top.deg)
+    cons.append(Constraint("equilibrium", fam.equilibrium_family(
+        iV, iq, E, loads.free, loads.P_ext / loads.P_scale, N, il=il, mu=mu if aux else 0.0, ia=ia,
+        p_area=p_area if aux else 0.0, corner_vertex=cv, corner_face=cf, deg=top.deg, extra=extra),
+        w["equilibrium"]))
+    if unk.sign:
+        cons.append(Constraint("sign", fam.sign_family(iq, var.indices("lam"), float(unk.sign), N), w["sign"]))
+    return cons
+
+
+def _fixed_constraint(mesh: _Mesh, loads: _Loads, unk: _Unknowns, fixed_vertices, glide: bool, w: dict):
+    """The "fixed" family: user-fixed vertices (all coordinates, at their input), polygon corners (x, y;
+    z too for fixed supports), q = 0 between two supports, and in truss2d mode without fixed vertices the
+    rigid-body modes. Returns (the constraint or None, the user-fixed vertices)."""
+    n, d, corners, iV, Vn = mesh.n, mesh.d, mesh.corners, unk.iV, unk.Vn
+    fixed_idx, fixed_val = [], []
+    fv_user = np.asarray(list(fixed_vertices), dtype=np.int64)
+    if len(fv_user) and (fv_user.min() < 0 or fv_user.max() >= n):
+        raise PlanarizeError(f"fixed_vertices must be vertex indices in [0, {n})", "fixed_vertices")
+    if len(fv_user):
+        fixed_idx.append(iV[fv_user].ravel())
+        fixed_val.append((mesh.V[fv_user, :d] / mesh.L).ravel())      # the input, not the support-plane start
+    if len(corners) and glide:
+        cu = np.unique(corners)
+        fixed_idx.append(iV[cu, :2].ravel())
+        fixed_val.append(Vn[cu, :2].ravel())
+        if d == 3:
+            cz = cu[mesh.vs[cu] == 2]
+            fixed_idx.append(iV[cz, 2])
+            fixed_val.append(Vn[cz, 2])
+    if np.any(loads.zero):
+        fixed_idx.append(unk.var.indices("q")[loads.zero])
+        fixed_val.append(np.zeros(int(loads.zero.sum())))
+    if mesh.mode == "truss2d" and not (len(corners) and glide) and len(fv_user) == 0:
+        # rigid-body modes of the geometry: pin vertex 0 (translations) and, at the vertex farthest
+        # from it, the coordinate that a rotation about vertex 0 changes most
+        far = int(np.argmax(np.linalg.norm(Vn - Vn[0], axis=1)))
+        c = 1 if abs(Vn[far, 0] - Vn[0, 0]) >= abs(Vn[far, 1] - Vn[0, 1]) else 0
+        fixed_idx += [iV[0], iV[far, c:c + 1]]
+        fixed_val += [Vn[0], Vn[far, c:c + 1]]
+    if not fixed_idx:
+        return None, fv_user
+    idx = np.concatenate(fixed_idx)
+    val = np.concatenate(fixed_val)
+    idx, first = np.unique(idx, return_index=True)
+    return Constraint("fixed", fam.fixed_family(idx, val[first], unk.N), w["fixed"]), fv_user
+
+
+def _boundary_constraints(mesh: _Mesh, unk: _Unknowns, fv_user: np.ndarray, glide: bool, polygon_z,
+                          w: dict) -> list[Constraint]:
+    """Boundary gliding along the polygon (heights of fixed supports too) and the spacing of gliding
+    boundary members."""
+    cons: list[Constraint] = []
+    if mesh.poly is not None and glide:
+        cset = set(mesh.corners.tolist()) | set(fv_user.tolist())
+        gv = np.array([v for v in np.flatnonzero(mesh.bnd) if v not in cset], dtype=np.int64)
+        if len(gv):
+            hv = gv[mesh.vs[gv] == 2] if (mesh.d == 3 and polygon_z is not None) else None
+            z = None if polygon_z is None else np.asarray(polygon_z, dtype=np.float64) / mesh.L
+            cons.append(Constraint("glide", fam.glide_family(unk.iV, gv, mesh.poly / mesh.L, unk.N, heights=z,
+                                                             height_verts=hv), w["glide"]))
+    if len(unk.sp_E):
+        cons.append(Constraint("spacing", fam.spacing_family(unk.iV, unk.sp_E, unk.sp_t, unk.sp_gap,
+                                                             unk.var.indices("mu"), unk.N), w["glide"]))
+    return cons
+
+
+def _energy_terms(mesh: _Mesh, unk: _Unknowns, fv_user: np.ndarray, w: dict, design_V, design_F) -> list:
+    """The guiding energies (name, function, weight): polyline fairness, anchor to the start, closeness to
+    the design surface (shell mode; default: the input mesh)."""
+    n, d, L, N, Vn, corners = mesh.n, mesh.d, mesh.L, unk.N, unk.Vn, mesh.corners
+    excl = np.unique(np.r_[corners, fv_user]) if len(corners) or len(fv_user) else np.zeros(0, np.int64)
+    S = fairness_stencils(mesh.top, Vn, mesh.bnd, excl)
+    Kf = sp.kron(S, sp.identity(d), format="csr")          # row-major V block: index v*d + c
+    Kf = sp.hstack([Kf, sp.csr_matrix((Kf.shape[0], N - Kf.shape[1]))], format="csr")
+    ens = [("fairness", fam.linear_energy(Kf, np.zeros(Kf.shape[0])), w["fairness"])]
+    Ka = sp.hstack([sp.identity(n * d, format="csr"), sp.csr_matrix((n * d, N - n * d))], format="csr")
+    ens.append(("anchor", fam.linear_energy(Ka, Vn.ravel()), w["anchor"]))
+    if d == 3:
+        if design_V is not None and design_F is not None:
+            RV, RF = np.asarray(design_V, dtype=np.float64) / L, np.asarray(design_F, dtype=np.int64)
+        else:
+            RV, RF = mesh.V / L, fan_triangulate(mesh.top)
+        ens.append(("closeness", fam.closeness_energy(unk.iV, np.arange(n), RV, RF, N), w["closeness"]))
+    return ens
+
+
+def _weighted_energies(ens: list, factor: float) -> list[Energy]:
+    return [Energy(name, fn, weight * factor) for name, fn, weight in ens if weight > 0]
+
+
+def _phase_progress(progress, phase: str):
+    if progress is None:
+        return None
+    return lambda k, info: progress(f"{phase} iteration {k}", **{f"rms_{a}": b for a, b in info["rms"].items()})
+
+
+def _stall_callback(cnames: list[str]):
+    def stall(k, X, history):
+        # phase 1: stop once the guided iteration has settled (no family improves by 5 %)
+        if k < 2:
+            return True
+        return not all(history[c][-1] > 0.95 * history[c][-2] for c in cnames)
+    return stall
+
+
+def _feasible_callback(cnames: list[str], tol: float):
+    def feasible(k, X, history):
+        # phase 2: stop once every constraint family's RMS residual is below tol
+        return not all(history[c][-1] < tol for c in cnames)
+    return feasible
+
+
+def _projection_stage(unk: _Unknowns, cons: list[Constraint], ens: list, supported: np.ndarray, *,
+                      projection: str, iterations: int, fallback: bool, tol: float, eps: float, backend: str,
+                      progress, polish_iterations: int, polish_factor: float, nearest_iterations: int,
+                      nearest_tol: float, aux_metric: float, support_metric: float, line_search: bool,
+                      nearest_proximal: float, nearest_refinements: int) -> _Projection:
+    """Guided phase, least-distance projection to the input, GP polish (module doc, steps 1-2); with
+    ``fallback``, the guided path of Tang et al. when the least-distance path misses tol."""
+    var, iV, X0, N = unk.var, unk.iV, unk.X0, unk.N
+    cnames = [c.name for c in cons]
+    pf = float(polish_factor)
+    if projection not in ("nearest", "gp"):
+        raise PlanarizeError(f"projection must be 'nearest' or 'gp', got {projection!r}", "projection")
+
+    def phases(proj: str, guided_iterations: int):
+        r1 = solve(var, cons, _weighted_energies(ens, 1.0), X0=X0, max_iter=int(guided_iterations), tol=tol,
+                   eps=eps, backend=backend, callback=_stall_callback(cnames),
+                   progress=_phase_progress(progress, "planarize"))
+        X = r1.X
+        nearest_hist: list[float] = []
+        if proj == "nearest" and nearest_iterations > 0:
+            # least-distance projection to the INPUT (vertices weight 1, supported vertices
+            # support_metric, normals / force densities / auxiliaries aux_metric), then the GP polish
+            metric = np.full(N, float(aux_metric))
+            metric[iV.ravel()] = 1.0
+            metric[iV[supported].ravel()] = float(support_metric)
+            X, nearest_hist = least_distance_projection(cons, X, X0, metric, iterations=int(nearest_iterations),
+                                                        tol=max(float(nearest_tol), float(tol)), backend=backend,
+                                                        line_search=line_search, proximal=float(nearest_proximal),
+                                                        refinements=int(nearest_refinements))
+            if progress is not None:
+                progress("least-distance projection", rms_max=nearest_hist[-1])
+        r2 = None
+        if polish_iterations > 0:
+            r2 = solve(var, cons, _weighted_energies(ens, pf), X0=X, max_iter=int(polish_iterations), tol=tol,
+                       eps=eps, backend=backend, callback=_feasible_callback(cnames, tol),
+                       progress=_phase_progress(progress, "polish"))
+            X = r2.X
+        worst = max(((r2 or r1).rms[c] for c in cnames), default=0.0)
+        return X, r1, r2, nearest_hist, worst
+
+    out = _Projection(*phases(projection, iterations), projection)
+    if fallback and projection == "nearest" and out.worst >= tol:
+        # the least-distance path did not reach the constraints (hard meshes): fall back to the guided
+        # path of Tang et al. from the input and keep whichever ends closer to feasible
+        alt = phases("gp", max(int(iterations), 10))
+        if alt[4] < out.worst:
+            out = _Projection(*alt, "gp (fallback)")
+    return out
+
+
+def _force_stage(mesh: _Mesh, loads: _Loads, unk: _Unknowns, X: np.ndarray, face_load: float,
+                 member_weight: float, sign: int, backend: str) -> _Forces:
+    """Exact force densities at the final geometry (module doc, step 3)."""
+    n, d, L, E, top = mesh.n, mesh.d, mesh.L, mesh.E, mesh.top
+    Vout_n = unk.var.unpack(X, "V")
+    Vout = np.zeros((n, 3))
+    Vout[:, :d] = Vout_n * L
+    if mesh.mode == "shell":
+        load = chk.lumped_loads(Vout, top.face_vertices, top.face_offsets, E, face_load, member_weight)
+    else:
+        load = loads.Pgeo.copy()
+    q_gp = X[unk.var["q"]].copy()
+    q_hat, lin_res = exact_force_densities(Vout_n, E, loads.free, load[:, :d] / loads.P_scale, q_gp, sign=sign,
+                                           zero=loads.zero, backend=backend)
+    q = q_hat * loads.q_scale
+    lengths = np.linalg.norm(Vout[E[:, 1]] - Vout[E[:, 0]], axis=1)
+    return _Forces(Vout, load, q, lengths, q * lengths, lin_res)
+
+
+def _merged_history(r1, r2) -> dict:
+    hist = {k: list(v) for k, v in r1.history.items()}
+    if r2 is not None:
+        for k, v in r2.history.items():
+            hist[k] = hist.get(k, []) + list(v[1:])
+    return hist
+
+
+def _result_stage(mesh: _Mesh, loads: _Loads, unk: _Unknowns, pr: _Projection, f: _Forces, cnames: list[str], *,
+                  tol: float, t0: float, t_gp: float) -> dict:
+    """Verification with the independent code of :mod:`nodes.planarize_check` (module doc, step 4) and the
+    result dict of :func:`planarize_once`."""
+    V, top, E, n, m, L = mesh.V, mesh.top, mesh.E, mesh.n, mesh.m, mesh.L
+    supported, free, axial, lengths = loads.supported, loads.free, f.axial, f.lengths
+    R = chk.equilibrium_residuals(f.Vout, E, axial, f.load)
+    res = np.linalg.norm(R, axis=1)
+    reaction = np.where(supported[:, None], -R, 0.0)
+    res_free = np.where(free, res, 0.0)
+    total_load = float(np.linalg.norm(f.load, axis=1).sum())
+    shell = mesh.mode == "shell"
+    plan = chk.face_planarity(f.Vout, top.face_vertices, top.face_offsets) if shell else np.zeros(top.nf)
+    plan_in = chk.face_planarity(V, top.face_vertices, top.face_offsets) if shell else np.zeros(top.nf)
+    pl = plan[top.deg >= 4]
+    move = np.linalg.norm(f.Vout - V, axis=1)
+    l_in = np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1)
+    n_collapsed = int(np.sum((lengths < COLLAPSED_MEMBER * L) & (l_in >= COLLAPSED_MEMBER * L)))
+    r1, r2 = pr.r1, pr.r2
+    info = {
+        "mode": mesh.mode,
+        "n_vertices": n, "n_faces": int(top.nf), "n_members": m, "n_quads": int(np.sum(top.deg == 4)),
+        "n_non_quads": int(np.sum(top.deg != 4)), "n_free": int(free.sum()), "n_variables": int(unk.N),
+        "planarity_max": float(pl.max()) if len(pl) else 0.0,
+        "planarity_mean": float(pl.mean()) if len(pl) else 0.0,
+        "planarity_input_max": float(plan_in[top.deg >= 4].max()) if len(pl) else 0.0,
+        "equilibrium_residual_max_n": float(res_free.max()),
+        "equilibrium_residual_rel_max": float(res_free.max() / total_load) if total_load > 0 else 0.0,
+        "total_load_n": total_load,
+        "exact_step_relative_residual": f.lin_res,
+        "mean_movement_m": float(move.mean()), "max_movement_m": float(move.max()),
+        "mean_movement_rel": float(move.mean() / L), "mean_edge_length_m": L,
+        "iterations": int(r1.iterations + (r2.iterations if r2 else 0)),
+        "projection": pr.used, "nearest_iterations": max(len(pr.nearest_hist) - 1, 0),
+        "n_support_plane_start": unk.n_plane_start,
+        "n_spacing_members": len(unk.sp_E),
+        "n_collapsed_members": n_collapsed,
+        "min_member_length_rel": float(lengths.min() / L) if m else 0.0,
+        "constraint_families": list(cnames),
+        "nearest_rms_history": [float(v) for v in pr.nearest_hist],
+        "mean_movement_supported_m": float(move[supported].mean()) if supported.any() else 0.0,
+        "mean_movement_free_m": float(move[free].mean()),
+        "gp_converged": bool(all(v < tol for k, v in (r2 or r1).rms.items() if k in cnames)),
+        "gp_rms": {k: float(v) for k, v in (r2 or r1).rms.items()},
+        "time_gp_s": t_gp, "time_s": time.perf_counter() - t0,
+        "n_tension": int(np.sum(axial > 0)), "n_compression": int(np.sum(axial < 0)),
+        "max_tension_n": float(max(axial.max(), 0.0)), "max_compression_n": float(max(-axial.min(), 0.0)),
+        "backend": r1.backend,
+    }
+    return {
+        "V": f.Vout, "edges": E, "axial_force": axial, "force_density": f.q, "vertex_load": f.load,
+        "residual": res_free, "reaction": reaction, "planarity": plan, "free": free, "supported": supported,
+        "history": _merged_history(r1, r2), "info": info, "face_vertices": top.face_vertices,
+        "face_offsets": top.face_offsets,
+    }
+
+
 def planarize_once(V, face_vertices, face_offsets, *, boundary_vertex=None, vertex_support=None, polygon=None,
               polygon_z=None, polygon_forces=None, polygon_corner=None, design_V=None, design_F=None,
               mode: str = "auto", panel_load: float = 500.0, area_load: float = 0.0, member_weight: float = 165.0,
@@ -523,358 +1060,28 @@ def planarize_once(V, face_vertices, face_offsets, *, boundary_vertex=None, vert
     per-family RMS history).
     """
     t0 = time.perf_counter()
-    w = dict(DEFAULT_WEIGHTS)
-    if weights:
-        unknown = set(weights) - set(w)
-        if unknown:
-            raise PlanarizeError(f"unknown weights {sorted(unknown)}; known: {sorted(w)}", "weights")
-        w.update({k: float(v) for k, v in weights.items()})
-    if not (aux_metric > 0 or nearest_proximal > 0):
-        raise PlanarizeError("aux_metric = 0 needs nearest_proximal > 0 (the projection's system is singular "
-                             "otherwise)", "aux_metric")
-    if aux_metric < 0 or nearest_proximal < 0 or support_metric <= 0:
-        raise PlanarizeError("aux_metric and nearest_proximal must be >= 0, support_metric > 0", "aux_metric")
-    if compression_only and tension_only:
-        raise PlanarizeError("compression_only and tension_only exclude each other", "compression_only")
-    V = np.asarray(V, dtype=np.float64)
-    if V.ndim != 2 or V.shape[1] not in (2, 3):
-        raise PlanarizeError(f"V must be (n,3), got {V.shape}", "mesh")
-    if V.shape[1] == 2:
-        V = np.c_[V, np.zeros(len(V))]
-    n = len(V)
-    top = poly_topology(face_vertices, face_offsets, n)
-    used = np.zeros(n, bool)
-    used[top.face_vertices] = True
-    if not used.all():
-        raise PlanarizeError(f"{int((~used).sum())} vertices belong to no face; compact the mesh first", "mesh")
-    E = top.edges
-    m = len(E)
-    bnd = np.zeros(n, bool)
-    bnd[E[top.edge_faces == 1].ravel()] = True
-    if boundary_vertex is not None:
-        bnd |= np.asarray(boundary_vertex, dtype=bool)
-    vs = np.full(n, -1, np.int8) if vertex_support is None else np.asarray(vertex_support, dtype=np.int8)
-    has_forces = polygon_forces is not None and np.any(np.asarray(polygon_forces) != 0)
-    if mode == "auto":
-        mode = "truss2d" if has_forces else "shell"
-    if mode not in ("shell", "truss2d"):
-        raise PlanarizeError(f"mode must be 'auto', 'shell' or 'truss2d', got {mode!r}", "mode")
-    d = 3 if mode == "shell" else 2
-    L = float(np.mean(np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1)))
-    if not L > 0:
-        raise PlanarizeError("degenerate mesh: zero mean edge length", "mesh")
-
-    poly = None if polygon is None else np.asarray(polygon, dtype=np.float64)
-    corners = np.zeros(0, np.int64)
-    if poly is not None:
-        corners = corner_vertices(V, bnd, poly, polygon_corner)
-
-    # --- supports, loads ---------------------------------------------------------------------------
-    if mode == "shell":
-        supported = (vs == 1) | (vs == 2)
-        Pgeo = chk.lumped_loads(V, top.face_vertices, top.face_offsets, E, panel_load + area_load, member_weight)
-        P_ext = np.zeros((n, 3))
-    else:
-        if poly is None or polygon_forces is None:
-            raise PlanarizeError("truss2d mode needs the Boundary's polygon and forces", "boundary")
-        supported = np.zeros(n, bool)
-        P_ext = np.zeros((n, 2))
-        np.add.at(P_ext, corners, np.asarray(polygon_forces, dtype=np.float64))
-        Pgeo = np.c_[P_ext, np.zeros(n)]
-    free = ~supported
-    if not free.any():
-        raise PlanarizeError("every vertex is supported: nothing to balance", "mesh")
-    Pmag = np.linalg.norm(Pgeo, axis=1)
-    P_scale = float(Pmag[free].mean()) if Pmag[free].max() > 0 else 1.0
-    if mode == "truss2d":
-        if not np.any(Pmag > 0):
-            raise PlanarizeError("truss2d mode needs non-zero boundary forces", "boundary")
-        P_scale = float(Pmag[Pmag > 0].mean())
-    # initial q: least squares at the input geometry (GL lsqr_force_densities), in units P_scale / L
-    zero = supported[E[:, 0]] & supported[E[:, 1]]      # members between two supports: q = 0
-    keep = np.flatnonzero(~zero)
-    C0 = equilibrium_matrix(V[:, :d] / L, E, free)
-    b0 = -(Pgeo[:, :d] / P_scale)[free].ravel()
-    q0 = np.zeros(m)
-    q0[keep] = damped_least_squares(C0[:, keep], b0, init_damp ** 2, backend=backend)
-    # rescale so that the force densities are O(1): the load unit becomes the typical member force
-    # (shallow shells carry loads with member forces >> vertex loads; with q ~ 1 the step balances
-    # changes of q and of the geometry instead of moving vertices to fix equilibrium)
-    q_typ = float(np.sqrt(np.mean(q0[keep] ** 2))) if len(keep) else 0.0
-    if q_typ > 1.0:
-        P_scale *= q_typ
-        q0 /= q_typ
-    q_scale = P_scale / L                                   # N/m per unit of the q block
-    mu = member_weight * L / P_scale if mode == "shell" else 0.0
-    p_area = (panel_load + area_load) * L * L / P_scale if mode == "shell" else 0.0
-
-    # --- variables ------------------------------------------------------------------------------
-    n_plane_start = 0
-    Vstart = V
-    if support_plane and mode == "shell" and glide and polygon_z is not None:
-        Vstart, n_plane_start = support_plane_start(V, top.face_vertices, top.face_offsets, vs, L)
-        keep_in = np.asarray([v for v in fixed_vertices if 0 <= int(v) < n], dtype=np.int64)
-        Vstart[keep_in] = V[keep_in]                          # user-fixed vertices keep their input position
-    Vn = Vstart[:, :d] / L
-    var = Variables()
-    var.add("V", Vn)
-    iV = var.indices("V")
-    f4 = np.flatnonzero(top.deg >= 4) if mode == "shell" else np.zeros(0, np.int64)
-    cv, cf = top.face_vertices, top.corner_face
-    Pc = Vstart[cv] / L
-    vec_area = np.zeros((top.nf, 3))
-    np.add.at(vec_area, cf, 0.5 * np.cross(Pc, Pc[top.corner_next]))
-    area = np.linalg.norm(vec_area, axis=1)
-    if len(f4):
-        var.add("n", vec_area[f4] / np.maximum(area[f4], 1e-300)[:, None])
-    var.add("q", np.zeros(m))
-    if load_model not in ("auxiliary", "direct"):
-        raise PlanarizeError(f"load_model must be 'auxiliary' or 'direct', got {load_model!r}", "load_model")
-    aux = load_model == "auxiliary"
-    if mu != 0.0 and aux:
-        var.add("l", np.linalg.norm(Vn[E[:, 1]] - Vn[E[:, 0]], axis=1))
-    if p_area != 0.0 and aux:
-        var.add("A", vec_area)
-        var.add("a", area)
+    w = _merged_weights(weights)
+    _check_projection_options(aux_metric, nearest_proximal, support_metric, compression_only, tension_only)
+    face_load = panel_load + area_load
+    mesh = _mesh_stage(V, face_vertices, face_offsets, boundary_vertex, vertex_support, polygon, polygon_forces,
+                       polygon_corner, mode)
+    loads = _load_stage(mesh, polygon_forces, face_load, member_weight, init_damp, backend)
     sign = 1 if tension_only else (-1 if compression_only else 0)
-    if sign:
-        var.add("lam", np.zeros(m))
-    # boundary members that glide (not both ends fixed in x, y): keep orientation and boundary_spacing x
-    # their input length along the boundary (spacing family)
-    sp_E = np.zeros((0, 2), np.int64)
-    if poly is not None and glide and boundary_spacing > 0:
-        xy_fixed = np.zeros(n, bool)
-        xy_fixed[corners[corners >= 0]] = True
-        fu = np.asarray([int(v) for v in fixed_vertices if 0 <= int(v) < n], dtype=np.int64)
-        xy_fixed[fu] = True
-        be = E[(top.edge_faces == 1) & bnd[E[:, 0]] & bnd[E[:, 1]]]
-        be = be[~(xy_fixed[be[:, 0]] & xy_fixed[be[:, 1]])]
-        dxy = Vn[be[:, 1], :2] - Vn[be[:, 0], :2]
-        lxy = np.linalg.norm(dxy, axis=1)
-        ok = lxy > 0
-        sp_E, sp_t, sp_gap = be[ok], dxy[ok] / lxy[ok, None], float(boundary_spacing) * lxy[ok]
-        if len(sp_E):
-            var.add("mu", np.sqrt(np.maximum(lxy[ok] - sp_gap, 0.0)))
-    N = var.size
-
-    if sign:
-        q0 = np.where(sign * q0 > 0, q0, 0.0)
-    X0 = var.x0
-    X0[var["q"]] = q0
-    if sign:
-        X0[var["lam"]] = np.sqrt(np.abs(q0))
-
-    # --- constraint families ----------------------------------------------------------------------
-    cons: list[Constraint] = []
-    if len(f4):
-        he = np.flatnonzero(np.isin(cf, f4))
-        fpos = np.searchsorted(f4, cf[he])
-        iN = var.indices("n")
-        cons.append(Constraint("planarity", fam.planarity_family(iV, iN, cv[he], cv[top.corner_next[he]], fpos, N),
-                               w["planarity"]))
-        cons.append(Constraint("unit_normal", fam.unit_normal_family(iN, N), w["unit_normal"]))
-    il = ia = None
-    if mu != 0.0 and aux:
-        il = var.indices("l")
-        cons.append(Constraint("edge_length", fam.edge_length_family(iV, il, E, N), w["auxiliary"]))
-    if p_area != 0.0 and aux:
-        iA, ia = var.indices("A"), var.indices("a")
-        cons.append(Constraint("vector_area", fam.vector_area_family(iV, iA, cv, cf, top.corner_next,
-                                                                     top.corner_prev, N), w["auxiliary"]))
-        cons.append(Constraint("area", fam.area_family(iA, ia, N), w["auxiliary"]))
-    iq = var.indices("q")
-    extra = None
-    if not aux and d == 3 and (mu != 0.0 or p_area != 0.0):
-        extra = fam.direct_load_family(iV, E, free, N, mu=mu, p_area=p_area, corner_vertex=cv, corner_face=cf,
-                                       corner_next=top.corner_next, corner_prev=top.corner_prev, deg=top.deg)
-    cons.append(Constraint("equilibrium", fam.equilibrium_family(
-        iV, iq, E, free, P_ext / P_scale, N, il=il, mu=mu if aux else 0.0, ia=ia, p_area=p_area if aux else 0.0,
-        corner_vertex=cv, corner_face=cf, deg=top.deg, extra=extra), w["equilibrium"]))
-    if sign:
-        cons.append(Constraint("sign", fam.sign_family(iq, var.indices("lam"), float(sign), N), w["sign"]))
-    # fixed: user-fixed vertices (all coordinates), polygon corners (x, y; z too for fixed supports)
-    fixed_idx, fixed_val = [], []
-    fv_user = np.asarray(list(fixed_vertices), dtype=np.int64)
-    if len(fv_user) and (fv_user.min() < 0 or fv_user.max() >= n):
-        raise PlanarizeError(f"fixed_vertices must be vertex indices in [0, {n})", "fixed_vertices")
-    if len(fv_user):
-        fixed_idx.append(iV[fv_user].ravel())
-        fixed_val.append((V[fv_user, :d] / L).ravel())      # the input, not the support-plane start
-    if len(corners) and glide:
-        cu = np.unique(corners)
-        fixed_idx.append(iV[cu, :2].ravel())
-        fixed_val.append(Vn[cu, :2].ravel())
-        if d == 3:
-            cz = cu[vs[cu] == 2]
-            fixed_idx.append(iV[cz, 2])
-            fixed_val.append(Vn[cz, 2])
-    if np.any(zero):
-        fixed_idx.append(iq[zero])
-        fixed_val.append(np.zeros(int(zero.sum())))
-    if mode == "truss2d" and not (len(corners) and glide) and len(fv_user) == 0:
-        # rigid-body modes of the geometry: pin vertex 0 (translations) and, at the vertex farthest
-        # from it, the coordinate that a rotation about vertex 0 changes most
-        far = int(np.argmax(np.linalg.norm(Vn - Vn[0], axis=1)))
-        c = 1 if abs(Vn[far, 0] - Vn[0, 0]) >= abs(Vn[far, 1] - Vn[0, 1]) else 0
-        fixed_idx += [iV[0], iV[far, c:c + 1]]
-        fixed_val += [Vn[0], Vn[far, c:c + 1]]
-    if fixed_idx:
-        idx = np.concatenate(fixed_idx)
-        val = np.concatenate(fixed_val)
-        idx, first = np.unique(idx, return_index=True)
-        cons.append(Constraint("fixed", fam.fixed_family(idx, val[first], N), w["fixed"]))
-    # boundary gliding
-    if poly is not None and glide:
-        cset = set(corners.tolist()) | set(fv_user.tolist())
-        gv = np.array([v for v in np.flatnonzero(bnd) if v not in cset], dtype=np.int64)
-        if len(gv):
-            hv = gv[vs[gv] == 2] if (d == 3 and polygon_z is not None) else None
-            z = None if polygon_z is None else np.asarray(polygon_z, dtype=np.float64) / L
-            cons.append(Constraint("glide", fam.glide_family(iV, gv, poly / L, N, heights=z, height_verts=hv),
-                                   w["glide"]))
-
-    if len(sp_E):
-        cons.append(Constraint("spacing", fam.spacing_family(iV, sp_E, sp_t, sp_gap, var.indices("mu"), N),
-                               w["glide"]))
-
-    # --- energies ---------------------------------------------------------------------------------
-    excl = np.unique(np.r_[corners, fv_user]) if len(corners) or len(fv_user) else np.zeros(0, np.int64)
-    S = fairness_stencils(top, Vn, bnd, excl)
-    Kf = sp.kron(S, sp.identity(d), format="csr")          # row-major V block: index v*d + c
-    Kf = sp.hstack([Kf, sp.csr_matrix((Kf.shape[0], N - Kf.shape[1]))], format="csr")
-    ens = []
-    pf = float(polish_factor)
-    ens.append(("fairness", fam.linear_energy(Kf, np.zeros(Kf.shape[0])), w["fairness"]))
-    Ka = sp.hstack([sp.identity(n * d, format="csr"), sp.csr_matrix((n * d, N - n * d))], format="csr")
-    ens.append(("anchor", fam.linear_energy(Ka, Vn.ravel()), w["anchor"]))
-    if d == 3:
-        if design_V is not None and design_F is not None:
-            RV, RF = np.asarray(design_V, dtype=np.float64) / L, np.asarray(design_F, dtype=np.int64)
-        else:
-            RV, RF = V / L, fan_triangulate(top)
-        ens.append(("closeness", fam.closeness_energy(iV, np.arange(n), RV, RF, N), w["closeness"]))
-
-    def energies(factor):
-        return [Energy(name, fn, weight * factor) for name, fn, weight in ens if weight > 0]
-
-    def prog(phase):
-        if progress is None:
-            return None
-        return lambda k, info: progress(f"{phase} iteration {k}", **{f"rms_{a}": b for a, b in info["rms"].items()})
-
-    cnames = [c.name for c in cons]
-
-    def stall(k, X, history):
-        # phase 1: stop once the guided iteration has settled (no family improves by 5 %)
-        if k < 2:
-            return True
-        return not all(history[c][-1] > 0.95 * history[c][-2] for c in cnames)
-
-    def feasible(k, X, history):
-        # phase 2: stop once every constraint family's RMS residual is below tol
-        return not all(history[c][-1] < tol for c in cnames)
-
-    if projection not in ("nearest", "gp"):
-        raise PlanarizeError(f"projection must be 'nearest' or 'gp', got {projection!r}", "projection")
-    def phases(proj: str, guided_iterations: int):
-        r1 = solve(var, cons, energies(1.0), X0=X0, max_iter=int(guided_iterations), tol=tol, eps=eps,
-                   backend=backend, callback=stall, progress=prog("planarize"))
-        X = r1.X
-        nearest_hist: list[float] = []
-        if proj == "nearest" and nearest_iterations > 0:
-            # least-distance projection to the INPUT (vertices weight 1, supported vertices
-            # support_metric, normals / force densities / auxiliaries aux_metric), then the GP polish
-            metric = np.full(N, float(aux_metric))
-            metric[iV.ravel()] = 1.0
-            metric[iV[supported].ravel()] = float(support_metric)
-            X, nearest_hist = least_distance_projection(cons, X, X0, metric, iterations=int(nearest_iterations),
-                                                        tol=max(float(nearest_tol), float(tol)), backend=backend,
-                                                        line_search=line_search, proximal=float(nearest_proximal),
-                                                        refinements=int(nearest_refinements))
-            if progress is not None:
-                progress("least-distance projection", rms_max=nearest_hist[-1])
-        r2 = None
-        if polish_iterations > 0:
-            r2 = solve(var, cons, energies(pf), X0=X, max_iter=int(polish_iterations), tol=tol, eps=eps,
-                       backend=backend, callback=feasible, progress=prog("polish"))
-            X = r2.X
-        worst = max(((r2 or r1).rms[c] for c in cnames), default=0.0)
-        return X, r1, r2, nearest_hist, worst
-
-    X, r1, r2, nearest_hist, worst = phases(projection, iterations)
-    used = projection
-    if fallback and projection == "nearest" and worst >= tol:
-        # the least-distance path did not reach the constraints (hard meshes): fall back to the guided
-        # path of Tang et al. from the input and keep whichever ends closer to feasible
-        alt = phases("gp", max(int(iterations), 10))
-        if alt[4] < worst:
-            X, r1, r2, nearest_hist, worst = alt
-            used = "gp (fallback)"
+    unk = _variable_stage(mesh, loads, support_plane=support_plane, glide=glide, polygon_z=polygon_z,
+                          fixed_vertices=fixed_vertices, load_model=load_model, sign=sign,
+                          boundary_spacing=boundary_spacing)
+    cons = _shape_constraints(mesh, loads, unk, w)
+    fixed, fv_user = _fixed_constraint(mesh, loads, unk, fixed_vertices, glide, w)
+    if fixed is not None:
+        cons.append(fixed)
+    cons += _boundary_constraints(mesh, unk, fv_user, glide, polygon_z, w)
+    ens = _energy_terms(mesh, unk, fv_user, w, design_V, design_F)
+    pr = _projection_stage(unk, cons, ens, loads.supported, projection=projection, iterations=iterations,
+                           fallback=fallback, tol=tol, eps=eps, backend=backend, progress=progress,
+                           polish_iterations=polish_iterations, polish_factor=polish_factor,
+                           nearest_iterations=nearest_iterations, nearest_tol=nearest_tol, aux_metric=aux_metric,
+                           support_metric=support_metric, line_search=line_search,
+                           nearest_proximal=nearest_proximal, nearest_refinements=nearest_refinements)
     t_gp = time.perf_counter() - t0
-
-    # --- exact force densities at the final geometry ----------------------------------------------
-    Vout_n = var.unpack(X, "V")
-    Vout = np.zeros((n, 3))
-    Vout[:, :d] = Vout_n * L
-    if mode == "shell":
-        load = chk.lumped_loads(Vout, top.face_vertices, top.face_offsets, E, panel_load + area_load, member_weight)
-    else:
-        load = Pgeo.copy()
-    q_gp = X[var["q"]].copy()
-    q_hat, lin_res = exact_force_densities(Vout_n, E, free, load[:, :d] / P_scale, q_gp, sign=sign, zero=zero,
-                                           backend=backend)
-    q = q_hat * q_scale
-    lengths = np.linalg.norm(Vout[E[:, 1]] - Vout[E[:, 0]], axis=1)
-    axial = q * lengths
-
-    # --- verification (independent code) ----------------------------------------------------------
-    R = chk.equilibrium_residuals(Vout, E, axial, load)
-    res = np.linalg.norm(R, axis=1)
-    reaction = np.where(supported[:, None], -R, 0.0)
-    res_free = np.where(free, res, 0.0)
-    total_load = float(np.linalg.norm(load, axis=1).sum())
-    plan = chk.face_planarity(Vout, top.face_vertices, top.face_offsets) if mode == "shell" else np.zeros(top.nf)
-    plan_in = chk.face_planarity(V, top.face_vertices, top.face_offsets) if mode == "shell" else np.zeros(top.nf)
-    pl = plan[top.deg >= 4]
-    move = np.linalg.norm(Vout - V, axis=1)
-    l_in = np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1)
-    n_collapsed = int(np.sum((lengths < COLLAPSED_MEMBER * L) & (l_in >= COLLAPSED_MEMBER * L)))
-    hist = {k: list(v) for k, v in r1.history.items()}
-    if r2 is not None:
-        for k, v in r2.history.items():
-            hist[k] = hist.get(k, []) + list(v[1:])
-    info = {
-        "mode": mode,
-        "n_vertices": n, "n_faces": int(top.nf), "n_members": m, "n_quads": int(np.sum(top.deg == 4)),
-        "n_non_quads": int(np.sum(top.deg != 4)), "n_free": int(free.sum()), "n_variables": int(N),
-        "planarity_max": float(pl.max()) if len(pl) else 0.0,
-        "planarity_mean": float(pl.mean()) if len(pl) else 0.0,
-        "planarity_input_max": float(plan_in[top.deg >= 4].max()) if len(pl) else 0.0,
-        "equilibrium_residual_max_n": float(res_free.max()),
-        "equilibrium_residual_rel_max": float(res_free.max() / total_load) if total_load > 0 else 0.0,
-        "total_load_n": total_load,
-        "exact_step_relative_residual": lin_res,
-        "mean_movement_m": float(move.mean()), "max_movement_m": float(move.max()),
-        "mean_movement_rel": float(move.mean() / L), "mean_edge_length_m": L,
-        "iterations": int(r1.iterations + (r2.iterations if r2 else 0)),
-        "projection": used, "nearest_iterations": max(len(nearest_hist) - 1, 0),
-        "n_support_plane_start": n_plane_start,
-        "n_spacing_members": len(sp_E),
-        "n_collapsed_members": n_collapsed,
-        "min_member_length_rel": float(lengths.min() / L) if m else 0.0,
-        "constraint_families": list(cnames),
-        "nearest_rms_history": [float(v) for v in nearest_hist],
-        "mean_movement_supported_m": float(move[supported].mean()) if supported.any() else 0.0,
-        "mean_movement_free_m": float(move[free].mean()),
-        "gp_converged": bool(all(v < tol for k, v in (r2 or r1).rms.items() if k in cnames)),
-        "gp_rms": {k: float(v) for k, v in (r2 or r1).rms.items()},
-        "time_gp_s": t_gp, "time_s": time.perf_counter() - t0,
-        "n_tension": int(np.sum(axial > 0)), "n_compression": int(np.sum(axial < 0)),
-        "max_tension_n": float(max(axial.max(), 0.0)), "max_compression_n": float(max(-axial.min(), 0.0)),
-        "backend": r1.backend,
-    }
-    return {
-        "V": Vout, "edges": E, "axial_force": axial, "force_density": q, "vertex_load": load, "residual": res_free,
-        "reaction": reaction, "planarity": plan, "free": free, "supported": supported, "history": hist,
-        "info": info, "face_vertices": top.face_vertices, "face_offsets": top.face_offsets,
-    }
+    forces = _force_stage(mesh, loads, unk, pr.X, face_load, member_weight, sign, backend)
+    return _result_stage(mesh, loads, unk, pr, forces, [c.name for c in cons], tol=tol, t0=t0, t_gp=t_gp)
