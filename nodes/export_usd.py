@@ -42,6 +42,7 @@ import numpy as np
 
 from nodegraph.errors import NodeError
 from nodegraph.node import Input, Node, Output, Param
+from nodes.geometry.frames import member_axes, quat_z_to
 
 __all__ = [
     "MATERIALS",
@@ -49,7 +50,6 @@ __all__ = [
     "build_stage",
     "fem_member_fields",
     "member_frames",
-    "quat_z_to",
     "stage_bytes",
     "unit_tube",
 ]
@@ -70,37 +70,11 @@ MATERIALS = {
 # ------------------------------------------------------------------------------------------------
 # pure geometry
 # ------------------------------------------------------------------------------------------------
-def quat_z_to(d: np.ndarray) -> np.ndarray:
-    """Unit quaternions ``(x, y, z, w)`` rotating +Z onto the unit vectors ``d`` (m,3).
-
-    Half-way construction q = (e_z x d, 1 + e_z . d)/|.| = (-d_y, d_x, 0, 1 + d_z)/|.| for d_z >= 0.
-    For d_z < 0, where 1 + d_z loses precision, q = r p with p = (1, 0, 0, 0) the half turn about x
-    (e_z -> -e_z) and r = ((-e_z) x d, 1 - d_z)/|.| = (d_y, -d_x, 0, 1 - d_z)/|.| (-e_z -> d);
-    the product r p = (r_w, 0, -r_y, -r_x) in (x, y, z, w) order."""
-    d = np.asarray(d, float)
-    zero = np.zeros(len(d))
-    up = np.c_[-d[:, 1], d[:, 0], zero, 1.0 + d[:, 2]]
-    down = np.c_[1.0 - d[:, 2], zero, d[:, 0], -d[:, 1]]
-    q = np.where((d[:, 2] >= 0)[:, None], up, down)
-    return q / np.linalg.norm(q, axis=1)[:, None]
-
-
-def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate vectors v (m,3) by unit quaternions q (m,4) in (x, y, z, w) order."""
-    u, w = q[:, :3], q[:, 3:4]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
-
-
 def member_frames(V: np.ndarray, edges: np.ndarray, radius: np.ndarray):
     """Instance transforms of the unit tube for each member: ``(midpoints, quats_xyzw, scales, lengths)``.
 
     The unit tube's end points (0, 0, +-1/2) map to V[edges[:, 1]] and V[edges[:, 0]]."""
-    a, b = V[edges[:, 0]], V[edges[:, 1]]
-    axis = b - a
-    length = np.linalg.norm(axis, axis=1)
-    if np.any(length <= 0):
-        raise ValueError(f"{int(np.sum(length <= 0))} member(s) have zero length")
+    a, b, axis, length = member_axes(V, edges)
     q = quat_z_to(axis / length[:, None])
     scales = np.c_[radius, radius, length]
     return 0.5 * (a + b), q, scales, length
@@ -409,6 +383,187 @@ def _shape_variant(stage, W, mats, tube, name, panels_name, material, Vs, E, rad
     return inst
 
 
+def _new_stage(origin: np.ndarray, provenance: dict | None, femf: dict):
+    """Empty stage (Z up, metres) with /World translated to the site origin, the layer data and the
+    materials. Returns ``(stage, root, mats)``."""
+    from pxr import Gf, Kind, Usd, UsdGeom
+
+    stage = Usd.Stage.CreateInMemory()
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
+    UsdGeom.SetStageMetersPerUnit(stage, 1.0)
+    root = UsdGeom.Xform.Define(stage, "/World")
+    root.AddTranslateOp(UsdGeom.XformOp.PrecisionDouble).Set(Gf.Vec3d(*map(float, origin)))
+    stage.SetDefaultPrim(root.GetPrim())
+    Usd.ModelAPI(root.GetPrim()).SetKind(Kind.Tokens.assembly)
+    info = {"generator": "nodegraph ExportUSD", "units": "SI: m, N, Pa; axial force tension positive",
+            "siteOrigin": Gf.Vec3d(*map(float, origin))}
+    info.update({k: v for k, v in (provenance or {}).items() if v is not None})
+    info["memberColourForce"] = femf["colour_source"]
+    if femf["buckling_alpha_cr"] is not None:
+        info["bucklingAlphaCr"] = femf["buckling_alpha_cr"]
+    stage.GetRootLayer().customLayerData = info
+    mats = _make_materials(stage, root.GetPath())
+    return stage, root, mats
+
+
+def _add_boundary(stage, W, mats, boundary: dict, origin: np.ndarray, radius: np.ndarray) -> None:
+    """The boundary polygon as a closed linear curve (width = the largest member diameter) with the
+    edge support codes."""
+    from pxr import Kind, Sdf, Usd, UsdGeom
+
+    P = np.c_[np.asarray(boundary["polygon"], float), np.asarray(boundary["z"], float)] - origin
+    curve = UsdGeom.BasisCurves.Define(stage, W.AppendChild("Boundary"))
+    curve.CreateTypeAttr(UsdGeom.Tokens.linear)
+    curve.CreateWrapAttr(UsdGeom.Tokens.periodic)
+    curve.CreatePointsAttr(_vt(P, "vec3f"))
+    curve.CreateCurveVertexCountsAttr(_vt([len(P)], "int"))
+    width = 2.0 * float(radius.max())
+    curve.CreateWidthsAttr(_vt([width], "float"))
+    curve.SetWidthsInterpolation(UsdGeom.Tokens.constant)
+    curve.CreateExtentAttr(_extent(np.r_[P - width, P + width]))
+    curve.GetPrim().CreateAttribute("nodegraph:edgeSupport", Sdf.ValueTypeNames.IntArray).Set(
+        _vt(boundary["support"], "int"))
+    _bind(curve.GetPrim(), mats["Boundary"])
+    Usd.ModelAPI(curve.GetPrim()).SetKind(Kind.Tokens.component)
+
+
+def _add_surface(stage, W, mats, field: dict, origin: np.ndarray) -> None:
+    """The design surface with the principal stresses (N/m), the Airy function (N*m) and the principal
+    directions as vertex primvars."""
+    from pxr import Kind, Sdf, Usd, UsdGeom
+
+    FV = np.asarray(field["V"], float) - origin
+    FF = np.asarray(field["F"], np.int64)
+    surf = _define_mesh(stage, W.AppendChild("Surface"), FV, np.full(len(FF), 3), FF.ravel(), double_sided=True)
+    T = Sdf.ValueTypeNames
+    for name, unit_name in (("sigma1", "sigma1"), ("sigma2", "sigma2"), ("phi", "phi")):
+        if name in field:
+            _primvar(surf, unit_name, field[name], "float", UsdGeom.Tokens.vertex, T.FloatArray)
+    for name in ("dir1", "dir2"):
+        if name in field:
+            _primvar(surf, name, field[name], "vec3f", UsdGeom.Tokens.vertex, T.Vector3fArray)
+    surf.GetPrim().SetDocumentation("design surface z = s(x,y); sigma1/sigma2 in N/m, phi in N*m")
+    _bind(surf.GetPrim(), mats["Surface"])
+    Usd.ModelAPI(surf.GetPrim()).SetKind(Kind.Tokens.component)
+
+
+def _add_panels(stage, W, mats, structure: dict, Vl: np.ndarray) -> None:
+    """The glass panels (one mesh, double sided) with their planarity as a uniform primvar."""
+    from pxr import Kind, Sdf, Usd, UsdGeom
+
+    fv, fo = _faces(structure)
+    if len(fo) > 1:
+        panels = _define_mesh(stage, W.AppendChild("Panels"), Vl[fv], np.diff(fo), np.arange(len(fv)),
+                              double_sided=True)
+        if "planarity" in structure:
+            _primvar(panels, "planarity", structure["planarity"], "float", UsdGeom.Tokens.uniform,
+                     Sdf.ValueTypeNames.FloatArray)
+        _bind(panels.GetPrim(), mats["Glass"])
+        Usd.ModelAPI(panels.GetPrim()).SetKind(Kind.Tokens.component)
+
+
+def _faces(structure: dict):
+    fv = np.asarray(structure.get("face_vertices", np.zeros(0, np.int64)), np.int64)
+    fo = np.asarray(structure.get("face_offsets", np.zeros(1, np.int64)), np.int64)
+    return fv, fo
+
+
+def _add_members(stage, W, mats, tube, frames, data: dict, femf: dict, member_mode: str) -> None:
+    """/World/Members: the member count and colour source, the combinations and alpha_cr of the FEM,
+    and the tubes (a PointInstancer or one Cylinder prim each) coloured by the sign of the colour force."""
+    from pxr import Kind, Sdf, Usd, UsdGeom
+
+    mid, quats, scales = frames
+    members = UsdGeom.Xform.Define(stage, W.AppendChild("Members"))
+    Usd.ModelAPI(members.GetPrim()).SetKind(Kind.Tokens.component)
+    mp = members.GetPrim()
+    mp.CreateAttribute("nodegraph:memberCount", Sdf.ValueTypeNames.Int).Set(int(len(data["length"])))
+    mp.CreateAttribute("nodegraph:colourForce", Sdf.ValueTypeNames.Token).Set(femf["colour_source"])
+    if femf["combination_names"] is not None:
+        mp.CreateAttribute("nodegraph:combinationNames", Sdf.ValueTypeNames.StringArray).Set(
+            femf["combination_names"])
+    if femf["alpha_cr"] is not None:
+        mp.CreateAttribute("nodegraph:alphaCr", Sdf.ValueTypeNames.DoubleArray).Set(_vt(femf["alpha_cr"], "double"))
+        if femf["alpha_cr_names"] is not None:
+            mp.CreateAttribute("nodegraph:alphaCrCombinations", Sdf.ValueTypeNames.StringArray).Set(
+                femf["alpha_cr_names"])
+    protos = {"Compression": (*tube, "Compression"), "Tension": (*tube, "Tension")}
+    sign_index = (femf["colour_force"] >= 0).astype(np.int32)  # 0 compression, 1 tension
+    if member_mode == "instancer":
+        inst = _define_instancer(stage, members.GetPath().AppendChild("Instancer"), mats, protos, sign_index,
+                                 mid, quats, scales)
+        _member_primvars(inst, data)
+    else:
+        _member_prims_sdf(stage.GetRootLayer(), members.GetPath(), mats, data, mid, quats, data["radius"],
+                          data["length"])
+
+
+def _add_supports(stage, W, mats, structure: dict, Vl: np.ndarray, radius: np.ndarray) -> None:
+    """Support pyramids (size 6 x the largest member radius) at the supported vertices, with their
+    support kind and vertex index."""
+    from pxr import Kind, Sdf, Usd, UsdGeom
+
+    sup = np.flatnonzero(np.asarray(structure.get("supported", np.zeros(len(Vl), bool)), bool))
+    if not len(sup):
+        return
+    size = 6.0 * float(radius.max())
+    q = np.tile([0.0, 0.0, 0.0, 1.0], (len(sup), 1))
+    s_inst = _define_instancer(stage, W.AppendChild("Supports"), mats, {"Pyramid": (*_pyramid(), "Support")},
+                               np.zeros(len(sup)), Vl[sup], q, np.full((len(sup), 3), size))
+    kinds = np.asarray(structure.get("vertex_support", np.full(len(Vl), 2)))[sup]
+    _primvar(s_inst, "supportKind", kinds, "int", UsdGeom.Tokens.vertex, Sdf.ValueTypeNames.IntArray)
+    _primvar(s_inst, "vertexIndex", sup, "int", UsdGeom.Tokens.vertex, Sdf.ValueTypeNames.IntArray)
+    Usd.ModelAPI(s_inst.GetPrim()).SetKind(Kind.Tokens.component)
+
+
+def _add_deformed_variant(stage, W, mats, tube, vset, u: np.ndarray, Vl, E, radius, fv, fo,
+                          deformed_scale: float) -> None:
+    """Variant fem=deformed: members and panels on the displaced vertices, |u| at the member midpoints."""
+    from pxr import Sdf, UsdGeom
+
+    vset.AddVariant("deformed")
+    vset.SetVariantSelection("deformed")
+    with vset.GetVariantEditContext():
+        dinst = _shape_variant(stage, W, mats, tube, "Deformed", "DeformedPanels", "Deformed", Vl + float(deformed_scale) * u,
+                               E, radius, fv, fo, f"FEM displacements magnified {float(deformed_scale):g} times")
+        umid = 0.5 * (u[E[:, 0]] + u[E[:, 1]])
+        _primvar(dinst, "displacement", np.linalg.norm(umid, axis=1), "double", UsdGeom.Tokens.vertex,
+                 Sdf.ValueTypeNames.DoubleArray)
+        dinst.GetPrim().CreateAttribute("nodegraph:deformedScale", Sdf.ValueTypeNames.Double).Set(
+            float(deformed_scale))
+
+
+def _add_buckling_variant(stage, W, mats, tube, vset, femf: dict, V, Vl, E, radius, fv, fo,
+                          buckling_scale_rel_span: float) -> None:
+    """Variant fem=buckling: the first buckling mode (max norm 1) at ``buckling_scale_rel_span`` x the
+    span (xy bounding-box diagonal), with its alpha_cr."""
+    from pxr import Sdf, UsdGeom
+
+    phi = femf["buckling_mode"]
+    span = float(np.linalg.norm(np.ptp(V[:, :2], axis=0)))
+    amp = float(buckling_scale_rel_span) * span
+    nmax = float(np.linalg.norm(phi, axis=1).max()) if len(phi) else 0.0
+    phi1 = phi / nmax if nmax > 0 else phi  # max norm 1 (as the FEMResult contract says), re-normalized
+    a_cr = femf["buckling_alpha_cr"]
+    vset.AddVariant("buckling")
+    vset.SetVariantSelection("buckling")
+    with vset.GetVariantEditContext():
+        txt = (f"first buckling mode (max norm 1) drawn with amplitude {amp:.4g} m = "
+               f"{float(buckling_scale_rel_span):g} x span" + ("" if a_cr is None else f"; alpha_cr {a_cr:.4g}"))
+        binst = _shape_variant(stage, W, mats, tube, "BucklingMode", "BucklingPanels", "Buckling", Vl + amp * phi1, E,
+                               radius, fv, fo, txt)
+        bp = binst.GetPrim()
+        pmid = 0.5 * (phi1[E[:, 0]] + phi1[E[:, 1]])
+        _primvar(binst, "modeAmplitude", np.linalg.norm(pmid, axis=1), "double", UsdGeom.Tokens.vertex,
+                 Sdf.ValueTypeNames.DoubleArray)
+        bp.CreateAttribute("nodegraph:bucklingAmplitude", Sdf.ValueTypeNames.Double).Set(amp)
+        bp.CreateAttribute("nodegraph:bucklingScaleRelSpan", Sdf.ValueTypeNames.Double).Set(
+            float(buckling_scale_rel_span))
+        if a_cr is not None:
+            bp.CreateAttribute("nodegraph:alphaCr", Sdf.ValueTypeNames.Double).Set(a_cr)
+            bp.SetCustomDataByKey("alphaCr", a_cr)
+
+
 def build_stage(structure: dict, sizing: dict | None = None, fem: dict | None = None, field: dict | None = None,
                 boundary: dict | None = None, *, member_mode: str = "instancer", deformed_scale: float = 1.0,
                 buckling_scale_rel_span: float = 0.05, default_radius: float = 0.03, segments: int = 16,
@@ -423,8 +578,6 @@ def build_stage(structure: dict, sizing: dict | None = None, fem: dict | None = 
     default_radius: member radius when there is no sizing (m).
     provenance: extra ``customLayerData`` entries (graph name/hash, versions, run time).
     """
-    from pxr import Gf, Kind, Sdf, Usd, UsdGeom
-
     if member_mode not in ("instancer", "prims"):
         raise ValueError(f"member_mode must be 'instancer' or 'prims', got {member_mode!r}")
     V = np.asarray(structure["V"], float)
@@ -437,70 +590,13 @@ def build_stage(structure: dict, sizing: dict | None = None, fem: dict | None = 
     Vl = V - origin
     mid, quats, scales, length = member_frames(Vl, E, radius)
 
-    stage = Usd.Stage.CreateInMemory()
-    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
-    UsdGeom.SetStageMetersPerUnit(stage, 1.0)
-    root = UsdGeom.Xform.Define(stage, "/World")
-    root.AddTranslateOp(UsdGeom.XformOp.PrecisionDouble).Set(Gf.Vec3d(*map(float, origin)))
-    stage.SetDefaultPrim(root.GetPrim())
-    Usd.ModelAPI(root.GetPrim()).SetKind(Kind.Tokens.assembly)
-    layer = stage.GetRootLayer()
-    info = {"generator": "nodegraph ExportUSD", "units": "SI: m, N, Pa; axial force tension positive",
-            "siteOrigin": Gf.Vec3d(*map(float, origin))}
-    info.update({k: v for k, v in (provenance or {}).items() if v is not None})
-    info["memberColourForce"] = femf["colour_source"]
-    if femf["buckling_alpha_cr"] is not None:
-        info["bucklingAlphaCr"] = femf["buckling_alpha_cr"]
-    layer.customLayerData = info
-    mats = _make_materials(stage, root.GetPath())
+    stage, root, mats = _new_stage(origin, provenance, femf)
     W = root.GetPath()
-
-    # boundary curve -----------------------------------------------------------------------------
     if boundary is not None:
-        P = np.c_[np.asarray(boundary["polygon"], float), np.asarray(boundary["z"], float)] - origin
-        curve = UsdGeom.BasisCurves.Define(stage, W.AppendChild("Boundary"))
-        curve.CreateTypeAttr(UsdGeom.Tokens.linear)
-        curve.CreateWrapAttr(UsdGeom.Tokens.periodic)
-        curve.CreatePointsAttr(_vt(P, "vec3f"))
-        curve.CreateCurveVertexCountsAttr(_vt([len(P)], "int"))
-        width = 2.0 * float(radius.max())
-        curve.CreateWidthsAttr(_vt([width], "float"))
-        curve.SetWidthsInterpolation(UsdGeom.Tokens.constant)
-        curve.CreateExtentAttr(_extent(np.r_[P - width, P + width]))
-        curve.GetPrim().CreateAttribute("nodegraph:edgeSupport", Sdf.ValueTypeNames.IntArray).Set(
-            _vt(boundary["support"], "int"))
-        _bind(curve.GetPrim(), mats["Boundary"])
-        Usd.ModelAPI(curve.GetPrim()).SetKind(Kind.Tokens.component)
-
-    # design surface with principal stresses -----------------------------------------------------
+        _add_boundary(stage, W, mats, boundary, origin, radius)
     if field is not None:
-        FV = np.asarray(field["V"], float) - origin
-        FF = np.asarray(field["F"], np.int64)
-        surf = _define_mesh(stage, W.AppendChild("Surface"), FV, np.full(len(FF), 3), FF.ravel(), double_sided=True)
-        T = Sdf.ValueTypeNames
-        for name, unit_name in (("sigma1", "sigma1"), ("sigma2", "sigma2"), ("phi", "phi")):
-            if name in field:
-                _primvar(surf, unit_name, field[name], "float", UsdGeom.Tokens.vertex, T.FloatArray)
-        for name in ("dir1", "dir2"):
-            if name in field:
-                _primvar(surf, name, field[name], "vec3f", UsdGeom.Tokens.vertex, T.Vector3fArray)
-        surf.GetPrim().SetDocumentation("design surface z = s(x,y); sigma1/sigma2 in N/m, phi in N*m")
-        _bind(surf.GetPrim(), mats["Surface"])
-        Usd.ModelAPI(surf.GetPrim()).SetKind(Kind.Tokens.component)
-
-    # panels -------------------------------------------------------------------------------------
-    fv = np.asarray(structure.get("face_vertices", np.zeros(0, np.int64)), np.int64)
-    fo = np.asarray(structure.get("face_offsets", np.zeros(1, np.int64)), np.int64)
-    if len(fo) > 1:
-        panels = _define_mesh(stage, W.AppendChild("Panels"), Vl[fv], np.diff(fo), np.arange(len(fv)),
-                              double_sided=True)
-        if "planarity" in structure:
-            _primvar(panels, "planarity", structure["planarity"], "float", UsdGeom.Tokens.uniform,
-                     Sdf.ValueTypeNames.FloatArray)
-        _bind(panels.GetPrim(), mats["Glass"])
-        Usd.ModelAPI(panels.GetPrim()).SetKind(Kind.Tokens.component)
-
-    # members ------------------------------------------------------------------------------------
+        _add_surface(stage, W, mats, field, origin)
+    _add_panels(stage, W, mats, structure, Vl)
     data = {"axial_force": axial, "length": length, "radius": radius,
             "utilization": None if sizing is None else sizing.get("utilization"),
             "section": None if sizing is None else sizing.get("section"),
@@ -508,82 +604,20 @@ def build_stage(structure: dict, sizing: dict | None = None, fem: dict | None = 
             "fem_utilization": None if fem is None else fem.get("utilization"),
             "colour_force": femf["colour_force"], "governing_force": femf["governing_force"],
             "governing_index": femf["governing_index"], "governing_name": femf["governing_name"]}
-    members = UsdGeom.Xform.Define(stage, W.AppendChild("Members"))
-    Usd.ModelAPI(members.GetPrim()).SetKind(Kind.Tokens.component)
-    mp = members.GetPrim()
-    mp.CreateAttribute("nodegraph:memberCount", Sdf.ValueTypeNames.Int).Set(int(m))
-    mp.CreateAttribute("nodegraph:colourForce", Sdf.ValueTypeNames.Token).Set(femf["colour_source"])
-    if femf["combination_names"] is not None:
-        mp.CreateAttribute("nodegraph:combinationNames", Sdf.ValueTypeNames.StringArray).Set(
-            femf["combination_names"])
-    if femf["alpha_cr"] is not None:
-        mp.CreateAttribute("nodegraph:alphaCr", Sdf.ValueTypeNames.DoubleArray).Set(_vt(femf["alpha_cr"], "double"))
-        if femf["alpha_cr_names"] is not None:
-            mp.CreateAttribute("nodegraph:alphaCrCombinations", Sdf.ValueTypeNames.StringArray).Set(
-                femf["alpha_cr_names"])
     tube = unit_tube(segments)
-    protos = {"Compression": (*tube, "Compression"), "Tension": (*tube, "Tension")}
-    sign_index = (femf["colour_force"] >= 0).astype(np.int32)  # 0 compression, 1 tension
-    if member_mode == "instancer":
-        inst = _define_instancer(stage, members.GetPath().AppendChild("Instancer"), mats, protos, sign_index,
-                                 mid, quats, scales)
-        _member_primvars(inst, data)
-    else:
-        _member_prims_sdf(layer, members.GetPath(), mats, data, mid, quats, radius, length)
-
-    # supports -----------------------------------------------------------------------------------
-    sup = np.flatnonzero(np.asarray(structure.get("supported", np.zeros(len(V), bool)), bool))
-    if len(sup):
-        size = 6.0 * float(radius.max())
-        q = np.tile([0.0, 0.0, 0.0, 1.0], (len(sup), 1))
-        s_inst = _define_instancer(stage, W.AppendChild("Supports"), mats, {"Pyramid": (*_pyramid(), "Support")},
-                                   np.zeros(len(sup)), Vl[sup], q, np.full((len(sup), 3), size))
-        kinds = np.asarray(structure.get("vertex_support", np.full(len(V), 2)))[sup]
-        _primvar(s_inst, "supportKind", kinds, "int", UsdGeom.Tokens.vertex, Sdf.ValueTypeNames.IntArray)
-        _primvar(s_inst, "vertexIndex", sup, "int", UsdGeom.Tokens.vertex, Sdf.ValueTypeNames.IntArray)
-        Usd.ModelAPI(s_inst.GetPrim()).SetKind(Kind.Tokens.component)
-
-    # FEM deformed shape as a variant of /World -------------------------------------------------
-    if fem is not None:
+    _add_members(stage, W, mats, tube, (mid, quats, scales), data, femf, member_mode)
+    _add_supports(stage, W, mats, structure, Vl, radius)
+    if fem is not None:  # FEM deformed shape and first buckling mode as variants of /World
         u = np.asarray(fem["displacement"], float)
         if u.shape != V.shape:
             raise ValueError(f"FEM displacement has shape {u.shape}, the structure's vertices {V.shape}")
+        fv, fo = _faces(structure)
         vset = root.GetPrim().GetVariantSets().AddVariantSet("fem")
         vset.AddVariant("design")
-        vset.AddVariant("deformed")
-        vset.SetVariantSelection("deformed")
-        with vset.GetVariantEditContext():
-            dinst = _shape_variant(stage, W, mats, tube, "Deformed", "DeformedPanels", "Deformed", Vl + float(deformed_scale) * u,
-                                   E, radius, fv, fo, f"FEM displacements magnified {float(deformed_scale):g} times")
-            umid = 0.5 * (u[E[:, 0]] + u[E[:, 1]])
-            _primvar(dinst, "displacement", np.linalg.norm(umid, axis=1), "double", UsdGeom.Tokens.vertex,
-                     Sdf.ValueTypeNames.DoubleArray)
-            dinst.GetPrim().CreateAttribute("nodegraph:deformedScale", Sdf.ValueTypeNames.Double).Set(
-                float(deformed_scale))
-        phi = femf["buckling_mode"]
-        if phi is not None:
-            span = float(np.linalg.norm(np.ptp(V[:, :2], axis=0)))
-            amp = float(buckling_scale_rel_span) * span
-            nmax = float(np.linalg.norm(phi, axis=1).max()) if len(phi) else 0.0
-            phi1 = phi / nmax if nmax > 0 else phi  # max norm 1 (as the FEMResult contract says), re-normalized
-            a_cr = femf["buckling_alpha_cr"]
-            vset.AddVariant("buckling")
-            vset.SetVariantSelection("buckling")
-            with vset.GetVariantEditContext():
-                txt = (f"first buckling mode (max norm 1) drawn with amplitude {amp:.4g} m = "
-                       f"{float(buckling_scale_rel_span):g} x span" + ("" if a_cr is None else f"; alpha_cr {a_cr:.4g}"))
-                binst = _shape_variant(stage, W, mats, tube, "BucklingMode", "BucklingPanels", "Buckling", Vl + amp * phi1, E,
-                                       radius, fv, fo, txt)
-                bp = binst.GetPrim()
-                pmid = 0.5 * (phi1[E[:, 0]] + phi1[E[:, 1]])
-                _primvar(binst, "modeAmplitude", np.linalg.norm(pmid, axis=1), "double", UsdGeom.Tokens.vertex,
-                         Sdf.ValueTypeNames.DoubleArray)
-                bp.CreateAttribute("nodegraph:bucklingAmplitude", Sdf.ValueTypeNames.Double).Set(amp)
-                bp.CreateAttribute("nodegraph:bucklingScaleRelSpan", Sdf.ValueTypeNames.Double).Set(
-                    float(buckling_scale_rel_span))
-                if a_cr is not None:
-                    bp.CreateAttribute("nodegraph:alphaCr", Sdf.ValueTypeNames.Double).Set(a_cr)
-                    bp.SetCustomDataByKey("alphaCr", a_cr)
+        _add_deformed_variant(stage, W, mats, tube, vset, u, Vl, E, radius, fv, fo, deformed_scale)
+        if femf["buckling_mode"] is not None:
+            _add_buckling_variant(stage, W, mats, tube, vset, femf, V, Vl, E, radius, fv, fo,
+                                  buckling_scale_rel_span)
         vset.SetVariantSelection("design")
     return stage
 

@@ -42,6 +42,7 @@ import scipy.sparse.linalg as spla
 
 from nodegraph.errors import NodeError
 from nodegraph.node import Input, Node, Output, Param
+from nodes.geometry.mesh import polygon_areas as face_areas
 
 from . import records  # noqa: F401  (registers the record port types)
 from .sections import bending_modulus, chs_properties, member_utilization, section_class
@@ -442,23 +443,6 @@ def solve_frame(V, edges, sections: dict, supports, loads, member_loads=None, so
 # ------------------------------------------------------------------------------------------------
 # structure-level helpers (used by FEMCheck and by MemberSizing's iterative mode)
 # ------------------------------------------------------------------------------------------------
-def face_areas(V, face_vertices, face_offsets) -> np.ndarray:
-    """Area of each polygon face (m^2): norm of the vector area 1/2 sum v_k x v_{k+1} (planar or not)."""
-    fv = np.asarray(face_vertices, dtype=np.int64)
-    fo = np.asarray(face_offsets, dtype=np.int64)
-    nf = len(fo) - 1
-    if nf <= 0:
-        return np.zeros(0)
-    sizes = np.diff(fo)
-    face_of = np.repeat(np.arange(nf), sizes)
-    pos = np.arange(len(fv)) - fo[face_of]
-    nxt = fo[face_of] + (pos + 1) % sizes[face_of]
-    cr = np.cross(V[fv], V[fv[nxt]])
-    va = np.zeros((nf, 3))
-    np.add.at(va, face_of, cr)
-    return 0.5 * np.linalg.norm(va, axis=1)
-
-
 def vertex_area_loads(V, face_vertices, face_offsets, area_load) -> np.ndarray:
     """Vertical nodal forces (nv,) N of a uniform area load (N/m^2, acting downwards for positive values)
     on the faces: each face's area x load is shared equally by its vertices. Returns the -z force per

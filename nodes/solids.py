@@ -24,6 +24,7 @@ import numpy as np
 
 from nodegraph.errors import NodeError
 from nodegraph.node import Input, Node, Output, Param
+from nodes.geometry.frames import member_axes, rot_z_to
 
 __all__ = [
     "Solids",
@@ -34,27 +35,6 @@ __all__ = [
     "solid_to_trimesh",
     "structure_solid",
 ]
-
-
-def _rot_z_to(d: np.ndarray) -> np.ndarray:
-    """Rotation matrices (m,3,3) taking +Z onto unit vectors d (Rodrigues, robust near -Z)."""
-    d = np.asarray(d, float)
-    m = len(d)
-    R = np.empty((m, 3, 3))
-    up = d[:, 2] >= 0
-    # for d_z >= 0: R = I + [k]x + [k]x^2 / (1 + c), k = e_z x d, c = d_z
-    # for d_z < 0: R = R' diag(1,-1,-1) where R' takes -Z onto d (same formula with e_z -> -e_z)
-    s = np.where(up, 1.0, -1.0)
-    k = np.c_[-s * d[:, 1], s * d[:, 0], np.zeros(m)]
-    c = s * d[:, 2]
-    K = np.zeros((m, 3, 3))
-    K[:, 0, 1], K[:, 0, 2] = -k[:, 2], k[:, 1]
-    K[:, 1, 0], K[:, 1, 2] = k[:, 2], -k[:, 0]
-    K[:, 2, 0], K[:, 2, 1] = -k[:, 1], k[:, 0]
-    R[:] = np.eye(3) + K + (K @ K) / (1.0 + c)[:, None, None]
-    flip = np.diag([1.0, -1.0, -1.0])
-    R[~up] = R[~up] @ flip
-    return R
 
 
 def node_radii(nv: int, edges: np.ndarray, radius: np.ndarray, factor: float) -> np.ndarray:
@@ -119,12 +99,8 @@ def structure_solid(V, edges, radius, *, segments: int = 16, node_sphere_factor:
     r = np.asarray(radius, float)
     if len(E) == 0:
         raise ValueError("the structure has no members")
-    a, b = V[E[:, 0]], V[E[:, 1]]
-    axis = b - a
-    L = np.linalg.norm(axis, axis=1)
-    if np.any(L <= 0):
-        raise ValueError(f"{int(np.sum(L <= 0))} member(s) have zero length")
-    R = _rot_z_to(axis / L[:, None])
+    a, _b, axis, L = member_axes(V, E)
+    R = rot_z_to(axis / L[:, None])
     M = np.concatenate([R * np.c_[r, r, L][:, None, :], a[:, :, None]], axis=2)  # (m,3,4): R diag(r,r,L) | a
     # segments passed by position: manifold3d 3.x calls the argument circular_segments, 4.x quality
     unit_cyl = Manifold.cylinder(1.0, 1.0, 1.0, int(segments))

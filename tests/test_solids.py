@@ -11,9 +11,9 @@ pytest.importorskip("manifold3d")
 
 from nodegraph.errors import NodeError
 from nodegraph.testing import run_node
+from nodes.geometry.frames import rot_z_to
 from nodes.solids import (
     Solids,
-    _rot_z_to,
     analytic_assumptions,
     analytic_union_volume,
     node_radii,
@@ -31,7 +31,7 @@ def test_rotation_takes_z_to_axis():
     rng = np.random.default_rng(0)
     d = np.vstack([rng.normal(size=(50, 3)), [[0, 0, 1], [0, 0, -1], [1e-10, 0, -1]]])
     d /= np.linalg.norm(d, axis=1)[:, None]
-    R = _rot_z_to(d)
+    R = rot_z_to(d)
     assert np.abs(R[:, :, 2] - d).max() < 1e-12
     assert np.abs(R @ R.transpose(0, 2, 1) - np.eye(3)).max() < 1e-12
     assert np.allclose(np.linalg.det(R), 1.0)

@@ -9,7 +9,8 @@ from pxr import Gf, Usd, UsdGeom, UsdShade, UsdValidation
 
 from nodegraph.errors import NodeError
 from nodegraph.testing import run_node
-from nodes.export_usd import ExportUSD, member_frames, quat_rotate, quat_z_to, unit_tube
+from nodes.export_usd import ExportUSD, member_frames, unit_tube
+from nodes.geometry.frames import quat_rotate, quat_z_to
 from viewer import samples
 
 SHIFT = np.array([1000.3, 2000.7, 5.0])  # site coordinates: exercises the local-origin translate

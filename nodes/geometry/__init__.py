@@ -1,1 +1,1 @@
-"""Mesh helpers and discrete derivative operators on planar triangulations."""
+"""Mesh helpers, discrete derivative operators on planar triangulations, member frames."""

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["adjacency", "boundary_edges", "edges", "face_areas", "ring_matrix", "vertex_areas"]
+__all__ = ["adjacency", "boundary_edges", "edges", "face_areas", "polygon_areas", "ring_matrix", "vertex_areas"]
 
 
 def edges(F: np.ndarray) -> np.ndarray:
@@ -46,6 +46,24 @@ def face_areas(V: np.ndarray, F: np.ndarray) -> np.ndarray:
         u, w = b - a, c - a
         return 0.5 * (u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0])
     return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+
+
+def polygon_areas(V, face_vertices, face_offsets) -> np.ndarray:
+    """Area of each face of a polygon mesh in flat storage (m^2 for V in m): norm of the vector area
+    1/2 sum v_k x v_{k+1} (planar or not; V (n,3))."""
+    fv = np.asarray(face_vertices, dtype=np.int64)
+    fo = np.asarray(face_offsets, dtype=np.int64)
+    nf = len(fo) - 1
+    if nf <= 0:
+        return np.zeros(0)
+    sizes = np.diff(fo)
+    face_of = np.repeat(np.arange(nf), sizes)
+    pos = np.arange(len(fv)) - fo[face_of]
+    nxt = fo[face_of] + (pos + 1) % sizes[face_of]
+    cr = np.cross(V[fv], V[fv[nxt]])
+    va = np.zeros((nf, 3))
+    np.add.at(va, face_of, cr)
+    return 0.5 * np.linalg.norm(va, axis=1)
 
 
 def vertex_areas(V: np.ndarray, F: np.ndarray) -> np.ndarray:
