@@ -108,6 +108,143 @@ def uv_flips(Fc, uv):
     return ar <= 0, 0.5 * ar
 
 
+def _singular_corners(V, I, nc: int, singular_vertices):
+    """One corner of the cut mesh per singular vertex, and the anchor corner (the first singular one, else
+    the corner of the vertex nearest the centroid). Returns ``(sing, sing_c, anchor)``."""
+    first_corner = np.full(len(V), -1, np.int64)
+    first_corner[I[::-1]] = np.arange(nc)[::-1]
+    sing = np.asarray(singular_vertices, np.int64)
+    sing_c = first_corner[sing] if len(sing) else np.zeros(0, np.int64)
+    anchor = int(sing_c[0]) if len(sing_c) else int(first_corner[np.argmin(np.linalg.norm(V - V.mean(0), axis=1))])
+    return sing, sing_c, anchor
+
+
+def _boundary_isoline_rows(cut, nc: int, nx: int, boundary_align_deg: float):
+    """Rows B x = 0 keeping v (u) constant along every boundary edge within ``boundary_align_deg`` of d1
+    (of d2), and the variables that are to be integers with them. ``(None, [])`` when no edge qualifies."""
+    Vc, Fc = cut["Vc"], cut["Fc"]
+    bf, bk = np.nonzero(cut["TT"] < 0)
+    pa, pb = Fc[bf, bk], Fc[bf, (bk + 1) % 3]
+    e = Vc[pb] - Vc[pa]
+    e /= np.linalg.norm(e, axis=1, keepdims=True)
+    c1 = np.abs(np.sum(e * cut["P1c"][bf], 1))
+    c2 = np.abs(np.sum(e * cut["P2c"][bf], 1))
+    ct = np.cos(np.radians(float(boundary_align_deg)))
+    along1, along2 = c1 >= ct, (c2 >= ct) & ~(c1 >= ct)
+    # along d1: v constant; along d2: u constant
+    ia = np.r_[nc + pa[along1], pa[along2]]
+    ib = np.r_[nc + pb[along1], pb[along2]]
+    m = len(ia)
+    if not m:
+        return None, np.zeros(0, np.int64)
+    B = sp.csr_matrix((np.r_[np.ones(m), -np.ones(m)], (np.r_[np.arange(m), np.arange(m)], np.r_[ia, ib])),
+                      shape=(m, nx))
+    return B, np.unique(np.r_[ia, ib])
+
+
+def _energy_system(D1, D2, area, w, alpha: float, h: float, nc: int, ns: int):
+    """Normal equations (Q, b) of the energy of step 2 (module doc) over x = [u, v, t]."""
+    nf = len(area)
+    sw = np.sqrt(area * w)
+    Z = sp.csr_matrix((nf, nc))
+    L = sp.vstack([sp.hstack([sp.diags(sw) @ D1, Z]),
+                   sp.hstack([sp.diags(sw * np.sqrt(1 + alpha)) @ D2, Z]),
+                   sp.hstack([Z, sp.diags(sw * np.sqrt(1 + alpha)) @ D1]),
+                   sp.hstack([Z, sp.diags(sw) @ D2])]).tocsr()
+    rhs = np.r_[sw * h, np.zeros(2 * nf), sw * h]
+    Q = (L.T @ L).tocsr()
+    b = L.T @ rhs
+    Q = sp.block_diag([Q, sp.csr_matrix((2 * ns, 2 * ns))]).tocsr()
+    return Q, np.r_[b, np.zeros(2 * ns)]
+
+
+class _KKTSolver:
+    """min 1/2 x^T Q x - b^T x subject to C x = 0 and x[fixed_idx] = fixed_val, by the regularized KKT
+    system [[Q, C^T], [C, -eps I]] (SuperLU); counts the solves and their time."""
+
+    def __init__(self, C, nx: int, eps: float):
+        self.C, self.nx, self.eps = C, nx, eps
+        self.n_solves = 0
+        self.t_solve = 0.0
+
+    def solve(self, Q, b, fixed_idx: list, fixed_val: list) -> np.ndarray:
+        ts = time.perf_counter()
+        nfix = len(fixed_idx)
+        Cf = sp.csr_matrix((np.ones(nfix), (np.arange(nfix), np.array(fixed_idx, np.int64))),
+                           shape=(nfix, self.nx))
+        Ct = sp.vstack([self.C, Cf]).tocsr()
+        m = Ct.shape[0]
+        K = sp.bmat([[Q, Ct.T], [Ct, -self.eps * sp.identity(m)]], format="csc")
+        rhs_k = np.r_[b, np.zeros(self.C.shape[0]), np.array(fixed_val, float)]
+        x = spla.splu(K, permc_spec="COLAMD").solve(rhs_k)[:self.nx]
+        self.n_solves += 1
+        self.t_solve += time.perf_counter() - ts
+        return x
+
+
+def _nearest_singular_lattice_point(sing_open, sing_c, sing, x, nc: int, sing_taken, V, radius: float):
+    """The open singular vertex closest to a lattice point not taken by a rounded singularity within
+    ``radius`` (m), and that point: ``(index into sing, (u, v))``."""
+    best_i, best_d, best_pt = None, np.inf, None
+    for si in sing_open:
+        cidx = sing_c[si]
+        u, v = x[cidx], x[nc + cidx]
+        for (cu, cv) in _lattice_candidates(u, v):
+            if _taken(sing_taken, int(sing[si]), cu, cv, V, radius):
+                continue
+            dd = np.hypot(cu - u, cv - v)
+            if dd < best_d:
+                best_i, best_d, best_pt = si, dd, (cu, cv)
+            break
+    return best_i, best_pt
+
+
+def _round_greedily(kkt: _KKTSolver, Q, b, x, int_t, t_open, sing_open, sing_c, sing, sing_taken, fixed_idx,
+                    fixed_val, nc: int, V, edge_length: float, max_solves: int) -> np.ndarray:
+    """Step 4 (module doc): fix every integer variable within 1e-6 of an integer plus one more item (the
+    closest singular pair, else translation), re-solve, until all are integers. Extends ``fixed_idx`` /
+    ``fixed_val`` and returns the last solution."""
+    while True:
+        if kkt.n_solves > max_solves:
+            raise RuntimeError(f"MIQ rounding did not finish within {max_solves} solves")
+        # batch: everything already (numerically) integer
+        ti = int_t[t_open]
+        dist = np.abs(x[ti] - np.rint(x[ti]))
+        near = dist < 1e-6
+        for idx in ti[near]:
+            fixed_idx.append(int(idx))
+            fixed_val.append(float(np.rint(x[idx])))
+        t_open[np.searchsorted(int_t, ti[near])] = False
+        ti = int_t[t_open]
+        if not sing_open and len(ti) == 0:
+            return x
+        # one more item: the closest singular pair (preferred) or translation
+        if sing_open:
+            si, pt = _nearest_singular_lattice_point(sing_open, sing_c, sing, x, nc, sing_taken, V,
+                                                     2.0 * edge_length)
+            cidx = sing_c[si]
+            fixed_idx += [int(cidx), int(nc + cidx)]
+            fixed_val += [float(pt[0]), float(pt[1])]
+            sing_taken.append((int(sing[si]), pt[0], pt[1]))
+            sing_open.remove(si)
+        elif len(ti):
+            dist = np.abs(x[ti] - np.rint(x[ti]))
+            i = int(np.argmin(dist))
+            fixed_idx.append(int(ti[i]))
+            fixed_val.append(float(np.rint(x[ti[i]])))
+            t_open[np.searchsorted(int_t, ti[i])] = False
+        x = kkt.solve(Q, b, fixed_idx, fixed_val)
+
+
+def _stiffening(D1, D2, uv, h: float) -> np.ndarray:
+    """Step 5 (module doc): the weight increment min(distortion_f, 5) per face."""
+    gu1, gu2, gv1, gv2 = D1 @ uv[:, 0], D2 @ uv[:, 0], D1 @ uv[:, 1], D2 @ uv[:, 1]
+    J = np.stack([np.c_[gu1, gu2], np.c_[gv1, gv2]], axis=1)
+    sv = np.linalg.svd(J, compute_uv=False)
+    dist = np.abs(sv[:, 0] / h - 1) + np.abs(sv[:, 1] / h - 1)
+    return np.minimum(dist, 5.0)
+
+
 def seamless_parametrization(V, F, d1, d2, edge_length, singular_vertices=(), alignment_weight=10.0,
                              stiffening_passes=10, eps=1e-10, max_solves=400, cut=None,
                              boundary_align_deg=None, reround=False):
@@ -127,62 +264,29 @@ def seamless_parametrization(V, F, d1, d2, edge_length, singular_vertices=(), al
     nc = len(Vc)
     h = 1.0 / float(edge_length)
     D1, D2, area = _operators(Vc, Fc, cut["P1c"], cut["P2c"])
-    # one corner per singular vertex
-    first_corner = np.full(len(V), -1, np.int64)
-    first_corner[I[::-1]] = np.arange(nc)[::-1]
-    sing = np.asarray(singular_vertices, np.int64)
-    sing_c = first_corner[sing] if len(sing) else np.zeros(0, np.int64)
-    anchor = int(sing_c[0]) if len(sing_c) else int(first_corner[np.argmin(np.linalg.norm(V - V.mean(0), axis=1))])
+    sing, sing_c, anchor = _singular_corners(V, I, nc, singular_vertices)
     C = _constraints(cut, nc, anchor)
     ns = cut["n_seam_edges"]
     nx = 2 * nc + 2 * ns
     extra_int = np.zeros(0, np.int64)
     n_bnd_rows = 0
     if boundary_align_deg is not None:
-        TT = cut["TT"]
-        bf, bk = np.nonzero(TT < 0)
-        pa, pb = Fc[bf, bk], Fc[bf, (bk + 1) % 3]
-        e = Vc[pb] - Vc[pa]
-        e /= np.linalg.norm(e, axis=1, keepdims=True)
-        c1 = np.abs(np.sum(e * cut["P1c"][bf], 1))
-        c2 = np.abs(np.sum(e * cut["P2c"][bf], 1))
-        ct = np.cos(np.radians(float(boundary_align_deg)))
-        along1, along2 = c1 >= ct, (c2 >= ct) & ~(c1 >= ct)
-        # along d1: v constant; along d2: u constant
-        ia = np.r_[nc + pa[along1], pa[along2]]
-        ib = np.r_[nc + pb[along1], pb[along2]]
-        m = len(ia)
-        if m:
-            B = sp.csr_matrix((np.r_[np.ones(m), -np.ones(m)], (np.r_[np.arange(m), np.arange(m)], np.r_[ia, ib])),
-                              shape=(m, nx))
-            # keep the anchor rows last (the seam residual below skips them)
-            C = sp.vstack([B, C]).tocsr()
-            extra_int = np.unique(np.r_[ia, ib])
-            n_bnd_rows = m
+        B, b_int = _boundary_isoline_rows(cut, nc, nx, boundary_align_deg)
+        if B is not None:
+            C = sp.vstack([B, C]).tocsr()  # keep the anchor rows last (the seam residual below skips them)
+            extra_int, n_bnd_rows = b_int, B.shape[0]
     t_cut = time.perf_counter() - t0
 
+    kkt = _KKTSolver(C, nx, eps)
+    int_t = np.unique(np.r_[extra_int, np.arange(2 * nc, nx)])
     w = np.ones(len(Fc))
     best = None
-    n_solves = 0
-    t_solve = 0.0
     passes = []
     prev_fixed: tuple[list, list] = ([], [])
-    alpha = float(alignment_weight)
     for p in range(max(1, int(stiffening_passes) + 1)):
-        sw = np.sqrt(area * w)
-        Z = sp.csr_matrix((len(Fc), nc))
-        L = sp.vstack([sp.hstack([sp.diags(sw) @ D1, Z]),
-                       sp.hstack([sp.diags(sw * np.sqrt(1 + alpha)) @ D2, Z]),
-                       sp.hstack([Z, sp.diags(sw * np.sqrt(1 + alpha)) @ D1]),
-                       sp.hstack([Z, sp.diags(sw) @ D2])]).tocsr()
-        rhs = np.r_[sw * h, np.zeros(2 * len(Fc)), sw * h]
-        Q = (L.T @ L).tocsr()
-        b = L.T @ rhs
-        Q = sp.block_diag([Q, sp.csr_matrix((2 * ns, 2 * ns))]).tocsr()
-        b = np.r_[b, np.zeros(2 * ns)]
+        Q, b = _energy_system(D1, D2, area, w, float(alignment_weight), h, nc, ns)
         fixed_idx: list[int] = []
         fixed_val: list[float] = []
-        int_t = np.unique(np.r_[extra_int, np.arange(2 * nc, nx)])
         sing_open = list(range(len(sing_c)))
         sing_taken: list[tuple[int, float, float]] = []  # (vertex, u, v) of rounded singularities
         if len(sing_c):
@@ -194,64 +298,9 @@ def seamless_parametrization(V, F, d1, d2, edge_length, singular_vertices=(), al
             fixed_val += prev_fixed[1]
             sing_open = []
             t_open[:] = False
-
-        def solve(Q=Q, b=b, fixed_idx=fixed_idx, fixed_val=fixed_val):
-            nonlocal n_solves, t_solve
-            ts = time.perf_counter()
-            nfix = len(fixed_idx)
-            Cf = sp.csr_matrix((np.ones(nfix), (np.arange(nfix), np.array(fixed_idx, np.int64))),
-                               shape=(nfix, nx))
-            Ct = sp.vstack([C, Cf]).tocsr()
-            m = Ct.shape[0]
-            K = sp.bmat([[Q, Ct.T], [Ct, -eps * sp.identity(m)]], format="csc")
-            rhs_k = np.r_[b, np.zeros(C.shape[0]), np.array(fixed_val, float)]
-            x = spla.splu(K, permc_spec="COLAMD").solve(rhs_k)[:nx]
-            n_solves += 1
-            t_solve += time.perf_counter() - ts
-            return x
-
-        x = solve()
-        while True:
-            if n_solves > max_solves:
-                raise RuntimeError(f"MIQ rounding did not finish within {max_solves} solves")
-            # batch: everything already (numerically) integer
-            ti = int_t[t_open]
-            dist = np.abs(x[ti] - np.rint(x[ti]))
-            near = dist < 1e-6
-            for idx in ti[near]:
-                fixed_idx.append(int(idx))
-                fixed_val.append(float(np.rint(x[idx])))
-            t_open[np.searchsorted(int_t, ti[near])] = False
-            ti = int_t[t_open]
-            if not sing_open and len(ti) == 0:
-                break
-            # one more item: the closest singular pair (preferred) or translation
-            if sing_open:
-                best_i, best_d, best_pt = None, np.inf, None
-                for si in sing_open:
-                    cidx = sing_c[si]
-                    u, v = x[cidx], x[nc + cidx]
-                    cand = _lattice_candidates(u, v)
-                    for (cu, cv) in cand:
-                        if _taken(sing_taken, int(sing[si]), cu, cv, V, 2.0 * edge_length):
-                            continue
-                        dd = np.hypot(cu - u, cv - v)
-                        if dd < best_d:
-                            best_i, best_d, best_pt = si, dd, (cu, cv)
-                        break
-                si = best_i
-                cidx = sing_c[si]
-                fixed_idx += [int(cidx), int(nc + cidx)]
-                fixed_val += [float(best_pt[0]), float(best_pt[1])]
-                sing_taken.append((int(sing[si]), best_pt[0], best_pt[1]))
-                sing_open.remove(si)
-            elif len(ti):
-                dist = np.abs(x[ti] - np.rint(x[ti]))
-                i = int(np.argmin(dist))
-                fixed_idx.append(int(ti[i]))
-                fixed_val.append(float(np.rint(x[ti[i]])))
-                t_open[np.searchsorted(int_t, ti[i])] = False
-            x = solve()
+        x = kkt.solve(Q, b, fixed_idx, fixed_val)
+        x = _round_greedily(kkt, Q, b, x, int_t, t_open, sing_open, sing_c, sing, sing_taken, fixed_idx, fixed_val,
+                            nc, V, edge_length, max_solves)
         prev_fixed = (list(fixed_idx), list(fixed_val))
         uv = np.c_[x[:nc], x[nc:2 * nc]]
         flipped, _ = uv_flips(Fc, uv)
@@ -263,17 +312,12 @@ def seamless_parametrization(V, F, d1, d2, edge_length, singular_vertices=(), al
             break
         if len(passes) >= 4 and min(passes[-3:]) >= min(passes[:-3]):
             break  # three passes without improvement
-        # stiffening
-        gu1, gu2, gv1, gv2 = D1 @ uv[:, 0], D2 @ uv[:, 0], D1 @ uv[:, 1], D2 @ uv[:, 1]
-        J = np.stack([np.c_[gu1, gu2], np.c_[gv1, gv2]], axis=1)
-        sv = np.linalg.svd(J, compute_uv=False)
-        dist = np.abs(sv[:, 0] / h - 1) + np.abs(sv[:, 1] / h - 1)
-        w = w + np.minimum(dist, 5.0)
+        w = w + _stiffening(D1, D2, uv, h)
     nflip, uv, x = best
     resid = float(np.abs(C[:-2] @ x).max()) if C.shape[0] > 2 else 0.0
     return {"Vc": Vc, "Fc": Fc, "I": I, "uv": uv, "flips": nflip, "flips_per_pass": passes,
-            "seam_residual": resid, "n_solves": n_solves, "n_seam_edges": ns, "n_corners": nc,
-            "time_cut_s": t_cut, "time_solve_s": t_solve, "time_total_s": time.perf_counter() - t0,
+            "seam_residual": resid, "n_solves": kkt.n_solves, "n_seam_edges": ns, "n_corners": nc,
+            "time_cut_s": t_cut, "time_solve_s": kkt.t_solve, "time_total_s": time.perf_counter() - t0,
             "P1c": cut["P1c"], "P2c": cut["P2c"], "anchor": anchor, "n_boundary_rows": n_bnd_rows}
 
 
