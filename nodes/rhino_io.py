@@ -207,6 +207,148 @@ def _fmt(x: float) -> str:
     return f"{float(x):.9g}"
 
 
+def _new_model(vals: dict, provenance: dict | None):
+    """An empty File3dm in metres with the document user text (units, generator, force source,
+    provenance)."""
+    rh = _rhino()
+    model = rh.File3dm()
+    model.Settings.ModelUnitSystem = rh.UnitSystem.Meters
+    model.Settings.ModelAbsoluteTolerance = 1e-4
+    model.Strings["units"] = "model m; user text: lengths m, diameters and thicknesses mm, forces kN (tension +)"
+    model.Strings["generator"] = "nodegraph ExportRhino"
+    model.Strings["axial_force_source"] = vals["axial_force_source"]
+    for k, v in (provenance or {}).items():
+        if v is not None:
+            model.Strings[str(k)] = v if isinstance(v, str) else json.dumps(v, sort_keys=True)
+    return model
+
+
+def _add_boundary_layer(model, boundary: dict, counts: dict) -> None:
+    """Layer "Boundary": the closed polyline, the support kind of every edge as user text."""
+    rh = _rhino()
+    li = _layer(model, "Boundary", color=_COLORS["Boundary"])
+    P = np.c_[np.asarray(boundary["polygon"], float), np.asarray(boundary["z"], float)]
+    kinds = ",".join(SUPPORT_KINDS[int(c)] for c in boundary["support"])
+    pl = [rh.Point3d(*map(float, p)) for p in np.vstack([P, P[:1]])]
+    model.Objects.AddPolyline(pl, _attrs(li, "boundary", {"support": kinds}))
+    counts["Boundary"] = 1
+
+
+def _add_surface_layer(model, field: dict, counts: dict) -> None:
+    """Layer "Design surface": one mesh, vertex colours by the dominant principal stress."""
+    li = _layer(model, "Design surface", color=_COLORS["Design surface"])
+    colors, scale = (stress_colors(field["sigma1"], field["sigma2"]) if "sigma1" in field else (None, None))
+    mesh = rhino_mesh(field["V"], np.asarray(field["F"], np.int64).tolist(), colors)
+    strings = {} if scale is None else {"stress_scale_n_per_m": _fmt(scale),
+                                        "colours": "dominant principal stress: red tension, blue compression"}
+    model.Objects.AddMesh(mesh, _attrs(li, "design surface", strings))
+    counts["Design surface"] = 1
+
+
+def _add_panel_layer(model, structure: dict, V: np.ndarray, counts: dict) -> None:
+    """Layer "Panels": one mesh per panel with its id, vertices and planarity."""
+    fv = np.asarray(structure.get("face_vertices", np.zeros(0, np.int64)), np.int64)
+    fo = np.asarray(structure.get("face_offsets", np.zeros(1, np.int64)), np.int64)
+    if len(fo) <= 1:
+        return
+    li = _layer(model, "Panels", color=_COLORS["Panels"])
+    plan = structure.get("planarity")
+    for f in range(len(fo) - 1):
+        ids = fv[fo[f]:fo[f + 1]]
+        strings = {"panel_id": f, "vertices": " ".join(map(str, ids.tolist()))}
+        if plan is not None:
+            strings["planarity"] = _fmt(plan[f])
+        model.Objects.AddMesh(rhino_mesh(V[ids], panel_faces(len(ids))), _attrs(li, f"P{f:05d}", strings))
+    counts["Panels"] = len(fo) - 1
+
+
+def _member_strings(vals: dict, E: np.ndarray, section: np.ndarray, i: int) -> dict:
+    """The user text of member i (:data:`MEMBER_KEYS`)."""
+    strings = {"member_id": i, "section": section[i], "length_m": _fmt(vals["length"][i]),
+               "axial_force_kN": _fmt(vals["axial_force"][i] / 1e3), "vertices": f"{E[i, 0]} {E[i, 1]}"}
+    if "outer_diameter" in vals:
+        strings["outer_diameter_mm"] = _fmt(vals["outer_diameter"][i] * 1e3)
+        strings["wall_thickness_mm"] = _fmt(vals["wall_thickness"][i] * 1e3)
+    if vals["utilization"] is not None:
+        strings["utilization"] = _fmt(vals["utilization"][i])
+    if "governing_combination" in vals:
+        strings["governing_combination"] = vals["governing_combination"][i]
+    return strings
+
+
+def _add_member_layers(model, V: np.ndarray, E: np.ndarray, vals: dict, pipes: bool, pipe_segments: int,
+                       default_radius: float, counts: dict) -> None:
+    """Layers "Members::<section>" (one line per member) and, with ``pipes``, "Member pipes::<section>"
+    (one tube mesh per member, radius = outer diameter / 2 or ``default_radius`` m)."""
+    rh = _rhino()
+    m = len(E)
+    radius = (0.5 * vals["outer_diameter"]) if "outer_diameter" in vals else np.full(m, float(default_radius))
+    section = vals.get("section", np.full(m, "unsized"))
+    names = sorted(set(section.tolist()))
+    parents = {"Members": _layer(model, "Members", color=_COLORS["Members"])}
+    if pipes:
+        parents["Member pipes"] = _layer(model, "Member pipes", color=_COLORS["Member pipes"])
+    sub = {(p, s): _layer(model, s, parent=parents[p]) for p in parents for s in names}
+    for i in range(m):
+        strings = _member_strings(vals, E, section, i)
+        a, b = V[E[i, 0]], V[E[i, 1]]
+        model.Objects.AddLine(rh.Point3d(*map(float, a)), rh.Point3d(*map(float, b)),
+                              _attrs(sub[("Members", section[i])], f"M{i:05d}", strings))
+        if pipes:
+            pts, faces = _tube(a, b, float(radius[i]), int(pipe_segments))
+            model.Objects.AddMesh(rhino_mesh(pts, faces), _attrs(sub[("Member pipes", section[i])], f"M{i:05d}", strings))
+    counts["Members"] = m
+    if pipes:
+        counts["Member pipes"] = m
+
+
+def _add_support_layer(model, structure: dict, V: np.ndarray, counts: dict) -> None:
+    """Layer "Supports": one point per supported vertex with its id and support kind."""
+    rh = _rhino()
+    sup = np.flatnonzero(np.asarray(structure.get("supported", np.zeros(len(V), bool)), bool))
+    if not len(sup):
+        return
+    li = _layer(model, "Supports", color=_COLORS["Supports"])
+    kinds = np.asarray(structure.get("vertex_support", np.full(len(V), 2)))
+    for k in sup:
+        code = int(kinds[k])
+        model.Objects.AddPoint(rh.Point3d(*map(float, V[k])), _attrs(li, f"S{k:05d}", {
+            "vertex_id": int(k), "support": SUPPORT_KINDS[code] if 0 <= code < len(SUPPORT_KINDS) else str(code)}))
+    counts["Supports"] = len(sup)
+
+
+def _add_displaced_layer(model, layer: str, V: np.ndarray, E: np.ndarray, U: np.ndarray, scale: float, note: str,
+                         counts: dict) -> None:
+    """The members on the vertices V + scale U (m) on ``layer``."""
+    rh = _rhino()
+    li = _layer(model, layer, color=_COLORS[layer])
+    Vd = V + scale * U
+    for i in range(len(E)):
+        model.Objects.AddLine(rh.Point3d(*map(float, Vd[E[i, 0]])), rh.Point3d(*map(float, Vd[E[i, 1]])),
+                              _attrs(li, f"M{i:05d}", {"member_id": i, "scale": note}))
+    counts[layer] = len(E)
+
+
+def _add_fem_layers(model, fem: dict, V: np.ndarray, E: np.ndarray, deformed_scale: float, buckling_scale: float,
+                    counts: dict) -> None:
+    """Layers "Deformed shape" (displacements x ``deformed_scale``) and "Buckling mode" (largest move
+    ``buckling_scale`` m), where the FEMResult has them."""
+    if fem.get("displacement") is not None:
+        U = np.asarray(fem["displacement"], float)
+        if U.shape != V.shape:
+            raise ValueError(f"FEM displacement has shape {U.shape}, the structure's vertices {V.shape}")
+        _add_displaced_layer(model, "Deformed shape", V, E, U, float(deformed_scale),
+                             f"displacements x {float(deformed_scale):g}", counts)
+    if fem.get("buckling_mode") is not None:
+        B = np.asarray(fem["buckling_mode"], float)
+        if B.shape != V.shape:
+            raise ValueError(f"buckling_mode has shape {B.shape}, the structure's vertices {V.shape}")
+        peak = float(np.linalg.norm(B, axis=1).max())
+        s = float(buckling_scale) / peak if peak > 0 else 0.0
+        _add_displaced_layer(model, "Buckling mode", V, E, B, s,
+                             f"mode scaled to a largest move of {float(buckling_scale):g} m", counts)
+
+
 def build_3dm(structure: dict, sizing: dict | None = None, fem: dict | None = None, field: dict | None = None,
               boundary: dict | None = None, *, pipes: bool = False, pipe_segments: int = 12,
               default_radius: float = 0.03, deformed_scale: float = 1.0, buckling_scale: float = 1.0,
@@ -219,109 +361,21 @@ def build_3dm(structure: dict, sizing: dict | None = None, fem: dict | None = No
     section's outer diameter (``default_radius`` without a sizing).
     provenance: document user text added as given (e.g. graph_name, graph_hash, node_versions).
     """
-    rh = _rhino()
+    _rhino()  # a clear error without rhino3dm, before anything else
     V = np.asarray(structure["V"], float)
     E = np.asarray(structure["edges"], np.int64)
-    m = len(E)
     vals = member_values(structure, sizing, fem)
-    model = rh.File3dm()
-    model.Settings.ModelUnitSystem = rh.UnitSystem.Meters
-    model.Settings.ModelAbsoluteTolerance = 1e-4
-    model.Strings["units"] = "model m; user text: lengths m, diameters and thicknesses mm, forces kN (tension +)"
-    model.Strings["generator"] = "nodegraph ExportRhino"
-    model.Strings["axial_force_source"] = vals["axial_force_source"]
-    for k, v in (provenance or {}).items():
-        if v is not None:
-            model.Strings[str(k)] = v if isinstance(v, str) else json.dumps(v, sort_keys=True)
-    counts = {}
-
+    model = _new_model(vals, provenance)
+    counts: dict[str, int] = {}
     if boundary is not None:
-        li = _layer(model, "Boundary", color=_COLORS["Boundary"])
-        P = np.c_[np.asarray(boundary["polygon"], float), np.asarray(boundary["z"], float)]
-        kinds = ",".join(SUPPORT_KINDS[int(c)] for c in boundary["support"])
-        pl = [rh.Point3d(*map(float, p)) for p in np.vstack([P, P[:1]])]
-        model.Objects.AddPolyline(pl, _attrs(li, "boundary", {"support": kinds}))
-        counts["Boundary"] = 1
-
+        _add_boundary_layer(model, boundary, counts)
     if field is not None:
-        li = _layer(model, "Design surface", color=_COLORS["Design surface"])
-        colors, scale = (stress_colors(field["sigma1"], field["sigma2"]) if "sigma1" in field else (None, None))
-        mesh = rhino_mesh(field["V"], np.asarray(field["F"], np.int64).tolist(), colors)
-        strings = {} if scale is None else {"stress_scale_n_per_m": _fmt(scale),
-                                            "colours": "dominant principal stress: red tension, blue compression"}
-        model.Objects.AddMesh(mesh, _attrs(li, "design surface", strings))
-        counts["Design surface"] = 1
-
-    fv = np.asarray(structure.get("face_vertices", np.zeros(0, np.int64)), np.int64)
-    fo = np.asarray(structure.get("face_offsets", np.zeros(1, np.int64)), np.int64)
-    if len(fo) > 1:
-        li = _layer(model, "Panels", color=_COLORS["Panels"])
-        plan = structure.get("planarity")
-        for f in range(len(fo) - 1):
-            ids = fv[fo[f]:fo[f + 1]]
-            strings = {"panel_id": f, "vertices": " ".join(map(str, ids.tolist()))}
-            if plan is not None:
-                strings["planarity"] = _fmt(plan[f])
-            model.Objects.AddMesh(rhino_mesh(V[ids], panel_faces(len(ids))), _attrs(li, f"P{f:05d}", strings))
-        counts["Panels"] = len(fo) - 1
-
-    radius = (0.5 * vals["outer_diameter"]) if "outer_diameter" in vals else np.full(m, float(default_radius))
-    section = vals.get("section", np.full(m, "unsized"))
-    names = sorted(set(section.tolist()))
-    parents = {"Members": _layer(model, "Members", color=_COLORS["Members"])}
-    if pipes:
-        parents["Member pipes"] = _layer(model, "Member pipes", color=_COLORS["Member pipes"])
-    sub = {(p, s): _layer(model, s, parent=parents[p]) for p in parents for s in names}
-    for i in range(m):
-        strings = {"member_id": i, "section": section[i], "length_m": _fmt(vals["length"][i]),
-                   "axial_force_kN": _fmt(vals["axial_force"][i] / 1e3), "vertices": f"{E[i, 0]} {E[i, 1]}"}
-        if "outer_diameter" in vals:
-            strings["outer_diameter_mm"] = _fmt(vals["outer_diameter"][i] * 1e3)
-            strings["wall_thickness_mm"] = _fmt(vals["wall_thickness"][i] * 1e3)
-        if vals["utilization"] is not None:
-            strings["utilization"] = _fmt(vals["utilization"][i])
-        if "governing_combination" in vals:
-            strings["governing_combination"] = vals["governing_combination"][i]
-        a, b = V[E[i, 0]], V[E[i, 1]]
-        model.Objects.AddLine(rh.Point3d(*map(float, a)), rh.Point3d(*map(float, b)),
-                              _attrs(sub[("Members", section[i])], f"M{i:05d}", strings))
-        if pipes:
-            pts, faces = _tube(a, b, float(radius[i]), int(pipe_segments))
-            model.Objects.AddMesh(rhino_mesh(pts, faces), _attrs(sub[("Member pipes", section[i])], f"M{i:05d}", strings))
-    counts["Members"] = m
-    if pipes:
-        counts["Member pipes"] = m
-
-    sup = np.flatnonzero(np.asarray(structure.get("supported", np.zeros(len(V), bool)), bool))
-    if len(sup):
-        li = _layer(model, "Supports", color=_COLORS["Supports"])
-        kinds = np.asarray(structure.get("vertex_support", np.full(len(V), 2)))
-        for k in sup:
-            code = int(kinds[k])
-            model.Objects.AddPoint(rh.Point3d(*map(float, V[k])), _attrs(li, f"S{k:05d}", {
-                "vertex_id": int(k), "support": SUPPORT_KINDS[code] if 0 <= code < len(SUPPORT_KINDS) else str(code)}))
-        counts["Supports"] = len(sup)
-
-    def displaced(layer: str, U: np.ndarray, scale: float, note: str):
-        li = _layer(model, layer, color=_COLORS[layer])
-        Vd = V + scale * U
-        for i in range(m):
-            model.Objects.AddLine(rh.Point3d(*map(float, Vd[E[i, 0]])), rh.Point3d(*map(float, Vd[E[i, 1]])),
-                                  _attrs(li, f"M{i:05d}", {"member_id": i, "scale": note}))
-        counts[layer] = m
-
-    if fem is not None and fem.get("displacement") is not None:
-        U = np.asarray(fem["displacement"], float)
-        if U.shape != V.shape:
-            raise ValueError(f"FEM displacement has shape {U.shape}, the structure's vertices {V.shape}")
-        displaced("Deformed shape", U, float(deformed_scale), f"displacements x {float(deformed_scale):g}")
-    if fem is not None and fem.get("buckling_mode") is not None:
-        B = np.asarray(fem["buckling_mode"], float)
-        if B.shape != V.shape:
-            raise ValueError(f"buckling_mode has shape {B.shape}, the structure's vertices {V.shape}")
-        peak = float(np.linalg.norm(B, axis=1).max())
-        s = float(buckling_scale) / peak if peak > 0 else 0.0
-        displaced("Buckling mode", B, s, f"mode scaled to a largest move of {float(buckling_scale):g} m")
+        _add_surface_layer(model, field, counts)
+    _add_panel_layer(model, structure, V, counts)
+    _add_member_layers(model, V, E, vals, pipes, pipe_segments, default_radius, counts)
+    _add_support_layer(model, structure, V, counts)
+    if fem is not None:
+        _add_fem_layers(model, fem, V, E, deformed_scale, buckling_scale, counts)
     model.Strings["object_counts"] = json.dumps(counts, sort_keys=True)
     return model
 
@@ -393,6 +447,108 @@ def curve_points(geom) -> np.ndarray | None:
     return None
 
 
+def _read_model(path):
+    """The File3dm at ``path`` and the factor from its model units to metres (1 when unitless)."""
+    rh = _rhino()
+    model = rh.File3dm.Read(os.fspath(path))
+    if model is None:
+        raise RhinoIOError(f"{os.path.basename(os.fspath(path))} is not a readable .3dm file", "source")
+    units = model.Settings.ModelUnitSystem
+    unitless = units in (getattr(rh.UnitSystem, "None"), rh.UnitSystem.Unset, rh.UnitSystem.CustomUnits)
+    scale = 1.0 if unitless else float(rh.UnitSystem.UnitScale(units, rh.UnitSystem.Meters))
+    if not (scale > 0 and math.isfinite(scale)):
+        scale = 1.0
+    return model, scale
+
+
+def _boundary_layers(model, layer: str):
+    """All layers by index, and the indices of ``layer`` (full path or own name) and its sub-layers."""
+    layers = {L.Index: L for L in model.Layers}
+    want = {i for i, L in layers.items() if layer in (L.Name, L.FullPath) or
+            str(L.FullPath).startswith(f"{layer}::")}
+    if not want:
+        names = sorted(str(L.FullPath) for L in layers.values())
+        raise RhinoIOError(f"no layer {layer!r} in the file (layers: {', '.join(names) or 'none'})", "source_layer")
+    return layers, want
+
+
+def _boundary_and_open_curves(model, want: set, layer: str):
+    """The one closed polyline on the layers ``want`` (object, vertices without the closing one) and
+    every open polyline-like curve in the file (object, vertices)."""
+    loops, others = [], []
+    for obj in model.Objects:
+        pts = curve_points(obj.Geometry)
+        if pts is None:
+            continue
+        closed = len(pts) >= 4 and np.allclose(pts[0], pts[-1], rtol=0, atol=1e-9 * max(1.0, np.ptp(pts)))
+        if closed and obj.Attributes.LayerIndex in want:
+            loops.append((obj, pts[:-1]))
+        elif not closed:
+            others.append((obj, pts))
+    if len(loops) != 1:
+        raise RhinoIOError(f"layer {layer!r} must hold exactly one closed polyline, found {len(loops)}", "source_layer")
+    return loops[0], others
+
+
+def _boundary_edge_of(pts: np.ndarray, P3: np.ndarray, tol: float) -> int | None:
+    """The boundary edge (i, i+1) whose two ends are the curve's ends (within ``tol`` in xy), or None."""
+    n = len(P3)
+    a, b = pts[0, :2], pts[-1, :2]
+    ia = np.flatnonzero(np.linalg.norm(P3[:, :2] - a, axis=1) <= tol)
+    ib = np.flatnonzero(np.linalg.norm(P3[:, :2] - b, axis=1) <= tol)
+    if len(ia) != 1 or len(ib) != 1:
+        return None
+    i, j = int(ia[0]), int(ib[0])
+    if (i + 1) % n == j:
+        return i
+    if (j + 1) % n == i:
+        return j
+    return None
+
+
+def _curve_support_kind(obj, layers: dict) -> str | None:
+    """An edge curve's support kind: its user text ``support``, else its layer's name if that is a kind."""
+    kind = obj.Attributes.GetUserString("support")
+    if not kind:
+        lname = str(layers[obj.Attributes.LayerIndex].Name) if obj.Attributes.LayerIndex in layers else ""
+        kind = lname if lname in SUPPORT_KINDS else None
+    return kind
+
+
+def _edge_kinds_from_curves(others: list, P3: np.ndarray, scale: float, layers: dict) -> dict[int, str]:
+    """Support kind per boundary edge from the edge curves (rule 1 of :func:`read_3dm_boundary`)."""
+    span = float(np.hypot(*np.ptp(P3[:, :2], axis=0))) or 1.0
+    tol = 1e-6 * span
+    edge_kind: dict[int, str] = {}
+    for o, pts in others:
+        e = _boundary_edge_of(pts * scale, P3, tol)
+        if e is None:
+            continue
+        kind = _curve_support_kind(o, layers)
+        if kind is None:
+            continue
+        if kind not in SUPPORT_KINDS:
+            raise RhinoIOError(f"edge {e}: support kind {kind!r} is not one of {list(SUPPORT_KINDS)}", "source")
+        edge_kind[e] = kind
+    return edge_kind
+
+
+def _boundary_supports(edge_kind: dict[int, str], obj, n: int):
+    """``support`` of the boundary: from the edge curves (all edges covered), else the polyline's user
+    text (one kind or a list), else None."""
+    if edge_kind:
+        missing = [e for e in range(n) if e not in edge_kind]
+        if missing:
+            raise RhinoIOError(f"boundary edge {missing[0]} (vertices {missing[0]}-{(missing[0] + 1) % n}) has no "
+                               f"support: {len(edge_kind)} of {n} edges have edge curves with a kind", "source")
+        return [edge_kind[e] for e in range(n)]
+    text = obj.Attributes.GetUserString("support")
+    if text:
+        kinds = _kinds_from_text(text, n, "the boundary polyline's user text")
+        return kinds[0] if len(set(kinds)) == 1 else kinds
+    return None
+
+
 def read_3dm_boundary(path, layer: str = "Boundary") -> dict:
     """The boundary of a Rhino file as BoundaryInput parameters ``{"polygon", "z", "support"}``.
 
@@ -407,74 +563,12 @@ def read_3dm_boundary(path, layer: str = "Boundary") -> dict:
     3. none given: ``support`` is None (BoundaryInput's own ``support`` parameter applies).
 
     Edges not covered by an edge curve while others are: error (name the edge)."""
-    rh = _rhino()
-    model = rh.File3dm.Read(os.fspath(path))
-    if model is None:
-        raise RhinoIOError(f"{os.path.basename(os.fspath(path))} is not a readable .3dm file", "source")
-    units = model.Settings.ModelUnitSystem
-    unitless = units in (getattr(rh.UnitSystem, "None"), rh.UnitSystem.Unset, rh.UnitSystem.CustomUnits)
-    scale = 1.0 if unitless else float(rh.UnitSystem.UnitScale(units, rh.UnitSystem.Meters))
-    if not (scale > 0 and math.isfinite(scale)):
-        scale = 1.0
-    layers = {L.Index: L for L in model.Layers}
-    want = {i for i, L in layers.items() if layer in (L.Name, L.FullPath) or
-            str(L.FullPath).startswith(f"{layer}::")}
-    if not want:
-        names = sorted(str(L.FullPath) for L in layers.values())
-        raise RhinoIOError(f"no layer {layer!r} in the file (layers: {', '.join(names) or 'none'})", "source_layer")
-    loops, others = [], []
-    for obj in model.Objects:
-        pts = curve_points(obj.Geometry)
-        if pts is None:
-            continue
-        closed = len(pts) >= 4 and np.allclose(pts[0], pts[-1], rtol=0, atol=1e-9 * max(1.0, np.ptp(pts)))
-        if closed and obj.Attributes.LayerIndex in want:
-            loops.append((obj, pts[:-1]))
-        elif not closed:
-            others.append((obj, pts))
-    if len(loops) != 1:
-        raise RhinoIOError(f"layer {layer!r} must hold exactly one closed polyline, found {len(loops)}", "source_layer")
-    obj, P3 = loops[0]
+    model, scale = _read_model(path)
+    layers, want = _boundary_layers(model, layer)
+    (obj, P3), others = _boundary_and_open_curves(model, want, layer)
     P3 = P3 * scale
-    n = len(P3)
-    span = float(np.hypot(*np.ptp(P3[:, :2], axis=0))) or 1.0
-    tol = 1e-6 * span
-    edge_kind: dict[int, str] = {}
-    for o, pts in others:
-        pts = pts * scale
-        a, b = pts[0, :2], pts[-1, :2]
-        ia = np.flatnonzero(np.linalg.norm(P3[:, :2] - a, axis=1) <= tol)
-        ib = np.flatnonzero(np.linalg.norm(P3[:, :2] - b, axis=1) <= tol)
-        if len(ia) != 1 or len(ib) != 1:
-            continue
-        i, j = int(ia[0]), int(ib[0])
-        if (i + 1) % n == j:
-            e = i
-        elif (j + 1) % n == i:
-            e = j
-        else:
-            continue
-        kind = o.Attributes.GetUserString("support")
-        if not kind:
-            lname = str(layers[o.Attributes.LayerIndex].Name) if o.Attributes.LayerIndex in layers else ""
-            kind = lname if lname in SUPPORT_KINDS else None
-        if kind is None:
-            continue
-        if kind not in SUPPORT_KINDS:
-            raise RhinoIOError(f"edge {e}: support kind {kind!r} is not one of {list(SUPPORT_KINDS)}", "source")
-        edge_kind[e] = kind
-    support = None
-    if edge_kind:
-        missing = [e for e in range(n) if e not in edge_kind]
-        if missing:
-            raise RhinoIOError(f"boundary edge {missing[0]} (vertices {missing[0]}-{(missing[0] + 1) % n}) has no "
-                               f"support: {len(edge_kind)} of {n} edges have edge curves with a kind", "source")
-        support = [edge_kind[e] for e in range(n)]
-    else:
-        text = obj.Attributes.GetUserString("support")
-        if text:
-            kinds = _kinds_from_text(text, n, "the boundary polyline's user text")
-            support = kinds[0] if len(set(kinds)) == 1 else kinds
+    edge_kind = _edge_kinds_from_curves(others, P3, scale, layers)
+    support = _boundary_supports(edge_kind, obj, len(P3))
     return {"polygon": P3[:, :2].tolist(), "z": P3[:, 2].tolist(), "support": support}
 
 
@@ -483,21 +577,19 @@ def _is_geographic(doc: dict) -> bool:
     return any(k in crs for k in ("CRS84", "EPSG::4326", "EPSG:4326", "EPSG::4979"))
 
 
-def read_geojson_boundary(data, name: str | None = None) -> dict:
-    """A GeoJSON Polygon (a geometry, a Feature or a FeatureCollection; text or parsed) as BoundaryInput
-    parameters ``{"polygon", "z", "support"}``.
-
-    Coordinates must be projected metres (a ``crs`` naming a geographic system, e.g. EPSG:4326, is refused);
-    the exterior ring only (holes are refused); a closing vertex equal to the first is dropped. ``z``: the
-    coordinates' third component, else the feature's ``properties.z`` (one number or one per vertex), else
-    None. ``support``: ``properties.support``: one kind or a list with one per edge. With several Polygon
-    features, ``name`` picks the one whose ``properties.name`` (or ``id``) equals it."""
+def _geojson_document(data) -> dict:
+    """The parsed GeoJSON object; geographic coordinates are refused."""
     doc = json.loads(data) if isinstance(data, (str, bytes)) else data
     if not isinstance(doc, dict):
         raise RhinoIOError("a GeoJSON file must hold a JSON object", "source")
     if _is_geographic(doc):
         raise RhinoIOError("GeoJSON coordinates are geographic (degrees); export the polygon in a projected "
                            "CRS in metres", "source")
+    return doc
+
+
+def _geojson_polygon(doc: dict, name: str | None):
+    """The one Polygon of the document (the one named ``name`` among several): (geometry, properties)."""
     feats = doc.get("features") if doc.get("type") == "FeatureCollection" else [doc]
     cands = []
     for f in feats or []:
@@ -511,7 +603,11 @@ def read_geojson_boundary(data, name: str | None = None) -> dict:
         what = f" named {name!r}" if name is not None else ""
         raise RhinoIOError(f"the GeoJSON must hold exactly one Polygon{what}, found {len(cands)}", "source_layer"
                            if name is not None else "source")
-    geom, props, _ = cands[0]
+    return cands[0][0], cands[0][1]
+
+
+def _exterior_ring(geom: dict) -> list[list[float]]:
+    """The Polygon's only ring as lists of floats, without a closing vertex equal to the first."""
     rings = geom.get("coordinates") or []
     if len(rings) != 1:
         raise RhinoIOError(f"the Polygon has {max(len(rings) - 1, 0)} hole(s); BoundaryInput takes a simple "
@@ -522,12 +618,23 @@ def read_geojson_boundary(data, name: str | None = None) -> dict:
         raise RhinoIOError("Polygon coordinates must be lists of numbers", "source") from None
     if len(ring) >= 2 and ring[0] == ring[-1]:
         ring = ring[:-1]
+    return ring
+
+
+def read_geojson_boundary(data, name: str | None = None) -> dict:
+    """A GeoJSON Polygon (a geometry, a Feature or a FeatureCollection; text or parsed) as BoundaryInput
+    parameters ``{"polygon", "z", "support"}``.
+
+    Coordinates must be projected metres (a ``crs`` naming a geographic system, e.g. EPSG:4326, is refused);
+    the exterior ring only (holes are refused); a closing vertex equal to the first is dropped. ``z``: the
+    coordinates' third component, else the feature's ``properties.z`` (one number or one per vertex), else
+    None. ``support``: ``properties.support``: one kind or a list with one per edge. With several Polygon
+    features, ``name`` picks the one whose ``properties.name`` (or ``id``) equals it."""
+    geom, props = _geojson_polygon(_geojson_document(data), name)
+    ring = _exterior_ring(geom)
     n = len(ring)
     polygon = [c[:2] for c in ring]
-    if n and all(len(c) >= 3 for c in ring):
-        z = [c[2] for c in ring]
-    else:
-        z = props.get("z")
+    z = [c[2] for c in ring] if n and all(len(c) >= 3 for c in ring) else props.get("z")
     support = props.get("support")
     if isinstance(support, str) and "," in support:
         support = _kinds_from_text(support, n, "properties.support")
