@@ -129,7 +129,6 @@ def _edge_pairs_near(P: np.ndarray, pad: float) -> tuple[np.ndarray, np.ndarray]
 def _self_intersection(P: np.ndarray) -> tuple[int, int] | None:
     """Return a pair of non-adjacent edges (i, j) that intersect, or None. Vectorized over the candidate
     pairs of :func:`_edge_pairs_near` (memory O(n + pairs), not O(n^2))."""
-    n = len(P)
     A, B = P, np.roll(P, -1, axis=0)
     scale0 = max(float(np.ptp(P[:, 0])), float(np.ptp(P[:, 1])), 1e-300)
     i, j = _edge_pairs_near(P, 2e-12 * scale0 + 1e-12)
@@ -707,22 +706,26 @@ def mesh_summary(mesh: dict) -> dict:
     }
 
 
-def boundary_param_errors(params: dict) -> list[BoundaryError]:
-    """Checks of BoundaryInput's parameters that need no computation (O(n) in the polygon); see
-    :meth:`BoundaryInput.check_params`."""
-    errors: list[BoundaryError] = []
-    polygon = params.get("polygon")
+def _polygon_array_error(polygon):
+    """``(P (n,2), None)`` for a polygon of at least 3 finite [x, y] pairs, else ``(None, the error)``."""
     try:
         P = np.asarray(polygon, dtype=np.float64)
     except (TypeError, ValueError, OverflowError):
-        return [BoundaryError("polygon must be a list of [x, y] pairs of numbers (m)", "polygon")]
+        return None, BoundaryError("polygon must be a list of [x, y] pairs of numbers (m)", "polygon")
     if P.ndim != 2 or P.shape[1] != 2:
-        return [BoundaryError(f"polygon must be a list of [x, y] pairs, got an array of shape {P.shape}", "polygon")]
+        return None, BoundaryError(f"polygon must be a list of [x, y] pairs, got an array of shape {P.shape}", "polygon")
     n = len(P)
     if n < 3:
-        return [BoundaryError(f"polygon needs at least 3 vertices, got {n}", "polygon")]
+        return None, BoundaryError(f"polygon needs at least 3 vertices, got {n}", "polygon")
     if not np.all(np.isfinite(P)):
-        return [BoundaryError("polygon has non-finite coordinates", "polygon")]
+        return None, BoundaryError("polygon has non-finite coordinates", "polygon")
+    return P, None
+
+
+def _edge_and_list_errors(params: dict, P: np.ndarray) -> list[BoundaryError]:
+    """Zero-length polygon edges, z / support lists of the wrong length, unknown support kinds."""
+    errors: list[BoundaryError] = []
+    n = len(P)
     elen = np.linalg.norm(np.roll(P, -1, axis=0) - P, axis=1)
     if np.any(elen <= 1e-12 * float(np.hypot(*np.ptp(P, axis=0)))):
         k = int(np.argmin(elen))
@@ -737,42 +740,69 @@ def boundary_param_errors(params: dict) -> list[BoundaryError]:
     bad = [k for k in kinds if not (isinstance(k, str) and k in SUPPORT_KINDS)]
     if bad:
         errors.append(BoundaryError(f"support kind {str(bad[0])[:40]} is not one of {list(SUPPORT_KINDS)}", "support"))
-    f = params.get("forces")
-    if f is not None:
-        try:
-            shape = np.asarray(f, dtype=np.float64).shape
-        except (TypeError, ValueError, OverflowError):
-            shape = None
-        if shape != (n, 2):
-            errors.append(BoundaryError(f"forces must be one [fx, fy] per polygon vertex: expected shape ({n}, 2), "
-                                        f"got {shape if shape is not None else 'a ragged list'}", "forces"))
-    c = params.get("creases")
+    return errors
+
+
+def _forces_error(f, n: int) -> BoundaryError | None:
+    """``forces`` must be one [fx, fy] per polygon vertex (or None)."""
+    if f is None:
+        return None
+    try:
+        shape = np.asarray(f, dtype=np.float64).shape
+    except (TypeError, ValueError, OverflowError):
+        shape = None
+    if shape != (n, 2):
+        return BoundaryError(f"forces must be one [fx, fy] per polygon vertex: expected shape ({n}, 2), "
+                             f"got {shape if shape is not None else 'a ragged list'}", "forces")
+    return None
+
+
+def _creases_error(c, n: int) -> BoundaryError | None:
+    """``creases``: None, "corner_diagonals" or pairs of distinct polygon vertex indices."""
     if c is not None and not isinstance(c, str):
         try:
             C = _int_pairs(c)
             if len(C) and (C.min() < 0 or C.max() >= n or np.any(C[:, 0] == C[:, 1])):
-                errors.append(BoundaryError(f"creases: polygon vertex indices must be distinct and in 0..{n - 1}",
-                                            "creases"))
+                return BoundaryError(f"creases: polygon vertex indices must be distinct and in 0..{n - 1}", "creases")
         except BoundaryError as e:
-            errors.append(e)
+            return e
     elif isinstance(c, str) and c != "corner_diagonals":
-        errors.append(BoundaryError(f"creases must be 'corner_diagonals' or a list of [i, j] polygon vertex pairs, "
-                                    f"got {c[:40]!r}", "creases"))
+        return BoundaryError(f"creases must be 'corner_diagonals' or a list of [i, j] polygon vertex pairs, "
+                             f"got {c[:40]!r}", "creases")
+    return None
+
+
+def _size_error(params: dict, P: np.ndarray) -> BoundaryError | None:
+    """A positive edge_length; a polygon whose triangulation stays within MAX_TRIANGLES, that encloses an
+    area and whose mesh size (edge_length or target_vertices) is sane."""
+    n = len(P)
     h = params.get("edge_length")
     if h is not None and not h > 0:
-        errors.append(BoundaryError(f"edge_length must be positive, got {h!r}", "edge_length"))
-    elif n - 2 > MAX_TRIANGLES:
-        errors.append(BoundaryError(f"polygon has {n} vertices; its triangulation would exceed the limit of "
-                                    f"{MAX_TRIANGLES:,} triangles", "polygon"))
-    else:
-        span = float(np.hypot(*np.ptp(P, axis=0)))
-        if abs(signed_area(P)) <= 1e-12 * span * span:
-            errors.append(BoundaryError(f"polygon encloses (almost) no area for a span of {span:.3g} m: its "
-                                        "vertices are collinear, or it crosses itself", "polygon"))
-        else:
-            err = mesh_size_error(P, h, params.get("target_vertices"))
-            if err is not None:
-                errors.append(BoundaryError(err, "edge_length" if h is not None else "target_vertices"))
+        return BoundaryError(f"edge_length must be positive, got {h!r}", "edge_length")
+    if n - 2 > MAX_TRIANGLES:
+        return BoundaryError(f"polygon has {n} vertices; its triangulation would exceed the limit of "
+                             f"{MAX_TRIANGLES:,} triangles", "polygon")
+    span = float(np.hypot(*np.ptp(P, axis=0)))
+    if abs(signed_area(P)) <= 1e-12 * span * span:
+        return BoundaryError(f"polygon encloses (almost) no area for a span of {span:.3g} m: its "
+                             "vertices are collinear, or it crosses itself", "polygon")
+    err = mesh_size_error(P, h, params.get("target_vertices"))
+    if err is not None:
+        return BoundaryError(err, "edge_length" if h is not None else "target_vertices")
+    return None
+
+
+def boundary_param_errors(params: dict) -> list[BoundaryError]:
+    """Checks of BoundaryInput's parameters that need no computation (O(n) in the polygon); see
+    :meth:`BoundaryInput.check_params`."""
+    P, err = _polygon_array_error(params.get("polygon"))
+    if err is not None:
+        return [err]
+    errors = _edge_and_list_errors(params, P)
+    for e in (_forces_error(params.get("forces"), len(P)), _creases_error(params.get("creases"), len(P)),
+              _size_error(params, P)):
+        if e is not None:
+            errors.append(e)
     return errors
 
 
