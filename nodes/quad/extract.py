@@ -198,7 +198,6 @@ def restore_polygon_corners(XY, fv, fo, polygon, edge_length):
     s[cid[cid >= 0]] = s_corner[cid >= 0]
     # boundary edges (in one face only), directed as in their face
     nf = len(fo) - 1
-    fi = np.repeat(np.arange(nf), np.diff(fo))
     nxt = np.arange(len(fv)) + 1
     nxt[fo[1:] - 1] = fo[:-1]
     a, b = fv, fv[nxt]
