@@ -11,17 +11,19 @@ Pure functions:
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from nodegraph.errors import NodeError
-from nodegraph.node import Node, Output, Param
+from nodegraph.node import Node, Output
+from nodegraph.options import option
 
 from .records import SUPPORT_KINDS
 
-__all__ = ["BoundaryError", "BoundaryInput", "check_pslg", "corner_diagonals", "crease_pslg", "equilibrium_residual", "make_boundary",
+__all__ = ["BoundaryError", "BoundaryInput", "BoundaryOptions", "check_pslg", "corner_diagonals", "crease_pslg", "equilibrium_residual", "make_boundary",
            "select_creases", "triangulate_domain"]
 
 
@@ -806,6 +808,39 @@ def boundary_param_errors(params: dict) -> list[BoundaryError]:
     return errors
 
 
+@dataclass(frozen=True)
+class BoundaryOptions:
+    """The BoundaryInput node's parameters: the boundary (or its source file) and the triangulation."""
+
+    polygon: list | None = option(None, type="array", unit="m",
+                                  doc="polygon vertices [[x, y], ...], at least 3, not self-intersecting (or give "
+                                      "source)")
+    z: float | list = option(0.0, type="number_or_array", unit="m",
+                             doc="boundary height: one number or one per polygon vertex")
+    support: str | list = option("fixed", type="json", choices=SUPPORT_KINDS,
+                                 doc="support kind: one of fixed (supported, z fixed), free_z (supported, z free), "
+                                     "none (unsupported, z free), or a list with one per polygon edge i = (v_i, v_i+1)")
+    forces: list | None = option(None, type="array", unit="N",
+                                 doc="2D trusses: force [fx, fy] per polygon vertex; must be in equilibrium")
+    edge_length: float | None = option(None, unit="m", min=0.0,
+                                       doc="target edge length of the triangulation; default from target_vertices")
+    target_vertices: int = option(1000, min=10, max=1_000_000, unit="1",
+                                  doc="approximate vertex count when edge_length is not given")
+    min_angle_deg: float = option(30.0, min=5.0, max=33.0, unit="deg",
+                                  doc="minimum triangle angle (Triangle's quality bound)")
+    creases: str | list | None = option(None, type="json",
+                                        doc="2D trusses: straight lines the mesh must contain as edge chains, so "
+                                            "that the Airy potential can crease (carry a bar) exactly there: "
+                                            "\"corner_diagonals\" (every segment between two polygon vertices "
+                                            "inside the domain) or [[i, j], ...] polygon vertex pairs; default none")
+    source: dict | None = option(None, type="path",
+                                 doc="a .3dm or .geojson file (relative to the graph file) giving polygon, z and the "
+                                     "edge supports instead of those parameters (docs/rhino.md); z and support keep "
+                                     "their values where the file gives none")
+    source_layer: str | None = option(None, doc="with source: the .3dm layer of the boundary polyline (default "
+                                                "\"Boundary\") or the GeoJSON feature name")
+
+
 class BoundaryInput(Node):
     type_id = "BoundaryInput"
     version = 5
@@ -816,34 +851,7 @@ class BoundaryInput(Node):
         "boundary": Output("Boundary", "the checked boundary (counter-clockwise)"),
         "mesh": Output("TriMesh", "quality triangulation of the planar domain with boundary markers"),
     }
-    params = {
-        "polygon": Param("array", default=None, unit="m",
-                         doc="polygon vertices [[x, y], ...], at least 3, not self-intersecting (or give source)"),
-        "z": Param("number_or_array", default=0.0, unit="m", doc="boundary height: one number or one per polygon vertex"),
-        "support": Param("json", default="fixed", choices=SUPPORT_KINDS,
-                         doc="support kind: one of fixed (supported, z fixed), free_z (supported, z free), none "
-                             "(unsupported, z free), or a list with one per polygon edge i = (v_i, v_i+1)"),
-        "forces": Param("array", default=None, unit="N",
-                        doc="2D trusses: force [fx, fy] per polygon vertex; must be in equilibrium"),
-        "edge_length": Param("float", default=None, unit="m", min=0.0,
-                             doc="target edge length of the triangulation; default from target_vertices"),
-        "target_vertices": Param("int", default=1000, min=10, max=1_000_000, unit="1",
-                                 doc="approximate vertex count when edge_length is not given"),
-        "min_angle_deg": Param("float", default=30.0, min=5.0, max=33.0, unit="deg",
-                               doc="minimum triangle angle (Triangle's quality bound)"),
-        "creases": Param("json", default=None,
-                         doc="2D trusses: straight lines the mesh must contain as edge chains, so that the Airy "
-                             "potential can crease (carry a bar) exactly there: \"corner_diagonals\" (every "
-                             "segment between two polygon vertices inside the domain) or [[i, j], ...] polygon "
-                             "vertex pairs; default none"),
-        "source": Param("path", default=None,
-                        doc="a .3dm or .geojson file (relative to the graph file) giving polygon, z and the edge "
-                            "supports instead of those parameters (docs/rhino.md); z and support keep their "
-                            "values where the file gives none"),
-        "source_layer": Param("str", default=None,
-                              doc="with source: the .3dm layer of the boundary polyline (default \"Boundary\") or "
-                                  "the GeoJSON feature name"),
-    }
+    options = BoundaryOptions
 
     @classmethod
     def check_params(cls, params: dict) -> list:
@@ -859,18 +867,18 @@ class BoundaryInput(Node):
                               ".geojson file)", param="polygon")]
         return [NodeError(str(e), param=e.field) for e in boundary_param_errors(params)]
 
-    def run(self, ctx, polygon, z, support, forces, edge_length, target_vertices, min_angle_deg, creases,
-            source=None, source_layer=None):
+    def run(self, ctx, opts):
         from .rhino_io import boundary_params_from_source
 
-        polygon, z, support = boundary_params_from_source(source, source_layer, polygon, z, support)
+        polygon, z, support = boundary_params_from_source(opts.source, opts.source_layer, opts.polygon, opts.z,
+                                                          opts.support)
         try:
-            boundary = make_boundary(polygon, z=z, support=support, forces=forces)
-            if edge_length is not None and edge_length <= 0:
+            boundary = make_boundary(polygon, z=z, support=support, forces=opts.forces)
+            if opts.edge_length is not None and opts.edge_length <= 0:
                 raise BoundaryError("edge_length must be positive", "edge_length")
             info = {}
-            mesh = triangulate_domain(boundary, edge_length=edge_length, target_vertices=target_vertices,
-                                      min_angle_deg=min_angle_deg, creases=creases, info=info)
+            mesh = triangulate_domain(boundary, edge_length=opts.edge_length, target_vertices=opts.target_vertices,
+                                      min_angle_deg=opts.min_angle_deg, creases=opts.creases, info=info)
         except BoundaryError as e:
             raise NodeError(str(e), param=e.field) from None
         metrics = mesh_summary(mesh)

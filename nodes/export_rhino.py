@@ -11,9 +11,9 @@ import os
 import numpy as np
 
 from nodegraph.errors import NodeError
-from nodegraph.node import Input, Node, Output, Param
+from nodegraph.node import Input, Node, Output
 
-from .rhino_io import RhinoIOError, build_3dm, file3dm_bytes
+from .rhino_io import RhinoExportOptions, RhinoIOError, build_3dm, file3dm_bytes
 
 __all__ = ["ExportRhino", "MEDIA_TYPE_3DM"]
 
@@ -45,32 +45,18 @@ class ExportRhino(Node):
         "boundary": Input("Boundary", doc="boundary polygon and edge supports", required=False),
     }
     outputs = {"model": Output("File", doc="the .3dm file (Rhino 8 format)")}
-    params = {
-        "filename": Param("str", default="structure.3dm", doc="file name, a bare name ending with .3dm"),
-        "pipes": Param("bool", default=False, doc="also write each member as a closed tube mesh (layer Member pipes)"),
-        "pipe_segments": Param("int", default=12, min=3, max=64, unit="1", doc="sides of a pipe mesh"),
-        "default_radius": Param("float", default=0.03, min=1e-6, unit="m", doc="pipe radius when no sizing is given"),
-        "deformed_scale": Param("float", default=1.0, min=0.0, unit="1",
-                                doc="magnification of the FEM displacements on layer Deformed shape"),
-        "buckling_scale": Param("float", default=1.0, min=0.0, unit="m",
-                                doc="largest vertex move of the drawn buckling mode"),
-        "graph_name": Param("str", default=None, doc="provenance: graph name ('unknown' if absent)"),
-        "graph_hash": Param("str", default=None, doc="provenance: graph hash ('unknown' if absent; "
-                                                     "nodegraph run --3dm writes the run's)"),
-    }
+    options = RhinoExportOptions
 
-    def run(self, ctx, structure, sizing, fem, field, boundary, filename, pipes, pipe_segments, default_radius,
-            deformed_scale, buckling_scale, graph_name, graph_hash):
+    def run(self, ctx, structure, sizing, fem, field, boundary, opts):
         import nodegraph
 
+        filename = opts.filename
         if os.path.basename(filename) != filename or not filename.lower().endswith(".3dm"):
             raise NodeError(f"filename must be a bare name ending with .3dm, got {filename!r}", param="filename")
-        prov = {"graph_name": graph_name or "unknown", "graph_hash": graph_hash or "unknown",
+        prov = {"graph_name": opts.graph_name or "unknown", "graph_hash": opts.graph_hash or "unknown",
                 "nodegraph_version": nodegraph.__version__, "node_versions": _node_versions()}
         try:
-            model = build_3dm(structure, sizing, fem, field, boundary, pipes=pipes, pipe_segments=pipe_segments,
-                              default_radius=default_radius, deformed_scale=deformed_scale,
-                              buckling_scale=buckling_scale, provenance=prov)
+            model = build_3dm(structure, sizing, fem, field, boundary, opts, provenance=prov)
         except RhinoIOError as e:
             raise NodeError(str(e)) from None
         except ValueError as e:

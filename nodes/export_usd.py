@@ -37,14 +37,17 @@ from __future__ import annotations
 
 import os
 import tempfile
+from dataclasses import dataclass
 
 import numpy as np
 
 from nodegraph.errors import NodeError
-from nodegraph.node import Input, Node, Output, Param
+from nodegraph.node import Input, Node, Output
+from nodegraph.options import option
 from nodes.geometry.frames import member_axes, quat_z_to
 
 __all__ = [
+    "SceneOptions",
     "MATERIALS",
     "ExportUSD",
     "build_stage",
@@ -564,20 +567,34 @@ def _add_buckling_variant(stage, W, mats, tube, vset, femf: dict, V, Vl, E, radi
             bp.SetCustomDataByKey("alphaCr", a_cr)
 
 
+@dataclass(frozen=True)
+class SceneOptions:
+    """Settings of :func:`build_stage` and the ExportUSD node (its parameters)."""
+
+    filename: str = option("scene.usdc", doc="file name; .usdc/.usd (binary) or .usda (text)")
+    member_mode: str = option("instancer", choices=("instancer", "prims"),
+                              doc="members as one PointInstancer (fast) or one Cylinder prim each (inspection)")
+    deformed_scale: float = option(1.0, unit="1", min=0.0,
+                                   doc="magnification of the FEM displacements in the deformed variant")
+    buckling_scale_rel_span: float = option(0.05, unit="1", min=0.0,
+                                            doc="amplitude of the first buckling mode (max norm 1) in the buckling "
+                                                "variant, as a fraction of the span (xy bounding-box diagonal)")
+    default_radius: float = option(0.03, unit="m", min=1e-6, doc="member radius when no sizing is given")
+    segments: int = option(16, unit="1", min=3, max=128, doc="sides of the unit tube")
+    graph_name: str | None = option(None, doc="provenance: graph name")
+    graph_hash: str | None = option(None, doc="provenance: graph hash")
+    run_time: str | None = option(None, doc="provenance: run time (ISO 8601); 'unknown' if absent")
+
+
 def build_stage(structure: dict, sizing: dict | None = None, fem: dict | None = None, field: dict | None = None,
-                boundary: dict | None = None, *, member_mode: str = "instancer", deformed_scale: float = 1.0,
-                buckling_scale_rel_span: float = 0.05, default_radius: float = 0.03, segments: int = 16,
-                provenance: dict | None = None):
+                boundary: dict | None = None, opts: SceneOptions = SceneOptions(), provenance: dict | None = None):
     """Build an in-memory ``Usd.Stage`` of the structure (see the module doc for the layout).
 
     structure, sizing, fem, field, boundary: records of ``nodes/records.py`` (all but structure optional).
-    member_mode: ``"instancer"`` (one PointInstancer, fast) or ``"prims"`` (one Cylinder prim per member).
-    deformed_scale: magnification of the FEM displacements in the ``fem=deformed`` variant (1).
-    buckling_scale_rel_span: amplitude of the first buckling mode (max norm 1) in the ``fem=buckling``
-    variant, as a fraction of the span (the xy bounding-box diagonal of the vertices; 0.05).
-    default_radius: member radius when there is no sizing (m).
+    opts: member mode, variant amplitudes, default radius, tube segments (:class:`SceneOptions`).
     provenance: extra ``customLayerData`` entries (graph name/hash, versions, run time).
     """
+    member_mode, default_radius = opts.member_mode, opts.default_radius
     if member_mode not in ("instancer", "prims"):
         raise ValueError(f"member_mode must be 'instancer' or 'prims', got {member_mode!r}")
     V = np.asarray(structure["V"], float)
@@ -604,7 +621,7 @@ def build_stage(structure: dict, sizing: dict | None = None, fem: dict | None = 
             "fem_utilization": None if fem is None else fem.get("utilization"),
             "colour_force": femf["colour_force"], "governing_force": femf["governing_force"],
             "governing_index": femf["governing_index"], "governing_name": femf["governing_name"]}
-    tube = unit_tube(segments)
+    tube = unit_tube(opts.segments)
     _add_members(stage, W, mats, tube, (mid, quats, scales), data, femf, member_mode)
     _add_supports(stage, W, mats, structure, Vl, radius)
     if fem is not None:  # FEM deformed shape and first buckling mode as variants of /World
@@ -614,10 +631,10 @@ def build_stage(structure: dict, sizing: dict | None = None, fem: dict | None = 
         fv, fo = _faces(structure)
         vset = root.GetPrim().GetVariantSets().AddVariantSet("fem")
         vset.AddVariant("design")
-        _add_deformed_variant(stage, W, mats, tube, vset, u, Vl, E, radius, fv, fo, deformed_scale)
+        _add_deformed_variant(stage, W, mats, tube, vset, u, Vl, E, radius, fv, fo, opts.deformed_scale)
         if femf["buckling_mode"] is not None:
             _add_buckling_variant(stage, W, mats, tube, vset, femf, V, Vl, E, radius, fv, fo,
-                                  buckling_scale_rel_span)
+                                  opts.buckling_scale_rel_span)
         vset.SetVariantSelection("design")
     return stage
 
@@ -658,44 +675,26 @@ class ExportUSD(Node):
         "boundary": Input("Boundary", doc="boundary polygon", required=False),
     }
     outputs = {"usd": Output("File", doc="the USD file (usdc or usda)")}
-    params = {
-        "filename": Param("str", default="scene.usdc", doc="file name; .usdc/.usd (binary) or .usda (text)"),
-        "member_mode": Param("str", default="instancer", choices=("instancer", "prims"),
-                             doc="members as one PointInstancer (fast) or one Cylinder prim each (inspection)"),
-        "deformed_scale": Param("float", default=1.0, unit="1", min=0.0,
-                                doc="magnification of the FEM displacements in the deformed variant"),
-        "buckling_scale_rel_span": Param("float", default=0.05, unit="1", min=0.0,
-                                         doc="amplitude of the first buckling mode (max norm 1) in the buckling "
-                                             "variant, as a fraction of the span (xy bounding-box diagonal)"),
-        "default_radius": Param("float", default=0.03, unit="m", min=1e-6,
-                                doc="member radius when no sizing is given"),
-        "segments": Param("int", default=16, unit="1", min=3, max=128, doc="sides of the unit tube"),
-        "graph_name": Param("str", default=None, doc="provenance: graph name"),
-        "graph_hash": Param("str", default=None, doc="provenance: graph hash"),
-        "run_time": Param("str", default=None, doc="provenance: run time (ISO 8601); 'unknown' if absent"),
-    }
+    options = SceneOptions
 
-    def run(self, ctx, structure, sizing, fem, field, boundary, filename, member_mode, deformed_scale,
-            buckling_scale_rel_span, default_radius, segments, graph_name, graph_hash, run_time):
+    def run(self, ctx, structure, sizing, fem, field, boundary, opts):
         import nodegraph
 
+        filename = opts.filename
         if os.path.basename(filename) != filename or os.path.splitext(filename)[1].lower() not in (
                 ".usd", ".usda", ".usdc"):
             raise NodeError(f"filename must be a bare name ending with .usdc, .usda or .usd, got {filename!r}",
                             param="filename")
-        prov = {"graphName": graph_name or "unknown", "graphHash": graph_hash or "unknown",
-                "nodegraphVersion": nodegraph.__version__, "runTime": run_time or "unknown"}
+        prov = {"graphName": opts.graph_name or "unknown", "graphHash": opts.graph_hash or "unknown",
+                "nodegraphVersion": nodegraph.__version__, "runTime": opts.run_time or "unknown"}
         try:
-            stage = build_stage(structure, sizing, fem, field, boundary, member_mode=member_mode,
-                                deformed_scale=deformed_scale, buckling_scale_rel_span=buckling_scale_rel_span,
-                                default_radius=default_radius,
-                                segments=segments, provenance=prov)
+            stage = build_stage(structure, sizing, fem, field, boundary, opts, provenance=prov)
         except ValueError as e:
             raise NodeError(str(e)) from None
         data = stage_bytes(stage, filename)
         E = structure["edges"]
-        radius = _member_radius(structure, sizing, default_radius)
-        metrics = {"members": len(E), "bytes": len(data), "member_mode": member_mode,
+        radius = _member_radius(structure, sizing, opts.default_radius)
+        metrics = {"members": len(E), "bytes": len(data), "member_mode": opts.member_mode,
                    "radius_min_m": float(radius.min()) if len(E) else 0.0,
                    "radius_max_m": float(radius.max()) if len(E) else 0.0,
                    "panels": int(len(structure.get("face_offsets", [0])) - 1),

@@ -33,13 +33,17 @@ import json
 import math
 import os
 import tempfile
+from dataclasses import dataclass
 
 import numpy as np
+
+from nodegraph.options import option
 
 from .records import SUPPORT_KINDS
 
 __all__ = [
     "MEMBER_KEYS",
+    "RhinoExportOptions",
     "RhinoIOError",
     "build_3dm",
     "curve_points",
@@ -349,16 +353,31 @@ def _add_fem_layers(model, fem: dict, V: np.ndarray, E: np.ndarray, deformed_sca
                              f"mode scaled to a largest move of {float(buckling_scale):g} m", counts)
 
 
+@dataclass(frozen=True)
+class RhinoExportOptions:
+    """Settings of :func:`build_3dm` and the ExportRhino node (its parameters)."""
+
+    filename: str = option("structure.3dm", doc="file name, a bare name ending with .3dm")
+    pipes: bool = option(False, doc="also write each member as a closed tube mesh (layer Member pipes) with the "
+                                    "section's outer diameter")
+    pipe_segments: int = option(12, min=3, max=64, unit="1", doc="sides of a pipe mesh")
+    default_radius: float = option(0.03, min=1e-6, unit="m", doc="pipe radius when no sizing is given")
+    deformed_scale: float = option(1.0, min=0.0, unit="1",
+                                   doc="magnification of the FEM displacements on layer Deformed shape")
+    buckling_scale: float = option(1.0, min=0.0, unit="m",
+                                   doc="largest vertex move of the drawn buckling mode (fem buckling_mode, any "
+                                       "normalization, is scaled to it)")
+    graph_name: str | None = option(None, doc="provenance: graph name ('unknown' if absent)")
+    graph_hash: str | None = option(None, doc="provenance: graph hash ('unknown' if absent; nodegraph run --3dm "
+                                              "writes the run's)")
+
+
 def build_3dm(structure: dict, sizing: dict | None = None, fem: dict | None = None, field: dict | None = None,
-              boundary: dict | None = None, *, pipes: bool = False, pipe_segments: int = 12,
-              default_radius: float = 0.03, deformed_scale: float = 1.0, buckling_scale: float = 1.0,
+              boundary: dict | None = None, opts: RhinoExportOptions = RhinoExportOptions(),
               provenance: dict | None = None):
     """A ``rhino3dm.File3dm`` of the records, in metres (layers and user text in the module doc).
 
-    deformed_scale: magnification of the FEM displacements on layer "Deformed shape";
-    buckling_scale: the buckling mode (``fem["buckling_mode"]`` (nv,3), any normalization) is scaled so
-    that its largest vertex move is ``buckling_scale`` m. pipes: also a tube mesh per member with the
-    section's outer diameter (``default_radius`` without a sizing).
+    opts: pipes, scales of the deformed shape and the buckling mode (:class:`RhinoExportOptions`).
     provenance: document user text added as given (e.g. graph_name, graph_hash, node_versions).
     """
     _rhino()  # a clear error without rhino3dm, before anything else
@@ -372,10 +391,10 @@ def build_3dm(structure: dict, sizing: dict | None = None, fem: dict | None = No
     if field is not None:
         _add_surface_layer(model, field, counts)
     _add_panel_layer(model, structure, V, counts)
-    _add_member_layers(model, V, E, vals, pipes, pipe_segments, default_radius, counts)
+    _add_member_layers(model, V, E, vals, opts.pipes, opts.pipe_segments, opts.default_radius, counts)
     _add_support_layer(model, structure, V, counts)
     if fem is not None:
-        _add_fem_layers(model, fem, V, E, deformed_scale, buckling_scale, counts)
+        _add_fem_layers(model, fem, V, E, opts.deformed_scale, opts.buckling_scale, counts)
     model.Strings["object_counts"] = json.dumps(counts, sort_keys=True)
     return model
 

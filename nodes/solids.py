@@ -19,14 +19,17 @@ volume is below it by the polygonization error, which shrinks like 1/segments^2.
 from __future__ import annotations
 
 import io
+from dataclasses import dataclass
 
 import numpy as np
 
 from nodegraph.errors import NodeError
-from nodegraph.node import Input, Node, Output, Param
+from nodegraph.node import Input, Node, Output
+from nodegraph.options import option
 from nodes.geometry.frames import member_axes, rot_z_to
 
 __all__ = [
+    "SolidsOptions",
     "Solids",
     "analytic_assumptions",
     "analytic_union_volume",
@@ -166,6 +169,23 @@ def export_bytes(tm, file_type: str) -> bytes:
     return data
 
 
+@dataclass(frozen=True)
+class SolidsOptions:
+    """Settings of the Solids node (its parameters)."""
+
+    print_scale: float = option(100.0, unit="1", min=1e-3,
+                                doc="model scale 1 : print_scale (100 for 1:100); files are in mm")
+    segments: int = option(16, unit="1", min=3, max=256,
+                           doc="circular segments of tubes and spheres (volume error ~ 1/segments^2)")
+    node_sphere_factor: float = option(1.5, unit="1", min=1.0,
+                                       doc="node sphere radius / largest incident member radius (>= sqrt 2 keeps "
+                                           "right-angle tube overlaps inside the spheres)")
+    default_radius: float = option(0.03, unit="m", min=1e-6, doc="member radius when no sizing is given (full scale)")
+    min_printed_diameter: float = option(0.0, unit="mm", min=0.0,
+                                         doc="thicken members whose printed diameter would be below this (0: off)")
+    basename: str = option("structure", doc="file name stem of the STL and 3MF files")
+
+
 class Solids(Node):
     type_id = "Solids"
     version = 1
@@ -180,23 +200,10 @@ class Solids(Node):
         "stl": Output("File", doc="binary STL, mm at print scale"),
         "threemf": Output("File", doc="3MF, mm at print scale"),
     }
-    params = {
-        "print_scale": Param("float", default=100.0, unit="1", min=1e-3,
-                             doc="model scale 1 : print_scale (100 for 1:100); files are in mm"),
-        "segments": Param("int", default=16, unit="1", min=3, max=256,
-                          doc="circular segments of tubes and spheres (volume error ~ 1/segments^2)"),
-        "node_sphere_factor": Param("float", default=1.5, unit="1", min=1.0,
-                                    doc="node sphere radius / largest incident member radius (>= sqrt 2 keeps "
-                                        "right-angle tube overlaps inside the spheres)"),
-        "default_radius": Param("float", default=0.03, unit="m", min=1e-6,
-                                doc="member radius when no sizing is given (full scale)"),
-        "min_printed_diameter": Param("float", default=0.0, unit="mm", min=0.0,
-                                      doc="thicken members whose printed diameter would be below this (0: off)"),
-        "basename": Param("str", default="structure", doc="file name stem of the STL and 3MF files"),
-    }
+    options = SolidsOptions
 
-    def run(self, ctx, structure, sizing, print_scale, segments, node_sphere_factor, default_radius,
-            min_printed_diameter, basename):
+    def run(self, ctx, structure, sizing, opts):
+        basename, print_scale = opts.basename, opts.print_scale
         if "/" in basename or "\\" in basename or not basename:
             raise NodeError(f"basename must be a bare file name stem, got {basename!r}", param="basename")
         V = np.asarray(structure["V"], float)
@@ -209,15 +216,15 @@ class Solids(Node):
             if len(r) != m:
                 raise NodeError(f"sizing has {len(r)} members, the structure {m}", input="sizing")
         else:
-            r = np.full(m, float(default_radius))
+            r = np.full(m, float(opts.default_radius))
             A = np.pi * r**2  # solid bars of the default radius
         to_mm = 1000.0 / float(print_scale)
-        r_min_full = 0.5 * float(min_printed_diameter) / to_mm
+        r_min_full = 0.5 * float(opts.min_printed_diameter) / to_mm
         thickened = int(np.sum(r < r_min_full))
         r = np.maximum(r, r_min_full)
         ctx.progress(f"union of {m} tubes and node spheres")
         try:
-            U, Rn = structure_solid(V, E, r, segments=segments, node_sphere_factor=node_sphere_factor)
+            U, Rn = structure_solid(V, E, r, segments=opts.segments, node_sphere_factor=opts.node_sphere_factor)
         except ValueError as e:
             raise NodeError(str(e), input="structure") from None
         vol = float(U.volume())
