@@ -43,7 +43,7 @@ import zipfile
 from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -110,10 +110,7 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
             os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
+        _unlink_quietly(tmp)
         raise
 
 
@@ -392,19 +389,13 @@ class DiskStore:
         for p in [path, *also]:
             p = Path(p)
             if self._inside(p):
-                try:
-                    os.unlink(p)
-                except OSError:
-                    pass
+                _unlink_quietly(p)
         blobs = [b for b in dict.fromkeys(blobs) if is_digest(b)]
         if blobs:
             used = self._referenced(set(blobs))
             for b in blobs:
                 if b not in used:
-                    try:
-                        os.unlink(self.blob_path(b))
-                    except OSError:
-                        pass
+                    _unlink_quietly(self.blob_path(b))
 
     def _inside(self, p: Path) -> bool:
         """Is ``p`` a file name inside ``<root>/entries`` or ``<root>/blobs`` (no link, no "..")?"""
@@ -533,8 +524,31 @@ class DiskStore:
         leftovers of interrupted processes. Blobs of the removed entries go at once. Returns counts and sizes
         before and after."""
         now = time.time()
-        entries = []  # (mtime, path, size, blobs)
-        removed_entries = removed_blobs = freed = 0
+        entries, damaged = self._scan_entries()
+        blob_files = self._scan_blobs()
+        refs: dict[str, int] = {}
+        for e in entries:
+            for b in e.blobs:
+                refs[b] = refs.get(b, 0) + 1
+        before = sum(e.size for e in entries) + sum(v[1] for v in blob_files.values())
+        n_before = (len(entries), len(blob_files))
+        drop, keep = _select_for_prune(entries, blob_files, refs, max_bytes, older_than_s, now)
+        orphans = [b for b, (_, _, mtime) in blob_files.items()
+                   # a blob no entry referred to at the scan may belong to an entry being written: keep it a while
+                   if refs.get(b, 0) == 0 and (b in refs or now - mtime > grace_s)]
+        if not dry_run:
+            for path in [*damaged, *(e.path for e in drop), *(blob_files[b][0] for b in orphans)]:
+                _unlink_quietly(path)
+        freed = sum(e.size for e in drop) + sum(blob_files[b][1] for b in orphans)
+        stale = 0 if dry_run else self.clean_stale(grace_s, force=True)
+        return {"path": str(self.root), "entries_before": n_before[0], "blobs_before": n_before[1],
+                "bytes_before": before, "removed_entries": len(damaged) + len(drop), "removed_blobs": len(orphans),
+                "removed_temp_files": stale, "bytes_freed": freed, "entries": len(keep),
+                "bytes": before - freed}
+
+    def _scan_entries(self) -> tuple[list[_EntryFile], list[str]]:
+        """The readable entry files (with the blobs they name), and the paths of the damaged ones."""
+        entries, damaged = [], []
         for f in self._entry_files():
             try:
                 st = f.stat(follow_symlinks=False)
@@ -543,67 +557,64 @@ class DiskStore:
                 if not all(is_digest(b) for b in blobs) or not is_digest(f.name[:-5]):
                     raise ValueError("invalid blob name")
             except (OSError, ValueError, KeyError, TypeError, AttributeError, RecursionError):
-                if not dry_run:
-                    try:
-                        os.unlink(f.path)
-                    except OSError:
-                        pass
-                removed_entries += 1
+                damaged.append(f.path)
                 continue
-            entries.append((st.st_mtime, f.path, st.st_size, blobs))
+            entries.append(_EntryFile(st.st_mtime, f.path, st.st_size, blobs))
+        return entries, damaged
+
+    def _scan_blobs(self) -> dict[str, tuple[str, int, float]]:
+        """Every blob file of the cache: digest -> (path, size in bytes, mtime)."""
         blob_files: dict[str, tuple[str, int, float]] = {}
         d = self.root / "blobs"
-        if d.is_dir() and not d.is_symlink():
-            for two in os.scandir(d):
-                if not two.is_dir(follow_symlinks=False):
-                    continue
-                for f in os.scandir(two.path):
-                    if f.name.endswith(".npz") and is_digest(f.name[:-4]) and f.is_file(follow_symlinks=False):
-                        st = f.stat(follow_symlinks=False)
-                        blob_files[f.name[:-4]] = (f.path, st.st_size, st.st_mtime)
-        refs: dict[str, int] = {}
-        for _, _, _, blobs in entries:
-            for b in blobs:
-                refs[b] = refs.get(b, 0) + 1
-        before = sum(e[2] for e in entries) + sum(v[1] for v in blob_files.values())
-        n_before = (len(entries), len(blob_files))
-        total = sum(e[2] for e in entries) + sum(blob_files[b][1] for b in refs if b in blob_files)
-        entries.sort()
-        keep = []
-        for e in entries:
-            mtime, path, size, blobs = e
-            too_old = older_than_s is not None and now - mtime > older_than_s
-            broken = any(b not in blob_files for b in blobs)
-            if too_old or broken or (max_bytes is not None and total > max_bytes):
-                if not dry_run:
-                    try:
-                        os.unlink(path)
-                    except OSError:
-                        pass
-                removed_entries += 1
-                freed += size
-                total -= size
-                for b in blobs:
-                    refs[b] -= 1
-                    if refs[b] == 0 and b in blob_files:
-                        total -= blob_files[b][1]
-            else:
-                keep.append(e)
-        for b, (path, size, mtime) in blob_files.items():
-            # a blob no entry referred to at the scan may belong to an entry being written: keep it a while
-            if refs.get(b, 0) == 0 and (b in refs or now - mtime > grace_s):
-                if not dry_run:
-                    try:
-                        os.unlink(path)
-                    except OSError:
-                        pass
-                removed_blobs += 1
-                freed += size
-        stale = 0 if dry_run else self.clean_stale(grace_s, force=True)
-        return {"path": str(self.root), "entries_before": n_before[0], "blobs_before": n_before[1],
-                "bytes_before": before, "removed_entries": removed_entries, "removed_blobs": removed_blobs,
-                "removed_temp_files": stale, "bytes_freed": freed, "entries": len(keep),
-                "bytes": before - freed}
+        if not d.is_dir() or d.is_symlink():
+            return blob_files
+        for two in os.scandir(d):
+            if not two.is_dir(follow_symlinks=False):
+                continue
+            for f in os.scandir(two.path):
+                if f.name.endswith(".npz") and is_digest(f.name[:-4]) and f.is_file(follow_symlinks=False):
+                    st = f.stat(follow_symlinks=False)
+                    blob_files[f.name[:-4]] = (f.path, st.st_size, st.st_mtime)
+        return blob_files
+
+
+class _EntryFile(NamedTuple):
+    """An entry file as :meth:`DiskStore.prune` sees it (sorts by last use)."""
+
+    mtime: float
+    path: str
+    size: int
+    blobs: tuple[str, ...]
+
+
+def _select_for_prune(entries: list[_EntryFile], blob_files: dict, refs: dict[str, int], max_bytes: int | None,
+                      older_than_s: float | None, now: float) -> tuple[list[_EntryFile], list[_EntryFile]]:
+    """Split ``entries`` into (remove, keep), least recently used first: an entry goes if it is older than
+    ``older_than_s``, names a missing blob, or the cache is still above ``max_bytes``. ``refs`` (blob ->
+    number of entries naming it) is decremented for the removed entries."""
+    total = sum(e.size for e in entries) + sum(blob_files[b][1] for b in refs if b in blob_files)
+    drop, keep = [], []
+    for e in sorted(entries):
+        too_old = older_than_s is not None and now - e.mtime > older_than_s
+        broken = any(b not in blob_files for b in e.blobs)
+        if not (too_old or broken or (max_bytes is not None and total > max_bytes)):
+            keep.append(e)
+            continue
+        drop.append(e)
+        total -= e.size
+        for b in e.blobs:
+            refs[b] -= 1
+            if refs[b] == 0 and b in blob_files:
+                total -= blob_files[b][1]
+    return drop, keep
+
+
+def _unlink_quietly(path: str | os.PathLike) -> None:
+    """Remove a file; one already gone (or not ours to remove) is no error."""
+    try:
+        os.unlink(path)
+    except OSError:
+        pass
 
 
 def _jsonable_metrics(m: Any) -> Any:

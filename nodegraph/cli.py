@@ -17,34 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import InternalNodeError, UserError, ValidationErrors
-
-
-def parse_value(text: str) -> Any:
-    """--set VALUE: JSON if it parses, else the string itself. NaN/Infinity, duplicate keys and absurd
-    nesting are errors (exit 2)."""
-    from .errors import GraphError
-    from .schema import document_errors, parse_json
-
-    try:
-        value, dups = parse_json(text, "--set")
-    except GraphError:
-        return text
-    errors = document_errors(value, dups)
-    if errors:
-        e = errors[0]
-        raise UserError(f"--set value {text[:60]!r}{'...' if len(text) > 60 else ''}: {e.message}"
-                        + (f" (at {e.pointer})" if e.pointer else ""))
-    return value
-
-
-def parse_sets(items: list[str] | None) -> dict:
-    out = {}
-    for item in items or []:
-        name, eq, value = item.partition("=")
-        if not eq or not name:
-            raise UserError(f"--set {item!r}: expected NAME=VALUE or NODE.PARAM=VALUE")
-        out[name.strip()] = parse_value(value)
-    return out
+from .overrides import parse_sets, parse_value  # noqa: F401  (parse_value: part of the module's interface)
 
 
 def _print_errors(e: UserError) -> None:
@@ -255,14 +228,7 @@ def cmd_view(args) -> int:
     from .api import prepare, run
     from .types import get_type
 
-    try:
-        import viewer  # lazily: the engine never imports the viewer otherwise
-    except ImportError as e:
-        raise UserError(f"the viewer package is not available: {e}") from None
-    if not hasattr(viewer, "show"):
-        raise UserError(f"the imported viewer package ({list(getattr(viewer, '__path__', []))[:1]}) has no show(); "
-                        "it was probably imported as an empty namespace package",
-                        hint="reinstall the project in editable mode: .venv/bin/pip install -e . --no-deps")
+    viewer = _import_viewer()
     known = getattr(viewer, "RECORD_TYPES", None)
 
     def viewable(t: str) -> bool:
@@ -270,39 +236,12 @@ def cmd_view(args) -> int:
 
     overrides = parse_sets(args.set)
     res = prepare(args.graph, overrides)
-    nid = args.node
-    if nid is None:
-        for cand in reversed(res.order):
-            if any(viewable(p.type) for p in res.classes[cand].outputs.values()):
-                nid = cand
-                break
-        if nid is None:
-            raise UserError("no node of the graph produces a viewable output", hint="choose one with --node")
-    if nid not in res.graph.nodes:
-        c = difflib.get_close_matches(nid, list(res.graph.nodes), n=1)
-        raise UserError(f"--node {nid}: no such node", hint=f"did you mean {c[0]!r}?" if c else None)
-    outs = res.classes[nid].outputs
-    named = [r.port for r in res.graph.outputs.values() if r.node == nid and viewable(outs[r.port].type)]
-    port = args.port or (named[0] if named else None) or \
-        next((p for p, s in outs.items() if viewable(s.type)), next(iter(outs), None))
-    if port not in outs:
-        raise UserError(f"--port {port}: node {nid!r} has no such output", node=nid,
-                        hint=f"outputs: {', '.join(outs)}")
+    nid = _view_node(res, args.node, viewable)
+    port = _view_port(res, nid, args.port, viewable)
     result = run(res.graph, overrides=overrides, targets=[f"{nid}.{port}"], out_dir=None, cache_dir=args.cache_dir,
                  use_cache=not args.no_cache, quiet=args.quiet)
-    value = result.node_outputs[nid][port]
-    tname = get_type(outs[port].type).name
-    # some records are drawn on others (sections and FEM results on their structure): hand the viewer
-    # the nearest upstream records of the types it asks for, as a bundle keyed by type name
-    companions = tuple(getattr(viewer, "COMPANIONS", {}).get(tname, ()))
-    if companions:
-        bundle = {tname: value}
-        for other in reversed(res.order):
-            got = result.node_outputs.get(other) if other != nid else None
-            for p, spec in (res.classes[other].outputs.items() if got else ()):
-                if spec.type in companions and spec.type not in bundle and p in got:
-                    bundle[spec.type] = got[p]
-        value = bundle
+    tname = get_type(res.classes[nid].outputs[port].type).name
+    value = _with_companions(viewer, res, result, nid, result.node_outputs[nid][port], tname)
     try:
         paths = viewer.show(value, tname, title=f"{res.graph.name}: {nid}.{port}",
                             screenshot=args.screenshot, html=args.html)
@@ -312,6 +251,60 @@ def cmd_view(args) -> int:
         for p in ([paths] if isinstance(paths, (str, os.PathLike)) else paths):
             print(f"wrote {p}")
     return 0
+
+
+def _import_viewer():
+    """The ``viewer`` package, imported lazily (the engine never imports it otherwise); UserError if missing."""
+    try:
+        import viewer
+    except ImportError as e:
+        raise UserError(f"the viewer package is not available: {e}") from None
+    if not hasattr(viewer, "show"):
+        raise UserError(f"the imported viewer package ({list(getattr(viewer, '__path__', []))[:1]}) has no show(); "
+                        "it was probably imported as an empty namespace package",
+                        hint="reinstall the project in editable mode: .venv/bin/pip install -e . --no-deps")
+    return viewer
+
+
+def _view_node(res, nid: str | None, viewable) -> str:
+    """``--node``, checked; without it the last node (in data-flow order) with a viewable output."""
+    if nid is None:
+        nid = next((cand for cand in reversed(res.order)
+                    if any(viewable(p.type) for p in res.classes[cand].outputs.values())), None)
+        if nid is None:
+            raise UserError("no node of the graph produces a viewable output", hint="choose one with --node")
+    if nid not in res.graph.nodes:
+        c = difflib.get_close_matches(nid, list(res.graph.nodes), n=1)
+        raise UserError(f"--node {nid}: no such node", hint=f"did you mean {c[0]!r}?" if c else None)
+    return nid
+
+
+def _view_port(res, nid: str, port: str | None, viewable) -> str:
+    """``--port``, checked; without it node ``nid``'s first viewable named graph output, else its first viewable
+    output, else its first output."""
+    outs = res.classes[nid].outputs
+    named = [r.port for r in res.graph.outputs.values() if r.node == nid and viewable(outs[r.port].type)]
+    port = port or (named[0] if named else None) or \
+        next((p for p, s in outs.items() if viewable(s.type)), next(iter(outs), None))
+    if port not in outs:
+        raise UserError(f"--port {port}: node {nid!r} has no such output", node=nid,
+                        hint=f"outputs: {', '.join(outs)}")
+    return port
+
+
+def _with_companions(viewer, res, result, nid: str, value, tname: str):
+    """Some records are drawn on others (sections and FEM results on their structure): for those, a bundle
+    keyed by type name of ``value`` and the nearest upstream records of the types the viewer asks for."""
+    companions = tuple(getattr(viewer, "COMPANIONS", {}).get(tname, ()))
+    if not companions:
+        return value
+    bundle = {tname: value}
+    for other in reversed(res.order):
+        got = result.node_outputs.get(other) if other != nid else None
+        for p, spec in (res.classes[other].outputs.items() if got else ()):
+            if spec.type in companions and spec.type not in bundle and p in got:
+                bundle[spec.type] = got[p]
+    return bundle
 
 
 def parse_size(text: str) -> int:
@@ -368,9 +361,23 @@ def cmd_serve(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from .sweep import main as sweep_main
+    """The ``nodegraph sweep`` command."""
+    from .api import graph_slug, load_graph
+    from .sweep import parse_grids, sweep
 
-    return sweep_main(args)
+    grid = parse_grids(args.grid)
+    if not grid:
+        raise UserError("nodegraph sweep needs at least one --grid NAME=v1,v2,...")
+    g = load_graph(args.graph)
+    out_dir = Path(args.out) if args.out else Path("out") / f"{graph_slug(g.name)}-sweep"
+    res = sweep(g, grid, samples=args.samples, seed=args.seed, overrides=parse_sets(args.set), targets=args.target,
+                metrics=args.metric, executor=args.executor, workers=args.workers, scheduler=args.scheduler,
+                cache_dir=args.cache_dir, use_cache=not args.no_cache, out_dir=out_dir, quiet=args.quiet,
+                force=args.force)
+    print(res.table_csv(), end="")
+    print(f"{len(res.variants)} variant(s), {res.evaluations} node evaluations, {res.tasks} distinct, "
+          f"{res.shared_evaluations} shared, {res.hits} cache hit(s); table in {res.out_dir}", file=sys.stderr)
+    return 0 if all(v.status == "ok" for v in res.variants) else 3
 
 
 # -- parser --------------------------------------------------------------------------------------

@@ -47,48 +47,80 @@ def _flatten(v: Any):
             yield x
 
 
-def check_param(spec: Param, value: Any) -> str | None:
-    """Return an error message, or None if ``value`` satisfies ``spec``."""
-    t = spec.type
-    if value is None:
-        return None if spec.default is None else f"must be a {t}, got null"
-    if t == "float":
-        if not _is_number(value):
-            return f"must be a number, got {short(value)}"
-    elif t == "int":
-        if not (isinstance(value, int) and not isinstance(value, bool)):
-            return f"must be an integer, got {short(value)}"
-        if not _is_number(value):
-            return f"must be an integer of at most 308 digits, got {short(value)}"
-    elif t == "bool":
-        if not isinstance(value, bool):
-            return f"must be true or false, got {short(value)}"
-    elif t in ("str", "path"):
-        if not isinstance(value, str):
-            return f"must be a string, got {short(value)}"
-    elif t == "array":
-        if not isinstance(value, list):
-            return f"must be a list, got {short(value)}"
-        for x in _flatten(value):
-            if not (_is_number(x) or isinstance(x, str)):
-                return f"must contain only numbers or strings, got {short(x)}"
-    elif t == "number_or_array":
-        if not (_is_number(value) or (isinstance(value, list) and all(_is_number(x) for x in _flatten(value)))):
-            return f"must be a number or a list of numbers, got {short(value)}"
-    nums = [x for x in _flatten(value) if _is_number(x)] if t in ("float", "int", "array", "number_or_array") else []
-    for x in nums:
+def _float_error(value: Any) -> str | None:
+    return None if _is_number(value) else f"must be a number, got {short(value)}"
+
+
+def _int_error(value: Any) -> str | None:
+    if not (isinstance(value, int) and not isinstance(value, bool)):
+        return f"must be an integer, got {short(value)}"
+    if not _is_number(value):
+        return f"must be an integer of at most 308 digits, got {short(value)}"
+    return None
+
+
+def _bool_error(value: Any) -> str | None:
+    return None if isinstance(value, bool) else f"must be true or false, got {short(value)}"
+
+
+def _str_error(value: Any) -> str | None:
+    return None if isinstance(value, str) else f"must be a string, got {short(value)}"
+
+
+def _array_error(value: Any) -> str | None:
+    if not isinstance(value, list):
+        return f"must be a list, got {short(value)}"
+    for x in _flatten(value):
+        if not (_is_number(x) or isinstance(x, str)):
+            return f"must contain only numbers or strings, got {short(x)}"
+    return None
+
+
+def _number_or_array_error(value: Any) -> str | None:
+    if _is_number(value) or (isinstance(value, list) and all(_is_number(x) for x in _flatten(value))):
+        return None
+    return f"must be a number or a list of numbers, got {short(value)}"
+
+
+#: the check of a value's type, per parameter type (types not listed, such as ``json``, take any value)
+_TYPE_CHECKS = {"float": _float_error, "int": _int_error, "bool": _bool_error, "str": _str_error,
+                "path": _str_error, "array": _array_error, "number_or_array": _number_or_array_error}
+
+
+def _range_error(spec: Param, value: Any) -> str | None:
+    """The first number in ``value`` outside ``[spec.min, spec.max]``, as an error message."""
+    if spec.type not in ("float", "int", "array", "number_or_array"):
+        return None
+    for x in _flatten(value):
+        if not _is_number(x):
+            continue
         if spec.min is not None and x < spec.min:
             return f"must be >= {spec.min}, got {short(x)}"
         if spec.max is not None and x > spec.max:
             return f"must be <= {spec.max}, got {short(x)}"
-    if spec.choices is not None:
-        items = [x for x in _flatten(value) if isinstance(x, str)] if t in ("array", "json") else [value]
-        for x in items:
-            if x not in spec.choices:
-                close = difflib.get_close_matches(str(x), [str(c) for c in spec.choices], n=1)
-                hint = f" (did you mean {close[0]!r}?)" if close else ""
-                return f"must be one of {list(spec.choices)}, got {short(x)}{hint}"
     return None
+
+
+def _choice_error(spec: Param, value: Any) -> str | None:
+    """The first item of ``value`` not among ``spec.choices`` (the strings of an array or json value, else the
+    value itself), as an error message with the closest choice as a hint."""
+    if spec.choices is None:
+        return None
+    items = [x for x in _flatten(value) if isinstance(x, str)] if spec.type in ("array", "json") else [value]
+    for x in items:
+        if x not in spec.choices:
+            close = difflib.get_close_matches(str(x), [str(c) for c in spec.choices], n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            return f"must be one of {list(spec.choices)}, got {short(x)}{hint}"
+    return None
+
+
+def check_param(spec: Param, value: Any) -> str | None:
+    """Return an error message, or None if ``value`` satisfies ``spec`` (type, then range, then choices)."""
+    if value is None:
+        return None if spec.default is None else f"must be a {spec.type}, got null"
+    type_check = _TYPE_CHECKS.get(spec.type)
+    return (type_check(value) if type_check else None) or _range_error(spec, value) or _choice_error(spec, value)
 
 
 def resolve_path(value: str, base_dir: str) -> dict:

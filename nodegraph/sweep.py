@@ -27,6 +27,7 @@ from .cache import Store, default_cache_dir
 from .errors import UserError, ValidationErrors
 from .events import Events, TerminalPrinter
 from .executors import get_executor
+from .overrides import parse_value
 from .plan import map_inputs, needed_nodes, recipe_key, resolve_targets
 from .registry import Registry, default_registry
 from .report import check_output_folder, encode_output_file, report_json, versions, write_output_folder
@@ -46,8 +47,6 @@ class Range:
 
 def parse_grid_values(text: str) -> list | Range:
     """``v1,v2,...`` (each JSON or a string; JSON lists allowed: ``[0,1],[2,3]``) or ``lo:hi``."""
-    from .cli import parse_value
-
     if ":" in text and text.count(":") == 1 and not text.strip().startswith(("[", "{", '"')):
         lo, hi = (parse_value(x.strip()) for x in text.split(":"))
         if all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in (lo, hi)):
@@ -290,23 +289,3 @@ def write_sweep_folder(out_dir, result: SweepResult, store: Store, force: bool =
         variants_meta.append(vm)
     files["report.json"] = report_json(dict(result.report, variants_detail=variants_meta))
     return write_output_folder(out_dir, files, force=force)
-
-
-def main(args) -> int:
-    """The ``nodegraph sweep`` command."""
-    from .api import graph_slug, load_graph
-    from .cli import parse_sets
-
-    grid = parse_grids(args.grid)
-    if not grid:
-        raise UserError("nodegraph sweep needs at least one --grid NAME=v1,v2,...")
-    g = load_graph(args.graph)
-    out_dir = Path(args.out) if args.out else Path("out") / f"{graph_slug(g.name)}-sweep"
-    res = sweep(g, grid, samples=args.samples, seed=args.seed, overrides=parse_sets(args.set), targets=args.target,
-                metrics=args.metric, executor=args.executor, workers=args.workers, scheduler=args.scheduler,
-                cache_dir=args.cache_dir, use_cache=not args.no_cache, out_dir=out_dir, quiet=args.quiet,
-                force=args.force)
-    print(res.table_csv(), end="")
-    print(f"{len(res.variants)} variant(s), {res.evaluations} node evaluations, {res.tasks} distinct, "
-          f"{res.shared_evaluations} shared, {res.hits} cache hit(s); table in {res.out_dir}", file=sys.stderr)
-    return 0 if all(v.status == "ok" for v in res.variants) else 3

@@ -137,21 +137,49 @@ def toposort(graph: Graph) -> list[str]:
 
 
 def validate(graph: Graph, registry: Registry | None = None, values: dict | None = None) -> tuple[Resolved, list[GraphError]]:
-    """Check everything that can be checked before running. Returns (resolved, errors)."""
+    """Check everything that can be checked before running. Returns (resolved, errors).
+
+    The checks run in this order (and report in it): graph parameters, node types, then per node its
+    parameters, input links and declared outputs, then cycles, the graph's outputs and its summary.
+    """
     registry = registry or default_registry()
-    errors: list[GraphError] = []
     res = Resolved(graph)
     if values is None:
         values = {k: spec.get("default") for k, spec in graph.params.items()}
     res.values = dict(values)
 
-    # graph parameters
+    errors = _graph_param_errors(graph, values)
+    errors += _resolve_classes(graph, registry, res)
+    for nid, inst in graph.nodes.items():
+        cls = res.classes.get(nid)
+        if cls is None:
+            continue
+        errors += _node_params(graph, nid, cls, values, res)
+        errors += _input_errors(graph, nid, cls, res.classes)
+        errors += _output_type_errors(nid, cls)
+    cycle = find_cycle(graph)
+    if cycle:
+        errors.append(_cycle_error(graph, cycle))
+    else:
+        res.order = toposort(graph)
+    errors += _graph_output_errors(graph, res.classes)
+    errors += _summary_errors(graph)
+    return res, errors
+
+
+def _graph_param_errors(graph: Graph, values: dict) -> list[GraphError]:
+    """Each graph parameter's value checked against its declared type and bounds."""
+    errors = []
     for name, spec in graph.params.items():
         msg = check_param(graph_param_spec(spec), values.get(name))
         if msg:
             errors.append(GraphError(f"graph parameter {name!r} {msg}", pointer=f"/params/{name}"))
+    return errors
 
-    # node types
+
+def _resolve_classes(graph: Graph, registry: Registry, res: Resolved) -> list[GraphError]:
+    """Look up each node's type in the registry into ``res.classes``; an error for each unknown type."""
+    errors = []
     for nid, inst in graph.nodes.items():
         cls = registry.get(inst.type)
         if cls is None:
@@ -159,97 +187,130 @@ def validate(graph: Graph, registry: Registry | None = None, values: dict | None
                                      hint=registry.suggest(inst.type)))
             continue
         res.classes[nid] = cls
+    return errors
 
-    for nid, inst in graph.nodes.items():
-        cls = res.classes.get(nid)
-        if cls is None:
-            continue
-        # parameters: substitute graph parameter references, then check against the specs
-        given = {}
-        for pname, v in inst.params.items():
-            if isinstance(v, ParamRef):
-                if v.name not in graph.params:
-                    errors.append(GraphError(f"parameter {pname!r} refers to unknown graph parameter {v.name!r}",
-                                             node=nid, pointer=f"/nodes/{nid}/params/{pname}/param",
-                                             hint=_close(v.name, graph.params)))
-                    continue
-                given[pname] = values.get(v.name)
-            else:
-                given[pname] = v
-        try:
-            res.params[nid] = resolve_params(cls, given, node_id=nid, base_dir=graph_dir(graph))
-        except ValidationErrors as e:
-            errors.extend(e.errors)
+
+def _node_params(graph: Graph, nid: str, cls: type[Node], values: dict, res: Resolved) -> list[GraphError]:
+    """Substitute graph parameter references in node ``nid``'s parameters, then check them against the specs
+    and the node type's own checks; the resolved parameters go into ``res.params``."""
+    errors = []
+    given = {}
+    for pname, v in graph.nodes[nid].params.items():
+        if not isinstance(v, ParamRef):
+            given[pname] = v
+        elif v.name in graph.params:
+            given[pname] = values.get(v.name)
         else:
-            errors.extend(node_param_errors(cls, res.params[nid], nid))
-        # inputs
-        for port, ref in inst.inputs.items():
-            ptr = f"/nodes/{nid}/inputs/{port}"
-            if port not in cls.inputs:
-                errors.append(GraphError(f"unknown input port {port!r} for node type {cls.type_id}", node=nid,
-                                         pointer=ptr, hint=_close(port, cls.inputs) or
-                                         f"inputs of {cls.type_id}: {', '.join(cls.inputs) or '(none)'}"))
-                continue
-            in_type = cls.inputs[port].type
-            if isinstance(ref, PortRef):
-                if ref.node not in graph.nodes:
-                    errors.append(GraphError(f"input {port!r} links to unknown node {ref.node!r}", node=nid,
-                                             pointer=ptr + "/from", hint=_close(ref.node, graph.nodes)))
-                    continue
-                up_cls = res.classes.get(ref.node)
-                if up_cls is None:
-                    continue  # already reported as unknown type
-                if ref.port not in up_cls.outputs:
-                    errors.append(GraphError(f"input {port!r} links to unknown output port {ref.port!r} of node "
-                                             f"{ref.node!r} ({up_cls.type_id})", node=nid, pointer=ptr + "/from",
-                                             hint=_close(ref.port, up_cls.outputs) or
-                                             f"outputs of {up_cls.type_id}: {', '.join(up_cls.outputs) or '(none)'}"))
-                    continue
-                out_type = up_cls.outputs[ref.port].type
-                if not is_compatible(out_type, in_type):
-                    errors.append(GraphError(f"type mismatch: input {port!r} expects {in_type} but {ref} is {out_type}",
-                                             node=nid, pointer=ptr + "/from"))
-            else:
-                if ref.name not in graph.params:
-                    errors.append(GraphError(f"input {port!r} refers to unknown graph parameter {ref.name!r}",
-                                             node=nid, pointer=ptr + "/param", hint=_close(ref.name, graph.params)))
-                    continue
-                ptype = graph.params[ref.name]["type"]
-                if not (ptype == in_type or in_type == "any" or (ptype, in_type) in _PARAM_TO_PORT):
-                    errors.append(GraphError(f"type mismatch: input {port!r} expects {in_type} but graph parameter "
-                                             f"{ref.name!r} is {ptype}", node=nid, pointer=ptr + "/param"))
-        for port, spec in cls.inputs.items():
-            if spec.required and port not in inst.inputs:
-                errors.append(GraphError(f"missing required input {port!r} ({spec.type}{': ' + spec.doc if spec.doc else ''})",
-                                         node=nid, pointer=f"/nodes/{nid}/inputs/{port}"))
-        for port, spec in cls.outputs.items():
-            if spec.type not in TYPES and spec.type != "any":
-                errors.append(GraphError(f"node type {cls.type_id} declares output {port!r} of unknown type {spec.type!r}",
-                                         node=nid, pointer=f"/nodes/{nid}/type"))
-
-    cycle = find_cycle(graph)
-    if cycle:
-        first, second = cycle[0], cycle[1]
-        port = next((p for p, r in graph.nodes[second].inputs.items() if isinstance(r, PortRef) and r.node == first), "")
-        errors.append(GraphError(f"cycle: {' -> '.join(cycle)}", node=second,
-                                 pointer=f"/nodes/{second}/inputs/{port}" if port else f"/nodes/{second}"))
+            errors.append(GraphError(f"parameter {pname!r} refers to unknown graph parameter {v.name!r}",
+                                     node=nid, pointer=f"/nodes/{nid}/params/{pname}/param",
+                                     hint=_close(v.name, graph.params)))
+    try:
+        res.params[nid] = resolve_params(cls, given, node_id=nid, base_dir=graph_dir(graph))
+    except ValidationErrors as e:
+        errors.extend(e.errors)
     else:
-        res.order = toposort(graph)
+        errors.extend(node_param_errors(cls, res.params[nid], nid))
+    return errors
 
+
+def _input_errors(graph: Graph, nid: str, cls: type[Node], classes: dict[str, type[Node]]) -> list[GraphError]:
+    """Node ``nid``'s input links (known port, known source, compatible types) and its missing required inputs."""
+    errors = []
+    inst = graph.nodes[nid]
+    for port, ref in inst.inputs.items():
+        ptr = f"/nodes/{nid}/inputs/{port}"
+        if port not in cls.inputs:
+            errors.append(GraphError(f"unknown input port {port!r} for node type {cls.type_id}", node=nid,
+                                     pointer=ptr, hint=_close(port, cls.inputs) or
+                                     f"inputs of {cls.type_id}: {', '.join(cls.inputs) or '(none)'}"))
+            continue
+        in_type = cls.inputs[port].type
+        if isinstance(ref, PortRef):
+            err = _link_error(graph, nid, port, ref, in_type, classes)
+        else:
+            err = _param_input_error(graph, nid, port, ref, in_type)
+        if err is not None:
+            errors.append(err)
+    for port, spec in cls.inputs.items():
+        if spec.required and port not in inst.inputs:
+            errors.append(GraphError(f"missing required input {port!r} ({spec.type}{': ' + spec.doc if spec.doc else ''})",
+                                     node=nid, pointer=f"/nodes/{nid}/inputs/{port}"))
+    return errors
+
+
+def _link_error(graph: Graph, nid: str, port: str, ref: PortRef, in_type: str,
+                classes: dict[str, type[Node]]) -> GraphError | None:
+    """The error of input ``port`` of node ``nid`` linked to the output ``ref``, or None if the link is sound."""
+    ptr = f"/nodes/{nid}/inputs/{port}/from"
+    if ref.node not in graph.nodes:
+        return GraphError(f"input {port!r} links to unknown node {ref.node!r}", node=nid, pointer=ptr,
+                          hint=_close(ref.node, graph.nodes))
+    up_cls = classes.get(ref.node)
+    if up_cls is None:
+        return None  # already reported as unknown type
+    if ref.port not in up_cls.outputs:
+        return GraphError(f"input {port!r} links to unknown output port {ref.port!r} of node "
+                          f"{ref.node!r} ({up_cls.type_id})", node=nid, pointer=ptr,
+                          hint=_close(ref.port, up_cls.outputs) or
+                          f"outputs of {up_cls.type_id}: {', '.join(up_cls.outputs) or '(none)'}")
+    out_type = up_cls.outputs[ref.port].type
+    if not is_compatible(out_type, in_type):
+        return GraphError(f"type mismatch: input {port!r} expects {in_type} but {ref} is {out_type}",
+                          node=nid, pointer=ptr)
+    return None
+
+
+def _param_input_error(graph: Graph, nid: str, port: str, ref: ParamRef, in_type: str) -> GraphError | None:
+    """The error of input ``port`` of node ``nid`` fed by graph parameter ``ref``, or None if it fits."""
+    ptr = f"/nodes/{nid}/inputs/{port}/param"
+    if ref.name not in graph.params:
+        return GraphError(f"input {port!r} refers to unknown graph parameter {ref.name!r}",
+                          node=nid, pointer=ptr, hint=_close(ref.name, graph.params))
+    ptype = graph.params[ref.name]["type"]
+    if not (ptype == in_type or in_type == "any" or (ptype, in_type) in _PARAM_TO_PORT):
+        return GraphError(f"type mismatch: input {port!r} expects {in_type} but graph parameter "
+                          f"{ref.name!r} is {ptype}", node=nid, pointer=ptr)
+    return None
+
+
+def _output_type_errors(nid: str, cls: type[Node]) -> list[GraphError]:
+    """Outputs the node type declares with a type the engine does not know."""
+    return [GraphError(f"node type {cls.type_id} declares output {port!r} of unknown type {spec.type!r}",
+                       node=nid, pointer=f"/nodes/{nid}/type")
+            for port, spec in cls.outputs.items() if spec.type not in TYPES and spec.type != "any"]
+
+
+def _cycle_error(graph: Graph, cycle: list[str]) -> GraphError:
+    """The error for ``cycle`` (from :func:`find_cycle`), pointing at the link that closes it."""
+    first, second = cycle[0], cycle[1]
+    port = next((p for p, r in graph.nodes[second].inputs.items() if isinstance(r, PortRef) and r.node == first), "")
+    return GraphError(f"cycle: {' -> '.join(cycle)}", node=second,
+                      pointer=f"/nodes/{second}/inputs/{port}" if port else f"/nodes/{second}")
+
+
+def _graph_output_errors(graph: Graph, classes: dict[str, type[Node]]) -> list[GraphError]:
+    """The graph's named outputs must refer to existing nodes and output ports."""
+    errors = []
     for name, ref in graph.outputs.items():
         ptr = f"/outputs/{name}"
         if ref.node not in graph.nodes:
             errors.append(GraphError(f"output {name!r} refers to unknown node {ref.node!r}", pointer=ptr,
                                      hint=_close(ref.node, graph.nodes)))
-        elif ref.node in res.classes and ref.port not in res.classes[ref.node].outputs:
+        elif ref.node in classes and ref.port not in classes[ref.node].outputs:
             errors.append(GraphError(f"output {name!r} refers to unknown output port {ref.port!r} of node {ref.node!r}",
-                                     node=ref.node, pointer=ptr, hint=_close(ref.port, res.classes[ref.node].outputs)))
+                                     node=ref.node, pointer=ptr, hint=_close(ref.port, classes[ref.node].outputs)))
+    return errors
+
+
+def _summary_errors(graph: Graph) -> list[GraphError]:
+    """The graph's ``summary`` entries must refer to existing nodes."""
+    errors = []
     for label, ref in (graph.doc.get("summary") or {}).items():
         node = ref.split(".", 1)[0]
         if node not in graph.nodes:
             errors.append(GraphError(f"summary {label!r} refers to unknown node {node!r}", pointer=f"/summary/{label}",
                                      hint=_close(node, graph.nodes)))
-    return res, errors
+    return errors
 
 
 def node_param_errors(cls: type[Node], params: dict, nid: str) -> list[GraphError]:
