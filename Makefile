@@ -3,6 +3,7 @@
 # versions of requirements.lock (pip constraints), so a new machine gets what the tests last passed with.
 #   make lock         refresh requirements.lock from pyproject.toml's ranges (newest allowed releases)
 #   make test-latest  run the tests against the newest allowed releases, in .venv-latest, ignoring the lock
+#   make lint         ruff (as in make test), then the function size check scripts/complexity.py
 PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
@@ -11,7 +12,7 @@ LOCK   := requirements.lock
 EXTRAS := test,dask,html
 GRAPH  ?= graphs/demo.json
 
-.PHONY: demo test install fast-path clean-cache lock test-latest
+.PHONY: demo test lint install fast-path clean-cache lock test-latest
 
 # PIP_CONSTRAINT also pins the build tools (setuptools) of the project's own isolated build
 $(STAMP): pyproject.toml $(LOCK)
@@ -35,8 +36,15 @@ demo: $(STAMP)
 	$(BIN)/nodegraph run $(GRAPH) --out $(DEMO_OUT)
 	$(BIN)/nodegraph view $(GRAPH) --screenshot $(DEMO_OUT)/preview.png --quiet
 
+# ruff's rules are in pyproject.toml ([tool.ruff]); docs/getting-started.md explains them
 test: $(STAMP)
+	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
+
+# no function over 120 lines or above cyclomatic complexity 30 in the engine, the nodes and the viewer
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/python scripts/complexity.py --max-lines 120 --max-cc 30 nodegraph nodes viewer
 
 lock:
 	PYTHON=$(PYTHON) EXTRAS=$(EXTRAS) scripts/lock.sh
