@@ -35,7 +35,8 @@ def truss_pipeline(name, P, f, target_vertices=3000, cells_across=20):
         "cross": {"type": "CrossField", "inputs": {"field": {"from": "opt.field"}}},
         "quads": {"type": "QuadExtract", "params": {"edge_length": span / cells_across},
                   "inputs": {"cross": {"from": "cross.cross"}, "boundary": {"from": "boundary.boundary"}}},
-        "planar": {"type": "Planarize", "inputs": {"mesh": {"from": "quads.mesh"}, "boundary": {"from": "boundary.boundary"}}},
+        "planar": {"type": "Planarize",
+                   "inputs": {"mesh": {"from": "quads.mesh"}, "boundary": {"from": "boundary.boundary"}}},
         "lp_diag": {"type": "TrussLP", "params": {"add_cell_diagonals": True, "optimize_geometry": True,
                                                   "extra_members_radius": 2.5},
                     "inputs": {"structure": {"from": "planar.structure"}, "boundary": {"from": "boundary.boundary"}}},
@@ -59,7 +60,8 @@ def truss_pipeline(name, P, f, target_vertices=3000, cells_across=20):
            "with_diagonals": m["sum_abs_f_l_n_m"], "diagonals_used": m["n_diagonals_used"], "time_s": t,
            "columns": {
                "net: mechanisms / self-stresses": f"{mech['n_mechanisms']} / {mech['n_self_stress']}",
-               "load work on mechanisms, QuadExtract -> Planarize": f"{mech_in['load_work']:.1e} -> {mech['load_work']:.1e}",
+               "load work on mechanisms, QuadExtract -> Planarize":
+                   f"{mech_in['load_work']:.1e} -> {mech['load_work']:.1e}",
                "Planarize forces (net)": round(m["sum_abs_f_l_before_n_m"], 4),
                "net+diag LP, Planarize geometry": round(m["sum_abs_f_l_fixed_geometry_n_m"], 4),
                "net+diag, geometry optimized (headline)": round(m["sum_abs_f_l_n_m"], 4),

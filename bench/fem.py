@@ -6,7 +6,8 @@ Prints a table, then one JSON line {"bench": "fem", "time_s_5000": ..., "max_rel
 * accuracy: three frames (skew space frame with distributed loads, flat beam grid on fixed edges, a
   funicular quad gridshell with CHS sections from MemberSizing, self-weight + area load); max relative
   difference max|ours - PyNite| / max|PyNite| over displacements, rotations, end forces and end moments (global
-  axes), and the relative residual |K u - F| / |F| of both solutions on the free DOFs. PyNite is slow (O(nodes x members) setup), so the gridshell here is moderate (16 x 16 cells).
+  axes), and the relative residual |K u - F| / |F| of both solutions on the free DOFs. PyNite is slow
+  (O(nodes x members) setup), so the gridshell here is moderate (16 x 16 cells).
 * ``--structure FILE.npz`` (repeatable) adds saved Structure records (np.savez of the record's fields, e.g.
   a Planarize output of the full pipeline) to the PyNite comparison, sized with MemberSizing's iterative mode.
 * time: the FEMCheck node (loads, assembly, factorization, end forces, energy split, EC3 utilization) on a
@@ -74,7 +75,8 @@ def main():
     diffs.append(compare("skew space frame", V, edges, sec, sup, P, q))
     V, edges, idx = plate_grid(12, 8)
     m = len(edges)
-    sec = {"A": np.full(m, 3e-3), "Iy": np.full(m, 1.2e-5), "Iz": np.full(m, 1.2e-5), "J": np.full(m, 2.4e-5), "E": 210e9, "G": 81e9}
+    sec = {"A": np.full(m, 3e-3), "Iy": np.full(m, 1.2e-5), "Iz": np.full(m, 1.2e-5), "J": np.full(m, 2.4e-5),
+           "E": 210e9, "G": 81e9}
     sup = np.zeros((len(V), 6), bool)
     sup[idx[0]] = sup[idx[-1]] = True
     P = np.zeros((len(V), 6))

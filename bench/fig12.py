@@ -1,8 +1,8 @@
 """Fig. 12 of Kilian et al. 2017 ("Effectiveness"): structures from stress-optimized meshes (A) against
 structures from meshes obtained another way (B), same boundary, same loads, same sizing rules.
 
-    .venv/bin/python bench/fig12.py   (from the repository root) [--cases shell_square,rect_fixed,...] [--angles 0,30,45]
-                                               [--no-remesh] [--no-curvature] [--dump DIR]
+    .venv/bin/python bench/fig12.py   (from the repository root) [--cases shell_square,rect_fixed,...]
+                                      [--angles 0,30,45] [--no-remesh] [--no-curvature] [--dump DIR]
 
 Boundaries: graphs/<case>.json (polygon, heights, supports, target_vertices) or EXTRA_CASES below
 (rect_fixed: 24 m x 16 m, fixed z = 0 all round). Per boundary:
@@ -84,7 +84,8 @@ from nodes.sizing import catalogue_for, size_iterative
 
 G = 9.81
 PANEL, AREA = 500.0, 1000.0          # N/m^2 per surface area
-EDGE = {"shell_square": 1.25, "rect_fixed": 1.25, "shell_rect_two_edges": 1.5, "shell_freeform": 1.5}   # m, as the FEM docs' runs
+# m, as the FEM docs' runs
+EDGE = {"shell_square": 1.25, "rect_fixed": 1.25, "shell_rect_two_edges": 1.5, "shell_freeform": 1.5}
 #: guided projection steps of optimize_shell: the free-form planform needs more than 40 to reach max RMS < 0.01
 SHELL_ITERATIONS = {"shell_freeform": 80}
 #: a B mesh whose interior members deviate from A's stress cross field by at most this (median) "follows" it
@@ -153,7 +154,8 @@ DUMP_DIR = None    # --dump DIR: save every planarize input (for reproducing a p
 def build_structure(mesh, boundary, design, w, label=""):
     if DUMP_DIR:
         os.makedirs(DUMP_DIR, exist_ok=True)
-        np.savez(os.path.join(DUMP_DIR, f"{CASE}_" + label.replace(" ", "_").replace("(", "").replace(")", "") + f"_w{w:.1f}.npz"), V=mesh["V"],
+        name = f"{CASE}_" + label.replace(" ", "_").replace("(", "").replace(")", "") + f"_w{w:.1f}.npz"
+        np.savez(os.path.join(DUMP_DIR, name), V=mesh["V"],
                  face_vertices=mesh["face_vertices"], face_offsets=mesh["face_offsets"],
                  boundary_vertex=mesh["boundary_vertex"], vertex_support=mesh["vertex_support"],
                  polygon_corner=mesh["polygon_corner"], polygon=boundary["polygon"], polygon_z=boundary["z"],
@@ -275,7 +277,8 @@ def run_case(name, angles, out, failed, remesh=True, curvature=True):
           f"{met['iterations']} it, max RMS {met['max_rms_residual']:.1e}, A mesh {t_a:.1f} s")
     print(f"   design surfaces: A apex {field['V'][:, 2].max():.3f} m, mean height {hA:.3f} m, thin-plate energy "
           f"{thin_plate_energy(field['V'], field['F']):.3f}; B (fair) apex {fair['apex_height']:.3f} m, mean "
-          f"{fair['mean_height']:.3f} m, energy {fair['thin_plate_energy']:.3f}; |zB - zA| max {np.abs(dz).max():.3f} m, "
+          f"{fair['mean_height']:.3f} m, energy {fair['thin_plate_energy']:.3f}; "
+          f"|zB - zA| max {np.abs(dz).max():.3f} m, "
           f"RMS {np.sqrt(np.mean(dz ** 2)):.3f} m")
     iso = stress_isotropy(field)
     print(f"   A's principal membrane stresses: area-weighted median of min/max (signed) {iso['median']:.2f}, area "
@@ -307,7 +310,8 @@ def run_case(name, angles, out, failed, remesh=True, curvature=True):
 def print_table(rows):
     hdr = ("| mesh | vertices | members | non-quads | planarity max / mean (%) | eq. residual rel. max | "
            "sum abs(f) l (MN m) | w planarize / sized (N/m) | mass stress (kg) | mass stress+disp (kg) | "
-           "disp rounds | axial energy stress / +disp | misalign. (deg) | max dz / rise | meets targets | ratio stress | "
+           "disp rounds | axial energy stress / +disp | misalign. (deg) | max dz / rise | meets targets | "
+           "ratio stress | "
            "ratio stress+disp | time (s) |")
     print(hdr)
     print("|" + "|".join(["---"] * (hdr.count("|") - 1)) + "|")
@@ -332,7 +336,8 @@ def print_table(rows):
         f"{r['n_corner_ears']}, continuous mass {r['continuous_mass']:.0f} kg, converged {r['converged']}"
         for r in rows))
     # Maxwell's load-path theorem (nodes.planarize_check.load_path): sum |f| l = 2 sum_T f l + load term + thrust
-    print("   load path (MN m): sum|f|l = 2 x tension + loads x height + reactions' thrust (identity residual): " + "; ".join(
+    print("   load path (MN m): sum|f|l = 2 x tension + loads x height + reactions' thrust (identity residual): "
+          + "; ".join(
         f"{r['mesh']}: {r['sum_fl'] / 1e6:.2f} = 2 x {r['lp_tension'] / 1e6:.2f} + {r['lp_load'] / 1e6:.2f} + "
         f"{r['lp_reaction'] / 1e6:.2f} ({r['lp_residual'] / 1e6:.0e})" for r in rows))
 
@@ -391,7 +396,8 @@ def main(argv=None):
         _, a = ratio(r, "sum_fl")
         S = a["sum_fl"]
         print(f"   {r['case']:22s} {r['mesh']:17s} {(r['sum_fl'] - S) / S:+6.2f} = "
-              f"{2 * (r['lp_tension'] - a['lp_tension']) / S:+6.2f} (tension) {(r['lp_load'] - a['lp_load']) / S:+6.2f} "
+              f"{2 * (r['lp_tension'] - a['lp_tension']) / S:+6.2f} (tension) "
+              f"{(r['lp_load'] - a['lp_load']) / S:+6.2f} "
               f"(loads x height) {(r['lp_reaction'] - a['lp_reaction']) / S:+6.2f} (thrust)"
               f"{'' if r in counted else '   [not counted]'}")
     for grp, rows in (("all structures", out), ("the counted comparison (A and counted B)",
@@ -416,12 +422,14 @@ def main(argv=None):
     groups += [("every B pair, counted or not", [r for r in out if r["mesh"].startswith("B")])]
     for lab, rows in groups:
         print(f"   {lab:38s} stress+disp: {stats([ratio(r, 'mass_disp')[0] for r in rows])} | stress: "
-              f"{stats([ratio(r, 'mass_stress')[0] for r in rows])} | sum|f|l: {stats([ratio(r, 'sum_fl')[0] for r in rows])}"
+              f"{stats([ratio(r, 'mass_stress')[0] for r in rows])} | "
+              f"sum|f|l: {stats([ratio(r, 'sum_fl')[0] for r in rows])}"
               f" | no buckling, stress+disp: {stats([ratio(r, 'mass_disp_nb')[0] for r in rows])}"
               f" | no buckling, stress: {stats([ratio(r, 'mass_stress_nb')[0] for r in rows])}")
     for r in [x for x in out if x["mesh"].startswith("A")]:
         print(f"   {r['case']:22s} A: stress isotropy median {r['isotropy_median']:.2f} (share > 0.7: "
-              f"{100 * r['isotropy_share_07']:.0f} %), buckling-governed mass share {100 * r['buckling_mass_share']:.0f} %, "
+              f"{100 * r['isotropy_share_07']:.0f} %), "
+              f"buckling-governed mass share {100 * r['buckling_mass_share']:.0f} %, "
               f"mass / continuous mass {r['mass_disp'] / r['continuous_mass']:.2f}")
 
     def rmin(rows, key="mass_disp"):

@@ -43,7 +43,8 @@ def main():
     line("target [MN m]", [f"{m['target_n_m'] / 1e6:.3f}" for _, m, _ in rows])
     line("member mass [kg]", [f"{m['member_mass_kg']:.0f}" for _, m, _ in rows])
     line("weak equilibrium [% load]", [f"{100 * c['max_relative']:.2f}" for _, _, c in rows])
-    line("alignment mean/p95 [deg]", [f"{m['alignment_mean_deg']:.2f}/{m['alignment_p95_deg']:.2f}" for _, m, _ in rows])
+    line("alignment mean/p95 [deg]", [f"{m['alignment_mean_deg']:.2f}/{m['alignment_p95_deg']:.2f}"
+                                      for _, m, _ in rows])
     line("sigma min/max [kN/m]", [f"{m['sigma_min_n_per_m'] / 1e3:.0f}/{m['sigma_max_n_per_m'] / 1e3:.0f}"
                                   for _, m, _ in rows])
     print("(* = stopped at the iteration limit; weak equilibrium: max over smooth test functions of "

@@ -55,7 +55,8 @@ def main():
     print(f"{'mesh':>4} {'verts':>6} {'unknowns':>8} {'GP time s':>16} {'CPU s':>6} {'setup s':>8} {'ops s':>6} "
           f"{'GP target':>10} {'convex':>10} {'ratio':>6} {'convex s':>8}")
     for r in rows:
-        print(f"{r['mesh']:>4} {r['vertices']:>6} {r['unknowns']:>8} {r['gp_time_s']:>8.3f} ({r['gp_time_median_s']:.3f}) "
+        print(f"{r['mesh']:>4} {r['vertices']:>6} {r['unknowns']:>8} {r['gp_time_s']:>8.3f} "
+              f"({r['gp_time_median_s']:.3f}) "
               f"{r['gp_cpu_s']:>6.3f} "
               f"{r['gp_setup_s']:>8.3f} {r['operators_s']:>6.3f} {r['gp_target']:>10.4f} {r['convex_target']:>10.4f} "
               f"{r['ratio']:>6.3f} {r['convex_time_s']:>8.2f}")

@@ -69,7 +69,8 @@ def main(quick=False, truss=True):
         s = airy_strip(b["polygon"], b["forces"])
         conv, p2, p2c = [], [], []
         for nv in meshes:
-            p2c.append(_p2_row(f"{name}: P2 creased", triangulate_domain(b, target_vertices=nv, creases="corner_diagonals"), s))
+            creased = triangulate_domain(b, target_vertices=nv, creases="corner_diagonals")
+            p2c.append(_p2_row(f"{name}: P2 creased", creased, s))
             m = triangulate_domain(b, target_vertices=nv)
             pb = build_plane_problem(m["V"], m["F"], m["boundary_vertex"], m["vertex_edge"], s)
             t0 = time.perf_counter()
@@ -118,8 +119,8 @@ def main(quick=False, truss=True):
               f"{100 * r['gap_plain']:.2f} % | {100 * r['gap_fit']:.2f} % |")
     print(f"(Σ|f|ℓ in N*m for unit loads; load average {os.getloadavg()[0]:.2f})")
     print("P2 solve times plain / creased (s): " + "; ".join(
-        r["case"] + " " + ", ".join(f"{t:.0f}" for *_, t in r["p2"]) + " / " + ", ".join(f"{t:.0f}" for *_, t in r["p2c"])
-        for r in results))
+        r["case"] + " " + ", ".join(f"{t:.0f}" for *_, t in r["p2"]) + " / "
+        + ", ".join(f"{t:.0f}" for *_, t in r["p2c"]) for r in results))
     print()
     if not truss:
         print("(truss pipeline not run: --no-truss)")
@@ -140,8 +141,10 @@ def main(quick=False, truss=True):
         net = f"{t['net']:.4f}" if t["net"] is not None else "infeasible"
         gn = f"{100 * r['net_gap']:.1f} %" if r["net_gap"] is not None else "-"
         cols = t.get("columns", {})
-        print(f"| {r['case']} | {t['faces']} ({t['members']}) | {net} | {t['with_diagonals']:.4f} ({t['diagonals_used']}) | "
-              f"{r['layout'][-1][2]:.4f} | {gn} | {100 * r['truss_gap']:.1f} % |" + "".join(f" {cols.get(k, '-')} |" for k in extra))
+        print(f"| {r['case']} | {t['faces']} ({t['members']}) | {net} | "
+              f"{t['with_diagonals']:.4f} ({t['diagonals_used']}) | "
+              f"{r['layout'][-1][2]:.4f} | {gn} | {100 * r['truss_gap']:.1f} % |"
+              + "".join(f" {cols.get(k, '-')} |" for k in extra))
     print(json.dumps({"bench": "michell2d", "max_gap_convex_vs_layout": round(max(r["gap"] for r in results), 5),
                       "convex_discretization": "p2_creased",
                           "max_gap_p2_plain_vs_layout": round(max(r["gap_plain"] for r in results), 5),
@@ -153,12 +156,14 @@ def main(quick=False, truss=True):
 def main_random(n):
     """The pipeline truss on the first n seeded random polygons; prints a table and one line of JSON."""
     rows = random_truss_cases(range(n))
-    print("| seed | vertices | convex | ok | Σ|f|ℓ (N·m) | layout | gap | stopped (steps) | outside (m) | residual / max load | time (s) |")
+    print("| seed | vertices | convex | ok | Σ|f|ℓ (N·m) | layout | gap | stopped (steps) | outside (m) | "
+          "residual / max load | time (s) |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         if r["ok"]:
             print(f"| {r['seed']} | {r['n']} | {r['convex']} | yes | {r['sum_fl']:.6g} | {r['layout']:.6g} | "
-                  f"{100 * r['gap']:.2f} % | {r['stopped']} ({r['steps']}) | {r['outside_m']:.1e} | {r['eq_rel']:.1e} | "
+                  f"{100 * r['gap']:.2f} % | {r['stopped']} ({r['steps']}) | {r['outside_m']:.1e} | "
+                  f"{r['eq_rel']:.1e} | "
                   f"{r['time_s']:.0f} |")
         else:
             print(f"| {r['seed']} | {r['n']} | {r['convex']} | no: {r['error']} | | | | | | | {r['time_s']:.0f} |")
@@ -168,7 +173,8 @@ def main_random(n):
                       "truss_gap_median": float(np.median(gaps)) if gaps else None,
                       "truss_gap_max": float(np.max(gaps)) if gaps else None,
                       "max_outside_m": float(max((r["outside_m"] for r in rows if r["ok"]), default=0.0)),
-                      "converged_fraction": float(np.mean([bool(r["converged"]) for r in rows if r["ok"]])) if gaps else None,
+                      "converged_fraction": (float(np.mean([bool(r["converged"]) for r in rows if r["ok"]]))
+                                             if gaps else None),
                       "crashes": sum(not r["ok"] for r in rows)}))
 
 

@@ -66,7 +66,8 @@ def grid_case(name, maker, nx, bump):
     kind = "barrel" if maker is barrel_case else "dome"
     Vd = grid_mesh(nx, nx, kind=kind)[0]
     top = poly_topology(fv, fo, len(V))
-    return {"name": name, "V": V, "fv": fv, "fo": fo, "bnd": bnd, "vs": vs, "B": B, "design": (Vd, fan_triangulate(top)), "corner": None}
+    return {"name": name, "V": V, "fv": fv, "fo": fo, "bnd": bnd, "vs": vs, "B": B,
+            "design": (Vd, fan_triangulate(top)), "corner": None}
 
 
 def pipeline_case(name, height, edge_length=0.09, nv=6000):
@@ -79,7 +80,8 @@ def pipeline_case(name, height, edge_length=0.09, nv=6000):
     qm, _ = run_node(QuadExtract, inputs={"cross": cr["cross"], "boundary": B}, params={"edge_length": edge_length})
     m = qm["mesh"]
     return {"name": name, "V": m["V"], "fv": m["face_vertices"], "fo": m["face_offsets"], "bnd": m["boundary_vertex"],
-                "vs": m["vertex_support"], "B": B, "design": (field["V"], field["F"]), "corner": m.get("polygon_corner")}
+            "vs": m["vertex_support"], "B": B, "design": (field["V"], field["F"]),
+            "corner": m.get("polygon_corner")}
 
 
 def run(case, load_model="direct", repeats=1):
@@ -110,9 +112,9 @@ def run(case, load_model="direct", repeats=1):
     span = float(B["span"])
     haus = chk.hausdorff_distance(Vo, fan_triangulate(top), *case["design"]) / span
     info = out["info"]
-    return {"name": case["name"], "nf": len(deg), "nq": int(quad.sum()), "nv": len(V), "pl_in": (pl_in.max(), pl_in.mean()),
-                "igl": (pl_igl.max(), pl_igl.mean(), t_igl), "ours": (pl.max(), pl.mean(), t_ours), "res": res_rel, "haus": haus,
-                "move": info["mean_movement_rel"],
+    return {"name": case["name"], "nf": len(deg), "nq": int(quad.sum()), "nv": len(V),
+            "pl_in": (pl_in.max(), pl_in.mean()), "igl": (pl_igl.max(), pl_igl.mean(), t_igl),
+            "ours": (pl.max(), pl.mean(), t_ours), "res": res_rel, "haus": haus, "move": info["mean_movement_rel"],
                 "move_gp": out_gp["info"]["mean_movement_rel"], "it": info["iterations"], "nvar": info["n_variables"]}
 
 
@@ -149,7 +151,8 @@ def graph_movement(name, variant="graph"):
     split = pp.get("split_boundary_cells", "none") + ("+singular" if pp.get("split_singular_faces") else "")
     r = nodegraph.run(g)
     pm, qm = r.report["nodes"]["planar"]["metrics"], r.report["nodes"]["quads"]["metrics"]
-    return {"name": name, "variant": variant, "split": split, "move": pm["mean_movement_rel"], "plan": pm["planarity_max"],
+    return {"name": name, "variant": variant, "split": split, "move": pm["mean_movement_rel"],
+            "plan": pm["planarity_max"],
             "plan_mean": pm["planarity_mean"],
             "res": pm["equilibrium_residual_rel_max"], "haus": pm["hausdorff_rel_span"],
             "members": pm["n_members"], "n_split": pm.get("n_split_faces", 0),
@@ -164,7 +167,8 @@ def main():
         cases += [pipeline_case("pipeline dome", "dome"), pipeline_case("pipeline saddle", "saddle")]
     rows = [run(c, repeats=2 if i == 0 else 1) for i, c in enumerate(cases)]
     hdr = (f"{'case':16s} {'faces':>5s} {'quads':>5s} | {'input max/mean %':>17s} | {'igl max/mean %':>17s} "
-           f"{'t igl':>6s} | {'ours max/mean %':>17s} {'eq.res/total':>12s} {'Haus/span':>9s} {'move/L':>7s} {'gp:':>7s} "
+           f"{'t igl':>6s} | {'ours max/mean %':>17s} {'eq.res/total':>12s} {'Haus/span':>9s} {'move/L':>7s} "
+           f"{'gp:':>7s} "
            f"{'iters':>5s} {'t ours':>6s}")
     print(hdr)
     print("-" * len(hdr))
@@ -178,13 +182,16 @@ def main():
           f"movement / mean edge length with projection 'nearest' (default), gp: with projection 'gp'")
     t2000 = next(r["ours"][2] for r in rows if r["name"].startswith("barrel 45"))
     rd = run(cases[0], load_model="auxiliary", repeats=2)
-    print(f"barrel 45x45 with load_model='auxiliary' (edge lengths and face areas as variables): {rd['ours'][2]:.2f} s, "
+    print(f"barrel 45x45 with load_model='auxiliary' (edge lengths and face areas as variables): "
+          f"{rd['ours'][2]:.2f} s, "
           f"{rd['nvar']} variables, planarity max {100 * rd['ours'][0]:.5f} %, eq.res {rd['res']:.2e}")
     grows = []
     if not os.environ.get("PLANARIZE_BENCH_NO_GRAPHS"):
         print("\nshell example graphs: Planarize's mean vertex movement / mean edge length (goal < 0.02)")
-        h2 = (f"{'graph':22s} {'variant':>15s} {'split':>18s} {'members':>7s} {'split':>5s} | {'input int. quads mean/max %':>27s} "
-              f"{'misal.':>6s} | {'move/L':>7s} {'plan max %':>10s} {'eq.res/total':>12s} {'Haus/span':>9s} {'coll.':>5s} "
+        h2 = (f"{'graph':22s} {'variant':>15s} {'split':>18s} {'members':>7s} {'split':>5s} | "
+              f"{'input int. quads mean/max %':>27s} "
+              f"{'misal.':>6s} | {'move/L':>7s} {'plan max %':>10s} {'eq.res/total':>12s} {'Haus/span':>9s} "
+              f"{'coll.':>5s} "
               f"{'t s':>5s}")
         print(h2)
         print("-" * len(h2))
@@ -192,7 +199,8 @@ def main():
             for variant in VARIANTS:
                 r = graph_movement(name, variant)
                 grows.append(r)
-                print(f"{name:22s} {variant:>15s} {r['split']:>18s} {r['members']:7d} {r['n_split']:5d} | {100 * r['in_plan'][0]:13.3f} "
+                print(f"{name:22s} {variant:>15s} {r['split']:>18s} {r['members']:7d} {r['n_split']:5d} | "
+                      f"{100 * r['in_plan'][0]:13.3f} "
                       f"{100 * r['in_plan'][1]:13.3f} {r['mis']:6.2f} | {r['move']:7.4f} {100 * r['plan']:10.6f} "
                       f"{r['res']:12.2e} {r['haus']:9.2e} {r['collapsed']:5d} {r['t']:5.2f}")
         print("coll. = members collapsed by the planarization (< 1 % of the mean edge length, from at least that: "

@@ -40,7 +40,8 @@ def main():
     rows = []
     print(f"load: {os.getloadavg()[0]:.2f} (1-min average, 2 cores)")
     hdr = (f"{'case':26s} {'nv':>6s} {'field s':>8s} {'quad s':>7s} {'total':>6s} {'sing':>4s} {'int.quad':>8s} "
-           f"{'flips':>5s} {'corner°':>8s} {'misal°':>7s} {'L/target':>8s} {'plan.mean':>9s} {'plan.max':>8s} {'irreg*':>6s}")
+           f"{'flips':>5s} {'corner°':>8s} {'misal°':>7s} {'L/target':>8s} {'plan.mean':>9s} {'plan.max':>8s} "
+           f"{'irreg*':>6s}")
     print(hdr)
     for i, (name, field, height, poly, des, ell) in enumerate(CASES):
         if only_main and i:

@@ -159,7 +159,6 @@ def _run(graph, targets, overrides, cache):
 
 def shell_worker(case: dict, cache: str, long_runs: bool = True) -> dict:
     from nodes.formstress.node import FormStressOptimize
-
     from nodes.oracle.random_boundaries import shell_graph
 
     g = shell_graph(json.loads(Path(case.get("template", SHELL_TEMPLATE)).read_text()), case)
@@ -291,7 +290,8 @@ def worker_main(case_path: str, result_path: str, cache: str) -> int:
 # ---------------------------------------------------------------------------------------------- driver
 def run_case(case: dict, tmp: Path, timeout: float, jobs: int = 1) -> dict:
     """Run one case in a subprocess with its own cache directory; a signal or timeout is a crash."""
-    cp, rp, cache = tmp / f"{case['name']}.case.json", tmp / f"{case['name']}.result.json", tmp / f"cache_{case['name']}"
+    name = case["name"]
+    cp, rp, cache = tmp / f"{name}.case.json", tmp / f"{name}.result.json", tmp / f"cache_{name}"
     cp.write_text(json.dumps(case))
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""),
                NODEGRAPH_CACHE_DIR=str(cache))
@@ -302,7 +302,8 @@ def run_case(case: dict, tmp: Path, timeout: float, jobs: int = 1) -> dict:
         p = subprocess.run([sys.executable, __file__, "--worker", str(cp), str(rp), str(cache)], env=env,
                            capture_output=True, text=True, timeout=timeout)
     except subprocess.TimeoutExpired:
-        return {"case": case["name"], "family": case["family"], "status": "crash", "error": f"timeout after {timeout} s",
+        return {"case": case["name"], "family": case["family"], "status": "crash",
+                "error": f"timeout after {timeout} s",
                 "features": case["features"], "wall_s": time.perf_counter() - t0}
     if p.returncode != 0 or not rp.exists():
         return {"case": case["name"], "family": case["family"], "status": "crash", "returncode": p.returncode,
@@ -324,7 +325,8 @@ def shell_row(r: dict) -> str:
         return f"{head}  {r['status'].upper()}: {d.get('error', r.get('error'))}"
     lg = " / ".join(f"{x['target_n_m']:.4g} ({_fmt(x['max_rms_residual'], '.1e')})" if x["status"] == "ok"
                     else x["status"] for x in r.get("long", []))
-    return (f"{head}  conv {'yes' if d['converged'] else 'NO '} it {d['iterations']} res {_fmt(d['max_rms_residual'], '.1e')} "
+    return (f"{head}  conv {'yes' if d['converged'] else 'NO '} it {d['iterations']} "
+            f"res {_fmt(d['max_rms_residual'], '.1e')} "
             f"target {d['target_n_m']:.4g} long {lg} ratio {_fmt(r.get('ratio'), '.3f')} "
             f"z_err {_fmt(d['z_error_m'], '.1e')} m t {d['time_s']:.1f} s"
             + (f"  warn: {d['warnings'][0][:80]}" if d["warnings"] else ""))
@@ -352,7 +354,8 @@ def summarize(shells: list[dict], trusses: list[dict]) -> dict:
     gaps = [r["gap"] for r in trusses if r.get("gap") is not None]
     outs = [r["outside_m"] for r in trusses if r["status"] == "ok"]
     return {"bench": "robustness",
-            "shell_converged_fraction": (sum(r["default"]["converged"] for r in ok_sh) / len(shells)) if shells else None,
+            "shell_converged_fraction": ((sum(r["default"]["converged"] for r in ok_sh) / len(shells))
+                                         if shells else None),
             "shell_target_ratio_median": q(ratios, 50), "shell_target_ratio_p95": q(ratios, 95),
             "max_support_height_error_m": max(zerr) if zerr else None,
             "shell_time_s_median": q([r["default"]["time_s"] for r in ok_sh], 50),
@@ -377,7 +380,8 @@ def failure_kinds(shells: list[dict], trusses: list[dict]) -> str:
         if not d["converged"]:
             sh["not converged"] += 1
             sh["  of which warned"] += bool(d["warnings"])
-            sh["  of which max_rms_residual > tol"] += bool(d["max_rms_residual"] is None or d["max_rms_residual"] > r["tol"])
+            sh["  of which max_rms_residual > tol"] += bool(d["max_rms_residual"] is None
+                                                            or d["max_rms_residual"] > r["tol"])
         if d["z_error_m"] is not None and d["z_error_m"] > 1e-3:
             sh["support height error > 1 mm"] += 1
         if r.get("long") and r.get("ratio") is None:
@@ -402,9 +406,11 @@ def main(argv=None) -> int:
     ap.add_argument("--long", type=int, default=None,
                     help="long runs (for the target ratio) on the first N shell cases run only (default: all)")
     ap.add_argument("--shell-template", default=str(SHELL_TEMPLATE),
-                    help="shell graph (a BoundaryInput 'boundary' and a FormStressOptimize 'opt'; default graphs/demo.json)")
+                    help="shell graph (a BoundaryInput 'boundary' and a FormStressOptimize 'opt'; "
+                         "default graphs/demo.json)")
     ap.add_argument("--truss-template", default=str(TRUSS_TEMPLATE),
-                    help="2D graph (BoundaryInput 'boundary', TrussLP 'truss'; default graphs/truss2d_square_shear.json)")
+                    help="2D graph (BoundaryInput 'boundary', TrussLP 'truss'; "
+                         "default graphs/truss2d_square_shear.json)")
     ap.add_argument("--timeout", type=float, default=3600.0, help="per case, s; a case over it counts as a crash")
     ap.add_argument("--out", default=str(ROOT / "out" / "robustness_cases.json"), help="per-case results (JSON)")
     ap.add_argument("--worker", nargs=3, metavar=("CASE", "RESULT", "CACHE"), help=argparse.SUPPRESS)
@@ -425,7 +431,8 @@ def main(argv=None) -> int:
         c["long_runs"] = k < n_long
     for c in cases:
         c["template"] = str(Path(a.shell_template if c["family"] == "shell" else a.truss_template).resolve())
-    print(f"robustness: {a.shells} shell ({n_long} with long runs) and {a.trusses} 2D truss cases, seed {a.seed}, {a.jobs} job(s), "
+    print(f"robustness: {a.shells} shell ({n_long} with long runs) and {a.trusses} 2D truss cases, "
+          f"seed {a.seed}, {a.jobs} job(s), "
           f"load {os.getloadavg()[0]:.2f}", flush=True)
     t0 = time.perf_counter()
     results = {}

@@ -67,7 +67,7 @@ def main() -> None:
                     break
                 except OSError:
                     if proc.poll() is not None:
-                        raise SystemExit("server exited:\n" + (Path(tmp) / "serve.log").read_text())
+                        raise SystemExit("server exited:\n" + (Path(tmp) / "serve.log").read_text()) from None
                     time.sleep(0.3)
             desc = comps[0]
             defaults = {p["Name"]: p.get("Default") for p in desc["Inputs"]}

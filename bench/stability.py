@@ -30,7 +30,7 @@ from nodegraph.api import run  # noqa: E402
 
 
 def node_metrics(report: dict, node_type: str) -> dict:
-    for nid, st in report["nodes"].items():
+    for st in report["nodes"].values():
         if st.get("type") == node_type:
             return st.get("metrics", {}) or {}
     raise KeyError(node_type)
@@ -102,9 +102,11 @@ def main() -> None:
                   "sls_ratio": fem["sls_ratio"], "kg_per_m2": fem["kg_per_m2"], "converged": siz.get("converged"),
                   "n_cables": siz.get("n_cables"), "wall_s": wall, "warnings": res.report.get("warnings", [])}
         print(f"demo braced (both diagonals): mass {braced['mass_kg']:.0f} kg (tubes {braced['tube_mass_kg']:.0f}, "
-              f"{braced['n_cables']} cables {braced['cable_mass_kg']:.0f}) against {demo[0]['mass_kg']:.0f} kg unbraced; "
+              f"{braced['n_cables']} cables {braced['cable_mass_kg']:.0f}) "
+              f"against {demo[0]['mass_kg']:.0f} kg unbraced; "
               f"alpha_cr {braced['alpha_cr_min']:.3f}, max util {braced['max_utilization']:.3f}, cable util "
-              f"{braced['cable_max_utilization']:.3f}, SLS ratio {braced['sls_ratio']:.3f}, run {wall:.1f} s", flush=True)
+              f"{braced['cable_max_utilization']:.3f}, SLS ratio {braced['sls_ratio']:.3f}, run {wall:.1f} s",
+              flush=True)
         for name, c in (fem.get("cable_slack_fraction") or {}).items():
             print(f"    {name}: slack cables {c:.1%}")
         for w in braced["warnings"]:

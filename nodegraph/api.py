@@ -15,8 +15,15 @@ from .execute import NodeState, Runner
 from .model import Graph, PortRef
 from .plan import Target, input_digests, needed_nodes, node_key, resolve_targets
 from .registry import Registry, default_registry
-from .report import (check_output_folder, encode_output_file, render_markdown, report_json, versions,
-                     write_failed_report, write_output_folder)
+from .report import (
+    check_output_folder,
+    encode_output_file,
+    render_markdown,
+    report_json,
+    versions,
+    write_failed_report,
+    write_output_folder,
+)
 from .schema import load_graph as _load_graph
 from .validate import Resolved, apply_overrides, check, validate
 

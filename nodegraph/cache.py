@@ -146,7 +146,7 @@ class Entry:  # noqa: D101 (documented below)
     meta: dict | None = None  # disk entry document
     source: str = "memory"  # "memory" | "disk"
 
-    def without_values(self) -> "Entry":
+    def without_values(self) -> Entry:
         """A metadata-only handle (the runner keeps these, so that released values can be freed)."""
         return Entry(self.key, self.types, self.digests, self.metrics, self.wall_s, None, self.meta, self.source)
 
@@ -257,7 +257,7 @@ class DiskStore:
             if p.is_symlink():
                 raise CacheError(f"cache folder {p} is a symbolic link; refusing to use it (it could make the "
                                  "cache read or write outside its folder)",
-                                 hint=f"remove the link, or point --cache-dir / $NODEGRAPH_CACHE_DIR elsewhere")
+                                 hint="remove the link, or point --cache-dir / $NODEGRAPH_CACHE_DIR elsewhere")
         return d / two
 
     def entry_path(self, key: str) -> Path:
@@ -301,7 +301,7 @@ class DiskStore:
                 or not isinstance(doc.get("outputs"), dict):
             raise CorruptEntry(f"cache entry {path} has an unexpected format", [path])
         try:
-            for port, o in doc["outputs"].items():
+            for o in doc["outputs"].values():
                 if o.get("blob"):
                     if not is_digest(o["blob"]):
                         raise CorruptEntry(f"cache entry {path} names an invalid blob {str(o['blob'])[:80]!r}",
@@ -631,7 +631,7 @@ class Store:
     memory: MemoryStore | None = None
 
     @classmethod
-    def open(cls, cache_dir=None, use_cache: bool = True, memory: bool = True) -> "Store | None":
+    def open(cls, cache_dir=None, use_cache: bool = True, memory: bool = True) -> Store | None:
         if not use_cache:
             return None
         disk = DiskStore(cache_dir)

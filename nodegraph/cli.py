@@ -14,7 +14,6 @@ import shutil
 import sys
 import traceback
 from pathlib import Path
-from typing import Any
 
 from .errors import InternalNodeError, UserError, ValidationErrors
 from .overrides import parse_sets, parse_value  # noqa: F401  (parse_value: part of the module's interface)
@@ -382,6 +381,8 @@ def cmd_sweep(args) -> int:
 
 # -- parser --------------------------------------------------------------------------------------
 
+CACHE_DIR_HELP = "disk cache (default $NODEGRAPH_CACHE_DIR or ~/.cache/nodegraph)"
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="nodegraph", description="Headless node-graph engine.")
     p.add_argument("--debug", action="store_true", help="show full tracebacks of internal errors")
@@ -399,7 +400,7 @@ def build_parser() -> argparse.ArgumentParser:
             sp.add_argument("--target", action="append", metavar="NODE.PORT",
                             help="compute only this output (a named output or NODE.PORT). Repeatable.")
         if cache:
-            sp.add_argument("--cache-dir", metavar="DIR", help="disk cache (default $NODEGRAPH_CACHE_DIR or ~/.cache/nodegraph)")
+            sp.add_argument("--cache-dir", metavar="DIR", help=CACHE_DIR_HELP)
             sp.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
 
     sp = sub.add_parser("nodes", help="list the node catalogue, or show one node type")
@@ -431,7 +432,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "own files there are replaced)")
     sp.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
     sp.add_argument("--strict", action="store_true",
-                    help=f"exit {EXIT_WARNINGS} if any node warned (an optimizer that did not converge, a check that failed)")
+                    help=f"exit {EXIT_WARNINGS} if any node warned (an optimizer that did not converge, a check that "
+                         "failed)")
     sp.set_defaults(func=cmd_run)
 
     sp = sub.add_parser("view", help="run what is needed and show one node output in the viewer")
@@ -456,7 +458,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("graph", nargs="+", metavar="GRAPH", help="graph files (JSON), one component each")
     sp.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine only)")
     sp.add_argument("--port", type=int, default=5000, help="TCP port (default 5000)")
-    sp.add_argument("--cache-dir", metavar="DIR", help="disk cache (default $NODEGRAPH_CACHE_DIR or ~/.cache/nodegraph)")
+    sp.add_argument("--cache-dir", metavar="DIR", help=CACHE_DIR_HELP)
     sp.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
     sp.set_defaults(func=cmd_serve)
 

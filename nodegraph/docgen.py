@@ -122,7 +122,8 @@ def _params_table(params: Mapping) -> list[str]:
         return ["(none)"]
     rows = ["| name | type | default | range / choices | unit | doc |", "|---|---|---|---|---|---|"]
     for name, p in params.items():
-        cells = [_code(name), p["type"], _default(p), _cell(_range(p)), _cell(p.get("unit", "")), _cell(p.get("doc", ""))]
+        cells = [_code(name), p["type"], _default(p), _cell(_range(p)), _cell(p.get("unit", "")),
+                 _cell(p.get("doc", ""))]
         rows.append("| " + " | ".join(cells) + " |")
     return rows
 
@@ -158,7 +159,7 @@ def node_page(desc: Mapping, types: Mapping[str, Any]) -> str:
     lines += ["## Parameters", ""]
     if desc.get("params"):
         lines += ["Set in the graph file (`\"params\"` of the node) or on the command line with "
-                  f"`--set NODE.PARAM=VALUE`; units are SI.", ""]
+                  "`--set NODE.PARAM=VALUE`; units are SI.", ""]
     lines += _params_table(desc.get("params", {})) + [""]
     used = list(dict.fromkeys(p["type"] for key in ("inputs", "outputs") for p in desc.get(key, {}).values()))
     if used:

@@ -9,8 +9,9 @@ from __future__ import annotations
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 
 @dataclass
@@ -76,7 +77,8 @@ class TerminalPrinter:
             fields = "  ".join(f"{k}={_fmt(v)}" for k, v in (d.get("fields") or {}).items())
             self._p(f"      {node}: {d['message']}  {fields}  ({el:.1f} s)".rstrip())
         elif ev.kind == "run_finished":
-            self._p(f"{d['status']} in {d['wall_s']:.2f} s" + (f"; outputs in {d['out_dir']}" if d.get("out_dir") else ""))
+            where = f"; outputs in {d['out_dir']}" if d.get("out_dir") else ""
+            self._p(f"{d['status']} in {d['wall_s']:.2f} s{where}")
 
 
 def _fmt(v: Any) -> str:

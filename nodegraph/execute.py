@@ -148,7 +148,8 @@ class Runner:
             st = NodeState(nid, cls.type_id, cls.version)
             self.states[nid] = st
             t0 = time.perf_counter()
-            st.key = node_key(cls, res.params[nid], input_digests(res, nid, lambda r: self.states[r.node].digests[r.port]), nid)
+            digests = input_digests(res, nid, lambda r: self.states[r.node].digests[r.port])
+            st.key = node_key(cls, res.params[nid], digests, nid)
             entry = self._lookup(st) if cls.pure else None
             if entry is not None:
                 st.status, st.hit, st.entry = "hit", True, entry.without_values()

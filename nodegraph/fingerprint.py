@@ -5,11 +5,12 @@
   statements anywhere in the file, also inside functions; relative imports resolved), each as its
   *normalized* compiled code: the bytecode, names and constants of every function and class body, without
   file names, line/column tables and the text of docstrings (hashed from a deterministic text, not from
-  ``marshal``, whose bytes depend on reference counts). Reformatting, a comment, a docstring or moved lines leave the fingerprint alone; any
-  change of code changes it (as does another Python version's compiler), so an edited node
-  (or a numeric function it calls) never serves an old result, bumped ``version`` or not. Computed from the
-  files on disk: a module is parsed once per process and file version (a few ms), a class's fingerprint is
-  kept for the life of the class object (a reloaded module gives new classes, fingerprinted afresh).
+  ``marshal``, whose bytes depend on reference counts). Reformatting, a comment, a docstring or moved lines
+  leave the fingerprint alone; any change of code changes it (as does another Python version's compiler), so
+  an edited node (or a numeric function it calls) never serves an old result, bumped ``version`` or not.
+  Computed from the files on disk: a module is parsed once per process and file version (a few ms), a
+  class's fingerprint is kept for the life of the class object (a reloaded module gives new classes,
+  fingerprinted afresh).
 * :func:`environment_fingerprint`: facts about the machine that change results, registered by the node
   library with :func:`register_environment` (e.g. which sparse factorization backend is importable). A
   registration may name the modules it concerns (``used_by``); it then enters the keys only of the nodes
@@ -21,14 +22,15 @@ from __future__ import annotations
 
 import dis
 import hashlib
-import inspect
 import importlib.util
+import inspect
 import os
 import re
 import sys
 import threading
+from collections.abc import Callable
 from types import CodeType
-from typing import Any, Callable
+from typing import Any
 
 __all__ = ["code_fingerprint", "code_modules", "environment_fingerprint", "register_environment"]
 
@@ -108,7 +110,8 @@ def _is_module(name: str) -> bool:
         return False
 
 
-_IMPORT = re.compile(r"^[ \t]*(?:from[ \t]+(\.*[\w.]*)[ \t]+import[ \t]+(\([^)]*\)|[^\n#;]*)|import[ \t]+([^\n#;]*))", re.M)
+_IMPORT = re.compile(r"^[ \t]*(?:from[ \t]+(\.*[\w.]*)[ \t]+import[ \t]+(\([^)]*\)|[^\n#;]*)"
+                     r"|import[ \t]+([^\n#;]*))", re.M)
 
 
 def _imports(src: str, name: str, is_pkg: bool, top: str) -> tuple[str, ...]:

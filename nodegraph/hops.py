@@ -133,8 +133,7 @@ class GraphComponent:
     """One served graph: its Hops description and its solve."""
 
     def __init__(self, path: str | Path, cache_dir=None, use_cache: bool = True):
-        from .api import load_graph, prepare
-        from .api import graph_slug
+        from .api import graph_slug, load_graph, prepare
 
         self.path = str(path)
         self.graph = load_graph(self.path)
@@ -157,7 +156,7 @@ class GraphComponent:
 
     @staticmethod
     def _find_structure(res) -> str | None:
-        for name, ref in res.graph.outputs.items():
+        for ref in res.graph.outputs.values():
             if res.classes[ref.node].outputs[ref.port].type == "Structure":
                 return str(ref)
         for nid in reversed(res.order):

@@ -14,7 +14,6 @@ from .node import Context, Node
 from .testing import check_outputs
 from .types import get_type
 
-
 #: where tracebacks of internal errors go: the run's output folder (set by ``nodegraph.run`` while it runs)
 TRACEBACK_DIR: ContextVar[str | None] = ContextVar("nodegraph_traceback_dir", default=None)
 

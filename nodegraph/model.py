@@ -18,7 +18,7 @@ class PortRef:
     port: str
 
     @classmethod
-    def parse(cls, text: str) -> "PortRef":
+    def parse(cls, text: str) -> PortRef:
         node, _, port = text.partition(".")
         return cls(node, port)
 
@@ -60,9 +60,10 @@ class Graph:
         d = {k: v for k, v in self.doc.items() if k != "ui"}
         return hashlib.sha256(canonical_json(d).encode()).hexdigest()
 
-    def copy(self) -> "Graph":
+    def copy(self) -> Graph:
         return Graph(self.name, copy.deepcopy(self.params),
-                     {k: NodeInst(n.id, n.type, dict(n.params), dict(n.inputs), n.version) for k, n in self.nodes.items()},
+                     {k: NodeInst(n.id, n.type, dict(n.params), dict(n.inputs), n.version)
+                      for k, n in self.nodes.items()},
                      dict(self.outputs), copy.deepcopy(self.doc), self.source)
 
     def upstream(self, node_id: str) -> list[str]:

@@ -24,7 +24,7 @@ def short(v: Any, limit: int = 80) -> str:
     if isinstance(v, int) and not isinstance(v, bool) and v.bit_length() > 200:
         return f"<an integer of about {int(v.bit_length() * 0.30103) + 1} digits>"
     if isinstance(v, (list, tuple, dict, str)) and len(v) > limit:
-        kind = {list: "list", tuple: "tuple", dict: "object", str: "string"}[type(v)] if type(v) in (list, tuple, dict, str) else type(v).__name__
+        kind = {list: "list", tuple: "tuple", dict: "object", str: "string"}.get(type(v), type(v).__name__)
         try:
             head = repr(v[:20] if not isinstance(v, dict) else dict(list(v.items())[:5]))
         except (TypeError, ValueError, RecursionError):
@@ -154,7 +154,7 @@ def resolve_params(node_cls: type[Node], given: dict[str, Any], node_id: str, po
     base = pointer_base if pointer_base is not None else f"/nodes/{node_id}/params"
     errors: list[GraphError] = []
     out: dict[str, Any] = {}
-    for name, value in given.items():
+    for name in given:
         if name not in node_cls.params:
             close = difflib.get_close_matches(name, list(node_cls.params), n=1)
             errors.append(GraphError(f"unknown parameter {name!r} for node type {node_cls.type_id}", node=node_id,
@@ -173,7 +173,8 @@ def resolve_params(node_cls: type[Node], given: dict[str, Any], node_id: str, po
                 except (ValueError, OSError) as e:
                     errors.append(GraphError(f"parameter {name!r} {e}", node=node_id, pointer=f"{base}/{name}"))
         elif spec.required:
-            errors.append(GraphError(f"missing required parameter {name!r} ({spec.doc})", node=node_id, pointer=f"{base}/{name}"))
+            errors.append(GraphError(f"missing required parameter {name!r} ({spec.doc})", node=node_id,
+                                     pointer=f"{base}/{name}"))
         else:
             out[name] = spec.default
     if errors:

@@ -18,7 +18,7 @@ import numpy as np
 from .errors import GraphError, UserError, ValidationErrors
 from .model import ParamRef, PortRef
 from .node import Node
-from .types import canonical_json, get_type, _to_jsonable
+from .types import _to_jsonable, canonical_json, get_type
 from .validate import Resolved
 
 KEY_SCHEME = "nodegraph-key-v2"

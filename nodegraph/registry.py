@@ -92,7 +92,8 @@ class Registry:
         if not (inspect.isclass(cls) and issubclass(cls, Node) and cls.type_id):
             raise TypeError(f"{cls!r} is not a Node subclass with a type_id")
         old = self._types.get(cls.type_id)
-        if old is not None and old is not cls and f"{old.__module__}.{old.__qualname__}" != f"{cls.__module__}.{cls.__qualname__}":
+        if old is not None and old is not cls and \
+                f"{old.__module__}.{old.__qualname__}" != f"{cls.__module__}.{cls.__qualname__}":
             warnings.warn(f"node type {cls.type_id!r} registered twice ({old.__module__} and {cls.__module__}); "
                           "the later one wins", stacklevel=2)
         self._types[cls.type_id] = cls

@@ -8,7 +8,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from functools import lru_cache
+from functools import cache
 from importlib import resources
 from typing import Any
 
@@ -16,7 +16,7 @@ from .errors import GraphError, ValidationErrors
 from .model import FORMAT, FORMAT_VERSION, Graph, graph_from_doc
 
 
-@lru_cache(maxsize=None)
+@cache
 def graph_schema() -> dict:
     return json.loads(resources.files("nodegraph").joinpath("graph.schema.json").read_text(encoding="utf-8"))
 

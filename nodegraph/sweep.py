@@ -15,7 +15,6 @@ import io
 import itertools
 import json
 import random
-import sys
 import tempfile
 import threading
 import time
@@ -159,7 +158,8 @@ def build_tasks(graph, variants: list[Variant], base: dict, targets, registry: R
                 if rk in tasks:
                     continue
                 cls = res.classes[nid]
-                inputs = map_inputs(res, nid, lambda ref: ("link", memo[ref.node], ref.port),
+                # map_inputs calls the lambdas at once, with this iteration's memo
+                inputs = map_inputs(res, nid, lambda ref: ("link", memo[ref.node], ref.port),  # noqa: B023
                                     lambda value, spec, port: ("value", spec.type, value))
                 tasks[rk] = TaskSpec(rk, nid, cls.type_id, cls.version, dict(res.params[nid]), inputs, bool(cls.pure))
                 order.append(rk)
@@ -215,8 +215,8 @@ def sweep(graph: Any, grid: dict[str, list], *, samples: int | None = None, seed
                 v.status = "ok"
         columns, rows = make_table(variants, grid, results, tasks, metrics)
         report = {"format": "nodegraph-sweep-report", "format_version": 1, "graph": g.name,
-                  "graph_hash": g.hash(), "executor": executor, "grid": {k: (v if isinstance(v, list) else
-                                                                                 [v.lo, v.hi]) for k, v in grid.items()},
+                  "graph_hash": g.hash(), "executor": executor,
+                  "grid": {k: (v if isinstance(v, list) else [v.lo, v.hi]) for k, v in grid.items()},
                   "samples": samples, "seed": seed, "overrides": base, "variants": len(variants),
                   "evaluations": evaluations, "tasks": len(order), "cache_hits": hits,
                   "shared_evaluations": evaluations - len(order), "wall_s": time.perf_counter() - t0,

@@ -120,7 +120,8 @@ def execute_task(spec: TaskSpec, upstream: dict[str, TaskResult], cfg: WorkerCon
                 store.discard(out.key, e)
                 entry = None
             if entry is not None:
-                out.hit, out.digests, out.types, out.metrics = True, dict(entry.digests), dict(entry.types), dict(entry.metrics)
+                out.hit, out.digests = True, dict(entry.digests)
+                out.types, out.metrics = dict(entry.types), dict(entry.metrics)
                 return out
         inputs = {}
         for port, src in spec.inputs.items():

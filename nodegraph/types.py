@@ -16,7 +16,8 @@ Kinds of types:
 * ``array``: one numpy array;
 * record types: a ``dict`` of named fields, each a numpy array, a JSON scalar, or a small JSON
   list/dict (which may hold tuples and numpy arrays: stored as ``{"__tuple__": [...]}`` and
-  ``{"__array__": name}`` with the array an npz member, non-finite floats as ``{"__float__": "nan"}``). Domain records (``Boundary``, ``TriMesh``, ``StressField``, ...) are declared with
+  ``{"__array__": name}`` with the array an npz member, non-finite floats as ``{"__float__": "nan"}``).
+  Domain records (``Boundary``, ``TriMesh``, ``StressField``, ...) are declared with
   :func:`register_record` by the node library, with a doc of their fields;
 * ``File``: a record ``{"name": str, "data": uint8 array, "media_type": str}`` that the engine
   writes to the output folder as a file.
@@ -26,8 +27,9 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -253,7 +255,8 @@ _register(
         "File",
         "record",
         "a file the engine writes into the output folder",
-        fields={"name": "file name (no directories)", "data": "uint8 array of the file's bytes", "media_type": "MIME type"},
+        fields={"name": "file name (no directories)", "data": "uint8 array of the file's bytes",
+                "media_type": "MIME type"},
     )
 )
 ANY = "any"

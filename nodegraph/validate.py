@@ -136,7 +136,8 @@ def toposort(graph: Graph) -> list[str]:
     return order
 
 
-def validate(graph: Graph, registry: Registry | None = None, values: dict | None = None) -> tuple[Resolved, list[GraphError]]:
+def validate(graph: Graph, registry: Registry | None = None,
+             values: dict | None = None) -> tuple[Resolved, list[GraphError]]:
     """Check everything that can be checked before running. Returns (resolved, errors).
 
     The checks run in this order (and report in it): graph parameters, node types, then per node its
@@ -150,7 +151,7 @@ def validate(graph: Graph, registry: Registry | None = None, values: dict | None
 
     errors = _graph_param_errors(graph, values)
     errors += _resolve_classes(graph, registry, res)
-    for nid, inst in graph.nodes.items():
+    for nid in graph.nodes:
         cls = res.classes.get(nid)
         if cls is None:
             continue
@@ -233,7 +234,8 @@ def _input_errors(graph: Graph, nid: str, cls: type[Node], classes: dict[str, ty
             errors.append(err)
     for port, spec in cls.inputs.items():
         if spec.required and port not in inst.inputs:
-            errors.append(GraphError(f"missing required input {port!r} ({spec.type}{': ' + spec.doc if spec.doc else ''})",
+            doc = f": {spec.doc}" if spec.doc else ""
+            errors.append(GraphError(f"missing required input {port!r} ({spec.type}{doc})",
                                      node=nid, pointer=f"/nodes/{nid}/inputs/{port}"))
     return errors
 

@@ -68,7 +68,8 @@ class Run:
         sets = [a for k, v in self.overrides.items() for a in ("--set", f"{k}={json.dumps(v)}")]
         self.load, self.t0 = os.getloadavg()[0], time.time()
         with tempfile.TemporaryDirectory(prefix="examples-cache-") as cache:
-            subprocess.run([NODEGRAPH, "run", f"graphs/{graph}.json", "--out", str(out), "--cache-dir", cache, "--quiet", *sets],
+            subprocess.run([NODEGRAPH, "run", f"graphs/{graph}.json", "--out", str(out), "--cache-dir", cache,
+                            "--quiet", *sets],
                            cwd=ROOT, check=True, stdout=subprocess.DEVNULL)
             self.t1 = time.time()
             self.report = json.loads((out / "report.json").read_text())
@@ -158,9 +159,11 @@ def shell_rows(run):
                                   f"({plural(p['n_non_quads'], 'boundary polygon')}), {p['n_vertices']} vertices, "
                                   f"{plural(q['n_singularities'], 'singularity', 'singularities')}")),
         ("members", f"{len(L)}, total length {L.sum():.0f} m, mean {L.mean():.2f} m{weld}"),
-        ("sized mass (kg)", (f"{s['total_mass_kg']:.0f} (CHS {sz['grade']}, {plural(s['iterations'], 'strength round')}, "
+        ("sized mass (kg)", (f"{s['total_mass_kg']:.0f} (CHS {sz['grade']}, "
+                             f"{plural(s['iterations'], 'strength round')}, "
                             f"{plural(s['displacement_rounds'], 'displacement round')}, converged {s['converged']})")),
-        ("sized weight per length (N/m)", f"{s['total_mass_kg'] * G_ACC / L.sum():.1f} (Planarize assumed {assumed:g})"),
+        ("sized weight per length (N/m)",
+         f"{s['total_mass_kg'] * G_ACC / L.sum():.1f} (Planarize assumed {assumed:g})"),
         ("max utilization", f"{f['max_utilization']:.3f}"),
         ("axial energy fraction", f"{f['axial_energy_fraction']:.4f}"),
         ("max displacement / limit (m)", (f"{f['max_displacement_m']:.4f} / {f['displacement_limit_m']:.4f} "
@@ -215,7 +218,8 @@ def shell_notes(run):
             tm = t[E[k]].mean(axis=1)
             notes.append(f"unsupported edge {j} ({a.tolist()} → {b.tolist()}): {len(k)} members, "
                          f"{N[k].min() / 1e3:.1f} to {N[k].max() / 1e3:.1f} kN, median {np.median(N[k]) / 1e3:.1f} kN, "
-                         f"first {N[k[np.argmin(tm)]] / 1e3:.1f} kN, last {N[k[np.argmax(tm)]] / 1e3:.1f} kN (tension +)")
+                         f"first {N[k[np.argmin(tm)]] / 1e3:.1f} kN, last {N[k[np.argmax(tm)]] / 1e3:.1f} kN "
+                         "(tension +)")
     return notes
 
 
@@ -308,7 +312,8 @@ def truss_rows(run):
         ("triangulation (vertices / faces)", f"{b['vertices']} / {b['faces']}"),
         ("target ∫(abs σ₁ + abs σ₂) dA (N·m)", f"{o['target_N_m']:.3e}"),
         ("quads: interior quad fraction, mean corner deviation, mean misalignment",
-         f"{q['interior_quad_fraction']:.3f}, {q['mean_corner_deviation_deg']:.2f}°, {q['mean_misalignment_deg']:.2f}°"),
+         f"{q['interior_quad_fraction']:.3f}, {q['mean_corner_deviation_deg']:.2f}°, "
+         f"{q['mean_misalignment_deg']:.2f}°"),
         ("Σ abs(f)ℓ: Planarize's forces / LP at Planarize's geometry / geometry optimized (N·m)",
          f"{t['sum_abs_f_l_before_n_m']:.3e} / {t['sum_abs_f_l_fixed_geometry_n_m']:.3e} / {t['sum_abs_f_l_n_m']:.3e}"),
         ("against the optimum / layout oracle", f"{t['sum_abs_f_l_n_m'] / oracle['volume']:.3f}"),
@@ -337,12 +342,14 @@ def extra_line(r, ref):
         xy = prepare(nodegraph.load_graph(ROOT / "graphs" / "shell_handle.json")).params["opt"]["handles"][0]
         hz = f", z at the handle point {handle_z(r, xy)[0]:.2f} m"
     rms = ", ".join(f"{k} {v:.1e}" for k, v in sorted(o["rms"].items(), key=lambda kv: -kv[1]) if v > 0)
-    return (f"- {r.name} ({r.graph}, {r.overrides}; % against {ref.name}): {r.m('boundary')['vertices']} vertices, {o['iterations']} it. "
+    return (f"- {r.name} ({r.graph}, {r.overrides}; % against {ref.name}): {r.m('boundary')['vertices']} vertices, "
+            f"{o['iterations']} it. "
             f"({o['reason']}), RMS {rms}; rise "
             f"{o['rise_m']:.2f} m{hz}; target {o['target_n_m']:.3e} N·m ({pct(o['target_n_m'], t_ref, 1)}); "
             f"Σ|N|ℓ {nl:.3e} N·m ({pct(nl, nl_ref, 1)}); sized {s['total_mass_kg']:.1f} kg "
             f"({pct(s['total_mass_kg'], m_ref, 2)}) = {s['total_mass_kg'] * G_ACC / L.sum():.1f} N/m, max utilization "
-            f"{f['max_utilization']:.2f}, displacement {f['max_displacement_m']:.3f} / {f['displacement_limit_m']:.3f} m "
+            f"{f['max_utilization']:.2f}, displacement {f['max_displacement_m']:.3f} / "
+            f"{f['displacement_limit_m']:.3f} m "
             f"({f['displacement_ratio']:.2f}, {plural(s['displacement_rounds'], 'displacement round')}), axial energy "
             f"fraction {f['axial_energy_fraction']:.3f}; {p['n_quads']} quads of {p['n_faces']} faces, "
             f"{p['n_members']} members; Hausdorff / span {100 * p['hausdorff_rel_span']:.2f} % "
@@ -366,7 +373,8 @@ def shell_renderer(png, window_size):
 def truss_renderer(png):
     def render(run, cache):  # the CLI command of docs/examples.md, on this run's cache (every node a hit)
         subprocess.run([str(Path(sys.executable).parent / "nodegraph"), "view", f"graphs/{run.graph}.json",
-                        "--node", "truss", "--screenshot", png, "--cache-dir", cache, "--quiet"], cwd=ROOT, check=True, stdout=sys.stderr)
+                        "--node", "truss", "--screenshot", png, "--cache-dir", cache, "--quiet"],
+                       cwd=ROOT, check=True, stdout=sys.stderr)
     return render
 
 

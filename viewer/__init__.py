@@ -8,8 +8,8 @@
 with a diverging colour map, cross fields with their singularities, quad meshes coloured by
 planarity, members as tubes coloured by axial force (the FEM's, of the governing combination, when a
 FEMResult is given) with radius by section, the FEM deformed shape (scaled, the scale in the legend)
-and the FEM's first buckling mode with its alpha_cr (when the FEMResult has one). A dict of several records keyed by type name shows them
-together (a Structure with its Sizing and FEMResult).
+and the FEM's first buckling mode with its alpha_cr (when the FEMResult has one). A dict of several
+records keyed by type name shows them together (a Structure with its Sizing and FEMResult).
 
 VTK crashes the process (segfault, no exception) when no OpenGL can be loaded, so before the first
 render a tiny render runs in a subprocess (:func:`gl_probe`); when it fails, :class:`NoDisplayError`
