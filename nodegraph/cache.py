@@ -281,6 +281,26 @@ class DiskStore:
         """The entry for ``key`` (metadata only; values load lazily), None if absent.
         Raises CorruptEntry if the entry file is damaged."""
         path = self.entry_path(key)
+        doc = self._read_entry(path, key)
+        if doc is None:
+            return None
+        try:
+            self._check_blobs(path, key, doc["outputs"])
+            entry = Entry(key, {p: o["type"] for p, o in doc["outputs"].items()},
+                          {p: o["digest"] for p, o in doc["outputs"].items()}, doc.get("metrics", {}),
+                          doc.get("wall_s", 0.0), None, doc, "disk")
+        except (AttributeError, KeyError, TypeError) as e:
+            raise CorruptEntry(f"cache entry {path} has an unexpected format ({type(e).__name__})", [path]) from None
+        try:
+            os.utime(path)  # the entry's last use, for prune (least recently used first)
+        except OSError:
+            pass
+        return entry
+
+    @staticmethod
+    def _read_entry(path: Path, key: str) -> dict | None:
+        """The entry document at ``path`` with its checksum and format verified; None if there is no file.
+        Raises CorruptEntry."""
         try:
             raw = _read_nofollow(path)
         except FileNotFoundError:
@@ -300,30 +320,24 @@ class DiskStore:
         if doc.get("format") != ENTRY_FORMAT or doc.get("version") != ENTRY_VERSION or doc.get("key") != key \
                 or not isinstance(doc.get("outputs"), dict):
             raise CorruptEntry(f"cache entry {path} has an unexpected format", [path])
-        try:
-            for o in doc["outputs"].values():
-                if o.get("blob"):
-                    if not is_digest(o["blob"]):
-                        raise CorruptEntry(f"cache entry {path} names an invalid blob {str(o['blob'])[:80]!r}",
-                                           [path])
-                    bp = self.blob_path(o["blob"])
-                    try:
-                        st = os.lstat(bp)
-                    except OSError:
-                        raise CorruptEntry(f"cache blob {bp} of entry {key[:12]} is missing") from None
-                    if not stat.S_ISREG(st.st_mode) or st.st_size != o.get("blob_size"):
-                        raise CorruptEntry(f"cache blob {bp} is truncated or not a file ({st.st_size} of "
-                                           f"{o.get('blob_size')} bytes)", [bp])
-            entry = Entry(key, {p: o["type"] for p, o in doc["outputs"].items()},
-                          {p: o["digest"] for p, o in doc["outputs"].items()}, doc.get("metrics", {}),
-                          doc.get("wall_s", 0.0), None, doc, "disk")
-        except (AttributeError, KeyError, TypeError) as e:
-            raise CorruptEntry(f"cache entry {path} has an unexpected format ({type(e).__name__})", [path]) from None
-        try:
-            os.utime(path)  # the entry's last use, for prune (least recently used first)
-        except OSError:
-            pass
-        return entry
+        return doc
+
+    def _check_blobs(self, path: Path, key: str, outputs: dict) -> None:
+        """Every blob the entry's ``outputs`` name exists as a regular file of the recorded size (the content
+        is verified when the values load). Raises CorruptEntry."""
+        for o in outputs.values():
+            if not o.get("blob"):
+                continue
+            if not is_digest(o["blob"]):
+                raise CorruptEntry(f"cache entry {path} names an invalid blob {str(o['blob'])[:80]!r}", [path])
+            bp = self.blob_path(o["blob"])
+            try:
+                st = os.lstat(bp)
+            except OSError:
+                raise CorruptEntry(f"cache blob {bp} of entry {key[:12]} is missing") from None
+            if not stat.S_ISREG(st.st_mode) or st.st_size != o.get("blob_size"):
+                raise CorruptEntry(f"cache blob {bp} is truncated or not a file ({st.st_size} of "
+                                   f"{o.get('blob_size')} bytes)", [bp])
 
     def load_values(self, entry: Entry) -> dict:
         """Read and verify every output value of ``entry``. Raises CorruptEntry."""
@@ -486,6 +500,19 @@ class DiskStore:
                 pass
             if not self.root.is_dir():
                 return 0
+        removed = self._remove_old_trash(now, max_age_s)
+        if (self.root / "types").is_dir() and not (self.root / "types").is_symlink():
+            shutil.rmtree(self.root / "types", ignore_errors=True)
+        removed += self._remove_old_temp_files(now, max_age_s)
+        try:
+            self.root.mkdir(parents=True, exist_ok=True)
+            stamp.touch()
+        except OSError:
+            pass
+        return removed
+
+    def _remove_old_trash(self, now: float, max_age_s: float) -> int:
+        """Remove the ``<root>/.trash-*`` folders (and files) older than ``max_age_s``; their count."""
         removed = 0
         for p in list(self.root.glob(".trash-*")):
             try:
@@ -494,26 +521,25 @@ class DiskStore:
                     removed += 1
             except OSError:
                 pass
-        if (self.root / "types").is_dir() and not (self.root / "types").is_symlink():
-            shutil.rmtree(self.root / "types", ignore_errors=True)
+        return removed
+
+    def _remove_old_temp_files(self, now: float, max_age_s: float) -> int:
+        """Remove the ``.tmp-*`` files of ``entries/`` and ``blobs/`` older than ``max_age_s``; their count."""
+        removed = 0
         for sub in ("entries", "blobs"):
             d = self.root / sub
             if not d.is_dir() or d.is_symlink():
                 continue
             for two in [d, *(Path(e.path) for e in os.scandir(d) if e.is_dir(follow_symlinks=False))]:
                 for f in os.scandir(two):
-                    if f.name.startswith(".tmp-"):
-                        try:
-                            if now - f.stat(follow_symlinks=False).st_mtime > max_age_s:
-                                os.unlink(f.path)
-                                removed += 1
-                        except OSError:
-                            pass
-        try:
-            self.root.mkdir(parents=True, exist_ok=True)
-            stamp.touch()
-        except OSError:
-            pass
+                    if not f.name.startswith(".tmp-"):
+                        continue
+                    try:
+                        if now - f.stat(follow_symlinks=False).st_mtime > max_age_s:
+                            os.unlink(f.path)
+                            removed += 1
+                    except OSError:
+                        pass
         return removed
 
     def prune(self, max_bytes: int | None = None, older_than_s: float | None = None, grace_s: float = STALE_S,

@@ -43,35 +43,7 @@ def cmd_nodes(args) -> int:
         cls = types.get(args.type)
         if cls is None:
             raise UserError(f"unknown node type {args.type!r}", hint=reg.suggest(args.type))
-        d = cls.describe()
-        d["pure"] = bool(cls.pure)
-        d["module"] = cls.__module__
-        if args.json:
-            print(json.dumps(d, indent=2, default=str))
-            return 0
-        print(f"{d['type']}  (version {d['version']}{', impure' if not cls.pure else ''})")
-        if d["doc"]:
-            print(f"  {d['doc']}")
-        for title, key in (("inputs", "inputs"), ("outputs", "outputs")):
-            print(f"{title}:")
-            if not d[key]:
-                print("  (none)")
-            for name, p in d[key].items():
-                opt = "" if p.get("required", True) else " (optional)"
-                print(f"  {name}: {p['type']}{opt}  {p['doc']}")
-        print("params:")
-        if not d["params"]:
-            print("  (none)")
-        for name, p in d["params"].items():
-            extra = []
-            if p.get("unit"):
-                extra.append(f"unit {p['unit']}")
-            if "min" in p or "max" in p:
-                extra.append(f"range [{p.get('min', '-inf')}, {p.get('max', 'inf')}]")
-            if "choices" in p:
-                extra.append(f"choices {p['choices']}")
-            default = "required" if p["required"] else f"default {json.dumps(p['default'])}"
-            print(f"  {name}: {p['type']}, {default}{', ' + ', '.join(extra) if extra else ''}  {p['doc']}")
+        _print_node_type(cls, as_json=args.json)
         return 0
     if args.json:
         print(json.dumps([dict(c.describe(), pure=bool(c.pure)) for c in types.values()], indent=2, default=str))
@@ -85,6 +57,44 @@ def cmd_nodes(args) -> int:
     for msg in reg.load_errors:
         print(f"warning: {msg}", file=sys.stderr)
     return 0
+
+
+def _print_node_type(cls, as_json: bool) -> None:
+    """``nodegraph nodes TYPE``: one node type's ports and parameters, as text or JSON."""
+    d = cls.describe()
+    d["pure"] = bool(cls.pure)
+    d["module"] = cls.__module__
+    if as_json:
+        print(json.dumps(d, indent=2, default=str))
+        return
+    print(f"{d['type']}  (version {d['version']}{', impure' if not cls.pure else ''})")
+    if d["doc"]:
+        print(f"  {d['doc']}")
+    for key in ("inputs", "outputs"):
+        print(f"{key}:")
+        if not d[key]:
+            print("  (none)")
+        for name, p in d[key].items():
+            opt = "" if p.get("required", True) else " (optional)"
+            print(f"  {name}: {p['type']}{opt}  {p['doc']}")
+    print("params:")
+    if not d["params"]:
+        print("  (none)")
+    for name, p in d["params"].items():
+        print(f"  {name}: {_param_line(p)}  {p['doc']}")
+
+
+def _param_line(p: dict) -> str:
+    """A described parameter's type, default (or "required"), unit, range and choices, for ``nodes TYPE``."""
+    extra = []
+    if p.get("unit"):
+        extra.append(f"unit {p['unit']}")
+    if "min" in p or "max" in p:
+        extra.append(f"range [{p.get('min', '-inf')}, {p.get('max', 'inf')}]")
+    if "choices" in p:
+        extra.append(f"choices {p['choices']}")
+    default = "required" if p["required"] else f"default {json.dumps(p['default'])}"
+    return f"{p['type']}, {default}{', ' + ', '.join(extra) if extra else ''}"
 
 
 def cmd_validate(args) -> int:

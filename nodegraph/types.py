@@ -97,19 +97,23 @@ def _store_json(v: Any, where: str, arrays: dict[str, np.ndarray], depth: int = 
     if isinstance(v, list):
         return [_store_json(x, f"{where}[{i}]", arrays, depth + 1) for i, x in enumerate(v)]
     if isinstance(v, dict):
-        out = {}
-        if not all(isinstance(k, str) for k in v):
-            k = next(k for k in v if not isinstance(k, str))
-            raise TypeError(f"{where}: dict keys must be strings, got {type(k).__name__} {str(k)[:40]!r}")
-        for k, x in sorted(v.items()):  # sorted: nested arrays are numbered alike for equal values
-            if not isinstance(k, str):
-                raise TypeError(f"{where}: dict keys must be strings, got {type(k).__name__} {str(k)[:40]!r}")
-            out[k] = _store_json(x, f"{where}[{k[:40]!r}]", arrays, depth + 1)
-        if len(out) == 1 and next(iter(out)) in _MARKERS:
-            raise TypeError(f"{where}: a dict whose only key is {next(iter(out))!r} is reserved by the store")
-        return out
+        return _store_dict(v, where, arrays, depth)
     raise TypeError(f"{where}: values of type {type(v).__name__} cannot be stored (JSON data, numpy arrays, "
                     "tuples and numbers only)")
+
+
+def _store_dict(v: dict, where: str, arrays: dict[str, np.ndarray], depth: int) -> dict:
+    """A dict for :func:`_store_json`: string keys only, values stored in key order, and none of the store's
+    single-key marker shapes."""
+    for k in v:
+        if not isinstance(k, str):
+            raise TypeError(f"{where}: dict keys must be strings, got {type(k).__name__} {str(k)[:40]!r}")
+    out = {}
+    for k, x in sorted(v.items()):  # sorted: nested arrays are numbered alike for equal values
+        out[k] = _store_json(x, f"{where}[{k[:40]!r}]", arrays, depth + 1)
+    if len(out) == 1 and next(iter(out)) in _MARKERS:
+        raise TypeError(f"{where}: a dict whose only key is {next(iter(out))!r} is reserved by the store")
+    return out
 
 
 def _load_json(v: Any, arrays: dict[str, np.ndarray]) -> Any:
