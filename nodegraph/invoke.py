@@ -11,7 +11,6 @@ from contextvars import ContextVar
 
 from .errors import InternalNodeError, NodeError, UserError
 from .node import Context, Node
-from .testing import check_outputs
 from .types import get_type
 
 #: where tracebacks of internal errors go: the run's output folder (set by ``nodegraph.run`` while it runs)
@@ -37,6 +36,18 @@ def write_traceback(node: str, text: str, directory: str | os.PathLike | None = 
         except OSError:
             continue
     return None
+
+
+def check_outputs(node_cls: type[Node], outputs: dict, node_id: str) -> None:
+    """RuntimeError unless ``outputs`` holds every declared output, each of its declared port type."""
+    missing = set(node_cls.outputs) - set(outputs)
+    if missing:
+        raise RuntimeError(f"node {node_id!r} ({node_cls.type_id}) did not return outputs {sorted(missing)}")
+    for name, port in node_cls.outputs.items():
+        try:
+            get_type(port.type).check(outputs[name])
+        except TypeError as e:
+            raise RuntimeError(f"node {node_id!r} ({node_cls.type_id}) output {name!r}: {e}") from None
 
 
 def invoke(cls: type[Node], node_id: str, params: dict, inputs: dict, on_progress=None,

@@ -4,13 +4,12 @@ from __future__ import annotations
 
 from typing import Any
 
-from .errors import UserError
+from .errors import GraphError, UserError
 
 
 def parse_value(text: str) -> Any:
     """--set VALUE: JSON if it parses, else the string itself. NaN/Infinity, duplicate keys and absurd
     nesting are errors (exit 2)."""
-    from .errors import GraphError
     from .schema import document_errors, parse_json
 
     try:

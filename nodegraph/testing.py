@@ -3,9 +3,9 @@ from __future__ import annotations
 
 from typing import Any
 
+from .invoke import check_outputs, with_warnings
 from .node import Context, Node
 from .params import resolve_params
-from .types import get_type
 
 
 def run_node(node_cls: type[Node], inputs: dict[str, Any] | None = None, params: dict[str, Any] | None = None,
@@ -25,17 +25,4 @@ def run_node(node_cls: type[Node], inputs: dict[str, Any] | None = None, params:
     ctx = Context(node_id)
     outputs, metrics = node_cls().run(ctx, **inputs, **resolved)
     check_outputs(node_cls, outputs, node_id)
-    from .invoke import with_warnings
-
     return outputs, with_warnings(metrics or {}, ctx.warnings)
-
-
-def check_outputs(node_cls: type[Node], outputs: dict, node_id: str) -> None:
-    missing = set(node_cls.outputs) - set(outputs)
-    if missing:
-        raise RuntimeError(f"node {node_id!r} ({node_cls.type_id}) did not return outputs {sorted(missing)}")
-    for name, port in node_cls.outputs.items():
-        try:
-            get_type(port.type).check(outputs[name])
-        except TypeError as e:
-            raise RuntimeError(f"node {node_id!r} ({node_cls.type_id}) output {name!r}: {e}") from None
