@@ -15,7 +15,6 @@ import io
 import itertools
 import json
 import random
-import sys
 import tempfile
 import threading
 import time
@@ -27,6 +26,7 @@ from .cache import Store, default_cache_dir
 from .errors import UserError, ValidationErrors
 from .events import Events, TerminalPrinter
 from .executors import get_executor
+from .overrides import parse_value
 from .plan import map_inputs, needed_nodes, recipe_key, resolve_targets
 from .registry import Registry, default_registry
 from .report import check_output_folder, encode_output_file, report_json, versions, write_output_folder
@@ -46,8 +46,6 @@ class Range:
 
 def parse_grid_values(text: str) -> list | Range:
     """``v1,v2,...`` (each JSON or a string; JSON lists allowed: ``[0,1],[2,3]``) or ``lo:hi``."""
-    from .cli import parse_value
-
     if ":" in text and text.count(":") == 1 and not text.strip().startswith(("[", "{", '"')):
         lo, hi = (parse_value(x.strip()) for x in text.split(":"))
         if all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in (lo, hi)):
@@ -160,7 +158,8 @@ def build_tasks(graph, variants: list[Variant], base: dict, targets, registry: R
                 if rk in tasks:
                     continue
                 cls = res.classes[nid]
-                inputs = map_inputs(res, nid, lambda ref: ("link", memo[ref.node], ref.port),
+                # map_inputs calls the lambdas at once, with this iteration's memo
+                inputs = map_inputs(res, nid, lambda ref: ("link", memo[ref.node], ref.port),  # noqa: B023
                                     lambda value, spec, port: ("value", spec.type, value))
                 tasks[rk] = TaskSpec(rk, nid, cls.type_id, cls.version, dict(res.params[nid]), inputs, bool(cls.pure))
                 order.append(rk)
@@ -216,8 +215,8 @@ def sweep(graph: Any, grid: dict[str, list], *, samples: int | None = None, seed
                 v.status = "ok"
         columns, rows = make_table(variants, grid, results, tasks, metrics)
         report = {"format": "nodegraph-sweep-report", "format_version": 1, "graph": g.name,
-                  "graph_hash": g.hash(), "executor": executor, "grid": {k: (v if isinstance(v, list) else
-                                                                                 [v.lo, v.hi]) for k, v in grid.items()},
+                  "graph_hash": g.hash(), "executor": executor,
+                  "grid": {k: (v if isinstance(v, list) else [v.lo, v.hi]) for k, v in grid.items()},
                   "samples": samples, "seed": seed, "overrides": base, "variants": len(variants),
                   "evaluations": evaluations, "tasks": len(order), "cache_hits": hits,
                   "shared_evaluations": evaluations - len(order), "wall_s": time.perf_counter() - t0,
@@ -290,23 +289,3 @@ def write_sweep_folder(out_dir, result: SweepResult, store: Store, force: bool =
         variants_meta.append(vm)
     files["report.json"] = report_json(dict(result.report, variants_detail=variants_meta))
     return write_output_folder(out_dir, files, force=force)
-
-
-def main(args) -> int:
-    """The ``nodegraph sweep`` command."""
-    from .api import graph_slug, load_graph
-    from .cli import parse_sets
-
-    grid = parse_grids(args.grid)
-    if not grid:
-        raise UserError("nodegraph sweep needs at least one --grid NAME=v1,v2,...")
-    g = load_graph(args.graph)
-    out_dir = Path(args.out) if args.out else Path("out") / f"{graph_slug(g.name)}-sweep"
-    res = sweep(g, grid, samples=args.samples, seed=args.seed, overrides=parse_sets(args.set), targets=args.target,
-                metrics=args.metric, executor=args.executor, workers=args.workers, scheduler=args.scheduler,
-                cache_dir=args.cache_dir, use_cache=not args.no_cache, out_dir=out_dir, quiet=args.quiet,
-                force=args.force)
-    print(res.table_csv(), end="")
-    print(f"{len(res.variants)} variant(s), {res.evaluations} node evaluations, {res.tasks} distinct, "
-          f"{res.shared_evaluations} shared, {res.hits} cache hit(s); table in {res.out_dir}", file=sys.stderr)
-    return 0 if all(v.status == "ok" for v in res.variants) else 3
