@@ -445,7 +445,7 @@ def optimize_truss_geometry(V2: np.ndarray, edges: np.ndarray, loads: np.ndarray
         # the net's orientation is that of most of its area; faces already inverted or of zero area at
         # the start (extraction defects) are not checked, the others must keep their orientation
         s_ref = 1.0 if area0.sum() >= 0 else -1.0
-        good = area0 * s_ref > 0
+        good = area0 * s_ref > 1e-6 * L * L  # zero-area faces (vertices snapped onto one line) are not checked
         watch = (corner0 * s_ref > np.sin(np.radians(10.0)) * prod0) & np.repeat(good, np.diff(fo))
     floor = np.minimum(0.5 * ell, min_length_ratio * L)
     X0 = X.copy()
