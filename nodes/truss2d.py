@@ -1014,14 +1014,15 @@ class TrussLP(Node):
             E, f = E[keep], f[keep]
         # nodes at one point (e.g. two vertices snapped onto one polygon corner) are one joint
         E, f, loads, n_welded = weld_coincident_nodes(X, E, f, loads, 1e-9 * max(L_mean, 1e-300))
-        ell = np.linalg.norm(X[E[:, 1]] - X[E[:, 0]], axis=1)
+        # the forces given out balance the loads to rounding on the final members (least-norm correction)
+        B, ell = equilibrium_operator(X, E)
+        f = _polish(B, f, loads.ravel())
         Vout = np.c_[X, np.zeros(len(X))]
         out["V"] = Vout
         out["edges"] = E
         out["axial_force"] = f
         out["force_density"] = f / ell
         out["vertex_load"] = np.c_[loads, np.zeros(len(X))]
-        B, _ = equilibrium_operator(X, E)
         residual = np.linalg.norm((B @ f).reshape(-1, 2) + loads, axis=1)
         out["residual"] = residual
         total = float(np.linalg.norm(loads, axis=1).sum())

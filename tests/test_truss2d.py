@@ -231,6 +231,30 @@ def test_jittered_square_in_shear_reaches_the_michell_optimum(method):
     assert np.all(_fold_jacobians(Y, fv, fo)[3] > 0)
 
 
+def test_a_sliver_face_of_zero_area_is_not_fold_checked():
+    # a face of three (almost) collinear vertices, of area 4e-14 m² > 0 by rounding (vertices snapped onto
+    # one line leave such faces): its area changes sign with any move at rounding level, so checking it
+    # would reject good steps. It is not checked: the optimization runs exactly as without that face.
+    k = 4
+    X, E0, fv, fo, idx = _grid(k, 0.25, 5)
+    a, b, c = idx[1, 1], idx[1, 2], idx[1, 3]
+    d = X[c] - X[a]
+    X[b] = 0.5 * (X[a] + X[c]) + 1e-13 * np.array([d[1], -d[0]]) / np.hypot(*d)
+    p = _shear_loads(len(X), idx, k)
+    E = np.r_[E0, cell_diagonals(fv, fo, E0)]
+    P = np.array([[0.0, 0], [1, 0], [1, 1], [0, 1]])
+    corner, glide = boundary_glide(X, fv, fo, P)
+    fixed = corner | (np.linalg.norm(p, axis=1) > 0)
+    fv2, fo2 = np.r_[fv, a, b, c], np.r_[fo, fo[-1] + 3]
+    assert 0 < _fold_jacobians(X, fv2, fo2)[3][-1] < 1e-13
+    runs = [optimize_truss_geometry(X, E, p, fixed, polygon=P, glide_edge=glide, face_vertices=F, face_offsets=O,
+                                    iterations=150) for F, O in ((fv, fo), (fv2, fo2))]
+    (Y0, _, h0), (Y, f, h) = runs
+    assert h["n_rejected_fold"] == 0 and h["volume"] == pytest.approx(h0["volume"], rel=1e-12)
+    assert np.allclose(Y, Y0, rtol=0, atol=1e-12) and h["volume"][-1] == pytest.approx(2.0, rel=1e-6)
+    assert np.abs(equilibrium_residuals(Y, E, f, np.c_[p, np.zeros(len(p))])).max() < 1e-8
+
+
 @pytest.mark.parametrize("method", ["slp", "gradient"])
 def test_two_opposite_forces_straighten_a_braced_rhombus(method):
     # P = 1 N pulls A and B apart (|AB| = 2 m); the truss is a rhombus A-D1-B-D2 with a strut D1-D2, D free:
