@@ -33,6 +33,7 @@ from nodegraph.node import Input, Node, Output, Param
 __all__ = [
     "TrussLP",
     "boundary_glide",
+    "add_members_by_duals",
     "add_near_members",
     "cell_diagonals",
     "domain_rows",
@@ -643,6 +644,86 @@ def add_near_members(X: np.ndarray, edges: np.ndarray, f: np.ndarray, volume: fl
     return E2, f2, v2, n_new
 
 
+def add_members_by_duals(X: np.ndarray, edges: np.ndarray, f: np.ndarray, volume: float, loads: np.ndarray,
+                         polygon: np.ndarray | None = None, tol: float = 1e-3, max_rounds: int = 30,
+                         max_pairs: int = 3_000_000, stall_rtol: float = 1e-7) -> tuple[np.ndarray, np.ndarray, float, dict]:
+    """The ground structure on the truss's own nodes: the least Σ|f|ℓ over ``edges`` plus every pair of the
+    vertices they use whose segment lies in the closed ``polygon``, by adding members where the LP's dual
+    bound is violated. The duals λ of B f = -p (:func:`_lp`) are a virtual displacement with
+    |t_e·(λ_i - λ_j)| <= ℓ_e on every member offered; a pair (i, j) not yet offered with virtual strain
+    |(x_j - x_i)·(λ_i - λ_j)| / ℓ² > 1 + ``tol`` would lower Σ|f|ℓ if added (its reduced cost is negative). Each
+    round adds the most violated pairs that lie in the polygon (at most max(2000, members offered)) and
+    solves again; it stops when no pair inside violates the bound ("converged": the optimum over all
+    pairs, within the factor 1 + tol of the dual bound), when two rounds in a row lower Σ|f|ℓ by less than
+    ``stall_rtol`` (relative; "stalled": the degenerate LP's duals move without changing the optimum), or
+    after ``max_rounds``. With more than ``max_pairs`` vertex pairs only the nearest pairs (cKDTree) are
+    candidates. Returns (edges, f, Σ|f|ℓ, info: rounds, n_offered, n_candidate_pairs, stopped); the input
+    unchanged if no pair lowers Σ|f|ℓ."""
+    from scipy.spatial import cKDTree
+
+    X = np.asarray(X, dtype=np.float64)[:, :2]
+    E = np.asarray(edges, dtype=np.int64)
+    p = np.asarray(loads, dtype=np.float64)[:, :2].ravel()
+    n = len(X)
+    used = np.unique(E.ravel())
+    nu = len(used)
+    if nu * (nu - 1) // 2 <= max_pairs:
+        I, J = np.triu_indices(nu, 1)
+        I, J = used[I], used[J]
+    else:  # the nearest pairs only: a radius that gives about max_pairs of them
+        span = float(np.hypot(*np.ptp(X[used], axis=0)))
+        pr = used[cKDTree(X[used]).query_pairs(span * np.sqrt(2.0 * max_pairs / nu ** 2), output_type="ndarray")]
+        I, J = pr[:, 0], pr[:, 1]
+    d = X[J] - X[I]
+    L2 = np.einsum("ij,ij->i", d, d)
+    ell0 = np.linalg.norm(X[E[:, 1]] - X[E[:, 0]], axis=1)
+    keep = L2 > (1e-6 * float(ell0.mean())) ** 2  # no member between coincident vertices
+    I, J, d, L2 = I[keep], J[keep], d[keep], L2[keep]
+    code = lambda a, b: np.minimum(a, b) * (n + 1) + np.maximum(a, b)  # noqa: E731 - pair -> one integer
+    offered = np.isin(code(I, J), code(E[:, 0], E[:, 1]))
+    checked, inside = offered.copy(), offered.copy()
+    info = {"rounds": 0, "n_offered": len(E), "n_candidate_pairs": int(len(I)), "stopped": "rounds"}
+    E_cur, best = E, (E, f, volume)
+    small = 0
+    while info["rounds"] < max_rounds:
+        sol = _lp_or_none(X, E_cur, p, polish=False)
+        info["rounds"] += 1
+        if sol is None:
+            break
+        f_cur, v_cur, lam, _ = sol
+        if v_cur < best[2]:
+            small = small + 1 if best[2] - v_cur < stall_rtol * v_cur else 0
+            best = (E_cur, f_cur, v_cur)
+        else:
+            small += 1
+        if small >= 2:
+            info["stopped"] = "stalled"
+            break
+        eps = np.abs(np.einsum("ij,ij->i", lam[I] - lam[J], d)) / L2
+        cand = np.flatnonzero((eps > 1.0 + tol) & ~offered)
+        new = cand[~checked[cand]]
+        if len(new):
+            checked[new] = True
+            inside[new] = members_inside(X, np.c_[I[new], J[new]], polygon) if polygon is not None else True
+        cand = cand[inside[cand]]
+        if not len(cand):
+            info["stopped"] = "converged"
+            break
+        take = cand[np.argsort(-eps[cand])[:max(2000, len(E_cur))]]
+        offered[take] = True
+        E_cur = np.r_[E_cur, np.c_[I[take], J[take]]]
+    info["n_offered"] = len(E_cur)
+    E_b, f_b, v_b = best
+    if E_b is E:
+        return E, f, volume, info
+    B, ell = equilibrium_operator(X, E_b)
+    f_b = _polish(B, f_b, p)
+    v_b = float(np.sum(np.abs(f_b) * ell))
+    if v_b >= volume:
+        return E, f, volume, info
+    return E_b, f_b, v_b, info
+
+
 def _recent_gain(volume: list) -> float:
     """Relative decrease of the volume over the last 10 accepted steps (or all of them)."""
     v = np.asarray(volume, dtype=np.float64)
@@ -860,7 +941,7 @@ def mechanism_report(V2: np.ndarray, edges: np.ndarray, loads: np.ndarray, rel_t
 
 class TrussLP(Node):
     type_id = "TrussLP"
-    version = 8
+    version = 9
     doc = """The paper's final round of direct optimization of a 2D truss (section 2.3, step 4). On the fixed
     topology of the structure: the member forces that balance its vertex loads with the least sum |f| l
     (a linear program, HiGHS); with optimize_geometry also the node positions (sequential linear
@@ -881,6 +962,10 @@ class TrussLP(Node):
                                           "vertices closer than this times the mean member length whose segment "
                                           "lies in the polygon (a local ground structure at the optimized nodes); "
                                           "the LP keeps those it uses. 0: off"),
+        "far_members": Param("bool", default=True,
+                             doc="with extra_members_radius > 0: then also offer, by the LP's dual check (member "
+                                 "adding), every farther pair of the truss's vertices inside the polygon that lowers "
+                                 "sum |f| l: the ground structure on the truss's own nodes"),
         "optimize_geometry": Param("bool", default=False,
                                    doc="also move the nodes to minimize sum |f| l (the paper's direct optimization "
                                        "of the truss; see optimize_truss_geometry). Off: forces only, at the "
@@ -900,7 +985,8 @@ class TrussLP(Node):
     }
 
     def run(self, ctx, structure, add_cell_diagonals, optimize_geometry, geometry_iterations, move_limit,
-            min_length_ratio, extra_members_radius, allowable_stress_pa, density_kg_per_m3, boundary=None):
+            min_length_ratio, extra_members_radius, far_members, allowable_stress_pa, density_kg_per_m3,
+            boundary=None):
         V, E = np.asarray(structure["V"], np.float64), np.asarray(structure["edges"], np.int64)
         if np.abs(V[:, 2]).max(initial=0.0) > 1e-9 * max(1.0, float(np.ptp(V[:, :2]))):
             raise NodeError("TrussLP needs a planar truss (z = 0); got a structure with heights", input="structure")
@@ -1006,9 +1092,14 @@ class TrussLP(Node):
                          f"{_recent_gain(hist['volume']):.2e} of the volume); raise geometry_iterations")
         n_extra = 0
         before_extra = sum_fl
+        gs_info = None
         if extra_members_radius > 0:
+            n0 = len(E)
             E, f, sum_fl, n_extra = add_near_members(X, E, f, sum_fl, loads, float(extra_members_radius) * L_mean,
                                                      polygon)
+            if far_members:
+                E, f, sum_fl, gs_info = add_members_by_duals(X, E, f, sum_fl, loads, polygon)
+                n_extra = int(np.sum(np.abs(f[n0:]) > 1e-9 * np.abs(f).max(initial=1e-300)))
         if len(E) > n_net:  # keep the net's members and the other members the LP uses
             keep = np.r_[np.ones(n_net, bool), np.abs(f[n_net:]) > 1e-9 * np.abs(f).max(initial=1e-300)]
             E, f = E[keep], f[keep]
@@ -1046,6 +1137,10 @@ class TrussLP(Node):
             metrics.update({"snap_to_polygon_max_m": snap_move, "n_net_members_outside": n_outside_net,
                             "n_diagonals_outside": n_outside_diag,
                             "max_outside_m": max_outside_distance(X, E, polygon)})
+        if gs_info is not None:
+            metrics.update({"far_members_rounds": gs_info["rounds"], "far_members_stopped": gs_info["stopped"],
+                            "far_members_offered": gs_info["n_offered"],
+                            "far_members_candidate_pairs": gs_info["n_candidate_pairs"]})
         if hist is not None:
             metrics.update({
                 "geometry_steps": len(hist["volume"]) - 1, "geometry_lp_solves": hist["n_lp"],

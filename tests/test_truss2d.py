@@ -577,3 +577,28 @@ def test_coincident_nodes_are_welded_into_one_joint():
     # nothing within the tolerance: unchanged
     E3, f3, l3, n3 = weld_coincident_nodes(X + np.array([[0, 0], [0, 0], [1e-6, 0], [0, 0]]), E, f, loads, 1e-9)
     assert n3 == 0 and E3 is E and f3 is f
+
+
+def test_far_members_by_duals_reach_the_ground_structure_of_the_truss_nodes():
+    # the L-shape's grid with two opposite forces whose line of action cuts the re-entrant corner: the best
+    # truss on these nodes goes around the corner with long members. Member adding by the LP's duals from
+    # the net + cell diagonals ends at the optimum over ALL node pairs inside the L (one LP by the layout
+    # oracle's independent code, pairs filtered by its own inside test).
+    from nodes.oracle.layout import min_volume_fixed_topology
+    from nodes.truss2d import add_members_by_duals
+
+    X, E0, fv, fo, idx = _l_grid(0.25)
+    p = np.zeros((len(X), 2))
+    p[idx[(8, 2)]], p[idx[(2, 8)]] = [np.sqrt(0.5), -np.sqrt(0.5)], [-np.sqrt(0.5), np.sqrt(0.5)]
+    E = np.r_[E0, cell_diagonals(fv, fo, E0)]
+    f, v0, _ = min_volume_forces(X, E, p)
+    E2, f2, v2, info = add_members_by_duals(X, E, f, v0, p, L_POLY)
+    I, J = np.triu_indices(len(X), 1)
+    allp = np.c_[I, J][members_inside_oracle(X, np.c_[I, J])]
+    _, v_all = min_volume_fixed_topology(X, allp, p)
+    assert v_all < 0.97 * v0  # long members pay here
+    assert info["stopped"] in ("converged", "stalled") and info["n_offered"] < len(allp)
+    assert v_all * (1 - 1e-9) <= v2 <= v_all * (1 + 1e-6)
+    assert members_inside_oracle(X, E2).all()
+    R = equilibrium_residuals(np.c_[X, np.zeros(len(X))], E2, f2, np.c_[p, np.zeros(len(p))])
+    assert np.abs(R).max() < 1e-12
