@@ -1075,6 +1075,7 @@ class TrussLP(Node):
             n_rescue = len(E2) - len(E)
             E = E2
         fixed_geometry = sum_fl
+        X_start, f_start = X.copy(), f
         hist = None
         if optimize_geometry:
             try:
@@ -1092,14 +1093,26 @@ class TrussLP(Node):
                          f"{_recent_gain(hist['volume']):.2e} of the volume); raise geometry_iterations")
         n_extra = 0
         before_extra = sum_fl
-        gs_info = None
+        gs_info, gs_geometry = None, None
         if extra_members_radius > 0:
             n0 = len(E)
-            E, f, sum_fl, n_extra = add_near_members(X, E, f, sum_fl, loads, float(extra_members_radius) * L_mean,
-                                                     polygon)
-            if far_members:
-                E, f, sum_fl, gs_info = add_members_by_duals(X, E, f, sum_fl, loads, polygon)
-                n_extra = int(np.sum(np.abs(f[n0:]) > 1e-9 * np.abs(f).max(initial=1e-300)))
+            # the members beyond the net's at the optimized nodes and, with far members, also at the start
+            # nodes (the geometry optimization moves the nodes for the net's topology: a ground structure at
+            # the start nodes can be lighter); the lighter truss is kept
+            starts = [("optimized" if hist is not None else "input", X, f, sum_fl)]
+            if far_members and hist is not None:
+                starts.append(("start", X_start, f_start, fixed_geometry))
+            best = None
+            for name, Xc, fc, vc in starts:
+                Ec, fc, vc, _ = add_near_members(Xc, E, fc, vc, loads, float(extra_members_radius) * L_mean, polygon)
+                info = None
+                if far_members:
+                    Ec, fc, vc, info = add_members_by_duals(Xc, Ec, fc, vc, loads, polygon)
+                if best is None or vc < best[3]:
+                    best = (name, Xc, Ec, vc, fc, info)
+            gs_geometry, X, E2, sum_fl, f, gs_info = best
+            E = E2
+            n_extra = int(np.sum(np.abs(f[n0:]) > 1e-9 * np.abs(f).max(initial=1e-300)))
         if len(E) > n_net:  # keep the net's members and the other members the LP uses
             keep = np.r_[np.ones(n_net, bool), np.abs(f[n_net:]) > 1e-9 * np.abs(f).max(initial=1e-300)]
             E, f = E[keep], f[keep]
@@ -1138,7 +1151,8 @@ class TrussLP(Node):
                             "n_diagonals_outside": n_outside_diag,
                             "max_outside_m": max_outside_distance(X, E, polygon)})
         if gs_info is not None:
-            metrics.update({"far_members_rounds": gs_info["rounds"], "far_members_stopped": gs_info["stopped"],
+            metrics.update({"far_members_geometry": gs_geometry,
+                            "far_members_rounds": gs_info["rounds"], "far_members_stopped": gs_info["stopped"],
                             "far_members_offered": gs_info["n_offered"],
                             "far_members_candidate_pairs": gs_info["n_candidate_pairs"]})
         if hist is not None:
