@@ -843,20 +843,21 @@ def snap_to_polygon(V2: np.ndarray, polygon: np.ndarray, corner_vertex: np.ndarr
 
 
 def weld_coincident_nodes(X: np.ndarray, edges: np.ndarray, axial: np.ndarray, loads: np.ndarray,
-                          tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+                          tol: float, return_rep: bool = False):
     """Join truss nodes that lie within ``tol`` (m) of each other into one joint: their members and loads
     move to the group's lowest-index vertex (the others stay in the vertex list without members or load),
     members that became one pair are one member with the sum of the forces, and members of zero length go.
     Nodal equilibrium is kept exactly: the merged node's residual is the sum of the group's residuals, at
     the same point. Two nodes at one point, each with its own members (left by snapping vertices onto a
-    polygon corner), are two joints that cannot be built. Returns ``(edges, axial, loads, n_welded)``."""
+    polygon corner), are two joints that cannot be built. Returns ``(edges, axial, loads, n_welded)``, with
+    ``return_rep`` also ``rep`` (n,), the joint's vertex of every vertex."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
 
     pairs = cKDTree(X).query_pairs(tol, output_type="ndarray")
     if len(pairs) == 0:
-        return edges, axial, loads, 0
+        return (edges, axial, loads, 0) + ((np.arange(len(X)),) if return_rep else ())
     n = len(X)
     _, label = connected_components(coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)),
                                     directed=False)
@@ -875,7 +876,7 @@ def weld_coincident_nodes(X: np.ndarray, edges: np.ndarray, axial: np.ndarray, l
     uniq, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
     f_sum = np.zeros(len(uniq))
     np.add.at(f_sum, inv.ravel(), f)
-    return E[first], f_sum, loads, int(moved.sum())
+    return (E[first], f_sum, loads, int(moved.sum())) + ((rep,) if return_rep else ())
 
 
 def merge_coincident_vertices(V2: np.ndarray, edges: np.ndarray, face_vertices: np.ndarray, face_offsets: np.ndarray,
@@ -1117,7 +1118,15 @@ class TrussLP(Node):
             keep = np.r_[np.ones(n_net, bool), np.abs(f[n_net:]) > 1e-9 * np.abs(f).max(initial=1e-300)]
             E, f = E[keep], f[keep]
         # nodes at one point (e.g. two vertices snapped onto one polygon corner) are one joint
-        E, f, loads, n_welded = weld_coincident_nodes(X, E, f, loads, 1e-9 * max(L_mean, 1e-300))
+        loads0 = loads.copy()
+        E, f, loads, n_welded, rep = weld_coincident_nodes(X, E, f, loads, 1e-9 * max(L_mean, 1e-300),
+                                                           return_rep=True)
+        if n_welded:  # a joint's vertices at one point: that of its most loaded vertex (a polygon corner)
+            X = X.copy()
+            group = np.flatnonzero(np.isin(rep, rep[rep != np.arange(len(X))]))
+            for r in np.unique(rep[group]):  # few joints
+                g = group[rep[group] == r]
+                X[g] = X[g[np.argmax(np.linalg.norm(loads0[g], axis=1))]]
         # the forces given out balance the loads to rounding on the final members (least-norm correction)
         B, ell = equilibrium_operator(X, E)
         f = _polish(B, f, loads.ravel())
