@@ -602,3 +602,32 @@ def test_far_members_by_duals_reach_the_ground_structure_of_the_truss_nodes():
     assert members_inside_oracle(X, E2).all()
     R = equilibrium_residuals(np.c_[X, np.zeros(len(X))], E2, f2, np.c_[p, np.zeros(len(p))])
     assert np.abs(R).max() < 1e-12
+
+
+def test_welded_joint_at_a_loaded_corner_is_the_nearest_node_to_it():
+    # the square in shear with a second vertex n at corner (0, 0) that carries the corner's load on its own
+    # copies of the corner's two members, while the net's corner vertex lies 1e-15 m beside it: the two are
+    # welded into one joint (the lower index), put on the corner's point, so that the corner's nearest truss
+    # node is the joint that carries the load (checked with the user's loads at the nearest nodes).
+    k = 4
+    s, b, idx = _square_in_shear_net(k)
+    V, E = s["V"].copy(), s["edges"]
+    c, n = idx[0, 0], len(V)
+    V[c, 0] = 1e-15
+    s = dict(s, V=np.r_[V, [[0.0, 0.0, 0.0]]], edges=np.r_[E, [[n, idx[0, 1]], [n, idx[1, 0]]]],
+             axial_force=np.zeros(len(E) + 2), vertex_load=np.r_[s["vertex_load"], s["vertex_load"][[c]]])
+    s["vertex_load"][c] = 0.0
+    out, m = run_node(TrussLP, inputs={"structure": s, "boundary": b}, params={"add_cell_diagonals": True})
+    S = out["structure"]
+    assert m["n_welded_nodes"] == 1 and not np.any(S["edges"] == n)
+    assert S["V"][c].tolist() == S["V"][n].tolist() == [0.0, 0.0, 0.0]
+    P, F = np.asarray(b["polygon"])[:, :2], np.asarray(b["forces"])[:, :2]
+    X = S["V"][:, :2]
+    R = np.zeros_like(X)
+    d = X[S["edges"][:, 1]] - X[S["edges"][:, 0]]
+    u = d / np.linalg.norm(d, axis=1)[:, None]
+    np.add.at(R, S["edges"][:, 0], S["axial_force"][:, None] * u)
+    np.add.at(R, S["edges"][:, 1], -S["axial_force"][:, None] * u)
+    for pk, fk in zip(P, F):
+        R[np.argmin(np.linalg.norm(X - pk, axis=1))] += fk
+    assert np.abs(R).max() < 1e-12
