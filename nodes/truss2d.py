@@ -33,6 +33,7 @@ from nodegraph.node import Input, Node, Output, Param
 __all__ = [
     "TrussLP",
     "boundary_glide",
+    "add_members_by_duals",
     "add_near_members",
     "cell_diagonals",
     "domain_rows",
@@ -445,7 +446,7 @@ def optimize_truss_geometry(V2: np.ndarray, edges: np.ndarray, loads: np.ndarray
         # the net's orientation is that of most of its area; faces already inverted or of zero area at
         # the start (extraction defects) are not checked, the others must keep their orientation
         s_ref = 1.0 if area0.sum() >= 0 else -1.0
-        good = area0 * s_ref > 0
+        good = area0 * s_ref > 1e-6 * L * L  # zero-area faces (vertices snapped onto one line) are not checked
         watch = (corner0 * s_ref > np.sin(np.radians(10.0)) * prod0) & np.repeat(good, np.diff(fo))
     floor = np.minimum(0.5 * ell, min_length_ratio * L)
     X0 = X.copy()
@@ -643,6 +644,86 @@ def add_near_members(X: np.ndarray, edges: np.ndarray, f: np.ndarray, volume: fl
     return E2, f2, v2, n_new
 
 
+def add_members_by_duals(X: np.ndarray, edges: np.ndarray, f: np.ndarray, volume: float, loads: np.ndarray,
+                         polygon: np.ndarray | None = None, tol: float = 1e-3, max_rounds: int = 30,
+                         max_pairs: int = 3_000_000, stall_rtol: float = 1e-7) -> tuple[np.ndarray, np.ndarray, float, dict]:
+    """The ground structure on the truss's own nodes: the least Σ|f|ℓ over ``edges`` plus every pair of the
+    vertices they use whose segment lies in the closed ``polygon``, by adding members where the LP's dual
+    bound is violated. The duals λ of B f = -p (:func:`_lp`) are a virtual displacement with
+    |t_e·(λ_i - λ_j)| <= ℓ_e on every member offered; a pair (i, j) not yet offered with virtual strain
+    |(x_j - x_i)·(λ_i - λ_j)| / ℓ² > 1 + ``tol`` would lower Σ|f|ℓ if added (its reduced cost is negative). Each
+    round adds the most violated pairs that lie in the polygon (at most max(2000, members offered)) and
+    solves again; it stops when no pair inside violates the bound ("converged": the optimum over all
+    pairs, within the factor 1 + tol of the dual bound), when two rounds in a row lower Σ|f|ℓ by less than
+    ``stall_rtol`` (relative; "stalled": the degenerate LP's duals move without changing the optimum), or
+    after ``max_rounds``. With more than ``max_pairs`` vertex pairs only the nearest pairs (cKDTree) are
+    candidates. Returns (edges, f, Σ|f|ℓ, info: rounds, n_offered, n_candidate_pairs, stopped); the input
+    unchanged if no pair lowers Σ|f|ℓ."""
+    from scipy.spatial import cKDTree
+
+    X = np.asarray(X, dtype=np.float64)[:, :2]
+    E = np.asarray(edges, dtype=np.int64)
+    p = np.asarray(loads, dtype=np.float64)[:, :2].ravel()
+    n = len(X)
+    used = np.unique(E.ravel())
+    nu = len(used)
+    if nu * (nu - 1) // 2 <= max_pairs:
+        I, J = np.triu_indices(nu, 1)
+        I, J = used[I], used[J]
+    else:  # the nearest pairs only: a radius that gives about max_pairs of them
+        span = float(np.hypot(*np.ptp(X[used], axis=0)))
+        pr = used[cKDTree(X[used]).query_pairs(span * np.sqrt(2.0 * max_pairs / nu ** 2), output_type="ndarray")]
+        I, J = pr[:, 0], pr[:, 1]
+    d = X[J] - X[I]
+    L2 = np.einsum("ij,ij->i", d, d)
+    ell0 = np.linalg.norm(X[E[:, 1]] - X[E[:, 0]], axis=1)
+    keep = L2 > (1e-6 * float(ell0.mean())) ** 2  # no member between coincident vertices
+    I, J, d, L2 = I[keep], J[keep], d[keep], L2[keep]
+    code = lambda a, b: np.minimum(a, b) * (n + 1) + np.maximum(a, b)  # noqa: E731 - pair -> one integer
+    offered = np.isin(code(I, J), code(E[:, 0], E[:, 1]))
+    checked, inside = offered.copy(), offered.copy()
+    info = {"rounds": 0, "n_offered": len(E), "n_candidate_pairs": int(len(I)), "stopped": "rounds"}
+    E_cur, best = E, (E, f, volume)
+    small = 0
+    while info["rounds"] < max_rounds:
+        sol = _lp_or_none(X, E_cur, p, polish=False)
+        info["rounds"] += 1
+        if sol is None:
+            break
+        f_cur, v_cur, lam, _ = sol
+        if v_cur < best[2]:
+            small = small + 1 if best[2] - v_cur < stall_rtol * v_cur else 0
+            best = (E_cur, f_cur, v_cur)
+        else:
+            small += 1
+        if small >= 2:
+            info["stopped"] = "stalled"
+            break
+        eps = np.abs(np.einsum("ij,ij->i", lam[I] - lam[J], d)) / L2
+        cand = np.flatnonzero((eps > 1.0 + tol) & ~offered)
+        new = cand[~checked[cand]]
+        if len(new):
+            checked[new] = True
+            inside[new] = members_inside(X, np.c_[I[new], J[new]], polygon) if polygon is not None else True
+        cand = cand[inside[cand]]
+        if not len(cand):
+            info["stopped"] = "converged"
+            break
+        take = cand[np.argsort(-eps[cand])[:max(2000, len(E_cur))]]
+        offered[take] = True
+        E_cur = np.r_[E_cur, np.c_[I[take], J[take]]]
+    info["n_offered"] = len(E_cur)
+    E_b, f_b, v_b = best
+    if E_b is E:
+        return E, f, volume, info
+    B, ell = equilibrium_operator(X, E_b)
+    f_b = _polish(B, f_b, p)
+    v_b = float(np.sum(np.abs(f_b) * ell))
+    if v_b >= volume:
+        return E, f, volume, info
+    return E_b, f_b, v_b, info
+
+
 def _recent_gain(volume: list) -> float:
     """Relative decrease of the volume over the last 10 accepted steps (or all of them)."""
     v = np.asarray(volume, dtype=np.float64)
@@ -762,20 +843,21 @@ def snap_to_polygon(V2: np.ndarray, polygon: np.ndarray, corner_vertex: np.ndarr
 
 
 def weld_coincident_nodes(X: np.ndarray, edges: np.ndarray, axial: np.ndarray, loads: np.ndarray,
-                          tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+                          tol: float, return_rep: bool = False):
     """Join truss nodes that lie within ``tol`` (m) of each other into one joint: their members and loads
     move to the group's lowest-index vertex (the others stay in the vertex list without members or load),
     members that became one pair are one member with the sum of the forces, and members of zero length go.
     Nodal equilibrium is kept exactly: the merged node's residual is the sum of the group's residuals, at
     the same point. Two nodes at one point, each with its own members (left by snapping vertices onto a
-    polygon corner), are two joints that cannot be built. Returns ``(edges, axial, loads, n_welded)``."""
+    polygon corner), are two joints that cannot be built. Returns ``(edges, axial, loads, n_welded)``, with
+    ``return_rep`` also ``rep`` (n,), the joint's vertex of every vertex."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
 
     pairs = cKDTree(X).query_pairs(tol, output_type="ndarray")
     if len(pairs) == 0:
-        return edges, axial, loads, 0
+        return (edges, axial, loads, 0) + ((np.arange(len(X)),) if return_rep else ())
     n = len(X)
     _, label = connected_components(coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)),
                                     directed=False)
@@ -794,7 +876,7 @@ def weld_coincident_nodes(X: np.ndarray, edges: np.ndarray, axial: np.ndarray, l
     uniq, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
     f_sum = np.zeros(len(uniq))
     np.add.at(f_sum, inv.ravel(), f)
-    return E[first], f_sum, loads, int(moved.sum())
+    return (E[first], f_sum, loads, int(moved.sum())) + ((rep,) if return_rep else ())
 
 
 def merge_coincident_vertices(V2: np.ndarray, edges: np.ndarray, face_vertices: np.ndarray, face_offsets: np.ndarray,
@@ -860,7 +942,7 @@ def mechanism_report(V2: np.ndarray, edges: np.ndarray, loads: np.ndarray, rel_t
 
 class TrussLP(Node):
     type_id = "TrussLP"
-    version = 8
+    version = 9
     doc = """The paper's final round of direct optimization of a 2D truss (section 2.3, step 4). On the fixed
     topology of the structure: the member forces that balance its vertex loads with the least sum |f| l
     (a linear program, HiGHS); with optimize_geometry also the node positions (sequential linear
@@ -881,6 +963,10 @@ class TrussLP(Node):
                                           "vertices closer than this times the mean member length whose segment "
                                           "lies in the polygon (a local ground structure at the optimized nodes); "
                                           "the LP keeps those it uses. 0: off"),
+        "far_members": Param("bool", default=True,
+                             doc="with extra_members_radius > 0: then also offer, by the LP's dual check (member "
+                                 "adding), every farther pair of the truss's vertices inside the polygon that lowers "
+                                 "sum |f| l: the ground structure on the truss's own nodes"),
         "optimize_geometry": Param("bool", default=False,
                                    doc="also move the nodes to minimize sum |f| l (the paper's direct optimization "
                                        "of the truss; see optimize_truss_geometry). Off: forces only, at the "
@@ -900,7 +986,8 @@ class TrussLP(Node):
     }
 
     def run(self, ctx, structure, add_cell_diagonals, optimize_geometry, geometry_iterations, move_limit,
-            min_length_ratio, extra_members_radius, allowable_stress_pa, density_kg_per_m3, boundary=None):
+            min_length_ratio, extra_members_radius, far_members, allowable_stress_pa, density_kg_per_m3,
+            boundary=None):
         V, E = np.asarray(structure["V"], np.float64), np.asarray(structure["edges"], np.int64)
         if np.abs(V[:, 2]).max(initial=0.0) > 1e-9 * max(1.0, float(np.ptp(V[:, :2]))):
             raise NodeError("TrussLP needs a planar truss (z = 0); got a structure with heights", input="structure")
@@ -989,6 +1076,7 @@ class TrussLP(Node):
             n_rescue = len(E2) - len(E)
             E = E2
         fixed_geometry = sum_fl
+        X_start, f_start = X.copy(), f
         hist = None
         if optimize_geometry:
             try:
@@ -1006,22 +1094,48 @@ class TrussLP(Node):
                          f"{_recent_gain(hist['volume']):.2e} of the volume); raise geometry_iterations")
         n_extra = 0
         before_extra = sum_fl
+        gs_info, gs_geometry = None, None
         if extra_members_radius > 0:
-            E, f, sum_fl, n_extra = add_near_members(X, E, f, sum_fl, loads, float(extra_members_radius) * L_mean,
-                                                     polygon)
+            n0 = len(E)
+            # the members beyond the net's at the optimized nodes and, with far members, also at the start
+            # nodes (the geometry optimization moves the nodes for the net's topology: a ground structure at
+            # the start nodes can be lighter); the lighter truss is kept
+            starts = [("optimized" if hist is not None else "input", X, f, sum_fl)]
+            if far_members and hist is not None:
+                starts.append(("start", X_start, f_start, fixed_geometry))
+            best = None
+            for name, Xc, fc, vc in starts:
+                Ec, fc, vc, _ = add_near_members(Xc, E, fc, vc, loads, float(extra_members_radius) * L_mean, polygon)
+                info = None
+                if far_members:
+                    Ec, fc, vc, info = add_members_by_duals(Xc, Ec, fc, vc, loads, polygon)
+                if best is None or vc < best[3]:
+                    best = (name, Xc, Ec, vc, fc, info)
+            gs_geometry, X, E2, sum_fl, f, gs_info = best
+            E = E2
+            n_extra = int(np.sum(np.abs(f[n0:]) > 1e-9 * np.abs(f).max(initial=1e-300)))
         if len(E) > n_net:  # keep the net's members and the other members the LP uses
             keep = np.r_[np.ones(n_net, bool), np.abs(f[n_net:]) > 1e-9 * np.abs(f).max(initial=1e-300)]
             E, f = E[keep], f[keep]
         # nodes at one point (e.g. two vertices snapped onto one polygon corner) are one joint
-        E, f, loads, n_welded = weld_coincident_nodes(X, E, f, loads, 1e-9 * max(L_mean, 1e-300))
-        ell = np.linalg.norm(X[E[:, 1]] - X[E[:, 0]], axis=1)
+        loads0 = loads.copy()
+        E, f, loads, n_welded, rep = weld_coincident_nodes(X, E, f, loads, 1e-9 * max(L_mean, 1e-300),
+                                                           return_rep=True)
+        if n_welded:  # a joint's vertices at one point: that of its most loaded vertex (a polygon corner)
+            X = X.copy()
+            group = np.flatnonzero(np.isin(rep, rep[rep != np.arange(len(X))]))
+            for r in np.unique(rep[group]):  # few joints
+                g = group[rep[group] == r]
+                X[g] = X[g[np.argmax(np.linalg.norm(loads0[g], axis=1))]]
+        # the forces given out balance the loads to rounding on the final members (least-norm correction)
+        B, ell = equilibrium_operator(X, E)
+        f = _polish(B, f, loads.ravel())
         Vout = np.c_[X, np.zeros(len(X))]
         out["V"] = Vout
         out["edges"] = E
         out["axial_force"] = f
         out["force_density"] = f / ell
         out["vertex_load"] = np.c_[loads, np.zeros(len(X))]
-        B, _ = equilibrium_operator(X, E)
         residual = np.linalg.norm((B @ f).reshape(-1, 2) + loads, axis=1)
         out["residual"] = residual
         # a 2D truss from boundary forces is self-equilibrated: no supports, no area load (kept if given)
@@ -1050,6 +1164,11 @@ class TrussLP(Node):
             metrics.update({"snap_to_polygon_max_m": snap_move, "n_net_members_outside": n_outside_net,
                             "n_diagonals_outside": n_outside_diag,
                             "max_outside_m": max_outside_distance(X, E, polygon)})
+        if gs_info is not None:
+            metrics.update({"far_members_geometry": gs_geometry,
+                            "far_members_rounds": gs_info["rounds"], "far_members_stopped": gs_info["stopped"],
+                            "far_members_offered": gs_info["n_offered"],
+                            "far_members_candidate_pairs": gs_info["n_candidate_pairs"]})
         if hist is not None:
             metrics.update({
                 "geometry_steps": len(hist["volume"]) - 1, "geometry_lp_solves": hist["n_lp"],

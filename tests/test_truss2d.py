@@ -231,6 +231,30 @@ def test_jittered_square_in_shear_reaches_the_michell_optimum(method):
     assert np.all(_fold_jacobians(Y, fv, fo)[3] > 0)
 
 
+def test_a_sliver_face_of_zero_area_is_not_fold_checked():
+    # a face of three (almost) collinear vertices, of area 4e-14 m² > 0 by rounding (vertices snapped onto
+    # one line leave such faces): its area changes sign with any move at rounding level, so checking it
+    # would reject good steps. It is not checked: the optimization runs exactly as without that face.
+    k = 4
+    X, E0, fv, fo, idx = _grid(k, 0.25, 5)
+    a, b, c = idx[1, 1], idx[1, 2], idx[1, 3]
+    d = X[c] - X[a]
+    X[b] = 0.5 * (X[a] + X[c]) + 1e-13 * np.array([d[1], -d[0]]) / np.hypot(*d)
+    p = _shear_loads(len(X), idx, k)
+    E = np.r_[E0, cell_diagonals(fv, fo, E0)]
+    P = np.array([[0.0, 0], [1, 0], [1, 1], [0, 1]])
+    corner, glide = boundary_glide(X, fv, fo, P)
+    fixed = corner | (np.linalg.norm(p, axis=1) > 0)
+    fv2, fo2 = np.r_[fv, a, b, c], np.r_[fo, fo[-1] + 3]
+    assert 0 < _fold_jacobians(X, fv2, fo2)[3][-1] < 1e-13
+    runs = [optimize_truss_geometry(X, E, p, fixed, polygon=P, glide_edge=glide, face_vertices=F, face_offsets=O,
+                                    iterations=150) for F, O in ((fv, fo), (fv2, fo2))]
+    (Y0, _, h0), (Y, f, h) = runs
+    assert h["n_rejected_fold"] == 0 and h["volume"] == pytest.approx(h0["volume"], rel=1e-12)
+    assert np.allclose(Y, Y0, rtol=0, atol=1e-12) and h["volume"][-1] == pytest.approx(2.0, rel=1e-6)
+    assert np.abs(equilibrium_residuals(Y, E, f, np.c_[p, np.zeros(len(p))])).max() < 1e-8
+
+
 @pytest.mark.parametrize("method", ["slp", "gradient"])
 def test_two_opposite_forces_straighten_a_braced_rhombus(method):
     # P = 1 N pulls A and B apart (|AB| = 2 m); the truss is a rhombus A-D1-B-D2 with a strut D1-D2, D free:
@@ -553,3 +577,57 @@ def test_coincident_nodes_are_welded_into_one_joint():
     # nothing within the tolerance: unchanged
     E3, f3, l3, n3 = weld_coincident_nodes(X + np.array([[0, 0], [0, 0], [1e-6, 0], [0, 0]]), E, f, loads, 1e-9)
     assert n3 == 0 and E3 is E and f3 is f
+
+
+def test_far_members_by_duals_reach_the_ground_structure_of_the_truss_nodes():
+    # the L-shape's grid with two opposite forces whose line of action cuts the re-entrant corner: the best
+    # truss on these nodes goes around the corner with long members. Member adding by the LP's duals from
+    # the net + cell diagonals ends at the optimum over ALL node pairs inside the L (one LP by the layout
+    # oracle's independent code, pairs filtered by its own inside test).
+    from nodes.oracle.layout import min_volume_fixed_topology
+    from nodes.truss2d import add_members_by_duals
+
+    X, E0, fv, fo, idx = _l_grid(0.25)
+    p = np.zeros((len(X), 2))
+    p[idx[(8, 2)]], p[idx[(2, 8)]] = [np.sqrt(0.5), -np.sqrt(0.5)], [-np.sqrt(0.5), np.sqrt(0.5)]
+    E = np.r_[E0, cell_diagonals(fv, fo, E0)]
+    f, v0, _ = min_volume_forces(X, E, p)
+    E2, f2, v2, info = add_members_by_duals(X, E, f, v0, p, L_POLY)
+    I, J = np.triu_indices(len(X), 1)
+    allp = np.c_[I, J][members_inside_oracle(X, np.c_[I, J])]
+    _, v_all = min_volume_fixed_topology(X, allp, p)
+    assert v_all < 0.97 * v0  # long members pay here
+    assert info["stopped"] in ("converged", "stalled") and info["n_offered"] < len(allp)
+    assert v_all * (1 - 1e-9) <= v2 <= v_all * (1 + 1e-6)
+    assert members_inside_oracle(X, E2).all()
+    R = equilibrium_residuals(np.c_[X, np.zeros(len(X))], E2, f2, np.c_[p, np.zeros(len(p))])
+    assert np.abs(R).max() < 1e-12
+
+
+def test_welded_joint_at_a_loaded_corner_is_the_nearest_node_to_it():
+    # the square in shear with a second vertex n at corner (0, 0) that carries the corner's load on its own
+    # copies of the corner's two members, while the net's corner vertex lies 1e-15 m beside it: the two are
+    # welded into one joint (the lower index), put on the corner's point, so that the corner's nearest truss
+    # node is the joint that carries the load (checked with the user's loads at the nearest nodes).
+    k = 4
+    s, b, idx = _square_in_shear_net(k)
+    V, E = s["V"].copy(), s["edges"]
+    c, n = idx[0, 0], len(V)
+    V[c, 0] = 1e-15
+    s = dict(s, V=np.r_[V, [[0.0, 0.0, 0.0]]], edges=np.r_[E, [[n, idx[0, 1]], [n, idx[1, 0]]]],
+             axial_force=np.zeros(len(E) + 2), vertex_load=np.r_[s["vertex_load"], s["vertex_load"][[c]]])
+    s["vertex_load"][c] = 0.0
+    out, m = run_node(TrussLP, inputs={"structure": s, "boundary": b}, params={"add_cell_diagonals": True})
+    S = out["structure"]
+    assert m["n_welded_nodes"] == 1 and not np.any(S["edges"] == n)
+    assert S["V"][c].tolist() == S["V"][n].tolist() == [0.0, 0.0, 0.0]
+    P, F = np.asarray(b["polygon"])[:, :2], np.asarray(b["forces"])[:, :2]
+    X = S["V"][:, :2]
+    R = np.zeros_like(X)
+    d = X[S["edges"][:, 1]] - X[S["edges"][:, 0]]
+    u = d / np.linalg.norm(d, axis=1)[:, None]
+    np.add.at(R, S["edges"][:, 0], S["axial_force"][:, None] * u)
+    np.add.at(R, S["edges"][:, 1], -S["axial_force"][:, None] * u)
+    for pk, fk in zip(P, F):
+        R[np.argmin(np.linalg.norm(X - pk, axis=1))] += fk
+    assert np.abs(R).max() < 1e-12
