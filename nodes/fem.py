@@ -650,7 +650,7 @@ def stability_params() -> dict:
 
 class FEMCheck(Node):
     type_id = "FEMCheck"
-    version = 2
+    version = 3
     # inf: a class-4 section; nan: a case without elastic energy
     allow_nonfinite = ("result.utilization", "result.utilization_cases", "result.axial_energy_fraction",
                        "result.case_axial_energy_fraction", "result.utilization_combinations",

@@ -12,8 +12,10 @@ Basic load cases (characteristic values, unfactored), built from a Structure rec
 Area loads act on the face area, shared equally by the face's vertices (:func:`nodes.fem.vertex_area_loads`).
 The split of the Structure's ``area_load_n_per_m2`` (panels + further area loads) into permanent and
 variable parts: ``permanent_area_load`` (N/m^2) if given, else the Structure's ``panel_load_n_per_m2``
-field if present, else none (the whole area load variable, which is on the safe side for these
-combinations: 1.5 > 1.35 and the patterns leave the unloaded half lighter).
+field if present (Planarize stores its ``panel_load_n_per_m2`` parameter there in shell mode), else none
+(the whole area load variable, which is on the safe side for these combinations: 1.5 > 1.35 and the
+patterns leave the unloaded half lighter). Without a variable area load (``q = 0``) the default
+combinations are ``gamma_G G`` (ULS) and ``G`` (SLS) alone.
 
 Default combinations (:func:`en1990_combinations`): ULS ``gamma_G G + gamma_Q Q`` with the variable load on
 the full plan and on each half (5 combinations, 6.10 with one variable action, psi_0 not needed);
@@ -184,7 +186,7 @@ def load_combinations(structure: dict, mass_per_m, *, combinations=None, load_ca
         combinations = [{"name": f"{t} {n}", "type": t, "factors": {n: 1.0}} for t in ("ULS", "SLS") for n in user]
     elif combinations is None:
         combinations = en1990_combinations(gamma_g, gamma_q, patterns and "Q_x_low" in basic["names"],
-                                           variable="Q" in basic["names"])
+                                           variable="Q" in basic["names"] and basic["variable_area_load"] > 0)
     out = combine(basic, combinations)
     out["basic"] = basic
     out["combinations"] = combinations

@@ -538,7 +538,7 @@ def size_iterative(structure: dict, *, grade="S355", section_kind="hot_finished"
 
 class MemberSizing(Node):
     type_id = "MemberSizing"
-    version = 2
+    version = 3
     # inf: a class-4 (inadmissible) section; nan: alpha_cr of a combination without compression (SLS) and
     # the history of a round that was not analysed
     allow_nonfinite = ("sizing.utilization", "sizing.alpha_cr", "sizing.history")

@@ -93,3 +93,48 @@ def test_femcheck_design_fields_and_warnings():
         run_node(FEMCheck, inputs={"structure": s, "sizing": sz},
                  params={"combinations": [{"name": "a", "type": "ULS", "factors": {"wind": 1.0}}]})
     assert ei.value.param == "combinations"
+
+
+def test_planarize_structure_splits_panels_g_and_area_load_q():
+    """Planarize (shell mode) stores its panel load as the permanent part of the area load, so the ULS
+    combinations factor panels + self-weight by gamma_G = 1.35 and only the further area load by
+    gamma_Q = 1.5 (and pattern only that): the vertical support reactions of the frame under the
+    full-plan and the half-plan ULS combinations equal those factors applied to hand-computed totals."""
+    from nodes.fem import frame_sections, solve_frame, support_dofs
+    from nodes.planarize import Planarize
+    from nodes.planarize.synthetic import barrel_case, polymesh
+
+    V, fv, fo, bnd, vs, B = barrel_case(nx=4, bump=0.0)
+    outs, _ = run_node(Planarize, inputs={"mesh": polymesh(V, fv, fo, bnd, vs), "boundary": B},
+                       params={"panel_load_n_per_m2": 500.0, "area_load_n_per_m2": 1000.0})
+    s = outs["structure"]
+    assert s["area_load_n_per_m2"] == 1500.0 and s["panel_load_n_per_m2"] == 500.0
+    Vs, E = s["V"], s["edges"]
+    L = np.linalg.norm(Vs[E[:, 1]] - Vs[E[:, 0]], axis=1)
+    sz = size_members(s)
+    sec = frame_sections(sz, L)
+    # by hand: face areas from the diagonals' cross product (quads), self-weight from the sections
+    quads = s["face_vertices"].reshape(-1, 4)
+    assert np.all(np.diff(s["face_offsets"]) == 4)
+    d1 = Vs[quads[:, 2]] - Vs[quads[:, 0]]
+    d2 = Vs[quads[:, 3]] - Vs[quads[:, 1]]
+    a = 0.5 * np.linalg.norm(np.cross(d1, d2), axis=1)
+    low = Vs[quads].mean(axis=1)[:, 0] < 0.5 * (Vs[:, 0].min() + Vs[:, 0].max())
+    W = float(np.sum(sec["mass_per_m"] * L)) * G_ACC
+    G = 500.0 * a.sum() + W
+    lc = load_combinations(s, sec["mass_per_m"])
+    assert lc["basic"]["split_source"] == "structure panel_load_n_per_m2"
+    res = solve_frame(Vs, E, sec, support_dofs(s), lc["P"], lc["q"])
+    Rz = res["reactions"][:, :, 2].sum(axis=1)
+    expect = {"ULS 1.35G+1.5Q": 1.35 * G + 1.5 * 1000.0 * a.sum(),
+              "ULS 1.35G+1.5Q(x<mid)": 1.35 * G + 1.5 * 1000.0 * a[low].sum(),
+              "ULS 1.35G+1.5Q(x>mid)": 1.35 * G + 1.5 * 1000.0 * a[~low].sum(),
+              "SLS G+Q": G + 1000.0 * a.sum()}
+    for name, r in expect.items():
+        assert np.isclose(Rz[lc["names"].index(name)], r, rtol=1e-9), (name, Rz[lc["names"].index(name)], r)
+    # FEMCheck reports the split it used
+    _, met = run_node(FEMCheck, inputs={"structure": s, "sizing": sz}, params={"stability": False})
+    assert met["load_split"] == "structure panel_load_n_per_m2"
+    # without a variable area load: G alone (one ULS, one SLS combination), no identical pattern cases
+    lc0 = load_combinations(dict(s, area_load_n_per_m2=500.0), sec["mass_per_m"])
+    assert lc0["names"] == ["ULS 1.35G", "SLS G"]

@@ -17,7 +17,7 @@ __all__ = ["Planarize"]
 
 class Planarize(Node):
     type_id = "Planarize"
-    version = 11
+    version = 12
     doc = """
     Planar quad panels in equilibrium: the post-processing of Kilian et al. 2017, section 3.3 step 3
     (Fig. 6d), "exactly the problem solved by Tang et al. [2014]", with the guided projection solver.
@@ -180,6 +180,8 @@ class Planarize(Node):
             "supported": out["supported"], "vertex_support": vs, "axial_force": out["axial_force"],
             "force_density": out["force_density"], "vertex_load": out["vertex_load"], "residual": out["residual"],
             "planarity": out["planarity"], "area_load_n_per_m2": area_load,
+            # the permanent part of area_load_n_per_m2 (panels: G in nodes/loads.py; the rest is variable, Q)
+            "panel_load_n_per_m2": float(panel_load_n_per_m2) if info["mode"] == "shell" else 0.0,
             # extra fields
             "reaction": out["reaction"], "member_weight_n_per_m": float(member_weight_n_per_m) if
             info["mode"] == "shell" else 0.0, "mode": info["mode"],
