@@ -188,6 +188,10 @@ def size_members(structure: dict, *, grade="S355", section_kind="hot_finished", 
                          extra={"n_insufficient": int((~ok).sum()), "mode": "axial"})
 
 
+#: alpha_cr growth factor aimed at per stability round for the ULS combinations without second-order equilibrium
+NO_EQUILIBRIUM_GROWTH = 1.25
+
+
 def _grow_for_stiffness(idx, share, cat, ratio):
     """Stiffen members for a higher alpha_cr: member e needs ``I >= I_e ratio^w_e`` with the weight
     ``w_e = clip(sqrt(share_e / median share), 0.3, 1)``, ``share`` the member's part of the low buckling
@@ -475,12 +479,23 @@ def size_iterative(structure: dict, *, grade="S355", section_kind="hot_finished"
                     cj = np.maximum(cj, np.minimum(np.searchsorted(ccat["A"], A_target * (1 - 1e-12)),
                                                    len(ccat["A"]) - 1))
             else:
-                U2 = table(d["axial_force_combinations"][d["uls"]], d["moment_combinations"][d["uls"]])
+                # ULS combinations without a second-order equilibrium (inf forces: the imperfect structure's
+                # limit point lies below the design load) give no forces to size for: stiffen by their
+                # modes' energy as for a low alpha_cr, and size for the other combinations' forces
+                no_eq = d["uls"] & ~np.all(np.isfinite(d["axial_force_combinations"]), axis=1)
+                use = d["uls"] & ~no_eq
                 limit = max_utilization
                 if util_ok and not disp_ok:
                     util_limit *= 0.98 * d["displacement_limit"] / d["max_displacement"]
                     limit = util_limit
-                new, _ = _choose_monotone(U2, limit, idx, cat)
+                if use.any():
+                    new, _ = _choose_monotone(table(d["axial_force_combinations"][use], d["moment_combinations"][use]),
+                                              limit, idx, cat)
+                else:
+                    new = idx.copy()
+                if no_eq.any():
+                    new = np.maximum(new, _grow_for_stiffness(idx, d["mode_energy_combinations"][no_eq].max(axis=0),
+                                                              cat, NO_EQUILIBRIUM_GROWTH))
                 if not util_ok:  # members whose forces cannot be carried by any section: stiffen globally
                     new = np.maximum(new, idx)
             if np.array_equal(new, idx):

@@ -26,9 +26,18 @@ Members are split into ``n_sub`` elements (interior nodes internal to the analys
 member overestimates a pinned Euler column by 21.6 %, four by < 0.1 %.
 
 Second-order analysis (P-Delta with the consistent geometric stiffness): on the geometry with an
-equivalent imperfection ``V + e_0 phi`` solve ``(K + K_G(N)) u = F`` and update ``N`` from the element
-forces ``(k + k_G) u_l`` until the axial forces change by less than ``tol`` (relative). The member
-forces are the element end forces of ``(k + k_G) u_l - f_eq``.
+equivalent imperfection ``V + e_0 phi`` solve ``(K + K_G(N_k)) u_k = F`` and update ``N_k+1`` from the
+element forces ``(k + k_G) u_l`` until the axial forces and the displacements change by less than
+``tol`` (relative): a Picard iteration with ``K + K_G(N_k)`` factorized afresh each step (under-relaxed,
+``N_k+1 = N_k + omega (N(u_k) - N_k)`` with ``omega`` halved down to 1/8 while the change grows). Its
+error contracts by the spectral radius of ``(K + K_G)^-1 D``, ``D = sum_e T^T (k_G,e/N_e) u_l
+(dN_e/du)^T T`` the coupling of the axial forces with the displacements (0.32 on a 60-member gridshell
+of the demo with 4.5 m members). A modified Newton that keeps the factorization of ``K + K_G(N_0)``
+(``N_0`` the first-order forces of the perfect geometry) is no option: on that gridshell the
+imperfection changes the axial forces by 8 % of the largest one (24 members change sign), and
+``I - (K + K_G(N_0))^-1 (K + K_G(N))`` has spectral radius 1.10 (an oscillating mode of the node
+rotations), so it diverged although alpha_cr = 3.5. The member forces are the element end forces of
+``(k + k_G) u_l - f_eq``.
 """
 from __future__ import annotations
 
@@ -181,7 +190,9 @@ def second_order(V, edges, sections, supports, P, q, N0, *, tol: float = 1e-4, m
 
     ``P`` (nv,6) nodal loads, ``q`` (m,3) member loads (global, N/m), ``N0`` (m,) start axial forces
     (e.g. the first-order ones), ``initial_axial_force`` (m,) a prestress (N; :func:`nodes.fem.solve_frame`),
-    ``truss`` (m,) bool cables (string geometric stiffness). Iterates ``(K + K_G(N)) u = F`` until ``max|dN| <= tol max|N|``.
+    ``truss`` (m,) bool cables (string geometric stiffness). Iterates ``(K + K_G(N_k)) u_k = F`` (Picard, module
+    docstring) until ``max|dN| <= tol max|N|`` and ``max|du| <= tol max|u|``; not converged after ``max_iter``
+    steps, or ``K + K_G(N_k)`` not positive definite: ``converged`` false (then ``u`` etc. inf in the latter).
     Returns ``u`` (nv,6), ``end_forces`` (m,12) local, ``axial_force`` (m,) mid value, ``axial_force_end``
     (m,) end value of larger magnitude, ``moment_max`` (m,), ``iterations``, ``converged``."""
     V = np.asarray(V, dtype=np.float64)
@@ -202,33 +213,35 @@ def second_order(V, edges, sections, supports, P, q, N0, *, tol: float = 1e-4, m
     inf = np.full(m, np.inf)
     failed = {"u": np.full((nv, 6), np.inf), "end_forces": np.full((m, 12), np.inf), "axial_force": inf,
               "axial_force_end": inf, "moment_max": inf, "iterations": 0, "converged": False}
-    # modified Newton: the factorization of K + K_G(N0) is kept, the residual uses the current K_G(N)
-    try:
-        solve_loads, _ = factor_free(asm["K"] + assemble_geometric(
-            T, dofs, geometric_stiffness_local(L, N, A, Iy, Iz, truss), 6 * nv), free, solver, diagnose=False)
-    except MechanismError:  # K + K_G not positive definite: the load is beyond the critical one
-        return failed
-    U = solve_loads(F)
-    it = 0
+    # Picard iteration on the axial forces with the secant matrix K + K_G(N_k), factorized afresh each
+    # step (module docstring: a tangent kept from N0 diverges on coarse shells)
+    omega, prev_change, U_prev, it = 1.0, np.inf, None, 0
     for it in range(1, max_iter + 1):
         kg = geometric_stiffness_local(L, N, A, Iy, Iz, truss)
+        try:
+            solve_loads, _ = factor_free(asm["K"] + assemble_geometric(T, dofs, kg, 6 * nv), free, solver,
+                                         diagnose=False)
+        except MechanismError:  # K + K_G(N) not positive definite: beyond the critical load of this state
+            return dict(failed, iterations=it)
+        U = solve_loads(F)
         f_loc, N_i, N_j, N_end, M_max = member_forces(k + kg, T, dofs, U, f_eq_loc, q_loc, L)
         N_new = 0.5 * (N_i[0] + N_j[0])
-        if not np.all(np.isfinite(N_new)):
+        if not (np.all(np.isfinite(N_new)) and np.all(np.isfinite(U))):
             return dict(failed, iterations=it)
         change = np.abs(N_new - N).max() / max(np.abs(N_new).max(), 1e-30)
-        N = N_new
-        KT = asm["K"] + assemble_geometric(T, dofs, geometric_stiffness_local(L, N, A, Iy, Iz, truss), 6 * nv)
-        res = F - (KT @ U.T).T
-        res[:, ~np.isin(np.arange(6 * nv), free)] = 0.0
-        dU = solve_loads(res)
-        U = U + dU
-        if change <= tol and np.abs(dU).max() <= tol * max(np.abs(U).max(), 1e-30):
+        du = np.inf if U_prev is None else np.abs(U - U_prev).max() / max(np.abs(U).max(), 1e-30)
+        if change <= tol and du <= tol:
             converged = True
-            kg = geometric_stiffness_local(L, N, A, Iy, Iz, truss)
-            f_loc, N_i, N_j, N_end, M_max = member_forces(k + kg, T, dofs, U, f_eq_loc, q_loc, L)
-            N = 0.5 * (N_i[0] + N_j[0])
+            N = N_new
             break
+        if change > prev_change:          # not contracting: under-relax the axial-force update
+            omega = max(0.5 * omega, 0.125)
+        prev_change, U_prev = change, U
+        N = N + omega * (N_new - N)
+    if converged:  # member forces consistent with the converged axial forces (they differ by <= tol)
+        kg = geometric_stiffness_local(L, N, A, Iy, Iz, truss)
+        f_loc, N_i, N_j, N_end, M_max = member_forces(k + kg, T, dofs, U, f_eq_loc, q_loc, L)
+        N = 0.5 * (N_i[0] + N_j[0])
     return {"u": U.reshape(nv, 6), "end_forces": f_loc[0], "axial_force": N, "axial_force_end": N_end[0],
             "moment_max": M_max[0], "iterations": it, "converged": converged}
 
@@ -473,7 +486,8 @@ def design_check(structure: dict, sizing: dict, *, support_condition: str = "pin
     ``utilization`` (m,) ULS envelope, ``governing_combination`` (m,), ``axial_force_governing`` (m,),
     ``moment_governing`` (m,), ``utilization_first_order`` (m,) (first-order forces, all ULS),
     ``max_displacement``, ``displacement_limit``, ``sls_ratio``, ``combination_max_displacement`` (nc,),
-    ``buckling_mode`` (nv,3), ``buckling_alpha_cr``, ``buckling_combination``, ``mode_energy`` (m,),
+    ``buckling_mode`` (nv,3), ``buckling_alpha_cr``, ``buckling_combination``, ``mode_energy`` (m,) (of the
+    buckling combination), ``mode_energy_combinations`` (nc, m) (zero where not analysed),
     ``second_order`` (nc,) bool, ``imperfection_m``, ``split_source``, ``sections``, ``time_*_s``.
     """
     from .fem import default_span, frame_sections, support_dofs
@@ -552,7 +566,8 @@ def design_check(structure: dict, sizing: dict, *, support_condition: str = "pin
         "max_displacement": max_disp, "displacement_limit": disp_lim,
         "sls_ratio": max_disp / disp_lim if disp_lim > 0 else float("nan"),
         "combination_max_displacement": disp, "buckling_mode": mode, "buckling_alpha_cr": a_b,
-        "buckling_combination": cb, "mode_energy": energy, "second_order": r["second_order"],
+        "buckling_combination": cb, "mode_energy": energy, "mode_energy_combinations": r["mode_energy"],
+        "second_order": r["second_order"],
         "second_order_converged": r["converged"], "imperfection_m": e0, "split_source": lc["basic"]["split_source"],
         "sections": sec, "member_length": L, "n_dof": r["n_dof"], "combinations": lc["combinations"],
         "time_linear_s": r["time_linear_s"], "time_buckling_s": r["time_buckling_s"],

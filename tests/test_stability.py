@@ -320,3 +320,127 @@ def test_tension_only_cables_slack_and_pretension():
     # beam's axial shortening under H) is small
     assert abs(0.5 * (dN[0] - dN[1]) / (H * d / (2 * a)) - 1) < 1e-2
     assert abs(0.5 * (dN[0] + dN[1])) < 0.05 * H * d / (2 * a)
+
+
+def coarse_gridshell():
+    """The demo with 4.5 m members (tests/data/coarse_gridshell.json: Planarize's structure, 36 vertices,
+    60 members, and MemberSizing's sections, alpha_cr 3.48) as (structure, sizing)."""
+    import json
+    from pathlib import Path
+
+    d = json.loads((Path(__file__).parent / "data" / "coarse_gridshell.json").read_text())
+    s = {k: np.asarray(v) for k, v in d["structure"].items()}
+    for k, t in (("edges", np.int64), ("face_vertices", np.int64), ("face_offsets", np.int64),
+                 ("supported", bool), ("vertex_support", np.int8)):
+        s[k] = s[k].astype(t)
+    for k in ("area_load_n_per_m2", "panel_load_n_per_m2"):
+        s[k] = float(s[k])
+    sz = {k: (np.asarray(v) if isinstance(v, list) else v) for k, v in d["sizing"].items()}
+    return s, sz
+
+
+def test_second_order_on_a_coarse_gridshell():
+    """A coarse gridshell where the imperfection (span/300 in the first mode) changes the axial forces by
+    8 % and flips 24 members' signs: a tangent K + K_G(N_0) kept from the perfect geometry's forces has an
+    iteration operator of spectral radius > 1 there (the modified Newton diverged), the Picard iteration
+    of second_order converges; its result is in equilibrium ((K + K_G(N(u))) u = F), and one P-Delta step
+    (K_G of the first-order forces) agrees with PyNite's analyze_PDelta (its own element, geometric
+    stiffness and assembly; PyNite does exactly one such step) within 1 %."""
+    from nodes.fem import (
+        _equivalent_loads_local,
+        _scatter,
+        _transform,
+        assemble_frame,
+        frame_sections,
+        member_axes,
+        member_forces,
+        support_dofs,
+    )
+    from nodes.loads import load_combinations
+    from nodes.stability import assemble_geometric
+
+    s, sz = coarse_gridshell()
+    V, ed = s["V"], s["edges"]
+    nv, m = len(V), len(ed)
+    L = np.linalg.norm(V[ed[:, 1]] - V[ed[:, 0]], axis=1)
+    sec = frame_sections(sz, L)
+    lc = load_combinations(s, sec["mass_per_m"])
+    c, e0 = 0, 20.0 / 300.0                             # full-plan ULS; span / 300
+    sup = support_dofs(s)
+    st = frame_stability(V, ed, sec, sup, lc["P"][[c]], lc["q"][[c]], uls=[True], n_sub=2, imperfection=e0)
+    assert 3.0 < st["alpha_cr"][0, 0] < 10.0 and st["second_order"][0] and st["converged"][0]
+    # the imperfect subdivided frame, built as frame_stability builds it
+    Vs, es, par = subdivide_frame(V, ed, 2)
+    ns = len(Vs)
+    secs = {k: (np.asarray(v)[par] if np.ndim(v) == 1 and len(v) == m else v) for k, v in sec.items()
+            if k in ("A", "Iy", "Iz", "J", "E", "G")}
+    sups = np.zeros((ns, 6), bool)
+    sups[:nv] = sup
+    Ps = np.zeros((ns, 6))
+    Ps[:nv] = lc["P"][c]
+    qs = lc["q"][c][par]
+    lin = solve_frame(Vs, es, secs, sups, Ps, qs)
+    phi = st["modes_full"][0].reshape(ns, 6)[:, :3]
+    phi = phi / np.linalg.norm(phi, axis=1).max()
+    Vi = Vs + (1.0 if np.sum(phi * lin["u"][0][:, :3]) >= 0 else -1.0) * e0 * phi
+    lin_i = solve_frame(Vi, es, secs, sups, Ps, qs)
+    so = second_order(Vi, es, secs, sups, Ps, qs, lin["axial_force"][0], tol=1e-10, max_iter=60)
+    assert so["converged"]
+    assert np.abs(so["u"][:nv] - st["u"][0]).max() < 1e-3 * np.abs(st["u"][0]).max()
+    N0, Ns = lin["axial_force"][0], so["axial_force"]
+    assert np.abs(Ns - N0).max() > 0.05 * np.abs(Ns).max()         # the imperfection moves the forces
+    # equilibrium of the converged state with its own axial forces
+    asm = assemble_frame(Vi, es, secs)
+    A_, I_ = secs["A"], secs["Iy"]
+    q_loc = np.einsum("eab,ceb->cea", asm["R"], qs[None])
+    f_eq = _equivalent_loads_local(asm["L"], q_loc)
+    F = Ps.ravel() + _scatter(asm["dofs"], np.einsum("eji,cej->cei", asm["T"], f_eq), 6 * ns)[0]
+    _, Ni, Nj, _, _ = member_forces(asm["k_local"], asm["T"], asm["dofs"], so["u"].reshape(1, -1), f_eq, q_loc,
+                                    asm["L"])
+    assert np.allclose(0.5 * (Ni[0] + Nj[0]), Ns, rtol=0, atol=1e-6 * np.abs(Ns).max())
+
+    def KT(N):
+        return asm["K"] + assemble_geometric(asm["T"], asm["dofs"], geometric_stiffness_local(asm["L"], N, A_, I_, I_),
+                                             6 * ns)
+    free = np.flatnonzero(~sups.ravel())
+    res = (F - KT(Ns) @ so["u"].ravel())[free]
+    assert np.abs(res).max() < 1e-6 * np.abs(F).max()
+    # a tangent kept from the perfect geometry's forces: I - KT(N0)^-1 KT(N*) has spectral radius > 1
+    A0 = KT(N0).toarray()[np.ix_(free, free)]
+    As = KT(Ns).toarray()[np.ix_(free, free)]
+    rho = np.abs(np.linalg.eigvals(np.eye(len(free)) - np.linalg.solve(A0, As))).max()
+    assert rho > 1.0, rho
+    # one P-Delta step against PyNite
+    Pynite = pytest.importorskip("Pynite")
+    one = second_order(Vi, es, secs, sups, Ps, qs, lin_i["axial_force"][0], max_iter=1)
+    model = Pynite.FEModel3D()
+    for i, (x, y, z) in enumerate(Vi):
+        model.add_node(f"N{i}", float(x), float(y), float(z))
+    model.add_material("S", float(secs["E"]), float(secs["G"]), 0.3, 0.0)
+    for e, (a, b) in enumerate(es):
+        model.add_section(f"X{e}", float(secs["A"][e]), float(secs["Iy"][e]), float(secs["Iz"][e]), float(secs["J"][e]))
+        model.add_member(f"M{e}", f"N{a}", f"N{b}", "S", f"X{e}")
+    for i in np.flatnonzero(sups.any(axis=1)):
+        model.def_support(f"N{i}", *[bool(x) for x in sups[i]])
+    names = ("FX", "FY", "FZ", "MX", "MY", "MZ")
+    for i, j in zip(*np.nonzero(Ps)):
+        model.add_node_load(f"N{i}", names[j], float(Ps[i, j]))
+    for e, j in zip(*np.nonzero(qs)):
+        model.add_member_dist_load(f"M{e}", names[j], float(qs[e, j]), float(qs[e, j]))
+    model.add_load_combo("C", {"Case 1": 1.0})
+    model.analyze_PDelta(check_stability=False)
+    u_p = np.array([[getattr(model.nodes[f"N{i}"], k)["C"] for k in ("DX", "DY", "DZ", "RX", "RY", "RZ")]
+                    for i in range(ns)])
+    f_p = np.array([model.members[f"M{e}"].T().T @ np.asarray(model.members[f"M{e}"].f("C")).ravel()
+                    for e in range(len(es))])
+    _, R = member_axes(Vi, es)
+    f_o = np.einsum("eji,ej->ei", _transform(R), one["end_forces"])
+    fi, mi = np.r_[0:3, 6:9], np.r_[3:6, 9:12]
+
+    def rel(a, b):
+        return float(np.abs(a - b).max() / np.abs(b).max())
+    d = {"u": rel(one["u"][:, :3], u_p[:, :3]), "rot": rel(one["u"][:, 3:], u_p[:, 3:]),
+         "force": rel(f_o[:, fi], f_p[:, fi]), "moment": rel(f_o[:, mi], f_p[:, mi])}
+    assert max(d.values()) < 1e-2, d
+    # and the second-order effect is much larger than that agreement
+    assert rel(lin_i["u"][0][:, :3], u_p[:, :3]) > 0.05
