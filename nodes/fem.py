@@ -327,6 +327,12 @@ def member_forces(k_el, T, dofs, U, f_eq_loc, q_loc, L, samples: int = 21):
     with np.errstate(over="ignore", invalid="ignore"):  # inf displacements (no second-order equilibrium)
         ul = np.einsum("eij,cej->cei", T, U[:, dofs])
         f_loc = np.einsum("eij,cej->cei", k_el, ul) - f_eq_loc
+    return force_resultants(f_loc, q_loc, L, samples)
+
+
+def force_resultants(f_loc, q_loc, L, samples: int = 21):
+    """``(f_loc, N_i, N_j, N_end, M_max)`` of :func:`member_forces` from given local end forces (nc,m,12)."""
+    with np.errstate(over="ignore", invalid="ignore"):
         N_i, N_j = -f_loc[..., 0], f_loc[..., 6]
         N_end = np.where(np.abs(N_j) > np.abs(N_i), N_j, N_i)
         xs = np.linspace(0.0, 1.0, samples)[:, None, None] * L[None, None, :]

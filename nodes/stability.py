@@ -25,19 +25,29 @@ iteration ``K^-1 B`` about ``alpha = 0``: the largest ``mu`` is the smallest pos
 Members are split into ``n_sub`` elements (interior nodes internal to the analysis); one element per
 member overestimates a pinned Euler column by 21.6 %, four by < 0.1 %.
 
-Second-order analysis (P-Delta with the consistent geometric stiffness): on the geometry with an
-equivalent imperfection ``V + e_0 phi`` solve ``(K + K_G(N_k)) u_k = F`` and update ``N_k+1`` from the
-element forces ``(k + k_G) u_l`` until the axial forces and the displacements change by less than
-``tol`` (relative): a Picard iteration with ``K + K_G(N_k)`` factorized afresh each step (under-relaxed,
-``N_k+1 = N_k + omega (N(u_k) - N_k)`` with ``omega`` halved down to 1/8 while the change grows). Its
-error contracts by the spectral radius of ``(K + K_G)^-1 D``, ``D = sum_e T^T (k_G,e/N_e) u_l
-(dN_e/du)^T T`` the coupling of the axial forces with the displacements (0.32 on a 60-member gridshell
-of the demo with 4.5 m members). A modified Newton that keeps the factorization of ``K + K_G(N_0)``
-(``N_0`` the first-order forces of the perfect geometry) is no option: on that gridshell the
-imperfection changes the axial forces by 8 % of the largest one (24 members change sign), and
-``I - (K + K_G(N_0))^-1 (K + K_G(N))`` has spectral radius 1.10 (an oscillating mode of the node
-rotations), so it diverged although alpha_cr = 3.5. The member forces are the element end forces of
-``(k + k_G) u_l - f_eq``.
+Second-order analysis, on the geometry with an equivalent imperfection ``V + e_0 phi``
+(:func:`second_order`). Default model ``"consistent"``: each element is total-Lagrangian with the
+moderate-rotation (von Karman) axial strain of its mean, ``eps = (u_j - u_i)/L + q^T g q / (2 L)`` with
+``g = int H'^T H' dx`` the geometric stiffness per unit axial force above (so ``q^T g q / 2`` is
+``1/2 int (v'^2 + w'^2) dx`` plus the Wagner term), ``N = P0 + EA eps`` (P0 a prestress); the element
+energy ``EA L eps^2 / 2 + P0 L eps + q^T k_b q / 2`` (``k_b`` the bending and torsion part of the linear
+element) gives the internal forces ``N (b + g q) + k_b q`` (``b`` the unit elongation vector) and the
+symmetric tangent ``k_b + EA/L (b + g q)(b + g q)^T + N g``, solved by Newton (Cholesky of the tangent;
+not positive definite: beyond a limit point), with load steps of 1/2 and 1/4 if Newton fails at the full
+load. Alternative ``"p_delta"``: the axial strain linear in the displacements and ``(K + K_G(N_k)) u_k = F``
+iterated on ``N`` (Picard, ``K + K_G(N_k)`` factorized afresh each step, under-relaxed while the change
+grows). The P-Delta model lacks the coupling of the axial strain with the transverse displacements (the
+arching of a shallow shell): on the 60-member gridshell of the demo with 4.5 m members, one half-plan ULS
+combination (alpha_cr 4.5) with a span/300 imperfection has no P-Delta equilibrium (a spurious limit
+point between 0.9 and 1.0 of the load), while the corotational total-energy model of the tests carries
+it with a positive definite tangent, and the consistent model agrees with that within 0.13 % of the
+largest translation and 0.6 % of the largest rotation (first-order: 33 % off). On the full-plan
+combination, where both models converge: consistent 0.14 %, P-Delta 11 %, first-order 18 % off. A modified
+Newton that keeps the factorization of ``K + K_G(N_0)`` (``N_0`` the first-order forces of the perfect
+geometry) is no option either: there the imperfection changes the axial forces by 8 % of the largest
+one (24 members change sign), ``I - (K + K_G(N_0))^-1 (K + K_G(N))`` has spectral radius 1.10 and the
+iteration diverges. The member forces are the element end forces (internal minus the member loads'
+consistent forces).
 """
 from __future__ import annotations
 
@@ -53,6 +63,7 @@ from .fem import (
     _scatter,
     assemble_frame,
     factor_free,
+    force_resultants,
     member_forces,
     prestress_loads_local,
     solve_frame,
@@ -184,15 +195,78 @@ def _translations_max_norm(phi: np.ndarray, nv: int) -> float:
     return peak if peak > 0 else max(float(t.max()), 1e-300)
 
 
+def _second_order_consistent(asm, F, f_q, q_loc, free, EA, P0, g, *, tol, max_iter, solver, failed,
+                             steps=(1.0, 0.5, 0.25)) -> dict:
+    """Newton on the total-Lagrangian element with the moderate-rotation axial strain (module docstring):
+    ``eps = (u_j - u_i)/L + q^T g q / (2 L)``, ``N = P0 + EA eps``, internal forces ``f = N (b + g q) + k_b q``,
+    symmetric tangent ``k_b + EA/L (b + g q)(b + g q)^T + N g``. Load stepping: the full load first; if
+    Newton fails there, increments of ``steps[1]``, then ``steps[2]`` of it."""
+    L, T, k, dofs = asm["L"], asm["T"], asm["k_local"], asm["dofs"]
+    m, n = len(L), asm["K"].shape[0]
+    kb = k.copy()
+    kb[:, 0, 0] = kb[:, 6, 6] = kb[:, 0, 6] = kb[:, 6, 0] = 0.0
+    b = np.zeros(12)
+    b[0], b[6] = -1.0, 1.0
+    Fn = max(float(np.abs(F[free]).max()), 1e-30)
+    it_total = 0
+
+    def state(U):
+        ql = np.einsum("eij,ej->ei", T, U[dofs])
+        gq = np.einsum("eij,ej->ei", g, ql)
+        N = P0 + EA * ((ql[:, 6] - ql[:, 0]) + 0.5 * np.einsum("ei,ei->e", ql, gq)) / L
+        c = b[None, :] + gq
+        f = N[:, None] * c + np.einsum("eij,ej->ei", kb, ql)
+        return N, c, f
+
+    def newton(U, lam):
+        nonlocal it_total
+        for _ in range(max_iter):
+            it_total += 1
+            N, c, f = state(U)
+            R = lam * F - _scatter(dofs, np.einsum("eji,ej->ei", T, f)[None], n)[0]
+            kt = kb + (EA / L)[:, None, None] * c[:, :, None] * c[:, None, :] + N[:, None, None] * g
+            try:
+                sl, _ = factor_free(assemble_geometric(T, dofs, kt, n), free, solver, diagnose=False)
+            except MechanismError:      # tangent not positive definite: beyond the limit point
+                return None
+            dU = np.asarray(sl(R[None]))[0]
+            if not np.all(np.isfinite(dU)):
+                return None
+            U = U + dU
+            if np.abs(dU).max() <= tol * max(np.abs(U).max(), 1e-30) and np.abs(R[free]).max() <= 1e-3 * Fn:
+                return U
+        return None
+
+    U = newton(np.zeros(n), 1.0)
+    for h in steps[1:]:
+        if U is not None:
+            break
+        U = np.zeros(n)
+        for lam in np.arange(h, 1.0 + 1e-9, h):
+            U = newton(U, float(lam))
+            if U is None:
+                break
+    if U is None:
+        return dict(failed, iterations=it_total)
+    N, c, f = state(U)
+    f_loc, N_i, N_j, N_end, M_max = force_resultants(f[None] - f_q, q_loc, L)
+    return {"u": U.reshape(-1, 6), "end_forces": f_loc[0], "axial_force": 0.5 * (N_i[0] + N_j[0]),
+            "axial_force_end": N_end[0], "moment_max": M_max[0], "iterations": it_total, "converged": True}
+
+
 def second_order(V, edges, sections, supports, P, q, N0, *, tol: float = 1e-4, max_iter: int = 30,
-                 solver: str = "auto", initial_axial_force=None, truss=None) -> dict:
-    """Second-order (P-Delta) analysis with the consistent geometric stiffness on the given geometry.
+                 solver: str = "auto", initial_axial_force=None, truss=None, model: str = "consistent") -> dict:
+    """Second-order analysis on the given geometry (module docstring): ``model`` ``"consistent"`` (default;
+    moderate-rotation axial strain, Newton with the symmetric tangent; ``N0`` unused) or ``"p_delta"``
+    (linear axial strain with the consistent geometric stiffness K_G(N), Picard iteration from ``N0``).
 
     ``P`` (nv,6) nodal loads, ``q`` (m,3) member loads (global, N/m), ``N0`` (m,) start axial forces
     (e.g. the first-order ones), ``initial_axial_force`` (m,) a prestress (N; :func:`nodes.fem.solve_frame`),
-    ``truss`` (m,) bool cables (string geometric stiffness). Iterates ``(K + K_G(N_k)) u_k = F`` (Picard, module
-    docstring) until ``max|dN| <= tol max|N|`` and ``max|du| <= tol max|u|``; not converged after ``max_iter``
-    steps, or ``K + K_G(N_k)`` not positive definite: ``converged`` false (then ``u`` etc. inf in the latter).
+    ``truss`` (m,) bool cables (string geometric stiffness). Converged: the Newton step ``max|du| <= tol max|u|``
+    (and the residual <= 1e-3 of the largest load), resp. for ``"p_delta"`` ``max|dN| <= tol max|N|`` and
+    ``max|du| <= tol max|u|``; otherwise (``max_iter`` steps per load step, or a tangent that is not positive
+    definite) ``converged`` is false and ``u`` and the forces are inf (``"p_delta"`` after ``max_iter``: the last
+    iterate).
     Returns ``u`` (nv,6), ``end_forces`` (m,12) local, ``axial_force`` (m,) mid value, ``axial_force_end``
     (m,) end value of larger magnitude, ``moment_max`` (m,), ``iterations``, ``converged``."""
     V = np.asarray(V, dtype=np.float64)
@@ -213,6 +287,17 @@ def second_order(V, edges, sections, supports, P, q, N0, *, tol: float = 1e-4, m
     inf = np.full(m, np.inf)
     failed = {"u": np.full((nv, 6), np.inf), "end_forces": np.full((m, 12), np.inf), "axial_force": inf,
               "axial_force_end": inf, "moment_max": inf, "iterations": 0, "converged": False}
+    if model == "consistent":
+        P0 = np.zeros(m) if initial_axial_force is None else np.broadcast_to(
+            np.asarray(initial_axial_force, dtype=np.float64), (m,))
+        f_q = _equivalent_loads_local(L, q_loc)                       # member loads only (P0 enters N)
+        F_q = np.asarray(P, dtype=np.float64).ravel() + _scatter(dofs, np.einsum("eji,cej->cei", T, f_q), 6 * nv)[0]
+        EA = np.broadcast_to(np.asarray(sections["E"], dtype=np.float64), (m,)) * A
+        return _second_order_consistent(asm, F_q, f_q, q_loc, free, EA, P0,
+                                        geometric_stiffness_local(L, np.ones(m), A, Iy, Iz, truss),
+                                        tol=tol, max_iter=max_iter, solver=solver, failed=failed)
+    if model != "p_delta":
+        raise ValueError(f"model must be 'consistent' or 'p_delta', got {model!r}")
     # Picard iteration on the axial forces with the secant matrix K + K_G(N_k), factorized afresh each
     # step (module docstring: a tangent kept from N0 diverges on coarse shells)
     omega, prev_change, U_prev, it = 1.0, np.inf, None, 0

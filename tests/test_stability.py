@@ -339,37 +339,19 @@ def coarse_gridshell():
     return s, sz
 
 
-def test_second_order_on_a_coarse_gridshell():
-    """A coarse gridshell where the imperfection (span/300 in the first mode) changes the axial forces by
-    8 % and flips 24 members' signs: a tangent K + K_G(N_0) kept from the perfect geometry's forces has an
-    iteration operator of spectral radius > 1 there (the modified Newton diverged), the Picard iteration
-    of second_order converges; its result is in equilibrium ((K + K_G(N(u))) u = F), and one P-Delta step
-    (K_G of the first-order forces) agrees with PyNite's analyze_PDelta (its own element, geometric
-    stiffness and assembly; PyNite does exactly one such step) within 1 %."""
-    from nodes.fem import (
-        _equivalent_loads_local,
-        _scatter,
-        _transform,
-        assemble_frame,
-        frame_sections,
-        member_axes,
-        member_forces,
-        support_dofs,
-    )
+def imperfect_coarse_frame(c, e0=20.0 / 300.0):
+    """The coarse gridshell's combination c, members split in 2, with the imperfection e0 in its first
+    mode, built as frame_stability builds it: (frame_stability result, Vi, es, secs, sups, Ps, qs, N0, nv)."""
+    from nodes.fem import frame_sections, support_dofs
     from nodes.loads import load_combinations
-    from nodes.stability import assemble_geometric
 
     s, sz = coarse_gridshell()
     V, ed = s["V"], s["edges"]
     nv, m = len(V), len(ed)
-    L = np.linalg.norm(V[ed[:, 1]] - V[ed[:, 0]], axis=1)
-    sec = frame_sections(sz, L)
+    sec = frame_sections(sz, np.linalg.norm(V[ed[:, 1]] - V[ed[:, 0]], axis=1))
     lc = load_combinations(s, sec["mass_per_m"])
-    c, e0 = 0, 20.0 / 300.0                             # full-plan ULS; span / 300
     sup = support_dofs(s)
     st = frame_stability(V, ed, sec, sup, lc["P"][[c]], lc["q"][[c]], uls=[True], n_sub=2, imperfection=e0)
-    assert 3.0 < st["alpha_cr"][0, 0] < 10.0 and st["second_order"][0] and st["converged"][0]
-    # the imperfect subdivided frame, built as frame_stability builds it
     Vs, es, par = subdivide_frame(V, ed, 2)
     ns = len(Vs)
     secs = {k: (np.asarray(v)[par] if np.ndim(v) == 1 and len(v) == m else v) for k, v in sec.items()
@@ -383,11 +365,65 @@ def test_second_order_on_a_coarse_gridshell():
     phi = st["modes_full"][0].reshape(ns, 6)[:, :3]
     phi = phi / np.linalg.norm(phi, axis=1).max()
     Vi = Vs + (1.0 if np.sum(phi * lin["u"][0][:, :3]) >= 0 else -1.0) * e0 * phi
-    lin_i = solve_frame(Vi, es, secs, sups, Ps, qs)
-    so = second_order(Vi, es, secs, sups, Ps, qs, lin["axial_force"][0], tol=1e-10, max_iter=60)
+    return st, Vi, es, secs, sups, Ps, qs, lin["axial_force"][0], nv
+
+
+def test_second_order_on_a_coarse_gridshell_against_corotational_oracle():
+    """Half-plan ULS combination of the coarse gridshell (alpha_cr 4.5) with the span/300 imperfection:
+    the P-Delta model (axial strain linear in the displacements, K_G(N) on top) has a spurious limit
+    point below the design load (its Picard iteration fails), while the independent corotational
+    total-energy model (nodes/oracle/corotational.py) carries the load with a positive definite tangent;
+    the default 'consistent' model (moderate-rotation axial strain, symmetric tangent) converges and
+    agrees with the oracle within 1 % (translations) and 2 % (rotations) of the largest value."""
+    from nodes.fem import _equivalent_loads_local, _scatter, assemble_frame, member_axes
+    from nodes.oracle.corotational import CorotationalFrame
+
+    st, Vi, es, secs, sups, Ps, qs, N0, nv = imperfect_coarse_frame(1)
+    assert 3.0 < st["alpha_cr"][0, 0] < 10.0 and st["converged"][0]
+    pd = second_order(Vi, es, secs, sups, Ps, qs, N0, model="p_delta")
+    assert not pd["converged"]
+    so = second_order(Vi, es, secs, sups, Ps, qs, N0, tol=1e-10)
     assert so["converged"]
     assert np.abs(so["u"][:nv] - st["u"][0]).max() < 1e-3 * np.abs(st["u"][0]).max()
-    N0, Ns = lin["axial_force"][0], so["axial_force"]
+    asm = assemble_frame(Vi, es, secs)
+    f_eq = _equivalent_loads_local(asm["L"], np.einsum("eab,ceb->cea", asm["R"], qs[None]))
+    F = Ps.ravel() + _scatter(asm["dofs"], np.einsum("eji,cej->cei", asm["T"], f_eq), 6 * len(Vi))[0]
+    _, R = member_axes(Vi, es)
+    fr = CorotationalFrame(Vi, es, secs["A"], secs["Iy"], secs["Iz"], secs["J"], secs["E"], secs["G"], R)
+    path = fr.load_stepping(F, np.flatnonzero(~sups.ravel()), [0.5, 1.0])
+    assert len(path) == 2 and path[-1][2] > 0
+    U = path[-1][1].reshape(-1, 6)
+    du = np.abs(so["u"][:, :3] - U[:, :3]).max() / np.abs(U[:, :3]).max()
+    dr = np.abs(so["u"][:, 3:] - U[:, 3:]).max() / np.abs(U[:, 3:]).max()
+    lin = solve_frame(Vi, es, secs, sups, Ps, qs)["u"][0]
+    assert du < 0.01 and dr < 0.02, (du, dr)
+    assert np.abs(lin[:, :3] - U[:, :3]).max() / np.abs(U[:, :3]).max() > 0.2     # a large second-order effect
+
+
+def test_second_order_on_a_coarse_gridshell():
+    """A coarse gridshell where the imperfection (span/300 in the first mode) changes the axial forces by
+    8 % and flips 24 members' signs: a tangent K + K_G(N_0) kept from the perfect geometry's forces has an
+    iteration operator of spectral radius > 1 there (a modified Newton diverges); the P-Delta model's
+    Picard iteration converges, its result is in equilibrium ((K + K_G(N(u))) u = F), and one P-Delta
+    step (K_G of the first-order forces) agrees with PyNite's analyze_PDelta (its own element, geometric
+    stiffness and assembly; PyNite does exactly one such step) within 1 %."""
+    from nodes.fem import (
+        _equivalent_loads_local,
+        _scatter,
+        _transform,
+        assemble_frame,
+        member_axes,
+        member_forces,
+    )
+    from nodes.stability import assemble_geometric
+
+    st, Vi, es, secs, sups, Ps, qs, N0, nv = imperfect_coarse_frame(0)
+    ns = len(Vi)
+    assert 3.0 < st["alpha_cr"][0, 0] < 10.0 and st["second_order"][0] and st["converged"][0]
+    lin_i = solve_frame(Vi, es, secs, sups, Ps, qs)
+    so = second_order(Vi, es, secs, sups, Ps, qs, N0, tol=1e-10, max_iter=60, model="p_delta")
+    assert so["converged"]
+    Ns = so["axial_force"]
     assert np.abs(Ns - N0).max() > 0.05 * np.abs(Ns).max()         # the imperfection moves the forces
     # equilibrium of the converged state with its own axial forces
     asm = assemble_frame(Vi, es, secs)
@@ -412,7 +448,7 @@ def test_second_order_on_a_coarse_gridshell():
     assert rho > 1.0, rho
     # one P-Delta step against PyNite
     Pynite = pytest.importorskip("Pynite")
-    one = second_order(Vi, es, secs, sups, Ps, qs, lin_i["axial_force"][0], max_iter=1)
+    one = second_order(Vi, es, secs, sups, Ps, qs, lin_i["axial_force"][0], max_iter=1, model="p_delta")
     model = Pynite.FEModel3D()
     for i, (x, y, z) in enumerate(Vi):
         model.add_node(f"N{i}", float(x), float(y), float(z))
