@@ -17,8 +17,22 @@ Boundaries: graphs/<case>.json (polygon, heights, supports, target_vertices) or 
   corner between two fixed-height vertices is split into that triangle and the rest, as A's meshes meet such
   corners; otherwise its plane is prescribed by three fixed points and planarization cannot converge there);
 * both: planarize (planar faces + exact equilibrium, Tang et al. 2014 as in the paper), then the
-  iterative MemberSizing (CHS S355, EC3 with buckling, pinned supports, rigid joints, Karamba's loop) with
-  (i) stress only and (ii) stress + displacement <= span/300, then frame_check (axial energy fraction).
+  iterative MemberSizing (``size_iterative`` with its defaults: CHS S355, EC3 member checks with flexural
+  buckling, pinned supports, rigid joints) with (i) stress only (no SLS limit) and (ii) stress + displacement
+  <= span/300, both with the full design of docs/structural.md: the EN 1990 combinations (ULS 1.35 G + 1.5 Q
+  with Q on the full plan and on each half, G = panels + members' self-weight, Q = the further area load;
+  SLS G + Q), linear buckling per ULS combination with min_alpha_cr 3, second-order forces (consistent
+  moderate-rotation model) with the span/300 imperfection in each combination's first mode where
+  alpha_cr < 10, the member checks on those forces in every ULS combination; then frame_check (axial
+  energy fraction of the standard load case).
+
+Protocol (fixed before the run of docs/benchmarks.md § Issue 7): the headline mass is (ii), the sized
+structure's total steel mass after the stability design; a structure whose design did not converge
+(MemberSizing ``converged`` false: some utilization > 1, the SLS limit or alpha_cr < 3 left) has no
+comparable mass and its pairs are not counted. Also printed and in the JSON line: the same ratio with the
+first-order design (MemberSizing's ``mass_first_order_kg`` of (ii): the same ULS/SLS combinations,
+first-order forces, before the stability rounds), stress only (i), and the diagnostic without flexural
+buckling (L_cr = 1 um, chi = 1, first-order: ``stability=False``).
 
 Loads, identical everywhere (all per SURFACE area, acting in -z): panels 500 N/m^2 + further area load
 1000 N/m^2. Form finding: optimize_shell(panel_load_n_per_m2=500, area_load_n_per_m2=1000,
@@ -166,6 +180,7 @@ def build_structure(mesh, boundary, design, w, label=""):
                            "supported", "face_vertices", "face_offsets")}
     s["vertex_support"] = np.asarray(mesh["vertex_support"], np.int8)
     s["area_load_n_per_m2"] = PANEL + AREA
+    s["panel_load_n_per_m2"] = PANEL      # permanent (G); the further area load is variable (Q)
     return p, s
 
 
@@ -177,7 +192,7 @@ def evaluate(label, mesh, boundary, design, cross):
     for attempt in range(2):
         p, s = build_structure(mesh, boundary, design, w, label)
         chk = independent_checks(p, w)
-        st = size_iterative(s, displacement_limit_ratio=1e-9)       # limit = 1e9 span: stress only
+        st = size_iterative(s, displacement_limit_ratio=1e-9)       # limit = 1e9 span: stress (+ stability) only
         sd = size_iterative(s)                                       # + displacement <= span / 300
         w_sized = sd["total_mass_kg"] * G / chk["length"]
         if attempt == 1 or abs(w_sized - w) <= 0.1 * w:
@@ -186,8 +201,8 @@ def evaluate(label, mesh, boundary, design, cross):
     r_st, r_sd = frame_check(s, st), frame_check(s, sd)
     # diagnostic (not in the headline): the same loops without flexural buckling (L_cr = 1 um gives chi = 1),
     # the literal reading of "maximum allowable stresses", to measure how much buckling compresses the ratio
-    nb_st = size_iterative(s, displacement_limit_ratio=1e-9, buckling_length=1e-6)
-    nb_sd = size_iterative(s, buckling_length=1e-6)
+    nb_st = size_iterative(s, displacement_limit_ratio=1e-9, buckling_length=1e-6, stability=False)
+    nb_sd = size_iterative(s, buckling_length=1e-6, stability=False)
     info = p["info"]
     E = s["edges"]
     inner = ~np.asarray(mesh["boundary_vertex"], bool)[E].all(axis=1)
@@ -214,6 +229,9 @@ def evaluate(label, mesh, boundary, design, cross):
            "lp_residual": chk["load_path"]["identity_residual_n_m"],
            "max_compression_kn": info["max_compression_n"] / 1e3, "max_tension_kn": info["max_tension_n"] / 1e3,
            "mass_stress": st["total_mass_kg"], "mass_disp": sd["total_mass_kg"],
+           "mass_first_order": sd["mass_first_order_kg"], "alpha_cr": sd.get("alpha_cr_min", float("nan")),
+           "max_util": float(np.max(sd["utilization"])), "design_ok": bool(sd["converged"]),
+           "stress_ok": bool(st["converged"]),
            "mass_stress_nb": nb_st["total_mass_kg"], "mass_disp_nb": nb_sd["total_mass_kg"],
            "continuous_mass": sd["continuous_mass_kg"],
            "disp_rounds": sd["displacement_rounds"], "converged": bool(st["converged"] and sd["converged"]),
@@ -321,6 +339,10 @@ def print_table(rows):
               f"{r['disp_rounds']} | {r['eaf_stress']:.4f} / {r['eaf_disp']:.4f} | {r['misalignment_deg']:.1f} | "
               f"{r['dz_rel']:.3f} | {'yes' if r['strict'] else 'NO'} | {ra:.2f} | {rd:.2f} | "
               f"{r['time_s']:.1f} |")
+    print("   design (stress+disp): " + "; ".join(
+        f"{r['mesh']}: first-order {r['mass_first_order']:.0f} kg, alpha_cr {r['alpha_cr']:.2f}, max util "
+        f"{r['max_util']:.3f}, converged {'yes' if r['design_ok'] else 'NO'} (stress only: "
+        f"{'yes' if r['stress_ok'] else 'NO'})" for r in rows), flush=True)
     print("   further: " + "; ".join(
         f"{r['mesh']}: mean member {r['mean_edge_m']:.2f} m, max compression {r['max_compression_kn']:.1f} kN, "
         f"tension {r['max_tension_kn']:.1f} kN, disp. stress-sized {r['disp_stress_only_m'] * 1e3:.0f} mm / limit "
@@ -365,18 +387,24 @@ def main(argv=None):
         rs, _ = ratio(r, "mass_stress")
         rf, _ = ratio(r, "sum_fl")
         follows = r["misalignment_deg"] <= MISALIGNED_DEG
-        use = r["valid"] and a["valid"] and r["near"] and a["near"] and not follows
+        use = r["valid"] and a["valid"] and r["near"] and a["near"] and not follows and r["design_ok"] and a["design_ok"]
         why = "counted" if use else ("not counted: " + ", ".join(
             t for t, c in ((f"B misses planarity < 0.5 %/0.1 % or residual < {MAX_RESIDUAL_COUNTED:g}", not r["valid"]),
                            ("A misses the planarity/residual gate or its shell optimization max RMS >= 0.01",
                             not a["valid"]),
                            (f"planarization moved B off its surface by {r['dz_max_m']:.2f} m", not r["near"]),
                            (f"planarization moved A off its surface by {a['dz_max_m']:.2f} m", not a["near"]),
-                           (f"B follows the stress field (median misalignment <= {MISALIGNED_DEG:g} deg)", follows))
+                           (f"B follows the stress field (median misalignment <= {MISALIGNED_DEG:g} deg)", follows),
+                           (f"B's design did not converge (alpha_cr {r['alpha_cr']:.2f}, max util {r['max_util']:.2f})",
+                            not r["design_ok"]),
+                           (f"A's design did not converge (alpha_cr {a['alpha_cr']:.2f}, max util {a['max_util']:.2f})",
+                            not a["design_ok"]))
             if c))
         rnb, _ = ratio(r, "mass_disp_nb")
+        rfo, _ = ratio(r, "mass_first_order")
         rnbs, _ = ratio(r, "mass_stress_nb")
-        print(f"   {r['case']:22s} {r['mesh']:17s} stress+disp {rd:5.2f}  stress {rs:5.2f}  sum|f|l {rf:5.2f}  "
+        print(f"   {r['case']:22s} {r['mesh']:17s} stress+disp {rd:5.2f}  first-order {rfo:5.2f}  stress {rs:5.2f}  "
+              f"sum|f|l {rf:5.2f}  "
               f"no buckling: stress+disp {rnb:5.2f} stress {rnbs:5.2f}  ({why})")
         if use:
             counted.append(r)
@@ -437,6 +465,7 @@ def main(argv=None):
                       "min_axial_energy_fraction_A": round(float(eaf_a), 4),
                       "median_mass_ratio": round(float(np.median(med)), 4) if med else None,
                       "min_mass_ratio_stress_only": rmin(counted, "mass_stress"),
+                      "min_mass_ratio_first_order": rmin(counted, "mass_first_order"),
                       "min_mass_ratio_grid": rmin([r for r in counted if kind(r) == "grid"]),
                       "min_mass_ratio_remeshed": rmin([r for r in counted if kind(r) == "remeshed"]),
                       "min_mass_ratio_curvature": rmin([r for r in counted if kind(r) == "curvature"]),
