@@ -190,16 +190,31 @@ def load_vector(V, edges, loads, member_loads=None) -> np.ndarray:
     return P + _scatter(dofs, f_glob, 6 * nv)
 
 
+#: members shorter than this fraction of the frame's median member length are stubs (degenerate members a
+#: planarization left, e.g. collapsed to 1e-10 of the edge length): their stiffness (and geometric stiffness)
+#: is that of a member of this length with their own section, a connector that is still far stiffer than its
+#: neighbours, so that the matrices keep the conditioning of the rest of the frame
+STUB_REL = 1e-2
+
+
+def stiffness_lengths(L) -> np.ndarray:
+    """The lengths the element stiffness uses: ``max(L, STUB_REL median(L))`` (m)."""
+    L = np.asarray(L, dtype=np.float64)
+    return np.maximum(L, STUB_REL * float(np.median(L))) if L.size else L
+
+
 def assemble_frame(V, edges, sections: dict) -> dict:
     """Element matrices and the global stiffness (6 nv x 6 nv, csc) of a rigid-jointed frame.
 
     ``sections``: ``A, Iy, Iz, J`` (m,) arrays (m^2, m^4) and ``E, G`` (Pa, scalar or (m,)).
-    Returns ``{"K", "k_local", "T", "L", "R", "dofs"}``.
+    Returns ``{"K", "k_local", "T", "L", "L_stiff", "R", "dofs"}``; ``L_stiff`` (:func:`stiffness_lengths`)
+    the lengths of the stiffness, ``L`` the members' own (loads, force resultants).
     """
     V = np.asarray(V, dtype=np.float64)
     edges = np.asarray(edges, dtype=np.int64)
     L, R = member_axes(V, edges)
-    k = local_stiffness(L, sections["A"], sections["Iy"], sections["Iz"], sections["J"], sections["E"], sections["G"])
+    Ls = stiffness_lengths(L)
+    k = local_stiffness(Ls, sections["A"], sections["Iy"], sections["Iz"], sections["J"], sections["E"], sections["G"])
     T = _transform(R)
     Ke = np.einsum("eji,ejk,ekl->eil", T, k, T, optimize=True)
     dofs = (6 * edges[:, :, None] + np.arange(6)[None, None, :]).reshape(-1, 12)
@@ -208,7 +223,7 @@ def assemble_frame(V, edges, sections: dict) -> dict:
     n = 6 * V.shape[0]
     K = sp.csc_matrix((Ke.ravel(), (rows, cols)), shape=(n, n))
     K.sum_duplicates()
-    return {"K": K, "Ke": Ke, "k_local": k, "T": T, "L": L, "R": R, "dofs": dofs}
+    return {"K": K, "Ke": Ke, "k_local": k, "T": T, "L": L, "L_stiff": Ls, "R": R, "dofs": dofs}
 
 
 # ------------------------------------------------------------------------------------------------
@@ -436,7 +451,7 @@ def solve_frame(V, edges, sections: dict, supports, loads, member_loads=None, so
     out = {
         "u": U.reshape(nc, nv, 6), "end_forces": f_loc, "end_forces_global": f_glob, "reactions": reactions,
         "axial_force": 0.5 * (N_i + N_j), "axial_force_end": N_end, "moment_max": M_max,
-        "energy": energy, "axial_energy_fraction": frac, "work": work, "L": L, "R": R,
+        "energy": energy, "axial_energy_fraction": frac, "work": work, "L": L, "L_stiff": asm["L_stiff"], "R": R,
         "n_free_dof": len(free), "solver": used_solver, "solve_loads": solve_loads, "k_local": k, "T": T,
         "dofs": dofs, "K": asm["K"], "free": free, "F": F, "q_local": q_loc, "f_eq_local": f_eq_loc,
         "time_assemble_s": t1 - t0, "time_solve_s": t2 - t1, "time_post_s": t3 - t2,

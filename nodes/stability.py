@@ -73,6 +73,7 @@ __all__ = [
     "assemble_geometric",
     "buckling_modes",
     "design_check",
+    "element_counts",
     "frame_stability",
     "geometric_stiffness_local",
     "second_order",
@@ -146,6 +147,20 @@ def subdivide_frame(V, edges, n_sub) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return np.vstack([V, Vi]), es, parent
 
 
+def element_counts(V, edges, n_sub: int, truss=None) -> np.ndarray:
+    """Elements per member in the stability analyses: ``n_sub``, one for cables (``truss``) and for stubs
+    (members shorter than :data:`nodes.fem.STUB_REL` of the median member length)."""
+    from .fem import STUB_REL
+
+    V = np.asarray(V, dtype=np.float64)
+    edges = np.asarray(edges, dtype=np.int64)
+    L = np.linalg.norm(V[edges[:, 1]] - V[edges[:, 0]], axis=1)
+    one = L < STUB_REL * (float(np.median(L)) if L.size else 0.0)
+    if truss is not None:
+        one |= np.asarray(truss, dtype=bool)
+    return np.where(one, 1, int(n_sub))
+
+
 def buckling_modes(solve_loads, KG: sp.spmatrix, n_modes: int = 3, tol: float = 1e-8, v0=None):
     """Smallest positive load factors ``alpha`` of ``(K + alpha K_G) phi = 0`` and their modes.
 
@@ -201,7 +216,7 @@ def _second_order_consistent(asm, F, f_q, q_loc, free, EA, P0, g, *, tol, max_it
     ``eps = (u_j - u_i)/L + q^T g q / (2 L)``, ``N = P0 + EA eps``, internal forces ``f = N (b + g q) + k_b q``,
     symmetric tangent ``k_b + EA/L (b + g q)(b + g q)^T + N g``. Load stepping: the full load first; if
     Newton fails there, increments of ``steps[1]``, then ``steps[2]`` of it."""
-    L, T, k, dofs = asm["L"], asm["T"], asm["k_local"], asm["dofs"]
+    L, Ls, T, k, dofs = asm["L"], asm["L_stiff"], asm["T"], asm["k_local"], asm["dofs"]
     m, n = len(L), asm["K"].shape[0]
     kb = k.copy()
     kb[:, 0, 0] = kb[:, 6, 6] = kb[:, 0, 6] = kb[:, 6, 0] = 0.0
@@ -213,7 +228,7 @@ def _second_order_consistent(asm, F, f_q, q_loc, free, EA, P0, g, *, tol, max_it
     def state(U):
         ql = np.einsum("eij,ej->ei", T, U[dofs])
         gq = np.einsum("eij,ej->ei", g, ql)
-        N = P0 + EA * ((ql[:, 6] - ql[:, 0]) + 0.5 * np.einsum("ei,ei->e", ql, gq)) / L
+        N = P0 + EA * ((ql[:, 6] - ql[:, 0]) + 0.5 * np.einsum("ei,ei->e", ql, gq)) / Ls
         c = b[None, :] + gq
         f = N[:, None] * c + np.einsum("eij,ej->ei", kb, ql)
         return N, c, f
@@ -224,7 +239,7 @@ def _second_order_consistent(asm, F, f_q, q_loc, free, EA, P0, g, *, tol, max_it
             it_total += 1
             N, c, f = state(U)
             R = lam * F - _scatter(dofs, np.einsum("eji,ej->ei", T, f)[None], n)[0]
-            kt = kb + (EA / L)[:, None, None] * c[:, :, None] * c[:, None, :] + N[:, None, None] * g
+            kt = kb + (EA / Ls)[:, None, None] * c[:, :, None] * c[:, None, :] + N[:, None, None] * g
             try:
                 sl, _ = factor_free(assemble_geometric(T, dofs, kt, n), free, solver, diagnose=False)
             except MechanismError:      # tangent not positive definite: beyond the limit point
@@ -294,7 +309,7 @@ def second_order(V, edges, sections, supports, P, q, N0, *, tol: float = 1e-4, m
         F_q = np.asarray(P, dtype=np.float64).ravel() + _scatter(dofs, np.einsum("eji,cej->cei", T, f_q), 6 * nv)[0]
         EA = np.broadcast_to(np.asarray(sections["E"], dtype=np.float64), (m,)) * A
         return _second_order_consistent(asm, F_q, f_q, q_loc, free, EA, P0,
-                                        geometric_stiffness_local(L, np.ones(m), A, Iy, Iz, truss),
+                                        geometric_stiffness_local(asm["L_stiff"], np.ones(m), A, Iy, Iz, truss),
                                         tol=tol, max_iter=max_iter, solver=solver, failed=failed)
     if model != "p_delta":
         raise ValueError(f"model must be 'consistent' or 'p_delta', got {model!r}")
@@ -302,7 +317,7 @@ def second_order(V, edges, sections, supports, P, q, N0, *, tol: float = 1e-4, m
     # step (module docstring: a tangent kept from N0 diverges on coarse shells)
     omega, prev_change, U_prev, it = 1.0, np.inf, None, 0
     for it in range(1, max_iter + 1):
-        kg = geometric_stiffness_local(L, N, A, Iy, Iz, truss)
+        kg = geometric_stiffness_local(asm["L_stiff"], N, A, Iy, Iz, truss)
         try:
             solve_loads, _ = factor_free(asm["K"] + assemble_geometric(T, dofs, kg, 6 * nv), free, solver,
                                          diagnose=False)
@@ -324,7 +339,7 @@ def second_order(V, edges, sections, supports, P, q, N0, *, tol: float = 1e-4, m
         prev_change, U_prev = change, U
         N = N + omega * (N_new - N)
     if converged:  # member forces consistent with the converged axial forces (they differ by <= tol)
-        kg = geometric_stiffness_local(L, N, A, Iy, Iz, truss)
+        kg = geometric_stiffness_local(asm["L_stiff"], N, A, Iy, Iz, truss)
         f_loc, N_i, N_j, N_end, M_max = member_forces(k + kg, T, dofs, U, f_eq_loc, q_loc, L)
         N = 0.5 * (N_i[0] + N_j[0])
     return {"u": U.reshape(nv, 6), "end_forces": f_loc[0], "axial_force": N, "axial_force_end": N_end[0],
@@ -386,7 +401,7 @@ def frame_stability(V, edges, sections, supports, P, q, *, uls, n_sub: int = 4, 
     uls = np.broadcast_to(np.asarray(uls, dtype=bool), (nc,))
     do_buck = uls.copy() if buckling_for is None else uls & np.asarray(buckling_for, dtype=bool)
     truss = np.zeros(m, bool) if truss is None else np.asarray(truss, dtype=bool)
-    Vs, es, parent = subdivide_frame(V, edges, np.where(truss, 1, int(n_sub)))
+    Vs, es, parent = subdivide_frame(V, edges, element_counts(V, edges, n_sub, truss))
     tr_s = truss[parent]
     pre_s = None if prestress is None else np.asarray(prestress, dtype=np.float64)[parent]
     ns = Vs.shape[0]
@@ -415,7 +430,7 @@ def frame_stability(V, edges, sections, supports, P, q, *, uls, n_sub: int = 4, 
     Ke = np.einsum("eji,ejk,ekl->eil", lin["T"], lin["k_local"], lin["T"], optimize=True)
     modes_full = {}
     for c in np.flatnonzero(do_buck):
-        kg = geometric_stiffness_local(lin["L"], N_el[c], A, Iy, Iz, tr_s)
+        kg = geometric_stiffness_local(lin["L_stiff"], N_el[c], A, Iy, Iz, tr_s)
         KG = assemble_geometric(lin["T"], lin["dofs"], kg, 6 * ns)
         start = None if v0 is None else v0.get(int(c))
         if start is not None and len(start) != 6 * ns:
@@ -604,7 +619,7 @@ def design_check(structure: dict, sizing: dict, *, support_condition: str = "pin
                             buckling_for=(None if forces or buckling_for is None else buckling_for) if stability
                             else np.zeros(nc, bool), v0=v0, second_order_forces=forces)
         if stability and forces and sls.any():
-            Vs, es, parent = subdivide_frame(V, edges, n_sub)
+            Vs, es, parent = subdivide_frame(V, edges, element_counts(V, edges, n_sub))
             ns = Vs.shape[0]
             sec_s = {k: (np.asarray(v)[parent] if np.ndim(v) == 1 and len(v) == m else v) for k, v in sec.items()
                      if k in ("A", "Iy", "Iz", "J", "E", "G")}
