@@ -191,30 +191,61 @@ def load_vector(V, edges, loads, member_loads=None) -> np.ndarray:
 
 
 #: members shorter than this fraction of the frame's median member length are stubs (degenerate members a
-#: planarization left, e.g. collapsed to 1e-10 of the edge length): their stiffness (and geometric stiffness)
-#: is that of a member of this length with their own section, a connector that is still far stiffer than its
-#: neighbours, so that the matrices keep the conditioning of the rest of the frame
+#: planarization left, e.g. collapsed to 1e-10 of the edge length): modelled as rigid links (:func:`stub_stiffness`)
 STUB_REL = 1e-2
 
 
-def stiffness_lengths(L) -> np.ndarray:
-    """The lengths the element stiffness uses: ``max(L, STUB_REL median(L))`` (m)."""
+def stub_mask(L) -> np.ndarray:
+    """(m,) bool: the members shorter than ``STUB_REL`` x the median member length."""
     L = np.asarray(L, dtype=np.float64)
-    return np.maximum(L, STUB_REL * float(np.median(L))) if L.size else L
+    return L < STUB_REL * float(np.median(L)) if L.size else np.zeros(0, bool)
+
+
+def stub_stiffness(L, L_ref, A, Iy, Iz, J, E, G) -> np.ndarray:
+    """Local matrices (k,12,12) of stubs as rigid links by penalty: ``C^T diag(kappa) C`` with the six
+    constraints of a rigid link of length L along local x, ``u_j - u_i``, ``v_j - v_i - L (rz_i + rz_j)/2``,
+    ``w_j - w_i + L (ry_i + ry_j)/2`` and ``r_j - r_i`` (its null space: the exact rigid motions of the two
+    ends, so no spurious relative motion), ``kappa`` the axial, shear (12 EI/L^3) and rotational (4 EI/L,
+    GJ/L) stiffness of a member of length ``L_ref`` with the stub's section: far stiffer than the
+    neighbouring members (L_ref = STUB_REL/10 x the median length) without the stub's own 12 EI/L^3 ~ 1e30
+    times theirs, which made the scaled matrix numerically singular."""
+    L, Lr, A, Iy, Iz, J = (np.asarray(x, dtype=np.float64) for x in (L, L_ref, A, Iy, Iz, J))
+    k = L.shape[0]
+    E = np.broadcast_to(np.asarray(E, dtype=np.float64), (k,))
+    G = np.broadcast_to(np.asarray(G, dtype=np.float64), (k,))
+    C = np.zeros((k, 6, 12))
+    for r in range(6):
+        C[:, r, r] = -1.0
+        C[:, r, 6 + r] = 1.0
+    C[:, 1, 5] = C[:, 1, 11] = -0.5 * L
+    C[:, 2, 4] = C[:, 2, 10] = 0.5 * L
+    Imax = np.maximum(Iy, Iz)
+    kap = np.stack([E * A / Lr, 12 * E * Iz / Lr**3, 12 * E * Iy / Lr**3, G * J / Lr, 4 * E * Iy / Lr,
+                    4 * E * Iz / Lr], axis=1)
+    kap[:, 1:3] = np.minimum(kap[:, 1:3], (E * A / Lr)[:, None])       # never stiffer than axially
+    del Imax
+    return np.einsum("kri,kr,krj->kij", C, kap, C)
 
 
 def assemble_frame(V, edges, sections: dict) -> dict:
     """Element matrices and the global stiffness (6 nv x 6 nv, csc) of a rigid-jointed frame.
 
     ``sections``: ``A, Iy, Iz, J`` (m,) arrays (m^2, m^4) and ``E, G`` (Pa, scalar or (m,)).
-    Returns ``{"K", "k_local", "T", "L", "L_stiff", "R", "dofs"}``; ``L_stiff`` (:func:`stiffness_lengths`)
-    the lengths of the stiffness, ``L`` the members' own (loads, force resultants).
+    Returns ``{"K", "k_local", "T", "L", "stub", "R", "dofs"}``; ``stub`` (m,) bool the members modelled
+    as rigid links (:func:`stub_mask`, :func:`stub_stiffness`).
     """
     V = np.asarray(V, dtype=np.float64)
     edges = np.asarray(edges, dtype=np.int64)
     L, R = member_axes(V, edges)
-    Ls = stiffness_lengths(L)
-    k = local_stiffness(Ls, sections["A"], sections["Iy"], sections["Iz"], sections["J"], sections["E"], sections["G"])
+    stub = stub_mask(L)
+    k = local_stiffness(np.where(stub, 1.0, L), sections["A"], sections["Iy"], sections["Iz"], sections["J"],
+                        sections["E"], sections["G"])
+    if stub.any():
+        m = len(L)
+        sec = {x: np.broadcast_to(np.asarray(sections[x], dtype=np.float64), (m,))[stub]
+               for x in ("A", "Iy", "Iz", "J", "E", "G")}
+        k[stub] = stub_stiffness(L[stub], 0.1 * STUB_REL * float(np.median(L)), sec["A"], sec["Iy"], sec["Iz"], sec["J"],
+                                 sec["E"], sec["G"])
     T = _transform(R)
     Ke = np.einsum("eji,ejk,ekl->eil", T, k, T, optimize=True)
     dofs = (6 * edges[:, :, None] + np.arange(6)[None, None, :]).reshape(-1, 12)
@@ -223,7 +254,7 @@ def assemble_frame(V, edges, sections: dict) -> dict:
     n = 6 * V.shape[0]
     K = sp.csc_matrix((Ke.ravel(), (rows, cols)), shape=(n, n))
     K.sum_duplicates()
-    return {"K": K, "Ke": Ke, "k_local": k, "T": T, "L": L, "L_stiff": Ls, "R": R, "dofs": dofs}
+    return {"K": K, "Ke": Ke, "k_local": k, "T": T, "L": L, "stub": stub, "R": R, "dofs": dofs}
 
 
 # ------------------------------------------------------------------------------------------------
@@ -451,7 +482,7 @@ def solve_frame(V, edges, sections: dict, supports, loads, member_loads=None, so
     out = {
         "u": U.reshape(nc, nv, 6), "end_forces": f_loc, "end_forces_global": f_glob, "reactions": reactions,
         "axial_force": 0.5 * (N_i + N_j), "axial_force_end": N_end, "moment_max": M_max,
-        "energy": energy, "axial_energy_fraction": frac, "work": work, "L": L, "L_stiff": asm["L_stiff"], "R": R,
+        "energy": energy, "axial_energy_fraction": frac, "work": work, "L": L, "stub": asm["stub"], "R": R,
         "n_free_dof": len(free), "solver": used_solver, "solve_loads": solve_loads, "k_local": k, "T": T,
         "dofs": dofs, "K": asm["K"], "free": free, "F": F, "q_local": q_loc, "f_eq_local": f_eq_loc,
         "time_assemble_s": t1 - t0, "time_solve_s": t2 - t1, "time_post_s": t3 - t2,

@@ -147,6 +147,14 @@ def subdivide_frame(V, edges, n_sub) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return np.vstack([V, Vi]), es, parent
 
 
+def _kg(asm, N, A, Iy, Iz, truss=None) -> np.ndarray:
+    """Geometric stiffness of the elements of an assembled frame (``asm``: :func:`nodes.fem.assemble_frame`
+    or :func:`nodes.fem.solve_frame` output); zero for stubs (rigid links)."""
+    kg = geometric_stiffness_local(np.where(asm["stub"], 1.0, asm["L"]), N, A, Iy, Iz, truss)
+    kg[asm["stub"]] = 0.0
+    return kg
+
+
 def element_counts(V, edges, n_sub: int, truss=None) -> np.ndarray:
     """Elements per member in the stability analyses: ``n_sub``, one for cables (``truss``) and for stubs
     (members shorter than :data:`nodes.fem.STUB_REL` of the median member length)."""
@@ -216,10 +224,11 @@ def _second_order_consistent(asm, F, f_q, q_loc, free, EA, P0, g, *, tol, max_it
     ``eps = (u_j - u_i)/L + q^T g q / (2 L)``, ``N = P0 + EA eps``, internal forces ``f = N (b + g q) + k_b q``,
     symmetric tangent ``k_b + EA/L (b + g q)(b + g q)^T + N g``. Load stepping: the full load first; if
     Newton fails there, increments of ``steps[1]``, then ``steps[2]`` of it."""
-    L, Ls, T, k, dofs = asm["L"], asm["L_stiff"], asm["T"], asm["k_local"], asm["dofs"]
+    L, T, k, dofs, stub = asm["L"], asm["T"], asm["k_local"], asm["dofs"], asm["stub"]
     m, n = len(L), asm["K"].shape[0]
     kb = k.copy()
-    kb[:, 0, 0] = kb[:, 6, 6] = kb[:, 0, 6] = kb[:, 6, 0] = 0.0
+    kb[~stub, 0, 0] = kb[~stub, 6, 6] = kb[~stub, 0, 6] = kb[~stub, 6, 0] = 0.0   # stubs (rigid links) stay linear
+    EA = np.where(stub, 0.0, EA)
     b = np.zeros(12)
     b[0], b[6] = -1.0, 1.0
     Fn = max(float(np.abs(F[free]).max()), 1e-30)
@@ -228,7 +237,7 @@ def _second_order_consistent(asm, F, f_q, q_loc, free, EA, P0, g, *, tol, max_it
     def state(U):
         ql = np.einsum("eij,ej->ei", T, U[dofs])
         gq = np.einsum("eij,ej->ei", g, ql)
-        N = P0 + EA * ((ql[:, 6] - ql[:, 0]) + 0.5 * np.einsum("ei,ei->e", ql, gq)) / Ls
+        N = P0 + EA * ((ql[:, 6] - ql[:, 0]) + 0.5 * np.einsum("ei,ei->e", ql, gq)) / L
         c = b[None, :] + gq
         f = N[:, None] * c + np.einsum("eij,ej->ei", kb, ql)
         return N, c, f
@@ -239,7 +248,7 @@ def _second_order_consistent(asm, F, f_q, q_loc, free, EA, P0, g, *, tol, max_it
             it_total += 1
             N, c, f = state(U)
             R = lam * F - _scatter(dofs, np.einsum("eji,ej->ei", T, f)[None], n)[0]
-            kt = kb + (EA / Ls)[:, None, None] * c[:, :, None] * c[:, None, :] + N[:, None, None] * g
+            kt = kb + (EA / L)[:, None, None] * c[:, :, None] * c[:, None, :] + N[:, None, None] * g
             try:
                 sl, _ = factor_free(assemble_geometric(T, dofs, kt, n), free, solver, diagnose=False)
             except MechanismError:      # tangent not positive definite: beyond the limit point
@@ -309,7 +318,7 @@ def second_order(V, edges, sections, supports, P, q, N0, *, tol: float = 1e-4, m
         F_q = np.asarray(P, dtype=np.float64).ravel() + _scatter(dofs, np.einsum("eji,cej->cei", T, f_q), 6 * nv)[0]
         EA = np.broadcast_to(np.asarray(sections["E"], dtype=np.float64), (m,)) * A
         return _second_order_consistent(asm, F_q, f_q, q_loc, free, EA, P0,
-                                        geometric_stiffness_local(asm["L_stiff"], np.ones(m), A, Iy, Iz, truss),
+                                        _kg(asm, np.ones(m), A, Iy, Iz, truss),
                                         tol=tol, max_iter=max_iter, solver=solver, failed=failed)
     if model != "p_delta":
         raise ValueError(f"model must be 'consistent' or 'p_delta', got {model!r}")
@@ -317,7 +326,7 @@ def second_order(V, edges, sections, supports, P, q, N0, *, tol: float = 1e-4, m
     # step (module docstring: a tangent kept from N0 diverges on coarse shells)
     omega, prev_change, U_prev, it = 1.0, np.inf, None, 0
     for it in range(1, max_iter + 1):
-        kg = geometric_stiffness_local(asm["L_stiff"], N, A, Iy, Iz, truss)
+        kg = _kg(asm, N, A, Iy, Iz, truss)
         try:
             solve_loads, _ = factor_free(asm["K"] + assemble_geometric(T, dofs, kg, 6 * nv), free, solver,
                                          diagnose=False)
@@ -339,7 +348,7 @@ def second_order(V, edges, sections, supports, P, q, N0, *, tol: float = 1e-4, m
         prev_change, U_prev = change, U
         N = N + omega * (N_new - N)
     if converged:  # member forces consistent with the converged axial forces (they differ by <= tol)
-        kg = geometric_stiffness_local(asm["L_stiff"], N, A, Iy, Iz, truss)
+        kg = _kg(asm, N, A, Iy, Iz, truss)
         f_loc, N_i, N_j, N_end, M_max = member_forces(k + kg, T, dofs, U, f_eq_loc, q_loc, L)
         N = 0.5 * (N_i[0] + N_j[0])
     return {"u": U.reshape(nv, 6), "end_forces": f_loc[0], "axial_force": N, "axial_force_end": N_end[0],
@@ -430,7 +439,7 @@ def frame_stability(V, edges, sections, supports, P, q, *, uls, n_sub: int = 4, 
     Ke = np.einsum("eji,ejk,ekl->eil", lin["T"], lin["k_local"], lin["T"], optimize=True)
     modes_full = {}
     for c in np.flatnonzero(do_buck):
-        kg = geometric_stiffness_local(lin["L_stiff"], N_el[c], A, Iy, Iz, tr_s)
+        kg = _kg(lin, N_el[c], A, Iy, Iz, tr_s)
         KG = assemble_geometric(lin["T"], lin["dofs"], kg, 6 * ns)
         start = None if v0 is None else v0.get(int(c))
         if start is not None and len(start) != 6 * ns:

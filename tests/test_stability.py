@@ -480,3 +480,43 @@ def test_second_order_on_a_coarse_gridshell():
     assert max(d.values()) < 1e-2, d
     # and the second-order effect is much larger than that agreement
     assert rel(lin_i["u"][0][:, :3], u_p[:, :3]) > 0.05
+
+
+@pytest.mark.parametrize("rel", [1e-10, 1e-6])
+def test_stub_member_is_a_rigid_link(rel):
+    """A free joint of the small gridshell doubled into two vertices joined by a stub of ``rel`` x the
+    member length (what an unwelded planarization leaves; the new vertex takes the joint's two x-members):
+    the linear solution, alpha_cr (members split in 2, the stub one element, no geometric stiffness) and
+    the second-order solution (consistent model, perfect geometry) equal those of the intact
+    gridshell at its joints (translations 2e-4, rotations 2e-3 of the largest, alpha_cr 1e-3). With the
+    stub as a beam element (12 EI/L^3 ~ 1e30 times its neighbours') the subdivided frame was a
+    numerical mechanism."""
+    from nodes.fem import STUB_REL, assemble_frame
+
+    V, e, sec, sup, P = small_gridshell()
+    m, nv = len(e), len(V)
+    j = 5                                              # a free interior joint
+    L0 = np.linalg.norm(V[e[0, 1]] - V[e[0, 0]])
+    V2 = np.vstack([V, V[j] + rel * L0 * np.array([0.6, 0.8, 0.0])])
+    e2 = e.copy()
+    moved = np.flatnonzero((e[:, 0] == j) | (e[:, 1] == j))[:2]
+    e2[moved] = np.where(e2[moved] == j, nv, e2[moved])
+    e2 = np.vstack([e2, [j, nv]])
+    sec2 = {k: (np.r_[v, v[0]] if np.ndim(v) else v) for k, v in sec.items()}
+    sup2 = np.vstack([sup, np.zeros((1, 6), bool)])
+    P2 = np.vstack([P, np.zeros((1, 6))])
+    assert rel < STUB_REL and assemble_frame(V2, e2, sec2)["stub"].tolist() == [False] * m + [True]
+
+    def close(a, b):
+        d = np.abs(a - b)
+        return (d[:, :3].max() < 2e-4 * np.abs(b[:, :3]).max()) and (d[:, 3:].max() < 2e-3 * np.abs(b[:, 3:]).max())
+    l1, l2 = solve_frame(V, e, sec, sup, P), solve_frame(V2, e2, sec2, sup2, P2)
+    assert close(l2["u"][0][:nv], l1["u"][0])
+    # second order always, on the perfect geometry (the square grid's first two modes are a degenerate pair:
+    # the stub may pick another mode of the pair as the imperfection)
+    kw = {"uls": [True], "n_sub": 2, "imperfection": 0.0, "first_order_limit": 1e9}
+    s1 = frame_stability(V, e, sec, sup, P[None], np.zeros((1, m, 3)), **kw)
+    s2 = frame_stability(V2, e2, sec2, sup2, P2[None], np.zeros((1, m + 1, 3)), **kw)
+    assert abs(s2["alpha_cr"][0, 0] / s1["alpha_cr"][0, 0] - 1) < 1e-3
+    assert s1["second_order"][0] and s1["converged"][0] and s2["converged"][0]
+    assert close(s2["u"][0][:nv], s1["u"][0])
