@@ -694,7 +694,12 @@ def stability_params() -> dict:
                                      doc="elements per member in the buckling and second-order analyses"),
         "imperfection_ratio": Param("float", default=300.0, min=10.0, unit="1",
                                     doc="amplitude of the equivalent imperfection in the first buckling mode: "
-                                        "span / ratio (m)"),
+                                        "span / ratio (m), at the mode's peak translation"),
+        "imperfection_rule": Param("str", default="span_ratio", choices=("span_ratio", "en1993"), unit="",
+                                   doc="'span_ratio': the amplitude span / imperfection_ratio; 'en1993': the unique "
+                                       "global and local imperfection of EN 1993-1-1 5.3.2(11) (amplitude from the "
+                                       "critical cross-section's slenderness, buckling curve and the mode's curvature "
+                                       "there; span / imperfection_ratio where it gives none; not with bracing cables)"),
         "first_order_limit": Param("float", default=10.0, min=1.0, unit="1",
                                    doc="alpha_cr at or above which first-order forces are used (EN 1993-1-1 5.2.1(3))"),
     }
@@ -739,7 +744,7 @@ class FEMCheck(Node):
     def run(self, ctx, structure, sizing, support_condition, load_cases, panel_load_source,
             displacement_limit_ratio, span, solver, combinations, gamma_g, gamma_q, pattern_loads,
             permanent_area_load_n_per_m2, stability, min_alpha_cr, elements_per_member, imperfection_ratio,
-            first_order_limit):
+            imperfection_rule, first_order_limit):
         from .stability import design_check
 
         if len(sizing["outer_diameter"]) != len(structure["edges"]):
@@ -755,7 +760,7 @@ class FEMCheck(Node):
                              permanent_area_load=permanent_area_load_n_per_m2, panel_load_source=panel_load_source,
                              displacement_limit_ratio=displacement_limit_ratio, span=span, stability=stability,
                              n_sub=elements_per_member, imperfection_ratio=imperfection_ratio,
-                             first_order_limit=first_order_limit, solver=solver)
+                             imperfection_rule=imperfection_rule, first_order_limit=first_order_limit, solver=solver)
         except MechanismError as e:
             raise NodeError(str(e), input="structure",
                             hint="check the supports (BoundaryInput) or use support_condition='fixed'") from None

@@ -271,7 +271,8 @@ def size_iterative(structure: dict, *, grade="S355", section_kind="hot_finished"
                    displacement_limit_ratio=300.0, span=None, support_condition="pinned", load_cases=None,
                    panel_load_source="area_load", solver="auto", progress=None, design="combinations",
                    combinations=None, gamma_g=1.35, gamma_q=1.5, patterns=True, permanent_area_load=None,
-                   stability=True, min_alpha_cr=3.0, n_sub=2, imperfection_ratio=300.0, first_order_limit=10.0,
+                   stability=True, min_alpha_cr=3.0, n_sub=2, imperfection_ratio=300.0, imperfection_rule="span_ratio",
+                   first_order_limit=10.0,
                    stability_iterations=40, trim_rounds=0, bracing="none", cable_pretension_ratio=0.15) -> dict:
     """Iterative sizing (module docstring): strength loop, then the displacement loop, then (with
     ``stability``) the stability loop.
@@ -320,7 +321,7 @@ def size_iterative(structure: dict, *, grade="S355", section_kind="hot_finished"
               "displacement_limit_ratio": displacement_limit_ratio, "span": span, "solver": solver}
     dc_kw = dict(fem_kw, combinations=combinations, gamma_g=gamma_g, gamma_q=gamma_q, patterns=patterns,
                  permanent_area_load=permanent_area_load, n_sub=n_sub, imperfection_ratio=imperfection_ratio,
-                 first_order_limit=first_order_limit)
+                 imperfection_rule=imperfection_rule, first_order_limit=first_order_limit)
     m = len(L)
     V = np.asarray(structure["V"], dtype=np.float64)
     cables = bracing_cables(structure, bracing)
@@ -610,7 +611,7 @@ class MemberSizing(Node):
             buckling_length, c_m, max_utilization, min_section, allowed_sections, displacement_limit_ratio, span,
             max_iterations, displacement_iterations, support_condition, load_cases, panel_load_source,
             stability_iterations, bracing, cable_pretension_ratio, trim_rounds, combinations, gamma_g, gamma_q, pattern_loads, permanent_area_load_n_per_m2,
-            stability, min_alpha_cr, elements_per_member, imperfection_ratio, first_order_limit):
+            stability, min_alpha_cr, elements_per_member, imperfection_ratio, imperfection_rule, first_order_limit):
         common = {"grade": grade, "section_kind": section_kind, "gamma_m0": gamma_m0, "gamma_m1": gamma_m1,
                       "buckling_length_factor": buckling_length_factor, "buckling_length": buckling_length,
                       "min_section": min_section, "allowed_sections": allowed_sections, "max_utilization": max_utilization,
@@ -629,8 +630,8 @@ class MemberSizing(Node):
                                      combinations=combinations, gamma_g=gamma_g, gamma_q=gamma_q,
                                      patterns=pattern_loads, permanent_area_load=permanent_area_load_n_per_m2,
                                      stability=stability, min_alpha_cr=min_alpha_cr, n_sub=elements_per_member,
-                                     imperfection_ratio=imperfection_ratio, first_order_limit=first_order_limit,
-                                     stability_iterations=stability_iterations, trim_rounds=trim_rounds,
+                                     imperfection_ratio=imperfection_ratio, imperfection_rule=imperfection_rule,
+                                     first_order_limit=first_order_limit, stability_iterations=stability_iterations, trim_rounds=trim_rounds,
                                      bracing=bracing, cable_pretension_ratio=cable_pretension_ratio)
         except MechanismError as e:
             raise NodeError(str(e), input="structure") from None

@@ -147,6 +147,49 @@ def subdivide_frame(V, edges, n_sub) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return np.vstack([V, Vi]), es, parent
 
 
+def unique_imperfection_scale(phi, k_local, T, dofs, N, alpha_cr, A, W, f_y, alpha, gamma_m1=1.0, stub=None):
+    """EN 1993-1-1 5.3.2(11): the factor ``s`` of the unique global and local imperfection
+    ``eta_init = s eta_cr`` in the shape of the buckling mode ``phi`` (full DOF vector), ``s = e0 N_cr /
+    (E I |eta_cr''|)`` at the critical cross-section, with
+
+        e0 = alpha (lambda - 0.2) M_Rk / N_Rk (1 - chi lambda^2 / gamma_M1) / (1 - chi lambda^2),
+        lambda = sqrt(alpha_ult,k / alpha_cr),
+
+    ``alpha_ult,k = N_Rk / N_Ed`` (no buckling) of the critical cross-section, ``N_Rk = A f_y``. The
+    critical cross-section (EN 1993-1-1 leaves its choice open): the compressed element with the largest
+    ``N_Ed / N_Rk x M_e``, ``M_e`` the mode's bending moment there (an element the mode does not bend is not
+    critical for it; for a uniform column: mid-span), ``M_Rk = W f_y``, ``chi`` the buckling curve's reduction at ``lambda``
+    (imperfection factor ``alpha``), ``N_cr = alpha_cr N_Ed`` there and ``E I eta_cr''`` the bending moment of
+    the mode at that element (the larger end value of ``k_local T phi``, which is exact for the cubic element).
+    ``N`` (ms,) element axial forces of the combination (tension positive), the section arrays (ms,) per
+    element. Returns ``(s, e0, element)``; ``s`` nan without compression or where the mode does not bend the
+    critical cross-section."""
+    N = np.asarray(N, dtype=np.float64)
+    comp = N < 0
+    if stub is not None:
+        comp &= ~np.asarray(stub, dtype=bool)
+    if not comp.any() or not np.isfinite(alpha_cr) or alpha_cr <= 0:
+        return float("nan"), float("nan"), -1
+    A, W, alpha = (np.broadcast_to(np.asarray(x, dtype=np.float64), N.shape) for x in (A, W, alpha))
+    NRk = A * f_y
+    a_ult = np.where(comp, NRk / np.where(comp, -N, 1.0), np.inf)
+    fm = np.einsum("eij,ej->ei", k_local, np.einsum("eij,ej->ei", T, np.asarray(phi, dtype=np.float64)[dofs]))
+    Me = np.maximum(np.hypot(fm[:, 4], fm[:, 5]), np.hypot(fm[:, 10], fm[:, 11]))
+    score = np.where(comp, Me / a_ult, -np.inf)
+    e = int(np.argmax(score))
+    if not score[e] > 0:
+        return float("nan"), float("nan"), -1
+    lam = float(np.sqrt(a_ult[e] / alpha_cr))
+    if lam <= 0.2:
+        return 0.0, 0.0, e
+    ph = 0.5 * (1.0 + alpha[e] * (lam - 0.2) + lam**2)
+    chi = min(1.0, 1.0 / (ph + np.sqrt(max(ph**2 - lam**2, 0.0))))
+    c = chi * lam**2
+    ratio = 1.0 if gamma_m1 == 1.0 or abs(1.0 - c) < 1e-12 else (1.0 - c / gamma_m1) / (1.0 - c)
+    e0 = float(alpha[e] * (lam - 0.2) * W[e] / A[e] * ratio)
+    return e0 * alpha_cr * float(-N[e]) / float(Me[e]), e0, e
+
+
 def _kg(asm, N, A, Iy, Iz, truss=None) -> np.ndarray:
     """Geometric stiffness of the elements of an assembled frame (``asm``: :func:`nodes.fem.assemble_frame`
     or :func:`nodes.fem.solve_frame` output); zero for stubs (rigid links)."""
@@ -376,7 +419,7 @@ def _per_member(values_elem: np.ndarray, parent: np.ndarray, m: int, how: str) -
 def frame_stability(V, edges, sections, supports, P, q, *, uls, n_sub: int = 4, n_modes: int = 3,
                     imperfection: float = 0.0, first_order_limit: float = 10.0, second_order_tol: float = 1e-4,
                     solver: str = "auto", buckling_for=None, v0=None, second_order_forces: bool = True,
-                    truss=None, prestress=None) -> dict:
+                    truss=None, prestress=None, imperfection_rule: str = "amplitude") -> dict:
     """Linear buckling per ULS combination and (where ``alpha_cr < first_order_limit``) second-order
     forces with an equivalent imperfection of amplitude ``imperfection`` (m) in the shape of the
     combination's first mode (EN 1993-1-1 5.2.1(3), 5.3.2(11); docs/structural.md).
@@ -388,7 +431,11 @@ def frame_stability(V, edges, sections, supports, P, q, *, uls, n_sub: int = 4, 
     {combination: full mode vector} start vectors of the eigen solver (``modes_full`` of a previous call).
     ``second_order_forces=False`` skips the second-order analyses (buckling only; forces first-order).
     ``truss`` (m,) bool: cables (one element, string geometric stiffness); ``prestress`` (m,) N: their
-    pretension (an initial axial force, in every combination).
+    pretension (an initial axial force, in every combination). ``imperfection_rule``: ``"amplitude"`` (the
+    mode scaled to ``imperfection`` m at its peak translation) or ``"en1993"`` (the unique imperfection of
+    EN 1993-1-1 5.3.2(11), :func:`unique_imperfection_scale`, from ``sections`` ``W``, ``f_y``, ``alpha``,
+    ``gamma_m1``; ``imperfection`` where the rule gives none: no compression or no bending at the critical
+    cross-section). Output ``imperfection_m`` (nc,): the amplitude used (peak translation, m; nan: none).
 
     Returns per combination (leading axis nc): ``alpha_cr`` (nc, n_modes) ascending (inf: no
     compression; nan: not analysed), ``second_order`` (nc,) bool, ``converged`` (nc,) bool,
@@ -430,7 +477,7 @@ def frame_stability(V, edges, sections, supports, P, q, *, uls, n_sub: int = 4, 
         "axial_force_first_order": _per_member(lin["axial_force_end"], parent, m, "absmax"),
         "moment_max_first_order": _per_member(lin["moment_max"], parent, m, "max"),
         "u_first_order": lin["u"][:, :nv].copy(), "mode": np.zeros((nc, nv, 3)), "mode_energy": np.zeros((nc, m)),
-        "n_dof": int(lin["n_free_dof"]), "solver": lin["solver"],
+        "n_dof": int(lin["n_free_dof"]), "solver": lin["solver"], "imperfection_m": np.full(nc, np.nan),
     }
     out["axial_force_end"] = out["axial_force_first_order"].copy()
     out["moment_max"] = out["moment_max_first_order"].copy()
@@ -467,11 +514,24 @@ def frame_stability(V, edges, sections, supports, P, q, *, uls, n_sub: int = 4, 
             out["moment_max"][c] = np.inf
             out["converged"][c] = False
             continue
-        phi = modes_full[c].reshape(ns, 6)[:, :3]
-        phi = phi / max(float(np.linalg.norm(phi, axis=1).max()), 1e-300)   # amplitude e0 at the peak, any node
+        peak = max(float(np.linalg.norm(modes_full[c].reshape(ns, 6)[:, :3], axis=1).max()), 1e-300)
+        phi = modes_full[c].reshape(ns, 6)[:, :3] / peak                     # amplitude e0 at the peak, any node
+        amp = imperfection
+        if imperfection_rule == "en1993":
+            sc, _, _ = unique_imperfection_scale(
+                modes_full[c], lin["k_local"], lin["T"], lin["dofs"], N_el[c], a, sec_s["A"],
+                np.asarray(sections["W"], dtype=np.float64)[parent] if np.ndim(sections["W"]) else sections["W"],
+                float(sections["f_y"]), np.broadcast_to(np.asarray(sections.get("alpha", 0.21), dtype=np.float64),
+                                                        (m,))[parent],
+                float(sections.get("gamma_m1", 1.0)), lin["stub"])
+            if np.isfinite(sc):
+                amp = sc * peak
+        elif imperfection_rule != "amplitude":
+            raise ValueError(f"imperfection_rule must be 'amplitude' or 'en1993', got {imperfection_rule!r}")
+        out["imperfection_m"][c] = amp
         # sign: the imperfection points the way the first-order displacements go (the unfavourable side)
         sgn = 1.0 if np.sum(phi * lin["u"][c][:, :3]) >= 0 else -1.0
-        Vimp = Vs + sgn * imperfection * phi
+        Vimp = Vs + sgn * amp * phi
         so = second_order(Vimp, es, sec_s, sup_s, Ps[c], qs[c], N_el[c], tol=second_order_tol, solver=solver,
                           initial_axial_force=pre_s, truss=tr_s)
         out["axial_force_end"][c] = _per_member(so["axial_force_end"], parent, m, "absmax")
@@ -572,7 +632,7 @@ def design_check(structure: dict, sizing: dict, *, support_condition: str = "pin
                  permanent_area_load=None, panel_load_source: str = "area_load", displacement_limit_ratio: float = 300.0,
                  span=None, stability: bool = True, n_sub: int = 2, n_modes: int = 3,
                  imperfection_ratio: float = 300.0, first_order_limit: float = 10.0, solver: str = "auto",
-                 v0=None, forces: bool = True, buckling_for=None) -> dict:
+                 v0=None, forces: bool = True, buckling_for=None, imperfection_rule: str = "span_ratio") -> dict:
     """EN 1990 combinations, linear buckling, second-order forces and EC3 member checks of a sized
     Structure (docs/structural.md).
 
@@ -580,7 +640,9 @@ def design_check(structure: dict, sizing: dict, *, support_condition: str = "pin
     ``stability``: per ULS combination the elastic critical load factor (members split in ``n_sub``),
     and where ``alpha_cr < first_order_limit`` the second-order forces on the geometry with an
     equivalent imperfection in the combination's first mode, amplitude ``span / imperfection_ratio``
-    (EN 1993-1-1 5.2.1(3), 5.3.2(11) with a documented amplitude). Member checks
+    (EN 1993-1-1 5.2.1(3), 5.3.2(11) with a documented amplitude), or with ``imperfection_rule="en1993"``
+    the unique imperfection of 5.3.2(11) (:func:`unique_imperfection_scale`; not with bracing cables, which
+    keep the span ratio). Member checks
     (:func:`nodes.sections.member_utilization`, buckling length = the Sizing's, default the member length)
     on those forces. SLS: largest displacement of the SLS combinations (second-order where their
     alpha_cr < first_order_limit, with no imperfection) against ``span / displacement_limit_ratio``.
@@ -623,8 +685,11 @@ def design_check(structure: dict, sizing: dict, *, support_condition: str = "pin
                                      forces=forces)
     else:
         cab = None
+        if imperfection_rule not in ("span_ratio", "en1993"):
+            raise ValueError(f"imperfection_rule must be 'span_ratio' or 'en1993', got {imperfection_rule!r}")
         r = frame_stability(V, edges, sec, sup, lc["P"], lc["q"], uls=uls, n_sub=n_sub if stability else 1,
                             n_modes=n_modes, imperfection=e0, first_order_limit=first_order_limit, solver=solver,
+                            imperfection_rule="en1993" if imperfection_rule == "en1993" else "amplitude",
                             buckling_for=(None if forces or buckling_for is None else buckling_for) if stability
                             else np.zeros(nc, bool), v0=v0, second_order_forces=forces)
         if stability and forces and sls.any():
@@ -677,7 +742,9 @@ def design_check(structure: dict, sizing: dict, *, support_condition: str = "pin
         "combination_max_displacement": disp, "buckling_mode": mode, "buckling_alpha_cr": a_b,
         "buckling_combination": cb, "mode_energy": energy, "mode_energy_combinations": r["mode_energy"],
         "second_order": r["second_order"],
-        "second_order_converged": r["converged"], "imperfection_m": e0, "split_source": lc["basic"]["split_source"],
+        "second_order_converged": r["converged"],
+        "imperfection_m": (float(np.nanmax(r["imperfection_m"])) if np.isfinite(r.get("imperfection_m", [np.nan])).any()
+                           else e0), "imperfection_combinations": r.get("imperfection_m"), "split_source": lc["basic"]["split_source"],
         "sections": sec, "member_length": L, "n_dof": r["n_dof"], "combinations": lc["combinations"],
         "time_linear_s": r["time_linear_s"], "time_buckling_s": r["time_buckling_s"],
         "time_second_order_s": r["time_second_order_s"], "modes_full": r["modes_full"],

@@ -520,3 +520,39 @@ def test_stub_member_is_a_rigid_link(rel):
     assert abs(s2["alpha_cr"][0, 0] / s1["alpha_cr"][0, 0] - 1) < 1e-3
     assert s1["second_order"][0] and s1["converged"][0] and s2["converged"][0]
     assert close(s2["u"][0][:nv], s1["u"][0])
+
+
+@pytest.mark.parametrize("L", [2.5, 5.0])
+def test_en1993_unique_imperfection_reproduces_the_buckling_curve(L):
+    """EN 1993-1-1 5.3.2(11) on a pinned CHS column: the unique imperfection's amplitude is e0 =
+    alpha (lambda - 0.2) M_Rk/N_Rk (its mode is the half sine, N_cr,m / (E I eta'') = 1 / amplitude), and
+    under N = chi N_Rk (curve a, gamma_M1 = 1) the second-order cross-section check N/N_Rk + M/M_Rk on the
+    imperfect column is 1: the imperfection reproduces the buckling curve (within 1 %, 16 elements; the
+    mode's end moments of the cubic elements carry a discretization error of 1.2 % at 8)."""
+    from nodes.sections import buckling_reduction, chs_properties
+
+    p = chs_properties(0.0889, 0.004)
+    f_y, a_imp = 355e6, 0.21
+    sec = {"A": np.array([p["A"]]), "Iy": np.array([p["I"]]), "Iz": np.array([p["I"]]), "J": np.array([p["I_t"]]),
+           "E": E, "G": G, "W": np.array([p["W_pl"] if "W_pl" in p else p["W"]]), "f_y": f_y,
+           "alpha": np.array([a_imp]), "gamma_m1": 1.0}
+    W = float(sec["W"][0])
+    chi, lam = buckling_reduction(L, p["i"], E, f_y, a_imp)
+    NRk = p["A"] * f_y
+    Ned = float(chi) * NRk
+    V = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, L]])
+    sup = np.zeros((2, 6), bool)
+    sup[0, [0, 1, 2, 5]] = True
+    sup[1, :2] = True
+    F = np.zeros((1, 2, 6))
+    F[0, 1, 2] = -Ned
+    r = frame_stability(V, np.array([[0, 1]]), sec, sup, F, np.zeros((1, 1, 3)), uls=[True], n_sub=16,
+                        imperfection=0.0, imperfection_rule="en1993", first_order_limit=1e9)
+    alpha_cr = r["alpha_cr"][0, 0]
+    assert abs(alpha_cr * Ned / (np.pi**2 * E * p["I"] / L**2) - 1) < 1e-3
+    assert abs(np.sqrt(NRk / (alpha_cr * Ned)) / float(lam) - 1) < 1e-3
+    e0 = a_imp * (float(lam) - 0.2) * W / p["A"]
+    assert abs(r["imperfection_m"][0] / e0 - 1) < 1e-2, (r["imperfection_m"][0], e0)
+    assert r["converged"][0]
+    util = Ned / NRk + r["moment_max"][0, 0] / (W * f_y)
+    assert abs(util - 1) < 1e-2, util
