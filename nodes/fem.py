@@ -191,16 +191,62 @@ def load_vector(V, edges, loads, member_loads=None) -> np.ndarray:
     return P + _scatter(dofs, f_glob, 6 * nv)
 
 
+#: members shorter than this fraction of the frame's median member length are stubs (degenerate members a
+#: planarization left, e.g. collapsed to 1e-10 of the edge length): modelled as rigid links (:func:`stub_stiffness`)
+STUB_REL = 1e-2
+
+
+def stub_mask(L) -> np.ndarray:
+    """(m,) bool: the members shorter than ``STUB_REL`` x the median member length."""
+    L = np.asarray(L, dtype=np.float64)
+    return L < STUB_REL * float(np.median(L)) if L.size else np.zeros(0, bool)
+
+
+def stub_stiffness(L, L_ref, A, Iy, Iz, J, E, G) -> np.ndarray:
+    """Local matrices (k,12,12) of stubs as rigid links by penalty: ``C^T diag(kappa) C`` with the six
+    constraints of a rigid link of length L along local x, ``u_j - u_i``, ``v_j - v_i - L (rz_i + rz_j)/2``,
+    ``w_j - w_i + L (ry_i + ry_j)/2`` and ``r_j - r_i`` (its null space: the exact rigid motions of the two
+    ends, so no spurious relative motion), ``kappa`` the axial, shear (12 EI/L^3) and rotational (4 EI/L,
+    GJ/L) stiffness of a member of length ``L_ref`` with the stub's section: far stiffer than the
+    neighbouring members (L_ref = STUB_REL/10 x the median length) without the stub's own 12 EI/L^3 ~ 1e30
+    times theirs, which made the scaled matrix numerically singular."""
+    L, Lr, A, Iy, Iz, J = (np.asarray(x, dtype=np.float64) for x in (L, L_ref, A, Iy, Iz, J))
+    k = L.shape[0]
+    E = np.broadcast_to(np.asarray(E, dtype=np.float64), (k,))
+    G = np.broadcast_to(np.asarray(G, dtype=np.float64), (k,))
+    C = np.zeros((k, 6, 12))
+    for r in range(6):
+        C[:, r, r] = -1.0
+        C[:, r, 6 + r] = 1.0
+    C[:, 1, 5] = C[:, 1, 11] = -0.5 * L
+    C[:, 2, 4] = C[:, 2, 10] = 0.5 * L
+    Imax = np.maximum(Iy, Iz)
+    kap = np.stack([E * A / Lr, 12 * E * Iz / Lr**3, 12 * E * Iy / Lr**3, G * J / Lr, 4 * E * Iy / Lr,
+                    4 * E * Iz / Lr], axis=1)
+    kap[:, 1:3] = np.minimum(kap[:, 1:3], (E * A / Lr)[:, None])       # never stiffer than axially
+    del Imax
+    return np.einsum("kri,kr,krj->kij", C, kap, C)
+
+
 def assemble_frame(V, edges, sections: dict) -> dict:
     """Element matrices and the global stiffness (6 nv x 6 nv, csc) of a rigid-jointed frame.
 
     ``sections``: ``A, Iy, Iz, J`` (m,) arrays (m^2, m^4) and ``E, G`` (Pa, scalar or (m,)).
-    Returns ``{"K", "k_local", "T", "L", "R", "dofs"}``.
+    Returns ``{"K", "k_local", "T", "L", "stub", "R", "dofs"}``; ``stub`` (m,) bool the members modelled
+    as rigid links (:func:`stub_mask`, :func:`stub_stiffness`).
     """
     V = np.asarray(V, dtype=np.float64)
     edges = np.asarray(edges, dtype=np.int64)
     L, R = member_axes(V, edges)
-    k = local_stiffness(L, sections["A"], sections["Iy"], sections["Iz"], sections["J"], sections["E"], sections["G"])
+    stub = stub_mask(L)
+    k = local_stiffness(np.where(stub, 1.0, L), sections["A"], sections["Iy"], sections["Iz"], sections["J"],
+                        sections["E"], sections["G"])
+    if stub.any():
+        m = len(L)
+        sec = {x: np.broadcast_to(np.asarray(sections[x], dtype=np.float64), (m,))[stub]
+               for x in ("A", "Iy", "Iz", "J", "E", "G")}
+        k[stub] = stub_stiffness(L[stub], 0.1 * STUB_REL * float(np.median(L)), sec["A"], sec["Iy"], sec["Iz"], sec["J"],
+                                 sec["E"], sec["G"])
     T = _transform(R)
     Ke = np.einsum("eji,ejk,ekl->eil", T, k, T, optimize=True)
     dofs = (6 * edges[:, :, None] + np.arange(6)[None, None, :]).reshape(-1, 12)
@@ -209,7 +255,7 @@ def assemble_frame(V, edges, sections: dict) -> dict:
     n = 6 * V.shape[0]
     K = sp.csc_matrix((Ke.ravel(), (rows, cols)), shape=(n, n))
     K.sum_duplicates()
-    return {"K": K, "Ke": Ke, "k_local": k, "T": T, "L": L, "R": R, "dofs": dofs}
+    return {"K": K, "Ke": Ke, "k_local": k, "T": T, "L": L, "stub": stub, "R": R, "dofs": dofs}
 
 
 # ------------------------------------------------------------------------------------------------
@@ -328,6 +374,12 @@ def member_forces(k_el, T, dofs, U, f_eq_loc, q_loc, L, samples: int = 21):
     with np.errstate(over="ignore", invalid="ignore"):  # inf displacements (no second-order equilibrium)
         ul = np.einsum("eij,cej->cei", T, U[:, dofs])
         f_loc = np.einsum("eij,cej->cei", k_el, ul) - f_eq_loc
+    return force_resultants(f_loc, q_loc, L, samples)
+
+
+def force_resultants(f_loc, q_loc, L, samples: int = 21):
+    """``(f_loc, N_i, N_j, N_end, M_max)`` of :func:`member_forces` from given local end forces (nc,m,12)."""
+    with np.errstate(over="ignore", invalid="ignore"):
         N_i, N_j = -f_loc[..., 0], f_loc[..., 6]
         N_end = np.where(np.abs(N_j) > np.abs(N_i), N_j, N_i)
         xs = np.linspace(0.0, 1.0, samples)[:, None, None] * L[None, None, :]
@@ -431,7 +483,7 @@ def solve_frame(V, edges, sections: dict, supports, loads, member_loads=None, so
     out = {
         "u": U.reshape(nc, nv, 6), "end_forces": f_loc, "end_forces_global": f_glob, "reactions": reactions,
         "axial_force": 0.5 * (N_i + N_j), "axial_force_end": N_end, "moment_max": M_max,
-        "energy": energy, "axial_energy_fraction": frac, "work": work, "L": L, "R": R,
+        "energy": energy, "axial_energy_fraction": frac, "work": work, "L": L, "stub": asm["stub"], "R": R,
         "n_free_dof": len(free), "solver": used_solver, "solve_loads": solve_loads, "k_local": k, "T": T,
         "dofs": dofs, "K": asm["K"], "free": free, "F": F, "q_local": q_loc, "f_eq_local": f_eq_loc,
         "time_assemble_s": t1 - t0, "time_solve_s": t2 - t1, "time_post_s": t3 - t2,
@@ -626,7 +678,12 @@ def stability_params() -> dict:
                                      doc="elements per member in the buckling and second-order analyses"),
         "imperfection_ratio": Param("float", default=300.0, min=10.0, unit="1",
                                     doc="amplitude of the equivalent imperfection in the first buckling mode: "
-                                        "span / ratio (m)"),
+                                        "span / ratio (m), at the mode's peak translation"),
+        "imperfection_rule": Param("str", default="span_ratio", choices=("span_ratio", "en1993"), unit="",
+                                   doc="'span_ratio': the amplitude span / imperfection_ratio; 'en1993': the unique "
+                                       "global and local imperfection of EN 1993-1-1 5.3.2(11) (amplitude from the "
+                                       "critical cross-section's slenderness, buckling curve and the mode's curvature "
+                                       "there; span / imperfection_ratio where it gives none; not with bracing cables)"),
         "first_order_limit": Param("float", default=10.0, min=1.0, unit="1",
                                    doc="alpha_cr at or above which first-order forces are used (EN 1993-1-1 5.2.1(3))"),
     }
@@ -634,7 +691,7 @@ def stability_params() -> dict:
 
 class FEMCheck(Node):
     type_id = "FEMCheck"
-    version = 2
+    version = 3
     # inf: a class-4 section; nan: a case without elastic energy
     allow_nonfinite = ("result.utilization", "result.utilization_cases", "result.axial_energy_fraction",
                        "result.case_axial_energy_fraction", "result.utilization_combinations",
@@ -671,7 +728,7 @@ class FEMCheck(Node):
     def run(self, ctx, structure, sizing, support_condition, load_cases, panel_load_source,
             displacement_limit_ratio, span, solver, combinations, gamma_g, gamma_q, pattern_loads,
             permanent_area_load_n_per_m2, stability, min_alpha_cr, elements_per_member, imperfection_ratio,
-            first_order_limit):
+            imperfection_rule, first_order_limit):
         from .stability import design_check
 
         if len(sizing["outer_diameter"]) != len(structure["edges"]):
@@ -687,7 +744,7 @@ class FEMCheck(Node):
                              permanent_area_load=permanent_area_load_n_per_m2, panel_load_source=panel_load_source,
                              displacement_limit_ratio=displacement_limit_ratio, span=span, stability=stability,
                              n_sub=elements_per_member, imperfection_ratio=imperfection_ratio,
-                             first_order_limit=first_order_limit, solver=solver)
+                             imperfection_rule=imperfection_rule, first_order_limit=first_order_limit, solver=solver)
         except MechanismError as e:
             raise NodeError(str(e), input="structure",
                             hint="check the supports (BoundaryInput) or use support_condition='fixed'") from None

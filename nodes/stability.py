@@ -25,10 +25,29 @@ iteration ``K^-1 B`` about ``alpha = 0``: the largest ``mu`` is the smallest pos
 Members are split into ``n_sub`` elements (interior nodes internal to the analysis); one element per
 member overestimates a pinned Euler column by 21.6 %, four by < 0.1 %.
 
-Second-order analysis (P-Delta with the consistent geometric stiffness): on the geometry with an
-equivalent imperfection ``V + e_0 phi`` solve ``(K + K_G(N)) u = F`` and update ``N`` from the element
-forces ``(k + k_G) u_l`` until the axial forces change by less than ``tol`` (relative). The member
-forces are the element end forces of ``(k + k_G) u_l - f_eq``.
+Second-order analysis, on the geometry with an equivalent imperfection ``V + e_0 phi``
+(:func:`second_order`). Default model ``"consistent"``: each element is total-Lagrangian with the
+moderate-rotation (von Karman) axial strain of its mean, ``eps = (u_j - u_i)/L + q^T g q / (2 L)`` with
+``g = int H'^T H' dx`` the geometric stiffness per unit axial force above (so ``q^T g q / 2`` is
+``1/2 int (v'^2 + w'^2) dx`` plus the Wagner term), ``N = P0 + EA eps`` (P0 a prestress); the element
+energy ``EA L eps^2 / 2 + P0 L eps + q^T k_b q / 2`` (``k_b`` the bending and torsion part of the linear
+element) gives the internal forces ``N (b + g q) + k_b q`` (``b`` the unit elongation vector) and the
+symmetric tangent ``k_b + EA/L (b + g q)(b + g q)^T + N g``, solved by Newton (Cholesky of the tangent;
+not positive definite: beyond a limit point), with load steps of 1/2 and 1/4 if Newton fails at the full
+load. Alternative ``"p_delta"``: the axial strain linear in the displacements and ``(K + K_G(N_k)) u_k = F``
+iterated on ``N`` (Picard, ``K + K_G(N_k)`` factorized afresh each step, under-relaxed while the change
+grows). The P-Delta model lacks the coupling of the axial strain with the transverse displacements (the
+arching of a shallow shell): on the 60-member gridshell of the demo with 4.5 m members, one half-plan ULS
+combination (alpha_cr 4.5) with a span/300 imperfection has no P-Delta equilibrium (a spurious limit
+point between 0.9 and 1.0 of the load), while the corotational total-energy model of the tests carries
+it with a positive definite tangent, and the consistent model agrees with that within 0.13 % of the
+largest translation and 0.6 % of the largest rotation (first-order: 33 % off). On the full-plan
+combination, where both models converge: consistent 0.14 %, P-Delta 11 %, first-order 18 % off. A modified
+Newton that keeps the factorization of ``K + K_G(N_0)`` (``N_0`` the first-order forces of the perfect
+geometry) is no option either: there the imperfection changes the axial forces by 8 % of the largest
+one (24 members change sign), ``I - (K + K_G(N_0))^-1 (K + K_G(N))`` has spectral radius 1.10 and the
+iteration diverges. The member forces are the element end forces (internal minus the member loads'
+consistent forces).
 """
 from __future__ import annotations
 
@@ -44,6 +63,7 @@ from .fem import (
     _scatter,
     assemble_frame,
     factor_free,
+    force_resultants,
     member_forces,
     prestress_loads_local,
     solve_frame,
@@ -53,6 +73,7 @@ __all__ = [
     "assemble_geometric",
     "buckling_modes",
     "design_check",
+    "element_counts",
     "frame_stability",
     "geometric_stiffness_local",
     "second_order",
@@ -126,6 +147,71 @@ def subdivide_frame(V, edges, n_sub) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return np.vstack([V, Vi]), es, parent
 
 
+def unique_imperfection_scale(phi, k_local, T, dofs, N, alpha_cr, A, W, f_y, alpha, gamma_m1=1.0, stub=None):
+    """EN 1993-1-1 5.3.2(11): the factor ``s`` of the unique global and local imperfection
+    ``eta_init = s eta_cr`` in the shape of the buckling mode ``phi`` (full DOF vector), ``s = e0 N_cr /
+    (E I |eta_cr''|)`` at the critical cross-section, with
+
+        e0 = alpha (lambda - 0.2) M_Rk / N_Rk (1 - chi lambda^2 / gamma_M1) / (1 - chi lambda^2),
+        lambda = sqrt(alpha_ult,k / alpha_cr),
+
+    ``alpha_ult,k = N_Rk / N_Ed`` (no buckling) of the critical cross-section, ``N_Rk = A f_y``. The
+    critical cross-section (EN 1993-1-1 leaves its choice open): the compressed element with the largest
+    ``N_Ed / N_Rk x M_e``, ``M_e`` the mode's bending moment there (an element the mode does not bend is not
+    critical for it; for a uniform column: mid-span), ``M_Rk = W f_y``, ``chi`` the buckling curve's reduction at ``lambda``
+    (imperfection factor ``alpha``), ``N_cr = alpha_cr N_Ed`` there and ``E I eta_cr''`` the bending moment of
+    the mode at that element (the larger end value of ``k_local T phi``, which is exact for the cubic element).
+    ``N`` (ms,) element axial forces of the combination (tension positive), the section arrays (ms,) per
+    element. Returns ``(s, e0, element)``; ``s`` nan without compression or where the mode does not bend the
+    critical cross-section."""
+    N = np.asarray(N, dtype=np.float64)
+    comp = N < 0
+    if stub is not None:
+        comp &= ~np.asarray(stub, dtype=bool)
+    if not comp.any() or not np.isfinite(alpha_cr) or alpha_cr <= 0:
+        return float("nan"), float("nan"), -1
+    A, W, alpha = (np.broadcast_to(np.asarray(x, dtype=np.float64), N.shape) for x in (A, W, alpha))
+    NRk = A * f_y
+    a_ult = np.where(comp, NRk / np.where(comp, -N, 1.0), np.inf)
+    fm = np.einsum("eij,ej->ei", k_local, np.einsum("eij,ej->ei", T, np.asarray(phi, dtype=np.float64)[dofs]))
+    Me = np.maximum(np.hypot(fm[:, 4], fm[:, 5]), np.hypot(fm[:, 10], fm[:, 11]))
+    score = np.where(comp, Me / a_ult, -np.inf)
+    e = int(np.argmax(score))
+    if not score[e] > 0:
+        return float("nan"), float("nan"), -1
+    lam = float(np.sqrt(a_ult[e] / alpha_cr))
+    if lam <= 0.2:
+        return 0.0, 0.0, e
+    ph = 0.5 * (1.0 + alpha[e] * (lam - 0.2) + lam**2)
+    chi = min(1.0, 1.0 / (ph + np.sqrt(max(ph**2 - lam**2, 0.0))))
+    c = chi * lam**2
+    ratio = 1.0 if gamma_m1 == 1.0 or abs(1.0 - c) < 1e-12 else (1.0 - c / gamma_m1) / (1.0 - c)
+    e0 = float(alpha[e] * (lam - 0.2) * W[e] / A[e] * ratio)
+    return e0 * alpha_cr * float(-N[e]) / float(Me[e]), e0, e
+
+
+def _kg(asm, N, A, Iy, Iz, truss=None) -> np.ndarray:
+    """Geometric stiffness of the elements of an assembled frame (``asm``: :func:`nodes.fem.assemble_frame`
+    or :func:`nodes.fem.solve_frame` output); zero for stubs (rigid links)."""
+    kg = geometric_stiffness_local(np.where(asm["stub"], 1.0, asm["L"]), N, A, Iy, Iz, truss)
+    kg[asm["stub"]] = 0.0
+    return kg
+
+
+def element_counts(V, edges, n_sub: int, truss=None) -> np.ndarray:
+    """Elements per member in the stability analyses: ``n_sub``, one for cables (``truss``) and for stubs
+    (members shorter than :data:`nodes.fem.STUB_REL` of the median member length)."""
+    from .fem import STUB_REL
+
+    V = np.asarray(V, dtype=np.float64)
+    edges = np.asarray(edges, dtype=np.int64)
+    L = np.linalg.norm(V[edges[:, 1]] - V[edges[:, 0]], axis=1)
+    one = L < STUB_REL * (float(np.median(L)) if L.size else 0.0)
+    if truss is not None:
+        one |= np.asarray(truss, dtype=bool)
+    return np.where(one, 1, int(n_sub))
+
+
 def buckling_modes(solve_loads, KG: sp.spmatrix, n_modes: int = 3, tol: float = 1e-8, v0=None):
     """Smallest positive load factors ``alpha`` of ``(K + alpha K_G) phi = 0`` and their modes.
 
@@ -175,13 +261,79 @@ def _translations_max_norm(phi: np.ndarray, nv: int) -> float:
     return peak if peak > 0 else max(float(t.max()), 1e-300)
 
 
+def _second_order_consistent(asm, F, f_q, q_loc, free, EA, P0, g, *, tol, max_iter, solver, failed,
+                             steps=(1.0, 0.5, 0.25)) -> dict:
+    """Newton on the total-Lagrangian element with the moderate-rotation axial strain (module docstring):
+    ``eps = (u_j - u_i)/L + q^T g q / (2 L)``, ``N = P0 + EA eps``, internal forces ``f = N (b + g q) + k_b q``,
+    symmetric tangent ``k_b + EA/L (b + g q)(b + g q)^T + N g``. Load stepping: the full load first; if
+    Newton fails there, increments of ``steps[1]``, then ``steps[2]`` of it."""
+    L, T, k, dofs, stub = asm["L"], asm["T"], asm["k_local"], asm["dofs"], asm["stub"]
+    m, n = len(L), asm["K"].shape[0]
+    kb = k.copy()
+    kb[~stub, 0, 0] = kb[~stub, 6, 6] = kb[~stub, 0, 6] = kb[~stub, 6, 0] = 0.0   # stubs (rigid links) stay linear
+    EA = np.where(stub, 0.0, EA)
+    b = np.zeros(12)
+    b[0], b[6] = -1.0, 1.0
+    Fn = max(float(np.abs(F[free]).max()), 1e-30)
+    it_total = 0
+
+    def state(U):
+        ql = np.einsum("eij,ej->ei", T, U[dofs])
+        gq = np.einsum("eij,ej->ei", g, ql)
+        N = P0 + EA * ((ql[:, 6] - ql[:, 0]) + 0.5 * np.einsum("ei,ei->e", ql, gq)) / L
+        c = b[None, :] + gq
+        f = N[:, None] * c + np.einsum("eij,ej->ei", kb, ql)
+        return N, c, f
+
+    def newton(U, lam):
+        nonlocal it_total
+        for _ in range(max_iter):
+            it_total += 1
+            N, c, f = state(U)
+            R = lam * F - _scatter(dofs, np.einsum("eji,ej->ei", T, f)[None], n)[0]
+            kt = kb + (EA / L)[:, None, None] * c[:, :, None] * c[:, None, :] + N[:, None, None] * g
+            try:
+                sl, _ = factor_free(assemble_geometric(T, dofs, kt, n), free, solver, diagnose=False)
+            except MechanismError:      # tangent not positive definite: beyond the limit point
+                return None
+            dU = np.asarray(sl(R[None]))[0]
+            if not np.all(np.isfinite(dU)):
+                return None
+            U = U + dU
+            if np.abs(dU).max() <= tol * max(np.abs(U).max(), 1e-30) and np.abs(R[free]).max() <= 1e-3 * Fn:
+                return U
+        return None
+
+    U = newton(np.zeros(n), 1.0)
+    for h in steps[1:]:
+        if U is not None:
+            break
+        U = np.zeros(n)
+        for lam in np.arange(h, 1.0 + 1e-9, h):
+            U = newton(U, float(lam))
+            if U is None:
+                break
+    if U is None:
+        return dict(failed, iterations=it_total)
+    N, c, f = state(U)
+    f_loc, N_i, N_j, N_end, M_max = force_resultants(f[None] - f_q, q_loc, L)
+    return {"u": U.reshape(-1, 6), "end_forces": f_loc[0], "axial_force": 0.5 * (N_i[0] + N_j[0]),
+            "axial_force_end": N_end[0], "moment_max": M_max[0], "iterations": it_total, "converged": True}
+
+
 def second_order(V, edges, sections, supports, P, q, N0, *, tol: float = 1e-4, max_iter: int = 30,
-                 solver: str = "auto", initial_axial_force=None, truss=None) -> dict:
-    """Second-order (P-Delta) analysis with the consistent geometric stiffness on the given geometry.
+                 solver: str = "auto", initial_axial_force=None, truss=None, model: str = "consistent") -> dict:
+    """Second-order analysis on the given geometry (module docstring): ``model`` ``"consistent"`` (default;
+    moderate-rotation axial strain, Newton with the symmetric tangent; ``N0`` unused) or ``"p_delta"``
+    (linear axial strain with the consistent geometric stiffness K_G(N), Picard iteration from ``N0``).
 
     ``P`` (nv,6) nodal loads, ``q`` (m,3) member loads (global, N/m), ``N0`` (m,) start axial forces
     (e.g. the first-order ones), ``initial_axial_force`` (m,) a prestress (N; :func:`nodes.fem.solve_frame`),
-    ``truss`` (m,) bool cables (string geometric stiffness). Iterates ``(K + K_G(N)) u = F`` until ``max|dN| <= tol max|N|``.
+    ``truss`` (m,) bool cables (string geometric stiffness). Converged: the Newton step ``max|du| <= tol max|u|``
+    (and the residual <= 1e-3 of the largest load), resp. for ``"p_delta"`` ``max|dN| <= tol max|N|`` and
+    ``max|du| <= tol max|u|``; otherwise (``max_iter`` steps per load step, or a tangent that is not positive
+    definite) ``converged`` is false and ``u`` and the forces are inf (``"p_delta"`` after ``max_iter``: the last
+    iterate).
     Returns ``u`` (nv,6), ``end_forces`` (m,12) local, ``axial_force`` (m,) mid value, ``axial_force_end``
     (m,) end value of larger magnitude, ``moment_max`` (m,), ``iterations``, ``converged``."""
     V = np.asarray(V, dtype=np.float64)
@@ -202,33 +354,46 @@ def second_order(V, edges, sections, supports, P, q, N0, *, tol: float = 1e-4, m
     inf = np.full(m, np.inf)
     failed = {"u": np.full((nv, 6), np.inf), "end_forces": np.full((m, 12), np.inf), "axial_force": inf,
               "axial_force_end": inf, "moment_max": inf, "iterations": 0, "converged": False}
-    # modified Newton: the factorization of K + K_G(N0) is kept, the residual uses the current K_G(N)
-    try:
-        solve_loads, _ = factor_free(asm["K"] + assemble_geometric(
-            T, dofs, geometric_stiffness_local(L, N, A, Iy, Iz, truss), 6 * nv), free, solver, diagnose=False)
-    except MechanismError:  # K + K_G not positive definite: the load is beyond the critical one
-        return failed
-    U = solve_loads(F)
-    it = 0
+    if model == "consistent":
+        P0 = np.zeros(m) if initial_axial_force is None else np.broadcast_to(
+            np.asarray(initial_axial_force, dtype=np.float64), (m,))
+        f_q = _equivalent_loads_local(L, q_loc)                       # member loads only (P0 enters N)
+        F_q = np.asarray(P, dtype=np.float64).ravel() + _scatter(dofs, np.einsum("eji,cej->cei", T, f_q), 6 * nv)[0]
+        EA = np.broadcast_to(np.asarray(sections["E"], dtype=np.float64), (m,)) * A
+        return _second_order_consistent(asm, F_q, f_q, q_loc, free, EA, P0,
+                                        _kg(asm, np.ones(m), A, Iy, Iz, truss),
+                                        tol=tol, max_iter=max_iter, solver=solver, failed=failed)
+    if model != "p_delta":
+        raise ValueError(f"model must be 'consistent' or 'p_delta', got {model!r}")
+    # Picard iteration on the axial forces with the secant matrix K + K_G(N_k), factorized afresh each
+    # step (module docstring: a tangent kept from N0 diverges on coarse shells)
+    omega, prev_change, U_prev, it = 1.0, np.inf, None, 0
     for it in range(1, max_iter + 1):
-        kg = geometric_stiffness_local(L, N, A, Iy, Iz, truss)
+        kg = _kg(asm, N, A, Iy, Iz, truss)
+        try:
+            solve_loads, _ = factor_free(asm["K"] + assemble_geometric(T, dofs, kg, 6 * nv), free, solver,
+                                         diagnose=False)
+        except MechanismError:  # K + K_G(N) not positive definite: beyond the critical load of this state
+            return dict(failed, iterations=it)
+        U = solve_loads(F)
         f_loc, N_i, N_j, N_end, M_max = member_forces(k + kg, T, dofs, U, f_eq_loc, q_loc, L)
         N_new = 0.5 * (N_i[0] + N_j[0])
-        if not np.all(np.isfinite(N_new)):
+        if not (np.all(np.isfinite(N_new)) and np.all(np.isfinite(U))):
             return dict(failed, iterations=it)
         change = np.abs(N_new - N).max() / max(np.abs(N_new).max(), 1e-30)
-        N = N_new
-        KT = asm["K"] + assemble_geometric(T, dofs, geometric_stiffness_local(L, N, A, Iy, Iz, truss), 6 * nv)
-        res = F - (KT @ U.T).T
-        res[:, ~np.isin(np.arange(6 * nv), free)] = 0.0
-        dU = solve_loads(res)
-        U = U + dU
-        if change <= tol and np.abs(dU).max() <= tol * max(np.abs(U).max(), 1e-30):
+        du = np.inf if U_prev is None else np.abs(U - U_prev).max() / max(np.abs(U).max(), 1e-30)
+        if change <= tol and du <= tol:
             converged = True
-            kg = geometric_stiffness_local(L, N, A, Iy, Iz, truss)
-            f_loc, N_i, N_j, N_end, M_max = member_forces(k + kg, T, dofs, U, f_eq_loc, q_loc, L)
-            N = 0.5 * (N_i[0] + N_j[0])
+            N = N_new
             break
+        if change > prev_change:          # not contracting: under-relax the axial-force update
+            omega = max(0.5 * omega, 0.125)
+        prev_change, U_prev = change, U
+        N = N + omega * (N_new - N)
+    if converged:  # member forces consistent with the converged axial forces (they differ by <= tol)
+        kg = _kg(asm, N, A, Iy, Iz, truss)
+        f_loc, N_i, N_j, N_end, M_max = member_forces(k + kg, T, dofs, U, f_eq_loc, q_loc, L)
+        N = 0.5 * (N_i[0] + N_j[0])
     return {"u": U.reshape(nv, 6), "end_forces": f_loc[0], "axial_force": N, "axial_force_end": N_end[0],
             "moment_max": M_max[0], "iterations": it, "converged": converged}
 
@@ -254,7 +419,7 @@ def _per_member(values_elem: np.ndarray, parent: np.ndarray, m: int, how: str) -
 def frame_stability(V, edges, sections, supports, P, q, *, uls, n_sub: int = 4, n_modes: int = 3,
                     imperfection: float = 0.0, first_order_limit: float = 10.0, second_order_tol: float = 1e-4,
                     solver: str = "auto", buckling_for=None, v0=None, second_order_forces: bool = True,
-                    truss=None, prestress=None) -> dict:
+                    truss=None, prestress=None, imperfection_rule: str = "amplitude") -> dict:
     """Linear buckling per ULS combination and (where ``alpha_cr < first_order_limit``) second-order
     forces with an equivalent imperfection of amplitude ``imperfection`` (m) in the shape of the
     combination's first mode (EN 1993-1-1 5.2.1(3), 5.3.2(11); docs/structural.md).
@@ -266,7 +431,11 @@ def frame_stability(V, edges, sections, supports, P, q, *, uls, n_sub: int = 4, 
     {combination: full mode vector} start vectors of the eigen solver (``modes_full`` of a previous call).
     ``second_order_forces=False`` skips the second-order analyses (buckling only; forces first-order).
     ``truss`` (m,) bool: cables (one element, string geometric stiffness); ``prestress`` (m,) N: their
-    pretension (an initial axial force, in every combination).
+    pretension (an initial axial force, in every combination). ``imperfection_rule``: ``"amplitude"`` (the
+    mode scaled to ``imperfection`` m at its peak translation) or ``"en1993"`` (the unique imperfection of
+    EN 1993-1-1 5.3.2(11), :func:`unique_imperfection_scale`, from ``sections`` ``W``, ``f_y``, ``alpha``,
+    ``gamma_m1``; ``imperfection`` where the rule gives none: no compression or no bending at the critical
+    cross-section). Output ``imperfection_m`` (nc,): the amplitude used (peak translation, m; nan: none).
 
     Returns per combination (leading axis nc): ``alpha_cr`` (nc, n_modes) ascending (inf: no
     compression; nan: not analysed), ``second_order`` (nc,) bool, ``converged`` (nc,) bool,
@@ -288,7 +457,7 @@ def frame_stability(V, edges, sections, supports, P, q, *, uls, n_sub: int = 4, 
     uls = np.broadcast_to(np.asarray(uls, dtype=bool), (nc,))
     do_buck = uls.copy() if buckling_for is None else uls & np.asarray(buckling_for, dtype=bool)
     truss = np.zeros(m, bool) if truss is None else np.asarray(truss, dtype=bool)
-    Vs, es, parent = subdivide_frame(V, edges, np.where(truss, 1, int(n_sub)))
+    Vs, es, parent = subdivide_frame(V, edges, element_counts(V, edges, n_sub, truss))
     tr_s = truss[parent]
     pre_s = None if prestress is None else np.asarray(prestress, dtype=np.float64)[parent]
     ns = Vs.shape[0]
@@ -308,7 +477,7 @@ def frame_stability(V, edges, sections, supports, P, q, *, uls, n_sub: int = 4, 
         "axial_force_first_order": _per_member(lin["axial_force_end"], parent, m, "absmax"),
         "moment_max_first_order": _per_member(lin["moment_max"], parent, m, "max"),
         "u_first_order": lin["u"][:, :nv].copy(), "mode": np.zeros((nc, nv, 3)), "mode_energy": np.zeros((nc, m)),
-        "n_dof": int(lin["n_free_dof"]), "solver": lin["solver"],
+        "n_dof": int(lin["n_free_dof"]), "solver": lin["solver"], "imperfection_m": np.full(nc, np.nan),
     }
     out["axial_force_end"] = out["axial_force_first_order"].copy()
     out["moment_max"] = out["moment_max_first_order"].copy()
@@ -317,7 +486,7 @@ def frame_stability(V, edges, sections, supports, P, q, *, uls, n_sub: int = 4, 
     Ke = np.einsum("eji,ejk,ekl->eil", lin["T"], lin["k_local"], lin["T"], optimize=True)
     modes_full = {}
     for c in np.flatnonzero(do_buck):
-        kg = geometric_stiffness_local(lin["L"], N_el[c], A, Iy, Iz, tr_s)
+        kg = _kg(lin, N_el[c], A, Iy, Iz, tr_s)
         KG = assemble_geometric(lin["T"], lin["dofs"], kg, 6 * ns)
         start = None if v0 is None else v0.get(int(c))
         if start is not None and len(start) != 6 * ns:
@@ -345,11 +514,24 @@ def frame_stability(V, edges, sections, supports, P, q, *, uls, n_sub: int = 4, 
             out["moment_max"][c] = np.inf
             out["converged"][c] = False
             continue
-        phi = modes_full[c].reshape(ns, 6)[:, :3]
-        phi = phi / max(float(np.linalg.norm(phi, axis=1).max()), 1e-300)   # amplitude e0 at the peak, any node
+        peak = max(float(np.linalg.norm(modes_full[c].reshape(ns, 6)[:, :3], axis=1).max()), 1e-300)
+        phi = modes_full[c].reshape(ns, 6)[:, :3] / peak                     # amplitude e0 at the peak, any node
+        amp = imperfection
+        if imperfection_rule == "en1993":
+            sc, _, _ = unique_imperfection_scale(
+                modes_full[c], lin["k_local"], lin["T"], lin["dofs"], N_el[c], a, sec_s["A"],
+                np.asarray(sections["W"], dtype=np.float64)[parent] if np.ndim(sections["W"]) else sections["W"],
+                float(sections["f_y"]), np.broadcast_to(np.asarray(sections.get("alpha", 0.21), dtype=np.float64),
+                                                        (m,))[parent],
+                float(sections.get("gamma_m1", 1.0)), lin["stub"])
+            if np.isfinite(sc):
+                amp = sc * peak
+        elif imperfection_rule != "amplitude":
+            raise ValueError(f"imperfection_rule must be 'amplitude' or 'en1993', got {imperfection_rule!r}")
+        out["imperfection_m"][c] = amp
         # sign: the imperfection points the way the first-order displacements go (the unfavourable side)
         sgn = 1.0 if np.sum(phi * lin["u"][c][:, :3]) >= 0 else -1.0
-        Vimp = Vs + sgn * imperfection * phi
+        Vimp = Vs + sgn * amp * phi
         so = second_order(Vimp, es, sec_s, sup_s, Ps[c], qs[c], N_el[c], tol=second_order_tol, solver=solver,
                           initial_axial_force=pre_s, truss=tr_s)
         out["axial_force_end"][c] = _per_member(so["axial_force_end"], parent, m, "absmax")
@@ -450,7 +632,7 @@ def design_check(structure: dict, sizing: dict, *, support_condition: str = "pin
                  permanent_area_load=None, panel_load_source: str = "area_load", displacement_limit_ratio: float = 300.0,
                  span=None, stability: bool = True, n_sub: int = 2, n_modes: int = 3,
                  imperfection_ratio: float = 300.0, first_order_limit: float = 10.0, solver: str = "auto",
-                 v0=None, forces: bool = True, buckling_for=None) -> dict:
+                 v0=None, forces: bool = True, buckling_for=None, imperfection_rule: str = "span_ratio") -> dict:
     """EN 1990 combinations, linear buckling, second-order forces and EC3 member checks of a sized
     Structure (docs/structural.md).
 
@@ -458,7 +640,9 @@ def design_check(structure: dict, sizing: dict, *, support_condition: str = "pin
     ``stability``: per ULS combination the elastic critical load factor (members split in ``n_sub``),
     and where ``alpha_cr < first_order_limit`` the second-order forces on the geometry with an
     equivalent imperfection in the combination's first mode, amplitude ``span / imperfection_ratio``
-    (EN 1993-1-1 5.2.1(3), 5.3.2(11) with a documented amplitude). Member checks
+    (EN 1993-1-1 5.2.1(3), 5.3.2(11) with a documented amplitude), or with ``imperfection_rule="en1993"``
+    the unique imperfection of 5.3.2(11) (:func:`unique_imperfection_scale`; not with bracing cables, which
+    keep the span ratio). Member checks
     (:func:`nodes.sections.member_utilization`, buckling length = the Sizing's, default the member length)
     on those forces. SLS: largest displacement of the SLS combinations (second-order where their
     alpha_cr < first_order_limit, with no imperfection) against ``span / displacement_limit_ratio``.
@@ -473,7 +657,8 @@ def design_check(structure: dict, sizing: dict, *, support_condition: str = "pin
     ``utilization`` (m,) ULS envelope, ``governing_combination`` (m,), ``axial_force_governing`` (m,),
     ``moment_governing`` (m,), ``utilization_first_order`` (m,) (first-order forces, all ULS),
     ``max_displacement``, ``displacement_limit``, ``sls_ratio``, ``combination_max_displacement`` (nc,),
-    ``buckling_mode`` (nv,3), ``buckling_alpha_cr``, ``buckling_combination``, ``mode_energy`` (m,),
+    ``buckling_mode`` (nv,3), ``buckling_alpha_cr``, ``buckling_combination``, ``mode_energy`` (m,) (of the
+    buckling combination), ``mode_energy_combinations`` (nc, m) (zero where not analysed),
     ``second_order`` (nc,) bool, ``imperfection_m``, ``split_source``, ``sections``, ``time_*_s``.
     """
     from .fem import default_span, frame_sections, support_dofs
@@ -500,12 +685,15 @@ def design_check(structure: dict, sizing: dict, *, support_condition: str = "pin
                                      forces=forces)
     else:
         cab = None
+        if imperfection_rule not in ("span_ratio", "en1993"):
+            raise ValueError(f"imperfection_rule must be 'span_ratio' or 'en1993', got {imperfection_rule!r}")
         r = frame_stability(V, edges, sec, sup, lc["P"], lc["q"], uls=uls, n_sub=n_sub if stability else 1,
                             n_modes=n_modes, imperfection=e0, first_order_limit=first_order_limit, solver=solver,
+                            imperfection_rule="en1993" if imperfection_rule == "en1993" else "amplitude",
                             buckling_for=(None if forces or buckling_for is None else buckling_for) if stability
                             else np.zeros(nc, bool), v0=v0, second_order_forces=forces)
         if stability and forces and sls.any():
-            Vs, es, parent = subdivide_frame(V, edges, n_sub)
+            Vs, es, parent = subdivide_frame(V, edges, element_counts(V, edges, n_sub))
             ns = Vs.shape[0]
             sec_s = {k: (np.asarray(v)[parent] if np.ndim(v) == 1 and len(v) == m else v) for k, v in sec.items()
                      if k in ("A", "Iy", "Iz", "J", "E", "G")}
@@ -552,8 +740,11 @@ def design_check(structure: dict, sizing: dict, *, support_condition: str = "pin
         "max_displacement": max_disp, "displacement_limit": disp_lim,
         "sls_ratio": max_disp / disp_lim if disp_lim > 0 else float("nan"),
         "combination_max_displacement": disp, "buckling_mode": mode, "buckling_alpha_cr": a_b,
-        "buckling_combination": cb, "mode_energy": energy, "second_order": r["second_order"],
-        "second_order_converged": r["converged"], "imperfection_m": e0, "split_source": lc["basic"]["split_source"],
+        "buckling_combination": cb, "mode_energy": energy, "mode_energy_combinations": r["mode_energy"],
+        "second_order": r["second_order"],
+        "second_order_converged": r["converged"],
+        "imperfection_m": (float(np.nanmax(r["imperfection_m"])) if np.isfinite(r.get("imperfection_m", [np.nan])).any()
+                           else e0), "imperfection_combinations": r.get("imperfection_m"), "split_source": lc["basic"]["split_source"],
         "sections": sec, "member_length": L, "n_dof": r["n_dof"], "combinations": lc["combinations"],
         "time_linear_s": r["time_linear_s"], "time_buckling_s": r["time_buckling_s"],
         "time_second_order_s": r["time_second_order_s"], "modes_full": r["modes_full"],

@@ -320,3 +320,239 @@ def test_tension_only_cables_slack_and_pretension():
     # beam's axial shortening under H) is small
     assert abs(0.5 * (dN[0] - dN[1]) / (H * d / (2 * a)) - 1) < 1e-2
     assert abs(0.5 * (dN[0] + dN[1])) < 0.05 * H * d / (2 * a)
+
+
+def coarse_gridshell():
+    """The demo with 4.5 m members (tests/data/coarse_gridshell.json: Planarize's structure, 36 vertices,
+    60 members, and MemberSizing's sections, alpha_cr 3.48) as (structure, sizing)."""
+    import json
+    from pathlib import Path
+
+    d = json.loads((Path(__file__).parent / "data" / "coarse_gridshell.json").read_text())
+    s = {k: np.asarray(v) for k, v in d["structure"].items()}
+    for k, t in (("edges", np.int64), ("face_vertices", np.int64), ("face_offsets", np.int64),
+                 ("supported", bool), ("vertex_support", np.int8)):
+        s[k] = s[k].astype(t)
+    for k in ("area_load_n_per_m2", "panel_load_n_per_m2"):
+        s[k] = float(s[k])
+    sz = {k: (np.asarray(v) if isinstance(v, list) else v) for k, v in d["sizing"].items()}
+    return s, sz
+
+
+def imperfect_coarse_frame(c, e0=20.0 / 300.0):
+    """The coarse gridshell's combination c, members split in 2, with the imperfection e0 in its first
+    mode, built as frame_stability builds it: (frame_stability result, Vi, es, secs, sups, Ps, qs, N0, nv)."""
+    from nodes.fem import frame_sections, support_dofs
+    from nodes.loads import load_combinations
+
+    s, sz = coarse_gridshell()
+    V, ed = s["V"], s["edges"]
+    nv, m = len(V), len(ed)
+    sec = frame_sections(sz, np.linalg.norm(V[ed[:, 1]] - V[ed[:, 0]], axis=1))
+    lc = load_combinations(s, sec["mass_per_m"])
+    sup = support_dofs(s)
+    st = frame_stability(V, ed, sec, sup, lc["P"][[c]], lc["q"][[c]], uls=[True], n_sub=2, imperfection=e0)
+    Vs, es, par = subdivide_frame(V, ed, 2)
+    ns = len(Vs)
+    secs = {k: (np.asarray(v)[par] if np.ndim(v) == 1 and len(v) == m else v) for k, v in sec.items()
+            if k in ("A", "Iy", "Iz", "J", "E", "G")}
+    sups = np.zeros((ns, 6), bool)
+    sups[:nv] = sup
+    Ps = np.zeros((ns, 6))
+    Ps[:nv] = lc["P"][c]
+    qs = lc["q"][c][par]
+    lin = solve_frame(Vs, es, secs, sups, Ps, qs)
+    phi = st["modes_full"][0].reshape(ns, 6)[:, :3]
+    phi = phi / np.linalg.norm(phi, axis=1).max()
+    Vi = Vs + (1.0 if np.sum(phi * lin["u"][0][:, :3]) >= 0 else -1.0) * e0 * phi
+    return st, Vi, es, secs, sups, Ps, qs, lin["axial_force"][0], nv
+
+
+def test_second_order_on_a_coarse_gridshell_against_corotational_oracle():
+    """Half-plan ULS combination of the coarse gridshell (alpha_cr 4.5) with the span/300 imperfection:
+    the P-Delta model (axial strain linear in the displacements, K_G(N) on top) has a spurious limit
+    point below the design load (its Picard iteration fails), while the independent corotational
+    total-energy model (nodes/oracle/corotational.py) carries the load with a positive definite tangent;
+    the default 'consistent' model (moderate-rotation axial strain, symmetric tangent) converges and
+    agrees with the oracle within 1 % (translations) and 2 % (rotations) of the largest value."""
+    from nodes.fem import _equivalent_loads_local, _scatter, assemble_frame, member_axes
+    from nodes.oracle.corotational import CorotationalFrame
+
+    st, Vi, es, secs, sups, Ps, qs, N0, nv = imperfect_coarse_frame(1)
+    assert 3.0 < st["alpha_cr"][0, 0] < 10.0 and st["converged"][0]
+    pd = second_order(Vi, es, secs, sups, Ps, qs, N0, model="p_delta")
+    assert not pd["converged"]
+    so = second_order(Vi, es, secs, sups, Ps, qs, N0, tol=1e-10)
+    assert so["converged"]
+    assert np.abs(so["u"][:nv] - st["u"][0]).max() < 1e-3 * np.abs(st["u"][0]).max()
+    asm = assemble_frame(Vi, es, secs)
+    f_eq = _equivalent_loads_local(asm["L"], np.einsum("eab,ceb->cea", asm["R"], qs[None]))
+    F = Ps.ravel() + _scatter(asm["dofs"], np.einsum("eji,cej->cei", asm["T"], f_eq), 6 * len(Vi))[0]
+    _, R = member_axes(Vi, es)
+    fr = CorotationalFrame(Vi, es, secs["A"], secs["Iy"], secs["Iz"], secs["J"], secs["E"], secs["G"], R)
+    path = fr.load_stepping(F, np.flatnonzero(~sups.ravel()), [0.5, 1.0])
+    assert len(path) == 2 and path[-1][2] > 0
+    U = path[-1][1].reshape(-1, 6)
+    du = np.abs(so["u"][:, :3] - U[:, :3]).max() / np.abs(U[:, :3]).max()
+    dr = np.abs(so["u"][:, 3:] - U[:, 3:]).max() / np.abs(U[:, 3:]).max()
+    lin = solve_frame(Vi, es, secs, sups, Ps, qs)["u"][0]
+    assert du < 0.01 and dr < 0.02, (du, dr)
+    assert np.abs(lin[:, :3] - U[:, :3]).max() / np.abs(U[:, :3]).max() > 0.2     # a large second-order effect
+
+
+def test_second_order_on_a_coarse_gridshell():
+    """A coarse gridshell where the imperfection (span/300 in the first mode) changes the axial forces by
+    8 % and flips 24 members' signs: a tangent K + K_G(N_0) kept from the perfect geometry's forces has an
+    iteration operator of spectral radius > 1 there (a modified Newton diverges); the P-Delta model's
+    Picard iteration converges, its result is in equilibrium ((K + K_G(N(u))) u = F), and one P-Delta
+    step (K_G of the first-order forces) agrees with PyNite's analyze_PDelta (its own element, geometric
+    stiffness and assembly; PyNite does exactly one such step) within 1 %."""
+    from nodes.fem import (
+        _equivalent_loads_local,
+        _scatter,
+        _transform,
+        assemble_frame,
+        member_axes,
+        member_forces,
+    )
+    from nodes.stability import assemble_geometric
+
+    st, Vi, es, secs, sups, Ps, qs, N0, nv = imperfect_coarse_frame(0)
+    ns = len(Vi)
+    assert 3.0 < st["alpha_cr"][0, 0] < 10.0 and st["second_order"][0] and st["converged"][0]
+    lin_i = solve_frame(Vi, es, secs, sups, Ps, qs)
+    so = second_order(Vi, es, secs, sups, Ps, qs, N0, tol=1e-10, max_iter=60, model="p_delta")
+    assert so["converged"]
+    Ns = so["axial_force"]
+    assert np.abs(Ns - N0).max() > 0.05 * np.abs(Ns).max()         # the imperfection moves the forces
+    # equilibrium of the converged state with its own axial forces
+    asm = assemble_frame(Vi, es, secs)
+    A_, I_ = secs["A"], secs["Iy"]
+    q_loc = np.einsum("eab,ceb->cea", asm["R"], qs[None])
+    f_eq = _equivalent_loads_local(asm["L"], q_loc)
+    F = Ps.ravel() + _scatter(asm["dofs"], np.einsum("eji,cej->cei", asm["T"], f_eq), 6 * ns)[0]
+    _, Ni, Nj, _, _ = member_forces(asm["k_local"], asm["T"], asm["dofs"], so["u"].reshape(1, -1), f_eq, q_loc,
+                                    asm["L"])
+    assert np.allclose(0.5 * (Ni[0] + Nj[0]), Ns, rtol=0, atol=1e-6 * np.abs(Ns).max())
+
+    def KT(N):
+        return asm["K"] + assemble_geometric(asm["T"], asm["dofs"], geometric_stiffness_local(asm["L"], N, A_, I_, I_),
+                                             6 * ns)
+    free = np.flatnonzero(~sups.ravel())
+    res = (F - KT(Ns) @ so["u"].ravel())[free]
+    assert np.abs(res).max() < 1e-6 * np.abs(F).max()
+    # a tangent kept from the perfect geometry's forces: I - KT(N0)^-1 KT(N*) has spectral radius > 1
+    A0 = KT(N0).toarray()[np.ix_(free, free)]
+    As = KT(Ns).toarray()[np.ix_(free, free)]
+    rho = np.abs(np.linalg.eigvals(np.eye(len(free)) - np.linalg.solve(A0, As))).max()
+    assert rho > 1.0, rho
+    # one P-Delta step against PyNite
+    Pynite = pytest.importorskip("Pynite")
+    one = second_order(Vi, es, secs, sups, Ps, qs, lin_i["axial_force"][0], max_iter=1, model="p_delta")
+    model = Pynite.FEModel3D()
+    for i, (x, y, z) in enumerate(Vi):
+        model.add_node(f"N{i}", float(x), float(y), float(z))
+    model.add_material("S", float(secs["E"]), float(secs["G"]), 0.3, 0.0)
+    for e, (a, b) in enumerate(es):
+        model.add_section(f"X{e}", float(secs["A"][e]), float(secs["Iy"][e]), float(secs["Iz"][e]), float(secs["J"][e]))
+        model.add_member(f"M{e}", f"N{a}", f"N{b}", "S", f"X{e}")
+    for i in np.flatnonzero(sups.any(axis=1)):
+        model.def_support(f"N{i}", *[bool(x) for x in sups[i]])
+    names = ("FX", "FY", "FZ", "MX", "MY", "MZ")
+    for i, j in zip(*np.nonzero(Ps)):
+        model.add_node_load(f"N{i}", names[j], float(Ps[i, j]))
+    for e, j in zip(*np.nonzero(qs)):
+        model.add_member_dist_load(f"M{e}", names[j], float(qs[e, j]), float(qs[e, j]))
+    model.add_load_combo("C", {"Case 1": 1.0})
+    model.analyze_PDelta(check_stability=False)
+    u_p = np.array([[getattr(model.nodes[f"N{i}"], k)["C"] for k in ("DX", "DY", "DZ", "RX", "RY", "RZ")]
+                    for i in range(ns)])
+    f_p = np.array([model.members[f"M{e}"].T().T @ np.asarray(model.members[f"M{e}"].f("C")).ravel()
+                    for e in range(len(es))])
+    _, R = member_axes(Vi, es)
+    f_o = np.einsum("eji,ej->ei", _transform(R), one["end_forces"])
+    fi, mi = np.r_[0:3, 6:9], np.r_[3:6, 9:12]
+
+    def rel(a, b):
+        return float(np.abs(a - b).max() / np.abs(b).max())
+    d = {"u": rel(one["u"][:, :3], u_p[:, :3]), "rot": rel(one["u"][:, 3:], u_p[:, 3:]),
+         "force": rel(f_o[:, fi], f_p[:, fi]), "moment": rel(f_o[:, mi], f_p[:, mi])}
+    assert max(d.values()) < 1e-2, d
+    # and the second-order effect is much larger than that agreement
+    assert rel(lin_i["u"][0][:, :3], u_p[:, :3]) > 0.05
+
+
+@pytest.mark.parametrize("rel", [1e-10, 1e-6])
+def test_stub_member_is_a_rigid_link(rel):
+    """A free joint of the small gridshell doubled into two vertices joined by a stub of ``rel`` x the
+    member length (what an unwelded planarization leaves; the new vertex takes the joint's two x-members):
+    the linear solution, alpha_cr (members split in 2, the stub one element, no geometric stiffness) and
+    the second-order solution (consistent model, perfect geometry) equal those of the intact
+    gridshell at its joints (translations 2e-4, rotations 2e-3 of the largest, alpha_cr 1e-3). With the
+    stub as a beam element (12 EI/L^3 ~ 1e30 times its neighbours') the subdivided frame was a
+    numerical mechanism."""
+    from nodes.fem import STUB_REL, assemble_frame
+
+    V, e, sec, sup, P = small_gridshell()
+    m, nv = len(e), len(V)
+    j = 5                                              # a free interior joint
+    L0 = np.linalg.norm(V[e[0, 1]] - V[e[0, 0]])
+    V2 = np.vstack([V, V[j] + rel * L0 * np.array([0.6, 0.8, 0.0])])
+    e2 = e.copy()
+    moved = np.flatnonzero((e[:, 0] == j) | (e[:, 1] == j))[:2]
+    e2[moved] = np.where(e2[moved] == j, nv, e2[moved])
+    e2 = np.vstack([e2, [j, nv]])
+    sec2 = {k: (np.r_[v, v[0]] if np.ndim(v) else v) for k, v in sec.items()}
+    sup2 = np.vstack([sup, np.zeros((1, 6), bool)])
+    P2 = np.vstack([P, np.zeros((1, 6))])
+    assert rel < STUB_REL and assemble_frame(V2, e2, sec2)["stub"].tolist() == [False] * m + [True]
+
+    def close(a, b):
+        d = np.abs(a - b)
+        return (d[:, :3].max() < 2e-4 * np.abs(b[:, :3]).max()) and (d[:, 3:].max() < 2e-3 * np.abs(b[:, 3:]).max())
+    l1, l2 = solve_frame(V, e, sec, sup, P), solve_frame(V2, e2, sec2, sup2, P2)
+    assert close(l2["u"][0][:nv], l1["u"][0])
+    # second order always, on the perfect geometry (the square grid's first two modes are a degenerate pair:
+    # the stub may pick another mode of the pair as the imperfection)
+    kw = {"uls": [True], "n_sub": 2, "imperfection": 0.0, "first_order_limit": 1e9}
+    s1 = frame_stability(V, e, sec, sup, P[None], np.zeros((1, m, 3)), **kw)
+    s2 = frame_stability(V2, e2, sec2, sup2, P2[None], np.zeros((1, m + 1, 3)), **kw)
+    assert abs(s2["alpha_cr"][0, 0] / s1["alpha_cr"][0, 0] - 1) < 1e-3
+    assert s1["second_order"][0] and s1["converged"][0] and s2["converged"][0]
+    assert close(s2["u"][0][:nv], s1["u"][0])
+
+
+@pytest.mark.parametrize("L", [2.5, 5.0])
+def test_en1993_unique_imperfection_reproduces_the_buckling_curve(L):
+    """EN 1993-1-1 5.3.2(11) on a pinned CHS column: the unique imperfection's amplitude is e0 =
+    alpha (lambda - 0.2) M_Rk/N_Rk (its mode is the half sine, N_cr,m / (E I eta'') = 1 / amplitude), and
+    under N = chi N_Rk (curve a, gamma_M1 = 1) the second-order cross-section check N/N_Rk + M/M_Rk on the
+    imperfect column is 1: the imperfection reproduces the buckling curve (within 1 %, 16 elements; the
+    mode's end moments of the cubic elements carry a discretization error of 1.2 % at 8)."""
+    from nodes.sections import buckling_reduction, chs_properties
+
+    p = chs_properties(0.0889, 0.004)
+    f_y, a_imp = 355e6, 0.21
+    sec = {"A": np.array([p["A"]]), "Iy": np.array([p["I"]]), "Iz": np.array([p["I"]]), "J": np.array([p["I_t"]]),
+           "E": E, "G": G, "W": np.array([p["W_pl"] if "W_pl" in p else p["W"]]), "f_y": f_y,
+           "alpha": np.array([a_imp]), "gamma_m1": 1.0}
+    W = float(sec["W"][0])
+    chi, lam = buckling_reduction(L, p["i"], E, f_y, a_imp)
+    NRk = p["A"] * f_y
+    Ned = float(chi) * NRk
+    V = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, L]])
+    sup = np.zeros((2, 6), bool)
+    sup[0, [0, 1, 2, 5]] = True
+    sup[1, :2] = True
+    F = np.zeros((1, 2, 6))
+    F[0, 1, 2] = -Ned
+    r = frame_stability(V, np.array([[0, 1]]), sec, sup, F, np.zeros((1, 1, 3)), uls=[True], n_sub=16,
+                        imperfection=0.0, imperfection_rule="en1993", first_order_limit=1e9)
+    alpha_cr = r["alpha_cr"][0, 0]
+    assert abs(alpha_cr * Ned / (np.pi**2 * E * p["I"] / L**2) - 1) < 1e-3
+    assert abs(np.sqrt(NRk / (alpha_cr * Ned)) / float(lam) - 1) < 1e-3
+    e0 = a_imp * (float(lam) - 0.2) * W / p["A"]
+    assert abs(r["imperfection_m"][0] / e0 - 1) < 1e-2, (r["imperfection_m"][0], e0)
+    assert r["converged"][0]
+    util = Ned / NRk + r["moment_max"][0, 0] / (W * f_y)
+    assert abs(util - 1) < 1e-2, util
