@@ -121,7 +121,7 @@ STRUCTURE = register_record(
         "residual": "(nv,) float64, N: norm of the equilibrium residual at each vertex (0 at supports)",
         "planarity": "(nf,) float64",
         "area_load_n_per_m2": "float, N/m^2: area load the forces were found for (panels + further area loads)",
-        "panel_load_n_per_m2": "float, N/m^2 (optional, Planarize in shell mode): the permanent part of "
+        "panel_load_n_per_m2": "optional (Planarize in shell mode): float, N/m^2, the permanent part of "
         "area_load_n_per_m2 (panels, load case G); the rest is variable (Q)",
     },
 )
