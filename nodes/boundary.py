@@ -23,8 +23,8 @@ from nodegraph.options import option
 
 from .records import SUPPORT_KINDS
 
-__all__ = ["BoundaryError", "BoundaryInput", "BoundaryOptions", "check_pslg", "corner_diagonals", "crease_pslg", "equilibrium_residual", "make_boundary",
-           "select_creases", "triangulate_domain"]
+__all__ = ["BoundaryError", "BoundaryInput", "BoundaryOptions", "check_pslg", "corner_diagonals", "crease_pslg",
+           "equilibrium_residual", "make_boundary", "select_creases", "triangulate_domain"]
 
 
 class BoundaryError(ValueError):
@@ -149,8 +149,8 @@ def _self_intersection(P: np.ndarray) -> tuple[int, int] | None:
     proper = (o1 * o2 < -tol * tol) & (o3 * o4 < -tol * tol)
 
     def on_seg(p, q, r, o):  # r collinear with p-q and within its box
-        return (np.abs(o) <= tol) & (np.minimum(p[:, 0], q[:, 0]) - 1e-12 <= r[:, 0]) & (r[:, 0] <= np.maximum(p[:, 0], q[:, 0]) + 1e-12) \
-            & (np.minimum(p[:, 1], q[:, 1]) - 1e-12 <= r[:, 1]) & (r[:, 1] <= np.maximum(p[:, 1], q[:, 1]) + 1e-12)
+        lo, hi = np.minimum(p, q) - 1e-12, np.maximum(p, q) + 1e-12
+        return (np.abs(o) <= tol) & np.all((lo <= r) & (r <= hi), axis=1)
 
     touch = on_seg(a, b, c, o1) | on_seg(a, b, d, o2) | on_seg(c, d, a, o3) | on_seg(c, d, b, o4)
     hit = np.flatnonzero(proper | touch)
@@ -630,7 +630,8 @@ def triangulate_domain(boundary: dict, edge_length: float | None = None, target_
         forces = boundary["forces"] if boundary.get("has_forces") else None
         if isinstance(creases, str):
             # at most a third of the mesh's points on the creases (about 2 A / (sqrt(3) h^2) in all)
-            kept, dropped = select_creases(P, C, h, forces, max_points=int(0.35 * 2.0 * area / (math.sqrt(3.0) * h * h)))
+            max_points = int(0.35 * 2.0 * area / (math.sqrt(3.0) * h * h))
+            kept, dropped = select_creases(P, C, h, forces, max_points=max_points)
         else:
             kept, dropped = select_creases(P, C, h, forces)
             if len(dropped):
@@ -685,7 +686,8 @@ def triangulate_domain(boundary: dict, edge_length: float | None = None, target_
     boundary_vertex = np.zeros(nv, dtype=bool)
     boundary_vertex[:nb] = True
     return {
-        "V": np.c_[V2 + ref, z], "F": F, "boundary_loop": np.arange(nb, dtype=np.int64), "boundary_vertex": boundary_vertex,
+        "V": np.c_[V2 + ref, z], "F": F, "boundary_loop": np.arange(nb, dtype=np.int64),
+        "boundary_vertex": boundary_vertex,
         "vertex_edge": vertex_edge, "vertex_corner": vertex_corner, "vertex_support": vertex_support,
         "edge_length": h,
     }
@@ -699,7 +701,8 @@ def mesh_summary(mesh: dict) -> dict:
     ab, ac, bc = b - a, c - a, c - b
 
     def ang(u, v):
-        return np.degrees(np.arccos(np.clip(np.sum(u * v, 1) / np.linalg.norm(u, axis=1) / np.linalg.norm(v, axis=1), -1, 1)))
+        cos = np.sum(u * v, 1) / np.linalg.norm(u, axis=1) / np.linalg.norm(v, axis=1)
+        return np.degrees(np.arccos(np.clip(cos, -1, 1)))
 
     min_angle = np.minimum(np.minimum(ang(ab, ac), ang(-ab, bc)), ang(-ac, -bc))
     return {
@@ -715,7 +718,8 @@ def _polygon_array_error(polygon):
     except (TypeError, ValueError, OverflowError):
         return None, BoundaryError("polygon must be a list of [x, y] pairs of numbers (m)", "polygon")
     if P.ndim != 2 or P.shape[1] != 2:
-        return None, BoundaryError(f"polygon must be a list of [x, y] pairs, got an array of shape {P.shape}", "polygon")
+        return None, BoundaryError(f"polygon must be a list of [x, y] pairs, got an array of shape {P.shape}",
+                                   "polygon")
     n = len(P)
     if n < 3:
         return None, BoundaryError(f"polygon needs at least 3 vertices, got {n}", "polygon")

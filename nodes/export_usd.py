@@ -527,8 +527,9 @@ def _add_deformed_variant(stage, W, mats, tube, vset, u: np.ndarray, Vl, E, radi
     vset.AddVariant("deformed")
     vset.SetVariantSelection("deformed")
     with vset.GetVariantEditContext():
-        dinst = _shape_variant(stage, W, mats, tube, "Deformed", "DeformedPanels", "Deformed", Vl + float(deformed_scale) * u,
-                               E, radius, fv, fo, f"FEM displacements magnified {float(deformed_scale):g} times")
+        dinst = _shape_variant(stage, W, mats, tube, "Deformed", "DeformedPanels", "Deformed",
+                               Vl + float(deformed_scale) * u, E, radius, fv, fo,
+                               f"FEM displacements magnified {float(deformed_scale):g} times")
         umid = 0.5 * (u[E[:, 0]] + u[E[:, 1]])
         _primvar(dinst, "displacement", np.linalg.norm(umid, axis=1), "double", UsdGeom.Tokens.vertex,
                  Sdf.ValueTypeNames.DoubleArray)
@@ -707,6 +708,7 @@ class ExportUSD(Node):
             metrics["buckling_alpha_cr"] = femf["buckling_alpha_cr"]
         if femf["colour_source"] != "planarize" and len(E):
             # members whose colour (FEM sign) differs from the sign of Planarize's equilibrium force
-            metrics["sign_differs_from_planarize_fraction"] = float(np.mean((femf["colour_force"] >= 0) != (axial >= 0)))
+            differs = (femf["colour_force"] >= 0) != (axial >= 0)
+            metrics["sign_differs_from_planarize_fraction"] = float(np.mean(differs))
         return {"usd": {"name": filename, "data": np.frombuffer(data, np.uint8).copy(),
                         "media_type": "model/vnd.usd"}}, metrics

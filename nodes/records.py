@@ -39,9 +39,11 @@ TRIMESH = register_record(
         "F": "(nf,3) int64: triangles, counter-clockwise in the xy-plane",
         "boundary_loop": "(nb,) int64: boundary vertices in counter-clockwise order, starting at polygon vertex 0",
         "boundary_vertex": "(nv,) bool",
-        "vertex_edge": "(nv,) int64: polygon edge a boundary vertex lies on (-1 inside); a corner gets the edge it starts",
+        "vertex_edge": "(nv,) int64: polygon edge a boundary vertex lies on (-1 inside); a corner gets the edge it "
+        "starts",
         "vertex_corner": "(nv,) int64: polygon vertex index of a corner vertex, -1 otherwise",
-        "vertex_support": "(nv,) int8: support code of boundary vertices (a corner takes the stronger of its two edges), "
+        "vertex_support": "(nv,) int8: support code of boundary vertices (a corner takes the stronger of its two "
+        "edges), "
         "-1 inside",
         "edge_length": "float, m: target edge length used",
     },

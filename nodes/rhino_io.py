@@ -300,7 +300,8 @@ def _add_member_layers(model, V: np.ndarray, E: np.ndarray, vals: dict, pipes: b
                               _attrs(sub[("Members", section[i])], f"M{i:05d}", strings))
         if pipes:
             pts, faces = _tube(a, b, float(radius[i]), int(pipe_segments))
-            model.Objects.AddMesh(rhino_mesh(pts, faces), _attrs(sub[("Member pipes", section[i])], f"M{i:05d}", strings))
+            attrs = _attrs(sub[("Member pipes", section[i])], f"M{i:05d}", strings)
+            model.Objects.AddMesh(rhino_mesh(pts, faces), attrs)
     counts["Members"] = m
     if pipes:
         counts["Member pipes"] = m

@@ -215,7 +215,8 @@ def test_corner_diagonals_mesh_is_bounded_and_of_quality(case):
     E = np.unique(np.sort(np.r_[F[:, :2], F[:, 1:], F[:, [2, 0]]], axis=1), axis=0)
     assert check_pslg(V, E, 10.0) is None
     # to rounding: the mesh is built relative to the bounding-box corner and shifted back (1.6e-12 seen)
-    assert np.sum(np.abs(signed_area_tri(V, F))) == pytest.approx(abs(signed_area(np.asarray(case[0], float))), rel=1e-11)
+    area = abs(signed_area(np.asarray(case[0], float)))
+    assert np.sum(np.abs(signed_area_tri(V, F))) == pytest.approx(area, rel=1e-11)
 
 
 def signed_area_tri(V, F):

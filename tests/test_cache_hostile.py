@@ -8,13 +8,12 @@ import time
 
 import numpy as np
 import pytest
+from conftest import NODEGRAPH_EXE
 
 import nodegraph
 from nodegraph import fingerprint
 from nodegraph.cache import DiskStore, Store, entry_checksum, memory_for, npz_bytes
 from nodegraph.errors import CacheError
-
-from conftest import NODEGRAPH_EXE
 
 
 def graph(n=50):
@@ -134,7 +133,8 @@ def test_code_change_in_an_imported_module_changes_the_key(tmp_path, monkeypatch
     # comments, the text of docstrings and moved lines change nothing
     helper.write_text('"""Helpers."""\n\n\n# the factor\ndef factor():\n    """Two."""\n    return 2.0\n')
     r3 = once()
-    assert r3.report["nodes"]["n"]["cache"] == "hit" and r3.report["nodes"]["n"]["key"] == r1.report["nodes"]["n"]["key"]
+    n1, n3 = r1.report["nodes"]["n"], r3.report["nodes"]["n"]
+    assert n3["cache"] == "hit" and n3["key"] == n1["key"]
     # a code change in the helper (the node's version unchanged): a miss and the new value
     helper.write_text('"""Helper."""\ndef factor():\n    """2."""\n    return 3.0\n')
     os.utime(helper, ns=(time.time_ns() + 10**9,) * 2)

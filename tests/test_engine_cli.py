@@ -3,7 +3,6 @@ import json
 import subprocess
 import sys
 
-
 EXE = [sys.executable, "-m", "nodegraph.cli"]
 
 

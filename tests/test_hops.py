@@ -74,7 +74,7 @@ def server(tmp_path_factory):
         except OSError:
             if proc.poll() is not None or time.monotonic() > deadline:
                 proc.kill()
-                raise RuntimeError("nodegraph serve did not start:\n" + (d / "serve.log").read_text())
+                raise RuntimeError("nodegraph serve did not start:\n" + (d / "serve.log").read_text()) from None
             time.sleep(0.3)
     yield {"base": base, "dir": d, "graph": graph, "log": d / "serve.log", "proc": proc}
     proc.terminate()

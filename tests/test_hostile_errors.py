@@ -5,12 +5,11 @@ import tracemalloc
 
 import numpy as np
 import pytest
+from conftest import NODEGRAPH_EXE
 
 import nodegraph
 from nodegraph.errors import NodeError, UserError
 from nodegraph.testing import run_node
-
-from conftest import NODEGRAPH_EXE
 
 SQUARE = [[0, 0], [1, 0], [1, 1], [0, 1]]
 

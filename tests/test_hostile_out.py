@@ -4,12 +4,11 @@ import os
 import subprocess
 
 import pytest
+from conftest import NODEGRAPH_EXE
 
 import nodegraph
 from nodegraph.errors import UserError
 from nodegraph.report import MARKER
-
-from conftest import NODEGRAPH_EXE
 
 
 def graph():

@@ -25,7 +25,7 @@ class Hog(Node):
 def _leftovers(*dirs):
     out = []
     for d in dirs:
-        for root, ds, fs in os.walk(d):
+        for _root, ds, fs in os.walk(d):
             out += [n for n in ds + fs if ".tmp-" in n or ".staging-" in n]
     return out
 

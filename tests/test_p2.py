@@ -140,8 +140,10 @@ def test_trapezoid_rule_bounds_the_jump_integral():
                 assert abs(quad - exact) < 1e-12
 
 
-@pytest.mark.parametrize("case", [SQUARE_SHEAR, TIE,
-                                  ([[0, 0], [2, 0], [4, 0], [4, 1], [0, 1]], [[0, 0.5], [0, -1], [0, 0.5], [0, 0], [0, 0]])])
+BEAM = ([[0, 0], [2, 0], [4, 0], [4, 1], [0, 1]], [[0, 0.5], [0, -1], [0, 0.5], [0, 0], [0, 0]])
+
+
+@pytest.mark.parametrize("case", [SQUARE_SHEAR, TIE, BEAM])
 def test_virial_identity_fixes_every_sign(case):
     """For ANY admissible P2 φ (random free values): the total Hessian measure over the closed domain
     (faces + interior creases + boundary members, each jump as j n nᵀ) equals ∮ ∇φʲ ⊗ n ds of the strip,
@@ -251,10 +253,10 @@ def test_conic_solver_failure_falls_back_or_is_an_error(monkeypatch):
     import cvxpy as cp
 
     from nodegraph.errors import NodeError
+    from nodegraph.testing import run_node
     from nodes.airy import AiryStrip
     from nodes.boundary import BoundaryInput
     from nodes.formstress.node import FormStressOptimize
-    from nodegraph.testing import run_node
 
     b = make_boundary(SQUARE_SHEAR[0], forces=SQUARE_SHEAR[1])
     s = airy_strip(b["polygon"], b["forces"])

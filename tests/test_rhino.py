@@ -128,8 +128,9 @@ def test_source_paths_leaving_the_graph_folder_are_refused(tmp_path):
     inner.mkdir()
     _write_3dm(tmp_path / "outside.3dm", POLY, Z, SUPPORT, mode="layers")
     os.symlink(tmp_path / "outside.3dm", inner / "link.3dm")
-    for bad, what in (("../outside.3dm", "outside"), ("link.3dm", "outside"), (str(tmp_path / "outside.3dm"),
-                                                                                 "relative"), ("nope.3dm", "not found")):
+    cases = (("../outside.3dm", "outside"), ("link.3dm", "outside"), (str(tmp_path / "outside.3dm"), "relative"),
+             ("nope.3dm", "not found"))
+    for bad, what in cases:
         g = inner / "g.json"
         g.write_text(json.dumps(_graph({"source": bad})))
         with pytest.raises(ValidationErrors) as e:

@@ -7,7 +7,6 @@ import sys
 
 import pytest
 
-
 from nodegraph.sweep import Range, make_variants, parse_grid_values, sweep
 
 GRAPH = {
@@ -43,7 +42,8 @@ def test_all_executors_give_identical_tables(tmp_path, toy_registry):
     assert ok == {("1.0", "sum"): 780.0, ("1.0", "mean"): 19.5, ("2.0", "sum"): 1560.0, ("2.0", "mean"): 39.0}
     # the variants' outputs are written too
     v0 = json.loads((tmp_path / "o-pool" / "variants" / "000" / "variant.json").read_text())
-    assert v0["status"] == "ok" and json.loads((tmp_path / "o-pool" / "variants" / "000" / "total.json").read_text()) == 780.0
+    total = json.loads((tmp_path / "o-pool" / "variants" / "000" / "total.json").read_text())
+    assert v0["status"] == "ok" and total == 780.0
 
 
 def test_rerun_hits_the_shared_cache(tmp_path, toy_registry):

@@ -63,7 +63,9 @@ def test_fem_bundle_draws_both_subplots(gl, dome, tmp_path):
     _assert_not_blank(left)
     _assert_not_blank(right)
     # viridis yellow-green on the deformed side only (displacement colour map)
-    greenish = lambda a: ((a[..., 1] > 150) & (a[..., 2] < 120) & (a[..., 0] < 230)).sum()
+    def greenish(a):
+        return ((a[..., 1] > 150) & (a[..., 2] < 120) & (a[..., 0] < 230)).sum()
+
     assert greenish(right) > 30 and greenish(right) > 3 * greenish(left)
 
 

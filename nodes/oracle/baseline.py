@@ -237,9 +237,10 @@ def curvature_quad_mesh(surface: dict, boundary: dict, edge_length: float, *, ra
     :func:`fair_surface`) at ``edge_length`` (m): principal directions by ``igl.principal_curvature`` (k-ring
     ``radius``, in mean edge lengths), the cross field of :func:`nodes.quad.crossfield.cross_field` (its
     anisotropy weight from |kappa1 - kappa2|, so near-umbilic regions follow their neighbours), then
-    :func:`nodes.quad.quadmesh.quad_extract` (``quad_kw``: further fields of its QuadExtractOptions) on the Boundary. Returns (PolyMesh
-    record with the extra ``n_corner_ears``, the cross field record). When ears were cut, QuadExtract's per-face
-    ``interior_face`` and ``corner_angle_deg`` are dropped (planarity, is_quad, flipped, n_sides recomputed)."""
+    :func:`nodes.quad.quadmesh.quad_extract` (``quad_kw``: further fields of its QuadExtractOptions) on the
+    Boundary. Returns (PolyMesh record with the extra ``n_corner_ears``, the cross field record). When ears were
+    cut, QuadExtract's per-face ``interior_face`` and ``corner_angle_deg`` are dropped (planarity, is_quad,
+    flipped, n_sides recomputed)."""
     from nodes.quad.crossfield import cross_field
     from nodes.quad.quadmesh import QuadExtractOptions, quad_extract
 

@@ -147,7 +147,8 @@ def _inside(poly_prepared, X, pairs):
 
 def layout_optimize(polygon, forces, spacing: float, *, method: str = "auto", full_max_pairs: int = 400_000,
                     initial_radius: float = 1.5, max_rounds: int = 60,
-                    add_fraction: float = 2.0, min_add: int = 5000, tol: float = 1e-3, max_pairs: int = 12_000_000) -> dict:
+                    add_fraction: float = 2.0, min_add: int = 5000, tol: float = 1e-3,
+                    max_pairs: int = 12_000_000) -> dict:
     """Minimum Σ ℓ|q| truss in the polygon carrying the vertex forces (n,2) (N, self-equilibrated).
 
     spacing: grid spacing h (m). Returns dict(volume = Σ|q|ℓ (N·m), nodes (N,2), members (k,2) with

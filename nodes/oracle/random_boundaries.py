@@ -15,7 +15,8 @@ Polygons (both families):
 * vertex count 4-9 for shells, 4-16 for 2D trusses, counter-clockwise (BoundaryInput's orientation; it
   would reorient a clockwise polygon), simple (shapely: valid, no self-intersection, no repeated vertex);
 * convex (vertices on an ellipse of random aspect) or non-convex (an L, or star-shaped with random radii
-  and one or two dented vertices: at least one reflex corner), every interior angle in [MIN_ANGLE_DEG, 360 - MIN_ANGLE_DEG];
+  and one or two dented vertices: at least one reflex corner), every interior angle in
+  [MIN_ANGLE_DEG, 360 - MIN_ANGLE_DEG];
 * "span" = the largest distance between two vertices, drawn uniformly in [10, 60] m;
 * features drawn per case: a nearly straight corner (a vertex inserted on an edge and pushed outwards so
   that its interior angle is a drawn value in [170, 179] deg), a short edge (a corner cut by an edge of

@@ -24,6 +24,11 @@ __all__ = [
 ]
 
 
+def _stat(fn, x) -> float:
+    """fn(x) as a float, NaN for an empty selection."""
+    return float(fn(x)) if len(x) else float("nan")
+
+
 def face_sizes(fo):
     return np.diff(fo)
 
@@ -181,9 +186,9 @@ def summary(mesh: dict, edge_length: float | None = None, field: dict | None = N
         "interior_quad_fraction": float(quad[inter].mean()) if inter.any() else float("nan"),
         "quad_fraction": float(quad.mean()),
         "n_flipped": int(flipped_faces(V, fv, fo).sum()),
-        "mean_corner_deviation_deg": float(np.abs(ang[corner_int_quad] - 90).mean()) if corner_int_quad.any() else float("nan"),
-        "p95_corner_deviation_deg": float(np.percentile(np.abs(ang[corner_int_quad] - 90), 95)) if corner_int_quad.any() else float("nan"),
-        "mean_corner_deviation_all_deg": float(np.abs(ang[corner_all] - 90).mean()) if corner_all.any() else float("nan"),
+        "mean_corner_deviation_deg": _stat(np.mean, np.abs(ang[corner_int_quad] - 90)),
+        "p95_corner_deviation_deg": _stat(lambda x: np.percentile(x, 95), np.abs(ang[corner_int_quad] - 90)),
+        "mean_corner_deviation_all_deg": _stat(np.mean, np.abs(ang[corner_all] - 90)),
         "median_edge_length": float(np.median(el)),
         "planarity_max": float(pl[quad & inter].max()) if (quad & inter).any() else 0.0,
         "planarity_mean": float(pl[quad & inter].mean()) if (quad & inter).any() else 0.0,

@@ -43,7 +43,8 @@ class QuadExtractOptions:
 
 
 def quad_extract(cross: dict, boundary: dict, opts: QuadExtractOptions):
-    """Field-aligned quad mesh of the domain of ``boundary`` following ``cross`` (settings: :class:`QuadExtractOptions`).
+    """Field-aligned quad mesh of the domain of ``boundary`` following ``cross`` (settings:
+    :class:`QuadExtractOptions`).
 
     Returns (PolyMesh record, metrics dict)."""
     edge_length, alignment_weight, stiffening_passes = opts.edge_length, opts.alignment_weight, opts.stiffening_passes
