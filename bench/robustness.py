@@ -11,10 +11,11 @@ more with 5x that budget and 10x tighter stopping tolerances (tol, target_rtol):
 initial surface, start 2 from an initial surface with twice the default rise (initial_rise_m = 0.3 x the
 smaller side of the planform's bounding box; the rise also moves the reference surface of the weak
 `reference` energy). Per case:
-  converged   no warning from the node AND its max_rms_residual <= its tol AND its `converged` metric
-              (when it reports one) is true;
-  ratio       default target / best target of the two long runs, the best among those whose
-              max_rms_residual <= the default tol (none: no ratio);
+  converged   no warning from the node AND every constraint family's RMS residual within its bound (the
+              node's tol; its alignment_tol for the direction families C6, C7, C7_boundary, as in its
+              stopping rule) AND its `converged` metric (when it reports one) is true;
+  ratio       default target / best target of the two long runs, the best among those whose families are
+              all within the default run's bounds (none: no ratio);
   z error     max |z - given z| over the output vertices lying on a "fixed" edge of the given polygon
               (found geometrically from the BoundaryInput params, given z interpolated linearly along the
               edge), independent of the node's support markers;
@@ -142,6 +143,24 @@ def truss_equilibrium(polygon, forces, X, edges, axial):
 
 
 # ---------------------------------------------------------------------------------------------- workers
+#: FormStressOptimize's direction families, bounded by its alignment_tol instead of tol (docs/shell.md)
+ALIGNMENT_FAMILIES = ("C6", "C7", "C7_boundary")
+
+
+def _excess(rms: dict | None, tol: float | None, alignment_tol: float | None) -> float | None:
+    """max over the constraint families of RMS / the family's bound (alignment_tol for ALIGNMENT_FAMILIES, tol
+    otherwise); <= 1 means every family is within its bound. None without residuals or a tol."""
+    if not rms or tol is None:
+        return None
+    worst = 0.0
+    for name, v in rms.items():
+        if v is None or name == "handles" or not math.isfinite(v):
+            continue
+        bound = alignment_tol if (name in ALIGNMENT_FAMILIES and alignment_tol is not None) else tol
+        worst = max(worst, v / bound if bound > 0 else (math.inf if v > 0 else 0.0))
+    return worst
+
+
 def _classify(e: BaseException) -> tuple[str, str]:
     from nodegraph.errors import UserError
 
@@ -168,6 +187,8 @@ def shell_worker(case: dict, cache: str, long_runs: bool = True) -> dict:
     budget_key = "max_iterations" if "max_iterations" in node_params else "iterations"
     budget = int(opt.get(budget_key, node_params[budget_key].default))
     tol = float(opt.get("tol", node_params["tol"].default)) if "tol" in node_params else None
+    atol = (float(opt.get("alignment_tol", node_params["alignment_tol"].default)) if "alignment_tol" in node_params
+            else tol)
     b = case["boundary"]
     P = np.asarray(b["polygon"], dtype=np.float64)
     out = {"case": case["name"], "family": "shell", "budget": budget, "tol": tol, "features": case["features"],
@@ -190,7 +211,9 @@ def shell_worker(case: dict, cache: str, long_runs: bool = True) -> dict:
              "time_s": float(rep.get("compute_s") or m.get("time_s") or wall),
              "z_error_m": support_height_error(field["V"], b["polygon"], b["z"], b["support"]),
              "rise_m": float(np.ptp(np.asarray(field["V"])[:, 2]))}
-        d["converged"] = bool(not d["warnings"] and res is not None and tol is not None and res <= tol
+        d["alignment_tol"] = m.get("alignment_tol")
+        d["feasible_excess"] = _excess(d["rms"], tol, atol)
+        d["converged"] = bool(not d["warnings"] and d["feasible_excess"] is not None and d["feasible_excess"] <= 1.0
                               and d["converged_metric"] is not False)
         return d
 
@@ -209,8 +232,10 @@ def shell_worker(case: dict, cache: str, long_runs: bool = True) -> dict:
     rise2 = 2.0 * rise0 if rise0 else RISE_FACTOR_2 * float(np.ptp(P, axis=0).min())
     out["long"] = [one("long1", long_ov), one("long2", {**long_ov, "opt.initial_rise_m": rise2})]
     out["long_rise2_m"] = rise2
-    feas = [r["target_n_m"] for r in out["long"] if r["status"] == "ok" and r["max_rms_residual"] is not None
-            and tol is not None and r["max_rms_residual"] <= tol]
+    # a long run counts when every family is within the DEFAULT run's bound (tol; alignment_tol for the direction
+    # families), so that it is a feasible point of the same problem
+    feas = [r["target_n_m"] for r in out["long"] if r["status"] == "ok"
+            and (_excess(r["rms"], tol, atol) or math.inf) <= 1.0]
     out["best_target_n_m"] = min(feas) if feas else None
     out["ratio"] = out["default"]["target_n_m"] / out["best_target_n_m"] if feas else None
     if any(r["status"] == "crash" for r in out["long"]):
@@ -377,7 +402,7 @@ def failure_kinds(shells: list[dict], trusses: list[dict]) -> str:
         if not d["converged"]:
             sh["not converged"] += 1
             sh["  of which warned"] += bool(d["warnings"])
-            sh["  of which max_rms_residual > tol"] += bool(d["max_rms_residual"] is None or d["max_rms_residual"] > r["tol"])
+            sh["  of which a family above its bound"] += bool(d.get("feasible_excess") is None or d["feasible_excess"] > 1.0)
         if d["z_error_m"] is not None and d["z_error_m"] > 1e-3:
             sh["support height error > 1 mm"] += 1
         if r.get("long") and r.get("ratio") is None:

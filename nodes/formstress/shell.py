@@ -139,7 +139,7 @@ SHELL_PARAMS: dict[str, Param] = {
     "fit_rings": Param("int", default=2, unit="1", min=1, max=4, doc="ring size of the derivative fits (14)"),
 }
 
-DEFAULT_WEIGHTS = {"C1": 1.0, "C2": 1.0, "C4": 1.0, "C5": 1.0, "C6": 1.0, "C7": 1.0, "C7_boundary": 0.1,
+DEFAULT_WEIGHTS = {"C1": 1.0, "C2": 1.0, "C4": 1.0, "C5": 1.0, "C6": 1.0, "C7": 0.1, "C7_boundary": 0.1,
                    "C8": 1.0, "fixed_z": 10.0, "free_edge": 10.0, "pin_phi": 10.0}
 
 #: families that only define the principal directions a_i (stopping bound alignment_tol)
@@ -871,7 +871,7 @@ class _StepSolver:
         na = self.na
         self._bd_r = (np.arange(n)[:, None, None] * na + np.arange(na)[None, :, None]).repeat(na, 2).ravel()
         self._bd_c = (np.arange(n)[:, None, None] * na + np.arange(na)[None, None, :]).repeat(na, 1).ravel()
-        self.be = make_backend("splu")
+        self.be = make_backend("banded")
         self.name = "schur+" + self.be.name
         self.block = True
 
