@@ -60,6 +60,13 @@ def test_step_solver_equals_a_direct_solve_with_held_variables():
     assert np.abs(x - ref).max() < 1e-7 * (1 + np.abs(ref).max())
 
 
+def within_bounds(met) -> bool:
+    """Every constraint family's RMS below its bound of the stopping rule: alignment_tol for the direction families
+    C6, C7, C7_boundary, tol for the others (docs/shell.md 'Stopping rule')."""
+    bound = {"C6": met["alignment_tol"], "C7": met["alignment_tol"], "C7_boundary": met["alignment_tol"]}
+    return all(v < bound.get(k, met["tol"]) for k, v in met["rms"].items() if v is not None and k != "handles")
+
+
 def test_fixed_heights_exact_on_sloped_mixed_supports():
     """Sloped fixed edges, a free_z edge and an unsupported edge: every vertex with support 'fixed' ends at its
     given height (linear along the polygon edge) to rounding, converged or not (this mix does not converge within
@@ -81,7 +88,7 @@ def test_sloped_square_converges_with_exact_heights():
     fixed heights exact; the soft first phase had them off by millimetres."""
     b, m = shell([[0, 0], [16, 0], [16, 16], [0, 16]], z=[0.0, 0.0, 3.0, 3.0], n=160)
     field, met, _ = optimize_shell(m, b, **{k: v for k, v in DEMO.items() if k != "mode"})
-    assert met["converged"] and met["max_rms_residual"] < met["tol"], met["rms"]
+    assert met["converged"] and within_bounds(met), met["rms"]
     fixed = field["vertex_support"] == 2
     assert np.abs(field["V"][fixed, 2] - m["V"][fixed, 2]).max() < 1e-9
     assert [p["phase"] for p in met["phases"]] == ["soft", "exact"]
@@ -92,7 +99,7 @@ def test_not_converged_warns_and_converged_does_not():
     b, m = shell([[0, 0], [14, 0], [14, 14], [0, 14]], n=150)
     out, met = run_node(FormStressOptimize, inputs={"mesh": m, "boundary": b}, params=dict(DEMO))
     assert met["converged"] and met.get("warnings", []) == []
-    assert met["max_rms_residual"] < met["tol"] and met["target_last_change_rel"] <= met["target_rtol"]
+    assert within_bounds(met) and met["target_last_change_rel"] <= met["target_rtol"]
     _, met2 = run_node(FormStressOptimize, inputs={"mesh": m, "boundary": b}, params=dict(DEMO, max_iterations=2))
     assert not met2["converged"] and met2["iterations"] == 2
     assert len(met2["warnings"]) == 1

@@ -874,6 +874,7 @@ class _StepSolver:
         self.be = make_backend("banded")
         self.name = "schur+" + self.be.name
         self.block = True
+        self._pattern = None
 
     def solve(self, A, b, X, held):
         """x minimizing the step's quadratic with x[held] = X[held]."""
@@ -893,18 +894,15 @@ class _StepSolver:
 
     def _solve_block(self, A, b, X, held):
         n, na = self.n, self.na
-        A = sp.coo_matrix(A)
-        i, j, v = A.row, A.col, A.data
-        ai, aj = self.aux[i], self.aux[j]
-        aa = ai & aj
-        if np.any(self.vtx[i[aa]] != self.vtx[j[aa]]):
-            raise _NotBlockDiagonal
-        B = np.zeros((n, na, na))
-        np.add.at(B, (self.vtx[i[aa]], self.acomp[i[aa]], self.acomp[j[aa]]), v[aa])
-        uu = ~ai & ~aj
-        Auu = sp.csr_matrix((v[uu], (self.upos[i[uu]], self.upos[j[uu]])), shape=(2 * n, 2 * n))
-        ua = ~ai & aj
-        Aua = sp.csr_matrix((v[ua], (self.upos[i[ua]], self.apos[j[ua]])), shape=(2 * n, n * na))
+        A = sp.csr_matrix(A)
+        A.sum_duplicates()
+        pat = self._pattern
+        if pat is None or not (np.array_equal(pat["indptr"], A.indptr) and np.array_equal(pat["indices"], A.indices)):
+            pat = self._analyze_pattern(A)
+        v = A.data
+        B = np.bincount(pat["b_pos"], weights=v[pat["aa"]], minlength=n * na * na).reshape(n, na, na)
+        Auu = sp.csr_matrix((v[pat["uu"]], pat["uu_ij"]), shape=(2 * n, 2 * n))
+        Aua = sp.csr_matrix((v[pat["ua"]], pat["ua_ij"]), shape=(2 * n, n * na))
         Binv = np.linalg.inv(B)
         Binv = 0.5 * (Binv + np.swapaxes(Binv, 1, 2))
         P = sp.csr_matrix((Binv.ravel(), (self._bd_r, self._bd_c)), shape=(n * na, n * na))
@@ -927,6 +925,26 @@ class _StepSolver:
         x[self.u_idx] = u
         x[self.a_idx] = a
         return x
+
+
+    def _analyze_pattern(self, A):
+        """Masks and target positions of A's stored entries (CSR, canonical) in the blocks A_aa, A_uu, A_ua; kept
+        while A's sparsity pattern stays the same (it does within a phase)."""
+        n, na = self.n, self.na
+        i = np.repeat(np.arange(A.shape[0]), np.diff(A.indptr))
+        j = A.indices
+        ai, aj = self.aux[i], self.aux[j]
+        aa = np.flatnonzero(ai & aj)
+        if np.any(self.vtx[i[aa]] != self.vtx[j[aa]]):
+            raise _NotBlockDiagonal
+        uu = np.flatnonzero(~ai & ~aj)
+        ua = np.flatnonzero(~ai & aj)
+        self._pattern = pat = {
+            "indptr": A.indptr.copy(), "indices": A.indices.copy(), "aa": aa,
+            "b_pos": (self.vtx[i[aa]] * na + self.acomp[i[aa]]) * na + self.acomp[j[aa]],
+            "uu": uu, "uu_ij": (self.upos[i[uu]], self.upos[j[uu]]),
+            "ua": ua, "ua_ij": (self.upos[i[ua]], self.apos[j[ua]])}
+        return pat
 
 
 class _NotBlockDiagonal(Exception):
@@ -1075,12 +1093,21 @@ class _NormalEquations:
             w = _w(wfn, k)
             A = A + w * JtJ
             b = b + w * Jtb
+        # the nonlinear families and the target's rows stacked with sqrt(weight): one product J^T J per step
+        rows, rhs = [], []
         for w, r, Jc in self._nl:
-            A = A + w * (Jc.T @ Jc)
-            b = b + w * (Jc.T @ (Jc @ X - r))
+            if w > 0 and r.size:
+                rows.append(math.sqrt(w) * Jc)
+                rhs.append(math.sqrt(w) * (Jc @ X - r))
         for w, K, sv in self.energies(X, k):
-            A = A + w * (K.T @ K)
-            b = b + w * (K.T @ sv)
+            if w > 0 and sv.size:
+                rows.append(math.sqrt(w) * K)
+                rhs.append(math.sqrt(w) * sv)
+        if rows:
+            J = sp.vstack(rows, format="csr")
+            Jt = J.T.tocsr()
+            A = A + Jt @ J
+            b = b + Jt @ np.concatenate(rhs)
         return A.tocsr(), b
 
 
