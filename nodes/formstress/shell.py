@@ -110,7 +110,8 @@ SHELL_PARAMS: dict[str, Param] = {
                                  doc="weight of the Taylor-fit residual (14) of s on 1-ring edges (with 0.1 the form "
                                      "flattened once the support heights were exact: ellipse 14.4 -> 40.4 MN m)"),
     "weights": Param("json", default=None, unit="1",
-                     doc="optional per-family weights, e.g. {\"C7\": 1.0, \"C8\": 1.0, \"fixed_z\": 10.0}"),
+                     doc="optional per-family weights, e.g. {\"C7\": 1.0, \"C8\": 1.0, \"fixed_z\": 10.0} (defaults: 1, "
+                         "boundary families 10, C7 and C7_boundary 0.1: C7's stopping bound is alignment_tol)"),
     "initial_rise_m": Param("float", default=None, unit="m",
                             doc="rise added to the mesh's initial z as a Poisson bump vanishing on the supported "
                                 "boundary (default 0.15 x the smaller planform side; 0 keeps the mesh's z)"),
