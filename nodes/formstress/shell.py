@@ -847,7 +847,8 @@ class _StepSolver:
     reference) involves the variables of one vertex only, so with u = (s, phi) nodal (2n unknowns) and a = the 17
     per-vertex auxiliaries, A = [[A_uu, A_ua], [A_au, A_aa]] with A_aa block diagonal (n blocks 17 x 17). Then
     a = A_aa^-1 (b_a - A_au u) and the Schur complement S = A_uu - A_ua A_aa^-1 A_au (2n x 2n, sparse) gives
-    S u = b_u - A_ua A_aa^-1 b_a: the same step as the full solve, with one small sparse factorization (SuperLU) and
+    S u = b_u - A_ua A_aa^-1 b_a: the same step as the full solve, with one small banded Cholesky factorization
+    (nodes.solver.linalg.BandedBackend, RCM ordering; S has a narrow band) and
     batched 17 x 17 inverses instead of a factorization of the full 19n system. Held variables (nodal only) are
     eliminated: their columns move to the right-hand side. If A_aa is not block diagonal (a family coupling
     auxiliaries of different vertices) the full system (without the held columns) is factorized instead."""

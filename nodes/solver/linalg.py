@@ -17,7 +17,8 @@ Backends (measured figures: docs/solver.md and docs/benchmarks.md):
   blocked kernels: on the 2D Airy systems (2-ring fits, bandwidth ~ 4 sqrt(n)) 2-5x faster than CHOLMOD
   up to 12k unknowns (measured table in ``BandedBackend``); hopeless for wide bands (3D shells).
 * ``"auto"``: ``cholmod`` if importable, else ``splu``. Callers that know their systems have a narrow
-  band ask for ``"banded"`` (the 2D guided projection does: ``solve_plane_gp``).
+  band ask for ``"banded"`` (the 2D guided projection does: ``solve_plane_gp``; so does the shell step's Schur
+  complement on nodal s, phi: 53 ms against SuperLU's 188 ms at 2265 unknowns, bandwidth 382, one thread).
 The choice is deterministic (never by timing), so a run gives the same numbers every time.
 
 Plain ``scipy.sparse.linalg.spsolve`` is never used: it took hundreds of seconds on such systems.
