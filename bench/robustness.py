@@ -34,7 +34,7 @@ structure (V, edges, axial_force) and the case's own polygon and forces:
 Crashes: a case whose subprocess dies (signal, e.g. a segfault), or raises anything but a user error
 (nodegraph.errors.UserError, e.g. a NodeError), or exceeds --timeout; counted for both families.
 
-Run: .venv/bin/python bench/robustness.py [--shells 40] [--trusses 30] [--seed 17] [--jobs 1]
+Run: .venv/bin/python bench/robustness.py [--shells 40] [--trusses 30] [--seed 17] [--jobs 1] [--resume]
      [--long N] [--out out/robustness_cases.json] [--timeout 3600]
 (--long N: the long runs only on the first N shell cases, for a quicker run; the ratio figures then come
 from those N. --shell-indices / --truss-indices: run the listed case indices instead.)
@@ -336,6 +336,27 @@ def run_case(case: dict, tmp: Path, timeout: float, jobs: int = 1) -> dict:
     return json.loads(rp.read_text())
 
 
+def case_key(case: dict) -> str:
+    """SHA-256 over what a case's result depends on: the case (boundary, options, template path), the template
+    graph's text, the code fingerprints (nodegraph.fingerprint) of the node types it uses and this script's
+    source. ``--resume`` reuses a stored result only under the same key."""
+    import hashlib
+
+    from nodegraph.fingerprint import code_fingerprint
+    from nodegraph.registry import default_registry
+
+    tpl = Path(case["template"]).read_text()
+    reg = default_registry()
+    types = sorted({spec.get("type", "") for spec in json.loads(tpl)["nodes"].values()})
+    h = hashlib.sha256(json.dumps(case, sort_keys=True, default=str).encode())
+    h.update(tpl.encode())
+    for t in types:
+        cls = reg.get(t)
+        h.update(f"{t}={code_fingerprint(cls) if cls is not None else 'unknown'}\0".encode())
+    h.update(Path(__file__).read_bytes())
+    return h.hexdigest()
+
+
 def _fmt(x, spec=".3g"):
     return "-" if x is None else format(x, spec)
 
@@ -432,6 +453,8 @@ def main(argv=None) -> int:
                     help="2D graph (BoundaryInput 'boundary', TrussLP 'truss'; default graphs/truss2d_square_shear.json)")
     ap.add_argument("--timeout", type=float, default=3600.0, help="per case, s; a case over it counts as a crash")
     ap.add_argument("--out", default=str(ROOT / "out" / "robustness_cases.json"), help="per-case results (JSON)")
+    ap.add_argument("--resume", action="store_true",
+                    help="reuse the results already in --out whose case, template and code are unchanged (case_key)")
     ap.add_argument("--worker", nargs=3, metavar=("CASE", "RESULT", "CACHE"), help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.worker:
@@ -455,6 +478,15 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     results = {}
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+    for c in cases:
+        c["key"] = case_key(c)
+    if a.resume and Path(a.out).exists():
+        old = json.loads(Path(a.out).read_text())
+        stored = {r.get("key"): r for r in old.get("shells", []) + old.get("trusses", []) if r.get("key")}
+        for c in cases:
+            if c["key"] in stored:
+                results[c["name"]] = stored[c["key"]]
+        print(f"resume: {len(results)} of {len(cases)} cases reused from {a.out}", flush=True)
 
     def save(complete):
         done = [results[c["name"]] for c in cases if c["name"] in results]
@@ -466,10 +498,16 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="robustness_") as tmp, ThreadPoolExecutor(max(1, a.jobs)) as ex:
         sh, tr = cases[:a.shells], cases[a.shells:]
         order = [c for pair in zip(sh, tr) for c in pair] + sh[len(tr):] + tr[len(sh):]  # both families advance
-        futs = {ex.submit(run_case, c, Path(tmp), a.timeout, a.jobs): c for c in order}
+        for c in order:
+            if c["name"] in results:
+                r = results[c["name"]]
+                print(shell_row(r) if c["family"] == "shell" else truss_row(r), flush=True)
+        futs = {ex.submit(run_case, c, Path(tmp), a.timeout, a.jobs): c for c in order if c["name"] not in results}
         for fut in as_completed(futs):  # a row per case as it finishes; the file is rewritten every time
             c = futs[fut]
             r = fut.result()
+            if not str(r.get("error", "")).startswith("timeout"):  # a timeout depends on the machine's load
+                r["key"] = c["key"]
             results[c["name"]] = r
             print(shell_row(r) if c["family"] == "shell" else truss_row(r), flush=True)
             save(False)
