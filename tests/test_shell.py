@@ -208,7 +208,13 @@ def test_circle_supported_all_round_is_compression_only():
     assert set(hist) >= {"C1", "C2", "C4", "C5", "C6", "C7", "C8", "fixed_z", "target"}
     # directions are unit 3D tangents: orthogonal to the surface normal (-s_x, -s_y, 1)
     assert np.allclose(np.linalg.norm(field["dir1"], axis=1), 1.0)
-    assert np.abs(np.sum(field["dir1"] * field["dir2"], 1)).max() < 1e-2
+    # and orthogonal to each other (C6: a1^T I a2 = 0) where the principal stresses differ by more than 5% of the
+    # largest: at a (nearly) isotropic point every direction is principal and C6 does not fix them (the centre
+    # of this dome: 0.014 at a vertex with |sigma1 - sigma2| = 0.7% of max |sigma|)
+    dot = np.abs(np.sum(field["dir1"] * field["dir2"], 1))
+    aniso = np.abs(field["sigma1"] - field["sigma2"]) > 0.05 * np.abs(field["sigma2"]).max()
+    assert aniso.mean() > 0.5
+    assert dot[aniso].max() < 1e-2 and np.sqrt(np.mean(dot * dot)) < 5e-3
 
 
 def test_square_alignment():

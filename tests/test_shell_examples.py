@@ -30,9 +30,9 @@ def test_examples_converge_coarse(name, nv):
     for k, v in metrics["rms"].items():
         if v is not None:
             assert v < 0.01, (k, v)
-    # the free-form planform (free_z and unsupported edges) with exact support heights: 3.0% at 730 vertices (with
-    # soft heights and s-smoothness 0.1 it was below 2%; docs/shell.md 'Limitations')
-    assert chk["max_relative"] < (0.035 if name == "shell_freeform" else 0.02), chk
+    # the free-form planform (free_z and unsupported edges) with exact support heights: 2.2% at target_vertices 700
+    # (docs/shell.md 'Limitations')
+    assert chk["max_relative"] < (0.03 if name == "shell_freeform" else 0.02), chk
     assert metrics["alignment_mean_deg"] < 2.0 and metrics["alignment_p95_deg"] < 5.0
     # supported-with-fixed-z vertices keep their height; free_z / unsupported ones moved
     sup = field["vertex_support"]
@@ -43,14 +43,14 @@ def test_examples_converge_coarse(name, nv):
 
 def test_freeform_1100_converges_with_traction_free_edge():
     """The free-form example at the bench size: every set below 0.01 (the stopping rule's 1e-3 is not reached within
-    150 steps), the free edge carries (almost) no traction, and the weak-form equilibrium holds to 3.5% of the load
-    (3.1% measured; it was below 1% with soft support heights and s-smoothness 0.1: docs/shell.md 'Limitations')."""
+    150 steps), the free edge carries (almost) no traction (2.5e-4 measured), and the weak-form equilibrium holds to
+    3% of the load (2.3% measured: docs/shell.md 'Limitations')."""
     _, metrics, _, chk = run_example("shell_freeform", 1100)
     for k, v in metrics["rms"].items():
         if v is not None:
             assert v < 0.01, (k, v)
-    assert metrics["rms"]["free_edge"] < 2e-3
-    assert chk["max_relative"] < 0.035, chk
+    assert metrics["rms"]["free_edge"] < 1e-3
+    assert chk["max_relative"] < 0.03, chk
 
 
 def test_step_control_halves_the_step_after_a_merit_increase():
