@@ -110,7 +110,8 @@ SHELL_PARAMS: dict[str, Param] = {
                                  doc="weight of the Taylor-fit residual (14) of s on 1-ring edges (with 0.1 the form "
                                      "flattened once the support heights were exact: ellipse 14.4 -> 40.4 MN m)"),
     "weights": Param("json", default=None, unit="1",
-                     doc="optional per-family weights, e.g. {\"C7\": 1.0, \"C8\": 1.0, \"fixed_z\": 10.0}"),
+                     doc="optional per-family weights, e.g. {\"C7\": 1.0, \"C8\": 1.0, \"fixed_z\": 10.0} (defaults: 1, "
+                         "boundary families 10, C7 and C7_boundary 0.1: C7's stopping bound is alignment_tol)"),
     "initial_rise_m": Param("float", default=None, unit="m",
                             doc="rise added to the mesh's initial z as a Poisson bump vanishing on the supported "
                                 "boundary (default 0.15 x the smaller planform side; 0 keeps the mesh's z)"),
@@ -139,7 +140,7 @@ SHELL_PARAMS: dict[str, Param] = {
     "fit_rings": Param("int", default=2, unit="1", min=1, max=4, doc="ring size of the derivative fits (14)"),
 }
 
-DEFAULT_WEIGHTS = {"C1": 1.0, "C2": 1.0, "C4": 1.0, "C5": 1.0, "C6": 1.0, "C7": 1.0, "C7_boundary": 0.1,
+DEFAULT_WEIGHTS = {"C1": 1.0, "C2": 1.0, "C4": 1.0, "C5": 1.0, "C6": 1.0, "C7": 0.1, "C7_boundary": 0.1,
                    "C8": 1.0, "fixed_z": 10.0, "free_edge": 10.0, "pin_phi": 10.0}
 
 #: families that only define the principal directions a_i (stopping bound alignment_tol)
@@ -846,7 +847,8 @@ class _StepSolver:
     reference) involves the variables of one vertex only, so with u = (s, phi) nodal (2n unknowns) and a = the 17
     per-vertex auxiliaries, A = [[A_uu, A_ua], [A_au, A_aa]] with A_aa block diagonal (n blocks 17 x 17). Then
     a = A_aa^-1 (b_a - A_au u) and the Schur complement S = A_uu - A_ua A_aa^-1 A_au (2n x 2n, sparse) gives
-    S u = b_u - A_ua A_aa^-1 b_a: the same step as the full solve, with one small sparse factorization (SuperLU) and
+    S u = b_u - A_ua A_aa^-1 b_a: the same step as the full solve, with one small banded Cholesky factorization
+    (nodes.solver.linalg.BandedBackend, RCM ordering; S has a narrow band) and
     batched 17 x 17 inverses instead of a factorization of the full 19n system. Held variables (nodal only) are
     eliminated: their columns move to the right-hand side. If A_aa is not block diagonal (a family coupling
     auxiliaries of different vertices) the full system (without the held columns) is factorized instead."""
@@ -871,9 +873,10 @@ class _StepSolver:
         na = self.na
         self._bd_r = (np.arange(n)[:, None, None] * na + np.arange(na)[None, :, None]).repeat(na, 2).ravel()
         self._bd_c = (np.arange(n)[:, None, None] * na + np.arange(na)[None, None, :]).repeat(na, 1).ravel()
-        self.be = make_backend("splu")
+        self.be = make_backend("banded")
         self.name = "schur+" + self.be.name
         self.block = True
+        self._pattern = None
 
     def solve(self, A, b, X, held):
         """x minimizing the step's quadratic with x[held] = X[held]."""
@@ -893,18 +896,15 @@ class _StepSolver:
 
     def _solve_block(self, A, b, X, held):
         n, na = self.n, self.na
-        A = sp.coo_matrix(A)
-        i, j, v = A.row, A.col, A.data
-        ai, aj = self.aux[i], self.aux[j]
-        aa = ai & aj
-        if np.any(self.vtx[i[aa]] != self.vtx[j[aa]]):
-            raise _NotBlockDiagonal
-        B = np.zeros((n, na, na))
-        np.add.at(B, (self.vtx[i[aa]], self.acomp[i[aa]], self.acomp[j[aa]]), v[aa])
-        uu = ~ai & ~aj
-        Auu = sp.csr_matrix((v[uu], (self.upos[i[uu]], self.upos[j[uu]])), shape=(2 * n, 2 * n))
-        ua = ~ai & aj
-        Aua = sp.csr_matrix((v[ua], (self.upos[i[ua]], self.apos[j[ua]])), shape=(2 * n, n * na))
+        A = sp.csr_matrix(A)
+        A.sum_duplicates()
+        pat = self._pattern
+        if pat is None or not (np.array_equal(pat["indptr"], A.indptr) and np.array_equal(pat["indices"], A.indices)):
+            pat = self._analyze_pattern(A)
+        v = A.data
+        B = np.bincount(pat["b_pos"], weights=v[pat["aa"]], minlength=n * na * na).reshape(n, na, na)
+        Auu = sp.csr_matrix((v[pat["uu"]], pat["uu_ij"]), shape=(2 * n, 2 * n))
+        Aua = sp.csr_matrix((v[pat["ua"]], pat["ua_ij"]), shape=(2 * n, n * na))
         Binv = np.linalg.inv(B)
         Binv = 0.5 * (Binv + np.swapaxes(Binv, 1, 2))
         P = sp.csr_matrix((Binv.ravel(), (self._bd_r, self._bd_c)), shape=(n * na, n * na))
@@ -927,6 +927,26 @@ class _StepSolver:
         x[self.u_idx] = u
         x[self.a_idx] = a
         return x
+
+
+    def _analyze_pattern(self, A):
+        """Masks and target positions of A's stored entries (CSR, canonical) in the blocks A_aa, A_uu, A_ua; kept
+        while A's sparsity pattern stays the same (it does within a phase)."""
+        n, na = self.n, self.na
+        i = np.repeat(np.arange(A.shape[0]), np.diff(A.indptr))
+        j = A.indices
+        ai, aj = self.aux[i], self.aux[j]
+        aa = np.flatnonzero(ai & aj)
+        if np.any(self.vtx[i[aa]] != self.vtx[j[aa]]):
+            raise _NotBlockDiagonal
+        uu = np.flatnonzero(~ai & ~aj)
+        ua = np.flatnonzero(~ai & aj)
+        self._pattern = pat = {
+            "indptr": A.indptr.copy(), "indices": A.indices.copy(), "aa": aa,
+            "b_pos": (self.vtx[i[aa]] * na + self.acomp[i[aa]]) * na + self.acomp[j[aa]],
+            "uu": uu, "uu_ij": (self.upos[i[uu]], self.upos[j[uu]]),
+            "ua": ua, "ua_ij": (self.upos[i[ua]], self.apos[j[ua]])}
+        return pat
 
 
 class _NotBlockDiagonal(Exception):
@@ -1075,12 +1095,21 @@ class _NormalEquations:
             w = _w(wfn, k)
             A = A + w * JtJ
             b = b + w * Jtb
+        # the nonlinear families and the target's rows stacked with sqrt(weight): one product J^T J per step
+        rows, rhs = [], []
         for w, r, Jc in self._nl:
-            A = A + w * (Jc.T @ Jc)
-            b = b + w * (Jc.T @ (Jc @ X - r))
+            if w > 0 and r.size:
+                rows.append(math.sqrt(w) * Jc)
+                rhs.append(math.sqrt(w) * (Jc @ X - r))
         for w, K, sv in self.energies(X, k):
-            A = A + w * (K.T @ K)
-            b = b + w * (K.T @ sv)
+            if w > 0 and sv.size:
+                rows.append(math.sqrt(w) * K)
+                rhs.append(math.sqrt(w) * sv)
+        if rows:
+            J = sp.vstack(rows, format="csr")
+            Jt = J.T.tocsr()
+            A = A + Jt @ J
+            b = b + Jt @ np.concatenate(rhs)
         return A.tocsr(), b
 
 
