@@ -87,7 +87,7 @@ from nodes.oracle.baseline import (
     remeshed_quad_mesh,
     thin_plate_energy,
 )
-from nodes.planarize.core import planarize
+from nodes.planarize.core import PlanarizeOptions, planarize
 from nodes.planarize_check import load_path
 from nodes.quad import metrics as QM
 from nodes.quad.crossfield import cross_field
@@ -177,7 +177,7 @@ def build_structure(mesh, boundary, design, w, label=""):
     p = planarize(mesh["V"], mesh["face_vertices"], mesh["face_offsets"], boundary_vertex=mesh["boundary_vertex"],
                   vertex_support=mesh["vertex_support"], polygon=boundary["polygon"], polygon_z=boundary["z"],
                   polygon_corner=mesh.get("polygon_corner"), design_V=design["V"], design_F=design["F"],
-                  panel_load=PANEL, area_load=AREA, member_weight=w)
+                  opts=PlanarizeOptions(panel_load_n_per_m2=PANEL, area_load_n_per_m2=AREA, member_weight_n_per_m=w))
     s = {k: p[k] for k in ("V", "edges", "axial_force", "force_density", "vertex_load", "residual", "planarity",
                            "supported", "face_vertices", "face_offsets")}
     s["vertex_support"] = np.asarray(mesh["vertex_support"], np.int8)

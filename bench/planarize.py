@@ -40,7 +40,7 @@ import igl
 import numpy as np
 
 from nodes import planarize_check as chk
-from nodes.planarize import planarize
+from nodes.planarize import PlanarizeOptions, planarize
 from nodes.planarize.synthetic import barrel_case, dome_case, grid_mesh
 from nodes.planarize.topology import fan_triangulate, poly_topology
 
@@ -96,12 +96,12 @@ def run(case, load_model="direct", repeats=1):
         t = time.perf_counter()
         out = planarize(V, fv, fo, boundary_vertex=case["bnd"], vertex_support=case["vs"], polygon=B["polygon"],
                         polygon_z=B["z"], polygon_corner=case["corner"], design_V=case["design"][0],
-                        design_F=case["design"][1], load_model=load_model)
+                        design_F=case["design"][1], opts=PlanarizeOptions(load_model=load_model))
         t_ours = min(t_ours, time.perf_counter() - t)
     # the old projection (GP polish only, damping relative to the last iterate), for the movement column
     out_gp = planarize(V, fv, fo, boundary_vertex=case["bnd"], vertex_support=case["vs"], polygon=B["polygon"],
                        polygon_z=B["z"], polygon_corner=case["corner"], design_V=case["design"][0],
-                       design_F=case["design"][1], load_model=load_model, projection="gp")
+                       design_F=case["design"][1], opts=PlanarizeOptions(load_model=load_model, projection="gp"))
     Vo = out["V"]
     pl = chk.face_planarity(Vo, fv, fo)[quad]
     P = chk.lumped_loads(Vo, fv, fo, out["edges"], 500.0, 165.0)

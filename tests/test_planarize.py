@@ -7,6 +7,7 @@ from nodegraph.testing import run_node
 from nodes.boundary import make_boundary
 from nodes.planarize import (
     Planarize,
+    PlanarizeOptions,
     equilibrium_matrix,
     exact_force_densities,
     planarize,
@@ -197,7 +198,9 @@ def test_barrel_vault_planar_and_in_equilibrium():
     assert R[out["supported"], 2].sum() == pytest.approx(P[:, 2].sum(), rel=1e-9)
     # boundary conditions: supported edges x = 0 / 10 and z = 0 stay; free edges stay on y = 0 / 10
     sup = out["supported"]
-    assert np.allclose(out["V"][sup, 2], 0.0, atol=1e-6) and np.allclose(np.minimum(np.abs(out["V"][sup, 0]), np.abs(10 - out["V"][sup, 0])), 0.0, atol=1e-6)
+    x_sup = out["V"][sup, 0]
+    assert np.allclose(out["V"][sup, 2], 0.0, atol=1e-6)
+    assert np.allclose(np.minimum(np.abs(x_sup), np.abs(10 - x_sup)), 0.0, atol=1e-6)
     fe = bnd & ~sup
     assert np.allclose(np.minimum(out["V"][fe, 1], 10 - out["V"][fe, 1]), 0.0, atol=1e-6)
     # an arch under dead load: compression dominates
@@ -208,7 +211,7 @@ def test_barrel_vault_planar_and_in_equilibrium():
 def test_compression_only_dome_and_tension_only_net():
     V, fv, fo, bnd, vs, B = dome_case(nx=6, bump=0.02)
     out = planarize(V, fv, fo, boundary_vertex=bnd, vertex_support=vs, polygon=B["polygon"], polygon_z=B["z"],
-                    compression_only=True)
+                    opts=PlanarizeOptions(compression_only=True))
     _P, _R, res, total = verify(out, V, fv, fo)
     assert np.all(out["axial_force"] <= 0.0)
     assert res[~out["supported"]].max() < 1e-6 * total
@@ -216,7 +219,7 @@ def test_compression_only_dome_and_tension_only_net():
     # the hanging net (dome upside down) carries the same load in tension
     V, fv, fo, bnd, vs, B = dome_case(nx=6, bump=0.02, sign=-1.0)
     out = planarize(V, fv, fo, boundary_vertex=bnd, vertex_support=vs, polygon=B["polygon"], polygon_z=B["z"],
-                    tension_only=True)
+                    opts=PlanarizeOptions(tension_only=True))
     _P, _R, res, total = verify(out, V, fv, fo)
     assert np.all(out["axial_force"] >= 0.0) and np.sum(out["axial_force"] > 0) > 0.5 * len(out["edges"])
     assert res[~out["supported"]].max() < 1e-6 * total
@@ -226,7 +229,7 @@ def test_load_models_agree_and_fixed_vertices_stay():
     V, fv, fo, bnd, vs, B = barrel_case(nx=6, bump=0.03)
     fixed = [24, 17]
     outs = [planarize(V, fv, fo, boundary_vertex=bnd, vertex_support=vs, polygon=B["polygon"], polygon_z=B["z"],
-                      load_model=lm, fixed_vertices=fixed) for lm in ("auxiliary", "direct")]
+                      opts=PlanarizeOptions(load_model=lm, fixed_vertices=fixed)) for lm in ("auxiliary", "direct")]
     for out in outs:
         assert np.allclose(out["V"][fixed], V[fixed], atol=1e-6)
         _P, _R, res, total = verify(out, V, fv, fo)

@@ -5,7 +5,7 @@ import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as spl
 
-from nodes.planarize import planarize
+from nodes.planarize import PlanarizeOptions, planarize
 from nodes.planarize.core import least_distance_projection
 from nodes.planarize.synthetic import barrel_case
 from nodes.planarize_check import equilibrium_residuals, face_planarity, lumped_loads
@@ -56,7 +56,7 @@ def _check(out, fv, fo):
 def test_nearest_projection_moves_less_than_gp_and_meets_the_constraints():
     V, fv, fo, kw = _case()
     near = planarize(V, fv, fo, **kw)                     # default: projection = "nearest"
-    gp = planarize(V, fv, fo, projection="gp", **kw)
+    gp = planarize(V, fv, fo, opts=PlanarizeOptions(projection="gp"), **kw)
     for out in (near, gp):
         _check(out, fv, fo)
     mv_near = np.linalg.norm(near["V"] - V, axis=1)
@@ -65,7 +65,7 @@ def test_nearest_projection_moves_less_than_gp_and_meets_the_constraints():
     assert near["info"]["projection"] == "nearest" and near["info"]["nearest_iterations"] >= 1
     # a heavier support metric keeps the supported vertices closer to their input (they glide less)
     sup = near["supported"]
-    stiff = planarize(V, fv, fo, support_metric=100.0, **kw)
+    stiff = planarize(V, fv, fo, opts=PlanarizeOptions(support_metric=100.0), **kw)
     _check(stiff, fv, fo)
     assert np.linalg.norm(stiff["V"] - V, axis=1)[sup].mean() <= mv_near[sup].mean() + 1e-12
 
@@ -85,7 +85,7 @@ def test_nearest_projection_agrees_with_an_independent_kkt_solve(monkeypatch):
         return orig(cons, X, X_ref, metric, **k)
 
     monkeypatch.setattr(core, "least_distance_projection", spy)
-    out = planarize(V, fv, fo, iterations=0, nearest_iterations=20, **kw)
+    out = planarize(V, fv, fo, opts=PlanarizeOptions(iterations=0, nearest_iterations=20), **kw)
     cons, X0, w = cap["cons"], cap["X_ref"], cap["metric"]
     X = X0.copy()
     for _ in range(20):
@@ -170,14 +170,15 @@ def test_twisted_fixed_supports_collapse_boundary_members_unless_the_first_row_i
     coll = (lo < 1e-2 * L) & (li >= 1e-2 * L)
     assert coll.sum() == info["n_collapsed_members"]
     assert np.all(vs[E[coll]] == 2, axis=1).sum() >= coll.sum() // 2    # mostly along the supports
-    single = planarize(V, fv, fo, robust=False, **kw)                                  # the same first try
+    single = planarize(V, fv, fo, opts=PlanarizeOptions(robust=False), **kw)     # the same first try
     assert np.array_equal(single["V"], out["V"])
-    split = planarize(V, fv, fo, split_boundary_cells="supported", **kw)
+    split = planarize(V, fv, fo, opts=PlanarizeOptions(split_boundary_cells="supported"), **kw)
     si = split["info"]
     assert si["accepted"] and si["n_collapsed_members"] == 0 and si["attempt_used"] == 1
     assert si["mean_movement_rel"] < 0.2 * info["mean_movement_rel"]     # measured 0.06 vs 1.01 L
     _check(split, split["face_vertices"], split["face_offsets"])
-    assert len(poly_topology(split["face_vertices"], split["face_offsets"], len(V)).edges) == len(E) + si["n_split_faces"]
+    n_members = len(poly_topology(split["face_vertices"], split["face_offsets"], len(V)).edges)
+    assert n_members == len(E) + si["n_split_faces"]
 
 
 def test_spacing_family_jacobian_and_constraint_at_the_solution():
@@ -200,7 +201,7 @@ def test_spacing_family_jacobian_and_constraint_at_the_solution():
     # at the solution of a split sine dome with boundary_spacing 0.5: every gliding boundary member keeps
     # half of its input length along its input direction
     V, fv, fo, kw = _sine_dome(8)
-    out = planarize(V, fv, fo, split_boundary_cells="supported", boundary_spacing=0.5, **kw)
+    out = planarize(V, fv, fo, opts=PlanarizeOptions(split_boundary_cells="supported", boundary_spacing=0.5), **kw)
     assert out["info"]["accepted"] and out["info"]["n_spacing_members"] > 0
     from nodes.planarize.topology import poly_topology
     top = poly_topology(out["face_vertices"], out["face_offsets"], len(V))
@@ -241,7 +242,7 @@ def test_split_faces_fans_from_the_shortest_diagonals_and_keeps_the_area():
     m1 = len(poly_topology(fv2, fo2, len(V)).edges)
     assert m1 - m0 == 1 + 2 + 3                           # k - 3 diagonals per split face
     out = 0
-    for f, ids in enumerate(faces):
+    for ids in faces:
         k = len(ids)
         tris = [fv2[fo2[t]:fo2[t + 1]] for t in range(out, out + max(k - 2, 1))]
         out += max(k - 2, 1)
@@ -262,7 +263,7 @@ def test_split_boundary_cells_supported_triangulates_the_first_row_and_stays_in_
     touches = np.add.reduceat(((vs[fv] == 1) | (vs[fv] == 2)).astype(int), fo[:-1]) > 0
     assert np.array_equal(sel, touches) and sel.sum() == 2 * 6
     assert not boundary_cells_to_split(fv, fo, vs, "non_quads").any()      # all quads
-    out = planarize(V, fv, fo, split_boundary_cells="supported", **kw)
+    out = planarize(V, fv, fo, opts=PlanarizeOptions(split_boundary_cells="supported"), **kw)
     assert out["info"]["n_split_faces"] == 12
     deg = np.diff(out["face_offsets"])
     assert np.sum(deg == 3) == 24 and np.sum(deg == 4) == 36 - 12
@@ -270,7 +271,7 @@ def test_split_boundary_cells_supported_triangulates_the_first_row_and_stays_in_
     assert len(out["edges"]) == len(base["edges"]) + 12
     _check(out, out["face_vertices"], out["face_offsets"])
     with pytest.raises(ValueError):
-        planarize(V, fv, fo, split_boundary_cells="all", **kw)
+        planarize(V, fv, fo, opts=PlanarizeOptions(split_boundary_cells="all"), **kw)
 
 
 # --- proximal refinement of the least-distance step; faces around singular vertices (third round) ---------
@@ -306,8 +307,9 @@ def test_vertex_only_distance_meets_the_targets_and_needs_the_proximal_step():
     from nodes.planarize.core import PlanarizeError
     V, fv, fo, kw = _case()
     with pytest.raises(PlanarizeError):
-        planarize(V, fv, fo, aux_metric=0.0, **kw)
-    out = planarize(V, fv, fo, aux_metric=0.0, nearest_proximal=1e-6, nearest_iterations=40, **kw)
+        planarize(V, fv, fo, opts=PlanarizeOptions(aux_metric=0.0), **kw)
+    opts = PlanarizeOptions(aux_metric=0.0, nearest_proximal=1e-6, nearest_iterations=40)
+    out = planarize(V, fv, fo, opts=opts, **kw)
     _check(out, fv, fo)
     assert out["info"]["accepted"] and out["info"]["attempt_used"] == 1
     assert out["info"]["nearest_rms_history"][-1] < 1e-5          # the projection itself reached the constraints
@@ -329,7 +331,7 @@ def test_split_singular_faces_triangulates_the_star_of_the_singular_vertices():
     assert len(faces) == 4 and all(3 * 7 + 3 in fv[fo[f]:fo[f + 1]] for f in faces)
     assert not singular_faces_to_split(fv, fo, None).any()
     kw = {"boundary_vertex": bnd, "vertex_support": vs, "polygon": B["polygon"], "polygon_z": B["z"]}
-    out = planarize(V, fv, fo, split_singular_faces=True, singular=sing, **kw)
+    out = planarize(V, fv, fo, singular=sing, opts=PlanarizeOptions(split_singular_faces=True), **kw)
     info = out["info"]
     assert info["n_split_faces"] == 4 and info["n_split_singular_faces"] == 4
     fv2, fo2 = out["face_vertices"], out["face_offsets"]
@@ -338,8 +340,9 @@ def test_split_singular_faces_triangulates_the_star_of_the_singular_vertices():
     assert len(out["edges"]) == len(plain["edges"]) + 4  # one diagonal per quad
     _check(out, fv2, fo2)
     # together with the first-row split, faces counted once
-    both = planarize(V, fv, fo, split_singular_faces=True, singular=sing, split_boundary_cells="supported", **kw)
-    first_row = planarize(V, fv, fo, split_boundary_cells="supported", **kw)
+    both = planarize(V, fv, fo, singular=sing,
+                     opts=PlanarizeOptions(split_singular_faces=True, split_boundary_cells="supported"), **kw)
+    first_row = planarize(V, fv, fo, opts=PlanarizeOptions(split_boundary_cells="supported"), **kw)
     assert both["info"]["n_split_faces"] == first_row["info"]["n_split_faces"] + 4
     # the node reads the PolyMesh's `singular` field
     mesh = dict(polymesh(V, fv, fo, bnd, vs), singular=sing)
@@ -347,4 +350,34 @@ def test_split_singular_faces_triangulates_the_star_of_the_singular_vertices():
     assert metrics["n_split_singular_faces"] == 4 and len(outs["structure"]["edges"]) == len(out["edges"])
     from nodes.planarize.core import PlanarizeError
     with pytest.raises(PlanarizeError):
-        planarize(V, fv, fo, split_singular_faces=True, singular=sing[:-1], **kw)
+        planarize(V, fv, fo, singular=sing[:-1], opts=PlanarizeOptions(split_singular_faces=True), **kw)
+
+
+def test_the_retries_change_only_projection_and_iterations_of_the_options(monkeypatch):
+    # every try of the robust cascade gets the caller's PlanarizeOptions with projection / iterations
+    # replaced (dataclasses.replace), in the documented order; a setting passed as a keyword is refused
+    import dataclasses
+
+    from nodes.planarize import Planarize, core
+
+    assert list(Planarize.params) == [f.name for f in dataclasses.fields(PlanarizeOptions)]
+    V, fv, fo, kw = _case()
+    seen = []
+    orig = core.planarize_once
+
+    def spy(*a, opts, **k):
+        seen.append((opts, k["support_plane"], k["line_search"], k["fallback"]))
+        return orig(*a, opts=opts, **k)
+
+    monkeypatch.setattr(core, "planarize_once", spy)
+    monkeypatch.setattr(core, "_acceptance_score", lambda info, tol: 2.0)   # no try is accepted: all run
+    opts = PlanarizeOptions(iterations=3, polish_iterations=5, nearest_iterations=2, tol=1e-5, aux_metric=0.02)
+    out = planarize(V, fv, fo, opts=opts, **kw)
+    got = [(o.projection, o.iterations, plane, ls) for o, plane, ls, _ in seen]
+    assert got == [("nearest", 3, False, False), ("gp", 10, False, False), ("nearest", 3, True, False),
+                   ("gp", 10, True, False), ("nearest", 3, True, True), ("nearest", 3, False, True)]
+    assert all(dataclasses.replace(o, projection="nearest", iterations=3) == opts for o, *_ in seen)
+    assert not any(fb for *_, fb in seen)                  # the cascade replaces the fallback
+    assert len(out["info"]["attempts"]) == 6 and out["info"]["attempt_used"] in range(1, 7)
+    with pytest.raises(TypeError, match="opts=PlanarizeOptions"):
+        planarize(V, fv, fo, projection="gp", **kw)

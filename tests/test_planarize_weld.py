@@ -41,7 +41,8 @@ def _split_vertex(out, v, f_new=1.0e3, eps=1e-9):
     sup = np.r_[out["supported"], False]
     R = equilibrium_residuals(Vs, Es, ax, load)
     info = dict(out["info"], n_collapsed_members=1)
-    split = dict(out, V=Vs, edges=Es, axial_force=ax, force_density=ax / np.linalg.norm(Vs[Es[:, 1]] - Vs[Es[:, 0]], axis=1),
+    lengths = np.linalg.norm(Vs[Es[:, 1]] - Vs[Es[:, 0]], axis=1)
+    split = dict(out, V=Vs, edges=Es, axial_force=ax, force_density=ax / lengths,
                  vertex_load=load, supported=sup, free=~sup, face_vertices=fv, face_offsets=fo, info=info,
                  residual=np.where(~sup, np.linalg.norm(R, axis=1), 0.0), reaction=np.where(sup[:, None], -R, 0.0))
     return split, n
@@ -60,7 +61,8 @@ def test_weld_restores_the_equilibrium_that_a_collapsed_member_hides():
     assert w["vertex_map"][vnew] == w["vertex_map"][v]
     # the same structure as before the split: members, faces, forces
     assert np.array_equal(np.unique(np.sort(w["edges"], 1), axis=0), np.unique(np.sort(out["edges"], 1), axis=0))
-    assert np.array_equal(w["face_offsets"], out["face_offsets"]) and np.array_equal(w["face_vertices"], out["face_vertices"])
+    assert np.array_equal(w["face_offsets"], out["face_offsets"])
+    assert np.array_equal(w["face_vertices"], out["face_vertices"])
     # independent re-verification: in equilibrium again (the zero-length member's force cancels at the merged vertex)
     R = equilibrium_residuals(w["V"], w["edges"], w["axial_force"], w["vertex_load"])
     assert np.linalg.norm(R, axis=1)[w["free"]].max() < 1e-6 * total

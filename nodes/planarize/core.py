@@ -27,6 +27,7 @@ Procedure:
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -34,8 +35,9 @@ from typing import NamedTuple
 import numpy as np
 import scipy.sparse as sp
 
+from nodegraph.options import option
 from nodes import planarize_check as chk
-from nodes.solver import Constraint, Energy, Variables, make_backend, solve
+from nodes.solver import BACKENDS, Constraint, Energy, Variables, make_backend, solve
 
 from . import families as fam
 from .topology import fairness_stencils, fan_triangulate, poly_topology, split_faces
@@ -45,6 +47,7 @@ __all__ = [
     "COLLAPSED_MEMBER",
     "DEFAULT_WEIGHTS",
     "SPLIT_CHOICES",
+    "PlanarizeOptions",
     "PlanarizeError",
     "boundary_cells_to_split",
     "corner_vertices",
@@ -357,6 +360,96 @@ def target_shortfalls(info: dict, tol: float) -> list[str]:
 SPLIT_CHOICES = ("none", "non_quads", "supported")
 
 
+@dataclass(frozen=True)
+class PlanarizeOptions:
+    """Settings of :func:`planarize` and :func:`planarize_once` (the Planarize node's parameters).
+
+    ``mode`` .. ``backend`` below are read by the numeric functions as ``opts.<name>``; ``weld_collapsed``
+    is applied by the node (:func:`nodes.planarize.weld.weld_collapsed_members`)."""
+
+    mode: str = option("auto", choices=("auto", "shell", "truss2d"),
+                       doc="shell (vertical loads, planar panels) or truss2d (planar truss, boundary forces); "
+                           "auto: truss2d when the Boundary has forces")
+    panel_load_n_per_m2: float = option(500.0, unit="N/m^2", min=0.0,
+                                        doc="panel self-weight per surface area (default 500 N/m^2: about 20 mm "
+                                            "glass, 2500 kg/m^3 * 0.02 m * 9.81 m/s^2)")
+    area_load_n_per_m2: float = option(0.0, unit="N/m^2", min=0.0,
+                                       doc="further area loads (maintenance, snow) per surface area")
+    member_weight_n_per_m: float = option(165.0, unit="N/m", min=0.0,
+                                          doc="member self-weight per length (default 165 N/m: a nominal CHS "
+                                              "114.3x6.3 steel tube, 16.8 kg/m)")
+    compression_only: bool = option(False, doc="all members in compression (q = -lam^2)")
+    tension_only: bool = option(False, doc="all members in tension (q = lam^2)")
+    fixed_vertices: list = option([], type="array", doc="indices of vertices that keep their input position")
+    iterations: int = option(0, min=0, max=1000,
+                             doc="guided iterations (constraints + closeness/fairness energies) before the "
+                                 "projection; stop early when no constraint improves by 5 %; off by default (with "
+                                 "projection = nearest they did not reduce the movement)")
+    polish_iterations: int = option(30, min=0, max=1000,
+                                    doc="projection iterations (energies times polish_factor) until every "
+                                        "constraint family's RMS residual is below tol")
+    polish_factor: float = option(0.0, unit="1", min=0.0, max=1.0,
+                                  doc="energy weights in the projection phase, relative to the guided phase")
+    tol: float = option(1e-6, unit="1", min=0.0,
+                        doc="RMS residual of every (scaled) constraint family at which the projection stops")
+    weights: dict = option({}, type="json",
+                           doc="override family weights (dimensionless, families scaled to O(1)): "
+                               + ", ".join(f"{k}={v:g}" for k, v in DEFAULT_WEIGHTS.items()))
+    load_model: str = option("direct", choices=("auxiliary", "direct"),
+                             doc="auxiliary: edge lengths and face areas are variables (all constraints "
+                                 "quadratic, as in Tang et al.); direct: loads computed from the vertices with "
+                                 "their exact Jacobian (fewer variables, faster)")
+    projection: str = option("nearest", choices=("nearest", "gp"),
+                             doc="projection onto the constraints after the guided phase: nearest = "
+                                 "least-distance Gauss-Newton projection to the INPUT vertices (force densities "
+                                 "and normals cheap), then the GP polish; gp = GP polish only (damping relative to "
+                                 "the last iterate; drifts along the constraint manifold, ~40 % more movement)")
+    nearest_iterations: int = option(8, min=0, max=1000,
+                                     doc="steps of the least-distance projection (projection = nearest)")
+    aux_metric: float = option(1e-2, unit="1", min=0.0,
+                               doc="weight of the normals and force densities (scaled units) relative to the "
+                                   "vertices (weight 1, in units of the mean edge length) in the projection's "
+                                   "distance; 0 (a distance on the vertices only) needs nearest_proximal > 0")
+    nearest_proximal: float = option(0.0, unit="1", min=0.0, max=1.0,
+                                     doc="off by default (0): proximal damping (scaled units) of every least-distance "
+                                         "step, solved by nearest_refinements proximal-point refinements from the "
+                                         "current iterate; keeps the step well-conditioned for small aux_metric")
+    nearest_refinements: int = option(20, min=1, max=1000,
+                                      doc="proximal refinement solves per least-distance step (nearest_proximal > 0)")
+    support_metric: float = option(1.0, unit="1", min=1e-12,
+                                   doc="weight of the supported vertices in the projection's distance (> 1 keeps "
+                                       "them closer to their input positions)")
+    split_boundary_cells: str = option("none", choices=SPLIT_CHOICES,
+                                       doc="design decision, off by default: fan-triangulate boundary cells before "
+                                           "planarizing (each split adds k - 3 members; the panel becomes k - 2 "
+                                           "triangles): non_quads = cells with >= 5 vertices touching a support; "
+                                           "supported = every cell with >= 4 vertices touching a support (the first "
+                                           "row, which cannot be planar where the surface twists at a straight "
+                                           "support)")
+    split_singular_faces: bool = option(False,
+                                        doc="design decision, off by default: also fan-triangulate the faces around "
+                                            "the mesh's singular vertices (PolyMesh 'singular'; each quad adds one "
+                                            "member), where the cross turns too fast for planar quads in equilibrium")
+    boundary_spacing: float = option(0.0, unit="1", min=0.0, max=1.0,
+                                     doc="off by default (0): every gliding boundary member keeps its orientation "
+                                         "and at least this fraction of its input length along the boundary (without "
+                                         "it two gliding vertices may slide onto each other: a collapsed member, "
+                                         "reported as n_collapsed_members)")
+    robust: bool = option(True,
+                          doc="when the result misses the targets (planarity max 0.5 %, mean 0.1 %, residual 1e-6 of "
+                              "the total load, or a constraint RMS >= tol), retry from other starts (guided path; "
+                              "faces fixed by three supports started in their plane; line search) and keep the "
+                              "first accepted result, else the best; info 'attempts' lists the tries")
+    weld_collapsed: bool = option(True,
+                                  doc="merge the two vertices of every member the planarization shrank to numerically "
+                                      "zero length (< 1e-4 of the mean edge length; two gliding boundary vertices slid "
+                                      "onto each other): the member is removed, duplicates merged, equilibrium and "
+                                      "planarity re-verified (metric n_welded_members)")
+    backend: str = option("auto", choices=BACKENDS,
+                          doc="Cholesky backend of the solver: 'auto' (cholmod, else splu), 'cholmod', 'splu', "
+                              "'banded' (docs/solver.md)")
+
+
 def boundary_cells_to_split(face_vertices, face_offsets, vertex_support, which: str) -> np.ndarray:
     """Faces that ``split_boundary_cells`` = ``which`` triangulates (bool per face): "non_quads": faces
     with >= 5 vertices touching a supported vertex (vertex_support 1 or 2; QuadExtract's trimmed
@@ -388,13 +481,16 @@ def singular_faces_to_split(face_vertices, face_offsets, singular) -> np.ndarray
     return (np.add.reduceat(sing[fv].astype(np.int64), fo[:-1]) > 0) & (deg >= 4)
 
 
-def planarize(V, face_vertices, face_offsets, *, robust: bool = True, projection: str = "nearest",
-              support_plane: bool = False, iterations: int = 0, split_boundary_cells: str = "none",
-              split_singular_faces: bool = False, singular=None, progress=None, **kwargs) -> dict:
+def planarize(V, face_vertices, face_offsets, *, boundary_vertex=None, vertex_support=None, polygon=None,
+              polygon_z=None, polygon_forces=None, polygon_corner=None, design_V=None, design_F=None, singular=None,
+              opts: PlanarizeOptions = PlanarizeOptions(), progress=None, support_plane: bool = False,
+              **internal) -> dict:
     """Make the faces of a polygon mesh planar and put its members into equilibrium (module doc);
-    see :func:`planarize_once` for the arguments and the result.
+    see :func:`planarize_once` for the mesh and boundary data and the result, :class:`PlanarizeOptions`
+    for the settings ``opts``. ``support_plane`` (the first try's start) and the further ``internal``
+    keyword arguments (eps, glide, init_damp, nearest_tol) go to :func:`planarize_once`.
 
-    ``robust`` (default): when the result misses :data:`ACCEPT` (or a constraint family's RMS >= tol, or
+    ``opts.robust`` (default): when the result misses :data:`ACCEPT` (or a constraint family's RMS >= tol, or
     a member collapsed to < :data:`COLLAPSED_MEMBER` of the mean edge length: two gliding boundary
     vertices slid onto each other), further starts are tried, in order: the guided path of Tang et
     al. (``projection="gp"``, 10 guided iterations) from the input; the least-distance projection and
@@ -403,9 +499,9 @@ def planarize(V, face_vertices, face_offsets, *, robust: bool = True, projection
     accepted try (targets met, no collapsed member), else the first try that meets the targets with
     collapsed members (reported in ``info["n_collapsed_members"]``), else the one with the smallest
     score (largest ratio value / limit). ``info["attempts"]`` lists every try (path, score, collapsed
-    members), ``info["attempt_used"]`` the one returned. Meshes from the optimized pipeline are accepted at the first try (unchanged results);
-    the cascade is for meshes that do not follow the stress field (fig12's "B" meshes), where the
-    projection can converge to folded faces (two vertices gliding onto each other) or stall.
+    members), ``info["attempt_used"]`` the one returned. Meshes from the optimized pipeline are accepted at
+    the first try (unchanged results); the cascade is for meshes that do not follow the stress field (fig12's
+    "B" meshes), where the projection can converge to folded faces (two vertices gliding onto each other) or stall.
 
     ``split_boundary_cells`` (default "none"; a design decision: every split adds k - 3 members and
     turns one panel into k - 2 triangular panels, whose weight is lumped to their own corners):
@@ -424,13 +520,16 @@ def planarize(V, face_vertices, face_offsets, *, robust: bool = True, projection
     faces around it halves the mean: the obstruction is the planarity of those faces (near the
     singularity the cross turns by a quarter turn within one ring).
     """
-    tol = float(kwargs.get("tol", 1e-6))
+    misplaced = sorted(set(internal) & {f.name for f in dataclasses.fields(PlanarizeOptions)})
+    if misplaced:
+        raise TypeError(f"planarize: {', '.join(misplaced)} are settings: pass opts=PlanarizeOptions(...)")
+    tol = float(opts.tol)
     n_split = 0
     sel = np.zeros(len(face_offsets) - 1, bool)
-    if split_boundary_cells != "none":
-        sel |= boundary_cells_to_split(face_vertices, face_offsets, kwargs.get("vertex_support"), split_boundary_cells)
+    if opts.split_boundary_cells != "none":
+        sel |= boundary_cells_to_split(face_vertices, face_offsets, vertex_support, opts.split_boundary_cells)
     n_sing_faces = 0
-    if split_singular_faces:
+    if opts.split_singular_faces:
         if singular is not None and len(singular) != len(V):
             raise PlanarizeError(f"singular has {len(singular)} entries for {len(V)} vertices", "mesh")
         ss = singular_faces_to_split(face_vertices, face_offsets, singular)
@@ -438,19 +537,23 @@ def planarize(V, face_vertices, face_offsets, *, robust: bool = True, projection
         sel |= ss
     if sel.any():
         face_vertices, face_offsets, n_split = split_faces(V, face_vertices, face_offsets, sel)
-    first = (projection, bool(support_plane), int(iterations))
+    data = {"boundary_vertex": boundary_vertex, "vertex_support": vertex_support, "polygon": polygon,
+            "polygon_z": polygon_z, "polygon_forces": polygon_forces, "polygon_corner": polygon_corner,
+            "design_V": design_V, "design_F": design_F}
+    its = int(opts.iterations)
+    first = (opts.projection, bool(support_plane), its)
     tries = [first]
-    if robust:
-        for c in (("gp", False, max(int(iterations), 10)), ("nearest", True, int(iterations)),
-                  ("gp", True, max(int(iterations), 10)), ("nearest-ls", True, int(iterations)),
-                  ("nearest-ls", False, int(iterations))):
+    if opts.robust:
+        for c in (("gp", False, max(its, 10)), ("nearest", True, its), ("gp", True, max(its, 10)),
+                  ("nearest-ls", True, its), ("nearest-ls", False, its)):
             if c[:2] != first[:2]:
                 tries.append(c)
     outs, log = [], []
-    for k, (proj, plane, its) in enumerate(tries):
-        out = planarize_once(V, face_vertices, face_offsets, projection=proj.split("-")[0], support_plane=plane,
-                             iterations=its, fallback=not robust, line_search=proj.endswith("-ls"), progress=progress,
-                             **kwargs)
+    for proj, plane, its in tries:
+        out = planarize_once(V, face_vertices, face_offsets, **data,
+                             opts=dataclasses.replace(opts, projection=proj.split("-")[0], iterations=its),
+                             support_plane=plane, fallback=not opts.robust, line_search=proj.endswith("-ls"),
+                             progress=progress, **internal)
         score = _acceptance_score(out["info"], tol)
         nc = int(out["info"]["n_collapsed_members"])
         outs.append(out)
@@ -467,7 +570,7 @@ def planarize(V, face_vertices, face_offsets, *, robust: bool = True, projection
     best["info"]["attempts"] = log
     best["info"]["attempt_used"] = pick + 1
     best["info"]["n_split_faces"] = int(n_split)
-    best["info"]["split_boundary_cells"] = split_boundary_cells
+    best["info"]["split_boundary_cells"] = opts.split_boundary_cells
     best["info"]["n_split_singular_faces"] = n_sing_faces
     best["info"]["accepted"] = bool(ok)
     best["info"]["meets_targets"] = bool(num)
@@ -573,13 +676,14 @@ def _merged_weights(weights: dict | None) -> dict:
     return w
 
 
-def _check_projection_options(aux_metric, nearest_proximal, support_metric, compression_only, tension_only):
+def _check_projection_options(opts: PlanarizeOptions):
+    aux_metric, nearest_proximal, support_metric = opts.aux_metric, opts.nearest_proximal, opts.support_metric
     if not (aux_metric > 0 or nearest_proximal > 0):
         raise PlanarizeError("aux_metric = 0 needs nearest_proximal > 0 (the projection's system is singular "
                              "otherwise)", "aux_metric")
     if aux_metric < 0 or nearest_proximal < 0 or support_metric <= 0:
         raise PlanarizeError("aux_metric and nearest_proximal must be >= 0, support_metric > 0", "aux_metric")
-    if compression_only and tension_only:
+    if opts.compression_only and opts.tension_only:
         raise PlanarizeError("compression_only and tension_only exclude each other", "compression_only")
 
 
@@ -878,16 +982,16 @@ def _feasible_callback(cnames: list[str], tol: float):
     return feasible
 
 
-def _projection_stage(unk: _Unknowns, cons: list[Constraint], ens: list, supported: np.ndarray, *,
-                      projection: str, iterations: int, fallback: bool, tol: float, eps: float, backend: str,
-                      progress, polish_iterations: int, polish_factor: float, nearest_iterations: int,
-                      nearest_tol: float, aux_metric: float, support_metric: float, line_search: bool,
-                      nearest_proximal: float, nearest_refinements: int) -> _Projection:
+def _projection_stage(unk: _Unknowns, cons: list[Constraint], ens: list, supported: np.ndarray,
+                      opts: PlanarizeOptions, *, fallback: bool, eps: float, progress, nearest_tol: float,
+                      line_search: bool) -> _Projection:
     """Guided phase, least-distance projection to the input, GP polish (module doc, steps 1-2); with
     ``fallback``, the guided path of Tang et al. when the least-distance path misses tol."""
     var, iV, X0, N = unk.var, unk.iV, unk.X0, unk.N
     cnames = [c.name for c in cons]
-    pf = float(polish_factor)
+    projection, iterations, tol, backend = opts.projection, opts.iterations, opts.tol, opts.backend
+    polish_iterations, nearest_iterations = opts.polish_iterations, opts.nearest_iterations
+    pf = float(opts.polish_factor)
     if projection not in ("nearest", "gp"):
         raise PlanarizeError(f"projection must be 'nearest' or 'gp', got {projection!r}", "projection")
 
@@ -900,13 +1004,13 @@ def _projection_stage(unk: _Unknowns, cons: list[Constraint], ens: list, support
         if proj == "nearest" and nearest_iterations > 0:
             # least-distance projection to the INPUT (vertices weight 1, supported vertices
             # support_metric, normals / force densities / auxiliaries aux_metric), then the GP polish
-            metric = np.full(N, float(aux_metric))
+            metric = np.full(N, float(opts.aux_metric))
             metric[iV.ravel()] = 1.0
-            metric[iV[supported].ravel()] = float(support_metric)
+            metric[iV[supported].ravel()] = float(opts.support_metric)
             X, nearest_hist = least_distance_projection(cons, X, X0, metric, iterations=int(nearest_iterations),
                                                         tol=max(float(nearest_tol), float(tol)), backend=backend,
-                                                        line_search=line_search, proximal=float(nearest_proximal),
-                                                        refinements=int(nearest_refinements))
+                                                        line_search=line_search, proximal=float(opts.nearest_proximal),
+                                                        refinements=int(opts.nearest_refinements))
             if progress is not None:
                 progress("least-distance projection", rms_max=nearest_hist[-1])
         r2 = None
@@ -1013,24 +1117,20 @@ def _result_stage(mesh: _Mesh, loads: _Loads, unk: _Unknowns, pr: _Projection, f
 
 
 def planarize_once(V, face_vertices, face_offsets, *, boundary_vertex=None, vertex_support=None, polygon=None,
-              polygon_z=None, polygon_forces=None, polygon_corner=None, design_V=None, design_F=None,
-              mode: str = "auto", panel_load: float = 500.0, area_load: float = 0.0, member_weight: float = 165.0,
-              compression_only: bool = False, tension_only: bool = False, fixed_vertices=(),
-              iterations: int = 0, polish_iterations: int = 30, polish_factor: float = 0.0,
-              weights: dict | None = None, tol: float = 1e-6, eps: float = 1e-3, glide: bool = True,
-              load_model: str = "direct", backend: str = "auto", init_damp: float = 1e-3,
-              projection: str = "nearest", nearest_iterations: int = 8, nearest_tol: float = 1e-5,
-              aux_metric: float = 1e-2,
-              support_metric: float = 1.0, support_plane: bool = False, fallback: bool = True,
-              line_search: bool = False, boundary_spacing: float = 0.0, nearest_proximal: float = 0.0,
-              nearest_refinements: int = 20, progress=None) -> dict:
-    """One planarization from one start (:func:`planarize` tries several). Make the faces of a polygon mesh planar and put its members into equilibrium (module doc).
+                   polygon_z=None, polygon_forces=None, polygon_corner=None, design_V=None, design_F=None,
+                   opts: PlanarizeOptions = PlanarizeOptions(), eps: float = 1e-3, glide: bool = True,
+                   init_damp: float = 1e-3, nearest_tol: float = 1e-5, support_plane: bool = False,
+                   fallback: bool = True, line_search: bool = False, progress=None) -> dict:
+    """One planarization from one start (:func:`planarize` tries several). Make the faces of a polygon mesh
+    planar and put its members into equilibrium (module doc). The settings are ``opts``
+    (:class:`PlanarizeOptions`; ``robust``, ``split_boundary_cells``, ``split_singular_faces`` and
+    ``weld_collapsed`` are not read here); the other keyword arguments are internal knobs.
 
     V (n,3) m; faces in flat storage; boundary_vertex (n,) bool; vertex_support (n,) int8 (codes of
     nodes.records: 0 none, 1 free_z, 2 fixed; -1 inside); polygon (k,2), polygon_z (k,), polygon_forces
     (k,2) N from the Boundary record; design_V/design_F the design surface (StressField) for closeness
-    (default: the input mesh itself). Loads: ``panel_load`` and ``area_load`` N/m^2 per face area,
-    ``member_weight`` N/m per member length, lumped to vertices, in -z (shell mode only).
+    (default: the input mesh itself). Loads: ``panel_load_n_per_m2`` and ``area_load_n_per_m2`` N/m^2 per face
+    area, ``member_weight_n_per_m`` N/m per member length, lumped to vertices, in -z (shell mode only).
     mode: "shell", "truss2d" or "auto" (truss2d when polygon_forces are given). glide: boundary
     vertices glide along the polygon and the polygon corners are fixed in x, y (default). load_model:
     "direct" (loads as functions of v with exact Jacobian) or "auxiliary" (edge lengths, vector areas
@@ -1060,28 +1160,25 @@ def planarize_once(V, face_vertices, face_offsets, *, boundary_vertex=None, vert
     per-family RMS history).
     """
     t0 = time.perf_counter()
-    w = _merged_weights(weights)
-    _check_projection_options(aux_metric, nearest_proximal, support_metric, compression_only, tension_only)
-    face_load = panel_load + area_load
+    w = _merged_weights(opts.weights)
+    _check_projection_options(opts)
+    face_load = opts.panel_load_n_per_m2 + opts.area_load_n_per_m2
+    member_weight, backend, fixed_vertices = opts.member_weight_n_per_m, opts.backend, opts.fixed_vertices
     mesh = _mesh_stage(V, face_vertices, face_offsets, boundary_vertex, vertex_support, polygon, polygon_forces,
-                       polygon_corner, mode)
+                       polygon_corner, opts.mode)
     loads = _load_stage(mesh, polygon_forces, face_load, member_weight, init_damp, backend)
-    sign = 1 if tension_only else (-1 if compression_only else 0)
+    sign = 1 if opts.tension_only else (-1 if opts.compression_only else 0)
     unk = _variable_stage(mesh, loads, support_plane=support_plane, glide=glide, polygon_z=polygon_z,
-                          fixed_vertices=fixed_vertices, load_model=load_model, sign=sign,
-                          boundary_spacing=boundary_spacing)
+                          fixed_vertices=fixed_vertices, load_model=opts.load_model, sign=sign,
+                          boundary_spacing=opts.boundary_spacing)
     cons = _shape_constraints(mesh, loads, unk, w)
     fixed, fv_user = _fixed_constraint(mesh, loads, unk, fixed_vertices, glide, w)
     if fixed is not None:
         cons.append(fixed)
     cons += _boundary_constraints(mesh, unk, fv_user, glide, polygon_z, w)
     ens = _energy_terms(mesh, unk, fv_user, w, design_V, design_F)
-    pr = _projection_stage(unk, cons, ens, loads.supported, projection=projection, iterations=iterations,
-                           fallback=fallback, tol=tol, eps=eps, backend=backend, progress=progress,
-                           polish_iterations=polish_iterations, polish_factor=polish_factor,
-                           nearest_iterations=nearest_iterations, nearest_tol=nearest_tol, aux_metric=aux_metric,
-                           support_metric=support_metric, line_search=line_search,
-                           nearest_proximal=nearest_proximal, nearest_refinements=nearest_refinements)
+    pr = _projection_stage(unk, cons, ens, loads.supported, opts, fallback=fallback, eps=eps, progress=progress,
+                           nearest_tol=nearest_tol, line_search=line_search)
     t_gp = time.perf_counter() - t0
     forces = _force_stage(mesh, loads, unk, pr.X, face_load, member_weight, sign, backend)
-    return _result_stage(mesh, loads, unk, pr, forces, [c.name for c in cons], tol=tol, t0=t0, t_gp=t_gp)
+    return _result_stage(mesh, loads, unk, pr, forces, [c.name for c in cons], tol=opts.tol, t0=t0, t_gp=t_gp)
