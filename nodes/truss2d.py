@@ -23,15 +23,21 @@ checks this pipeline and must not share its code.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import linprog
 
 from nodegraph.errors import NodeError
-from nodegraph.node import Input, Node, Output, Param
+from nodegraph.node import Input, Node, Output
+from nodegraph.options import option
 
 __all__ = [
+    "TrussInputError",
     "TrussLP",
+    "TrussLPOptions",
     "boundary_glide",
     "add_members_by_duals",
     "add_near_members",
@@ -47,6 +53,7 @@ __all__ = [
     "min_volume_forces",
     "optimize_truss_geometry",
     "snap_to_polygon",
+    "truss_lp",
     "volume_gradient",
 ]
 
@@ -646,7 +653,8 @@ def add_near_members(X: np.ndarray, edges: np.ndarray, f: np.ndarray, volume: fl
 
 def add_members_by_duals(X: np.ndarray, edges: np.ndarray, f: np.ndarray, volume: float, loads: np.ndarray,
                          polygon: np.ndarray | None = None, tol: float = 1e-3, max_rounds: int = 30,
-                         max_pairs: int = 3_000_000, stall_rtol: float = 1e-7) -> tuple[np.ndarray, np.ndarray, float, dict]:
+                         max_pairs: int = 3_000_000, stall_rtol: float = 1e-7
+                         ) -> tuple[np.ndarray, np.ndarray, float, dict]:
     """The ground structure on the truss's own nodes: the least Σ|f|ℓ over ``edges`` plus every pair of the
     vertices they use whose segment lies in the closed ``polygon``, by adding members where the LP's dual
     bound is violated. The duals λ of B f = -p (:func:`_lp`) are a virtual displacement with
@@ -838,7 +846,8 @@ def snap_to_polygon(V2: np.ndarray, polygon: np.ndarray, corner_vertex: np.ndarr
     out = ~shapely.covers(poly.buffer(tol, join_style="mitre", mitre_limit=10.0), pts)
     if np.any(out):
         ring = poly.exterior
-        X[out] = shapely.get_coordinates(shapely.line_interpolate_point(ring, shapely.line_locate_point(ring, pts[out])))
+        X[out] = shapely.get_coordinates(shapely.line_interpolate_point(ring,
+                                                                        shapely.line_locate_point(ring, pts[out])))
     return X, float(np.linalg.norm(X - X0, axis=1).max(initial=0.0))
 
 
@@ -940,6 +949,352 @@ def mechanism_report(V2: np.ndarray, edges: np.ndarray, loads: np.ndarray, rel_t
             "min_singular_value": float(S[rank - 1]) if rank else 0.0}
 
 
+@dataclass(frozen=True)
+class TrussLPOptions:
+    """Settings of :func:`truss_lp` (the TrussLP node's parameters)."""
+
+    add_cell_diagonals: bool = option(False, doc="also offer the diagonals of every face as members; the LP keeps "
+                                                 "those it needs (a quad net alone is a mechanism: it carries the "
+                                                 "loads only in the one geometry Planarize tuned, with no choice of "
+                                                 "forces)")
+    extra_members_radius: float = option(0.0, min=0.0, max=10.0, unit="1",
+                                         doc="after the geometry optimization, also offer every pair of the truss's "
+                                             "vertices closer than this times the mean member length whose segment "
+                                             "lies in the polygon (a local ground structure at the optimized nodes); "
+                                             "the LP keeps those it uses. 0: off")
+    far_members: bool = option(True, doc="with extra_members_radius > 0: then also offer, by the LP's dual check "
+                                         "(member adding), every farther pair of the truss's vertices inside the "
+                                         "polygon that lowers sum |f| l: the ground structure on the truss's own nodes")
+    optimize_geometry: bool = option(False, doc="also move the nodes to minimize sum |f| l (the paper's direct "
+                                                "optimization of the truss; see optimize_truss_geometry). Off: forces "
+                                                "only, at the input geometry")
+    geometry_iterations: int = option(400, min=1, doc="budget of step proposals (one LP each, plus one LP per trial) "
+                                                      "of the geometry optimization")
+    move_limit: float = option(0.1, min=1e-6, max=1.0, unit="1",
+                               doc="largest move of a vertex coordinate per step, in units of the mean member length")
+    min_length_ratio: float = option(0.2, min=0.0, max=1.0, unit="1",
+                                     doc="no member gets shorter than this times the mean member length (or half "
+                                         "its start length if it is already shorter)")
+    allowable_stress_pa: float = option(235e6, min=1.0, unit="Pa",
+                                        doc="limit stress |sigma_min| = |sigma_max| for the volume sum |f| l / sigma")
+    density_kg_per_m3: float = option(7850.0, min=0.0, unit="kg/m^3",
+                                      doc="material density for the mass of the fully stressed truss")
+
+
+class TrussInputError(ValueError):
+    """A structure :func:`truss_lp` cannot work on: not planar, no faces for the geometry optimization, loads no
+    member forces balance (the TrussLP node reports it on its ``structure`` input)."""
+
+
+def _planar_truss(structure: dict):
+    """(V (n,3), edges (m,2), loads (n,2) a copy, face_vertices, face_offsets, has_faces) of a planar structure."""
+    V, E = np.asarray(structure["V"], np.float64), np.asarray(structure["edges"], np.int64)
+    if np.abs(V[:, 2]).max(initial=0.0) > 1e-9 * max(1.0, float(np.ptp(V[:, :2]))):
+        raise TrussInputError("TrussLP needs a planar truss (z = 0); got a structure with heights")
+    loads = np.array(structure["vertex_load"], np.float64)[:, :2]
+    fv, fo = structure.get("face_vertices"), structure.get("face_offsets")
+    has_faces = fv is not None and fo is not None
+    if has_faces:
+        fv, fo = np.asarray(fv, np.int64), np.asarray(fo, np.int64)
+    return V, E, loads, fv, fo, has_faces
+
+
+def _polygon_pins(X: np.ndarray, loads: np.ndarray, polygon: np.ndarray, forces, fv, fo, has_faces: bool):
+    """Which vertices sit on the polygon: (corner mask (n,), glide edge per vertex (n,) or -1, the vertex of each
+    polygon corner (N,)). With faces the net's boundary vertices glide (:func:`boundary_glide`); without, each
+    corner takes its nearest vertex. A loaded polygon corner's vertex is the vertex that carries its force
+    (Planarize may have moved another vertex nearer to the corner)."""
+    if has_faces:
+        corner, glide, cv = boundary_glide(X, fv, fo, polygon, return_corner_vertex=True)
+    else:
+        corner, glide = np.zeros(len(X), bool), np.full(len(X), -1, np.int64)
+        cv = np.argmin(np.linalg.norm(X[:, None] - polygon[None], axis=2), axis=0)
+        corner[cv] = True
+    li = np.flatnonzero(np.linalg.norm(loads, axis=1) > 0)
+    Fk = np.asarray(np.zeros((len(polygon), 2)) if forces is None else forces, np.float64)[:, :2]
+    if len(li) and len(Fk) == len(polygon):
+        kk = np.flatnonzero(np.linalg.norm(Fk, axis=1) > 0)
+        j = li[np.argmin(np.linalg.norm(X[li][None] - polygon[kk][:, None], axis=2), axis=1)]
+        same = np.linalg.norm(loads[j] - Fk[kk], axis=1) <= 1e-9 * np.linalg.norm(Fk[kk], axis=1)
+        corner[cv[kk[same]]] = False
+        cv[kk[same]] = j[same]
+        corner[cv] = True
+        glide[cv] = -1
+    return corner, glide, cv
+
+
+def _snap_stage(X, loads, polygon, forces, fv, fo, has_faces: bool):
+    """Corners, loads and gliding vertices exactly on the polygon, nothing outside it (:func:`_polygon_pins`,
+    :func:`snap_to_polygon`). Returns (X, largest snap move (m), corner mask, glide edge per vertex)."""
+    corner, glide, cv = _polygon_pins(X, loads, polygon, forces, fv, fo, has_faces)
+    X, snap_move = snap_to_polygon(X, polygon, cv, glide)
+    return X, snap_move, corner, glide
+
+
+def _merge_stage(X, E, fv, fo, loads, corner, glide, structure: dict):
+    """Before the geometry optimization: the fixed vertices (polygon corners, or without a polygon (``corner``
+    None) the net's boundary, and the loaded vertices) and coincident vertices merged
+    (:func:`merge_coincident_vertices`): a merged vertex's load and fixing go to its representative. Updates X
+    and loads in place; returns (E, fv, fo, fixed mask, glide edge per vertex, n_merged, the structure's updated
+    face arrays)."""
+    if corner is None:
+        corner, glide = _net_boundary(fv, fo, len(X)), np.full(len(X), -1, np.int64)
+    fixed = corner | (np.linalg.norm(loads, axis=1) > 0)
+    rep, E, fv, fo, kept = merge_coincident_vertices(X, E, fv, fo, keep_first=fixed)
+    moved = rep != np.arange(len(X))
+    n_merged = int(moved.sum())
+    faces = {}
+    if n_merged:
+        np.add.at(loads, rep[moved], loads[moved])
+        loads[moved] = 0.0
+        X[moved] = X[rep[moved]]
+        np.logical_or.at(fixed, rep[moved], fixed[moved])
+        if "planarity" in structure and len(structure["planarity"]) == len(structure["face_offsets"]) - 1:
+            faces["planarity"] = np.asarray(structure["planarity"])[kept]
+        faces["face_vertices"], faces["face_offsets"] = fv, fo
+    return E, fv, fo, fixed, glide, n_merged, faces
+
+
+def _candidate_members(X, E, fv, fo, polygon, add_cell_diagonals: bool):
+    """The members offered to the LP: the net's members in the closed polygon, then (``add_cell_diagonals``) the
+    faces' diagonals of non-zero length in the polygon. Returns (edges, n_net, n_outside_net, n_outside_diag)."""
+    n_outside_net = n_outside_diag = 0
+    if polygon is not None:
+        ins = members_inside(X, E, polygon)
+        n_outside_net = int((~ins).sum())
+        E = E[ins]
+    n_net = len(E)
+    if add_cell_diagonals:
+        D = cell_diagonals(fv, fo, E)
+        if len(D):  # no diagonal between coincident corners (left by Planarize or by the snap)
+            lD = np.linalg.norm(X[D[:, 1]] - X[D[:, 0]], axis=1)
+            D = D[lD > 1e-6 * np.linalg.norm(X[E[:, 1]] - X[E[:, 0]], axis=1).mean()]
+        if polygon is not None and len(D):
+            ins = members_inside(X, D, polygon)
+            n_outside_diag = int((~ins).sum())
+            D = D[ins]
+        E = np.r_[E, D]
+    return E, n_net, n_outside_net, n_outside_diag
+
+
+def _forces_with_rescue(X, E, loads, polygon, add_cell_diagonals: bool, L_mean: float):
+    """The least-volume forces on the candidate members (Equ. (1), :func:`min_volume_forces`). An upstream
+    geometry put back on the polygon can leave a mechanism (vertices projected onto one boundary point or edge):
+    then, with the diagonals offered, the near members inside the polygon (2.5 mean member lengths) brace it.
+    Returns (edges, f, Σ|f|ℓ, n_bracing_members_offered)."""
+    try:
+        f, sum_fl, _ = min_volume_forces(X, E, loads)
+        return E, f, sum_fl, 0
+    except ValueError as e:
+        E2 = E
+        if polygon is not None and add_cell_diagonals:
+            E2, f, sum_fl, _ = add_near_members(X, E, None, np.inf, loads, 2.5 * L_mean, polygon)
+        if E2 is E:
+            raise TrussInputError(str(e) + ("" if add_cell_diagonals else " (a quad net alone is a mechanism; try "
+                                            "add_cell_diagonals)")) from None
+        return E2, f, sum_fl, len(E2) - len(E)
+
+
+def _geometry_stage(X, E, loads, fixed, polygon, glide, fv, fo, opts: TrussLPOptions, L_mean: float):
+    """The paper's direct optimization of the node positions (:func:`optimize_truss_geometry`). Returns (X, f,
+    Σ|f|ℓ, history, a warning or None when it stopped at its budget)."""
+    try:
+        X, f, hist = optimize_truss_geometry(X, E, loads, fixed, polygon=polygon, glide_edge=glide,
+                                             face_vertices=fv, face_offsets=fo,
+                                             iterations=int(opts.geometry_iterations),
+                                             move_limit=float(opts.move_limit),
+                                             min_length_ratio=float(opts.min_length_ratio), length_scale=L_mean)
+    except ValueError as e:
+        raise TrussInputError(f"geometry optimization: {e}") from None
+    warning = None
+    if not hist["converged"]:
+        warning = (f"geometry optimization stopped at its budget of {int(opts.geometry_iterations)} step proposals "
+                   f"without converging (last 10 accepted steps gained {_recent_gain(hist['volume']):.2e} of the "
+                   "volume); raise geometry_iterations")
+    return X, f, hist["volume"][-1], hist, warning
+
+
+def _extra_members(starts: list, E, loads, polygon, radius: float, far_members: bool):
+    """The members beyond the net's (:func:`add_near_members` within ``radius``, then with ``far_members``
+    :func:`add_members_by_duals`) at each start geometry (name, X, f, Σ|f|ℓ): the optimized (or input) nodes and,
+    with far members after the geometry optimization, also the start nodes (the geometry optimization moves the
+    nodes for the net's topology: a ground structure at the start nodes can be lighter); the lighter truss is
+    kept. Returns (name, X, edges, Σ|f|ℓ, f, dual-check info or None, number of extra members used)."""
+    best = None
+    for name, Xc, fc, vc in starts:
+        Ec, fc, vc, _ = add_near_members(Xc, E, fc, vc, loads, radius, polygon)
+        info = None
+        if far_members:
+            Ec, fc, vc, info = add_members_by_duals(Xc, Ec, fc, vc, loads, polygon)
+        if best is None or vc < best[3]:
+            best = (name, Xc, Ec, vc, fc, info)
+    return (*best, int(np.sum(_used(best[4])[len(E):])))
+
+
+def _used(f: np.ndarray) -> np.ndarray:
+    """Members that carry a force (|f| above 1e-9 of the largest)."""
+    return np.abs(f) > 1e-9 * np.abs(f).max(initial=1e-300)
+
+
+def _weld_and_polish(X, E, f, loads, n_net: int, L_mean: float):
+    """The final truss: the net's members and the other members the LP uses; nodes at one point (e.g. two
+    vertices snapped onto one polygon corner) welded into one joint at its most loaded vertex (a polygon corner);
+    forces that balance the loads to rounding on the final members (least-norm correction, :func:`_polish`).
+    Returns (X, edges, f, loads, n_welded, B, ℓ)."""
+    if len(E) > n_net:
+        keep = _used(f)
+        keep[:n_net] = True
+        E, f = E[keep], f[keep]
+    loads0 = loads.copy()
+    E, f, loads, n_welded, rep = weld_coincident_nodes(X, E, f, loads, 1e-9 * max(L_mean, 1e-300), return_rep=True)
+    if n_welded:
+        X = X.copy()
+        group = np.flatnonzero(np.isin(rep, rep[rep != np.arange(len(X))]))
+        for r in np.unique(rep[group]):  # few joints
+            g = group[rep[group] == r]
+            X[g] = X[g[np.argmax(np.linalg.norm(loads0[g], axis=1))]]
+    B, ell = equilibrium_operator(X, E)
+    f = _polish(B, f, loads.ravel())
+    return X, E, f, loads, n_welded, B, ell
+
+
+def _truss_output(structure: dict, faces: dict, X, E, f, ell, loads, residual) -> dict:
+    """The output structure: the input's fields, the merged faces, the final geometry, members and forces."""
+    out = dict(structure)
+    out.update(faces)
+    out["V"] = np.c_[X, np.zeros(len(X))]
+    out["edges"] = E
+    out["axial_force"] = f
+    out["force_density"] = f / ell
+    out["vertex_load"] = np.c_[loads, np.zeros(len(X))]
+    out["residual"] = residual
+    # a 2D truss from boundary forces is self-equilibrated: no supports, no area load (kept if given)
+    out.setdefault("supported", np.zeros(len(X), bool))
+    out.setdefault("vertex_support", np.full(len(X), -1, np.int8))
+    out.setdefault("planarity", np.zeros(len(out["face_offsets"]) - 1))
+    out.setdefault("area_load_n_per_m2", 0.0)
+    return out
+
+
+def _truss_metrics(V, X, E, f, ell, loads, residual, volumes: dict, counts: dict, L_mean: float,
+                   opts: TrussLPOptions) -> dict:
+    """The node's metrics of the final truss: Σ|f|ℓ at each stage (``volumes``: before, fixed_geometry, final
+    LP value, before_extra), volume and mass (Prop. 2: Σ|f|ℓ / σ), member counts, equilibrium residuals, node
+    movements from the input ``V``."""
+    sum_fl = volumes["final"]
+    res_max = float(residual.max(initial=0.0))
+    move = np.linalg.norm(X - V[:, :2], axis=1)
+    return {
+        "sum_abs_f_l_n_m": float(np.sum(np.abs(f) * ell)), "sum_abs_f_l_before_n_m": volumes["before"],
+        "sum_abs_f_l_fixed_geometry_n_m": volumes["fixed_geometry"],
+        "volume_m3": sum_fl / opts.allowable_stress_pa,
+        "mass_kg": opts.density_kg_per_m3 * sum_fl / opts.allowable_stress_pa,
+        "n_members": len(E), "n_welded_nodes": counts["n_welded"],
+        "n_diagonals_used": int(len(E) - counts["n_net"]),
+        "n_active_members": int(np.sum(_used(f))),
+        "equilibrium_residual_max_n": res_max,
+        "equilibrium_residual_rel_max": res_max / max(float(np.linalg.norm(loads, axis=1).sum()), 1e-300),
+        "equilibrium_residual_rel_max_load": res_max / max(float(np.linalg.norm(loads, axis=1).max(initial=0.0)),
+                                                           1e-300),
+        "n_merged_vertices": counts["n_merged"],
+        "n_extra_members_used": int(counts["n_extra"]), "n_bracing_members_offered": int(counts["n_rescue"]),
+        "sum_abs_f_l_before_extra_n_m": float(volumes["before_extra"]),
+        "mean_movement_rel": float(move.mean() / L_mean), "max_movement_rel": float(move.max() / L_mean),
+    }
+
+
+def _stage_metrics(polygon, X, E, snap_move: float, counts: dict, gs_geometry, gs_info, hist) -> dict:
+    """The metrics of the optional stages: the polygon (snap, members left out, max distance outside), the far
+    members' dual check, the geometry optimization."""
+    metrics = {}
+    if polygon is not None:
+        metrics.update({"snap_to_polygon_max_m": snap_move, "n_net_members_outside": counts["n_outside_net"],
+                        "n_diagonals_outside": counts["n_outside_diag"],
+                        "max_outside_m": max_outside_distance(X, E, polygon)})
+    if gs_info is not None:
+        metrics.update({"far_members_geometry": gs_geometry,
+                        "far_members_rounds": gs_info["rounds"], "far_members_stopped": gs_info["stopped"],
+                        "far_members_offered": gs_info["n_offered"],
+                        "far_members_candidate_pairs": gs_info["n_candidate_pairs"]})
+    if hist is not None:
+        metrics.update({
+            "geometry_steps": len(hist["volume"]) - 1, "geometry_lp_solves": hist["n_lp"],
+            "geometry_converged": bool(hist["converged"]),
+            "geometry_rejected": hist["n_rejected_geometry"] + hist["n_rejected_volume"],
+            "geometry_final_radius": float(hist["radius_final"]),
+            "geometry_stopped": hist["stopped"], "geometry_proposals": hist["n_proposals"],
+        })
+    return metrics
+
+
+def truss_lp(structure: dict, boundary: dict | None = None, opts: TrussLPOptions = TrussLPOptions(),
+             warn: Callable[[str], None] | None = None) -> tuple[dict, dict, list[str]]:
+    """The paper's final round of direct optimization of a 2D truss (section 2.3, step 4): the least-volume
+    member forces (min Σ|f|ℓ subject to nodal equilibrium, Equ. (1), Prop. 2) on the structure's members and,
+    with ``opts.optimize_geometry``, node positions (:func:`optimize_truss_geometry`).
+
+    Stages: (1) with ``boundary`` (its ``polygon`` and ``forces``), corners, loads and gliding vertices exactly
+    on the polygon (:func:`_polygon_pins`, :func:`snap_to_polygon`); (2) with the geometry optimization,
+    coincident vertices merged; (3) the candidate members (the net's members and, with ``add_cell_diagonals``,
+    the faces' diagonals, those in the polygon); (4) the force LP, a mechanism braced by near members;
+    (5) the geometry optimization; (6) with ``extra_members_radius``, near and (``far_members``) far members;
+    (7) unused members dropped, coincident nodes welded, forces polished to equilibrium; (8) the metrics.
+
+    Returns (the output structure, the metrics, the warnings: results that stopped short or members left out);
+    each warning is also passed to ``warn`` as it arises. Raises :class:`TrussInputError` for a structure it
+    cannot work on."""
+    warnings: list[str] = []
+
+    def _warn(msg: str) -> None:
+        warnings.append(msg)
+        if warn is not None:
+            warn(msg)
+
+    V, E, loads, fv, fo, has_faces = _planar_truss(structure)
+    ell0 = np.linalg.norm(V[E[:, 1], :2] - V[E[:, 0], :2], axis=1)
+    volumes = {"before": float(np.sum(np.abs(structure["axial_force"]) * ell0))}
+    counts = {"n_merged": 0}
+    X = V[:, :2].copy()
+    polygon = None if boundary is None else np.asarray(boundary["polygon"], np.float64)[:, :2]
+    snap_move, faces, fixed, corner, glide = 0.0, {}, None, None, None
+    if polygon is not None:
+        X, snap_move, corner, glide = _snap_stage(X, loads, polygon, boundary.get("forces"), fv, fo, has_faces)
+    if opts.optimize_geometry:
+        if not has_faces:
+            raise TrussInputError("optimize_geometry needs the faces of the net (face_vertices, face_offsets)")
+        E, fv, fo, fixed, glide, counts["n_merged"], faces = _merge_stage(X, E, fv, fo, loads, corner, glide,
+                                                                          structure)
+    E, n_net, counts["n_outside_net"], counts["n_outside_diag"] = _candidate_members(X, E, fv, fo, polygon,
+                                                                                     opts.add_cell_diagonals)
+    counts["n_net"] = n_net
+    if counts["n_outside_net"]:
+        _warn(f"{counts['n_outside_net']} member(s) of the net leave the polygon and were left out")
+    L_mean = float(np.linalg.norm(X[E[:n_net, 1]] - X[E[:n_net, 0]], axis=1).mean())
+    E, f, sum_fl, counts["n_rescue"] = _forces_with_rescue(X, E, loads, polygon, opts.add_cell_diagonals, L_mean)
+    volumes["fixed_geometry"] = sum_fl
+    X_start, f_start = X.copy(), f
+    hist = None
+    if opts.optimize_geometry:
+        X, f, sum_fl, hist, warning = _geometry_stage(X, E, loads, fixed, polygon, glide, fv, fo, opts, L_mean)
+        if warning:
+            _warn(warning)
+    volumes["before_extra"] = sum_fl
+    counts["n_extra"], gs_geometry, gs_info = 0, None, None
+    if opts.extra_members_radius > 0:
+        starts = [("optimized" if hist is not None else "input", X, f, sum_fl)]
+        if opts.far_members and hist is not None:
+            starts.append(("start", X_start, f_start, volumes["fixed_geometry"]))
+        gs_geometry, X, E, sum_fl, f, gs_info, counts["n_extra"] = _extra_members(
+            starts, E, loads, polygon, float(opts.extra_members_radius) * L_mean, opts.far_members)
+    volumes["final"] = sum_fl
+    X, E, f, loads, counts["n_welded"], B, ell = _weld_and_polish(X, E, f, loads, n_net, L_mean)
+    residual = np.linalg.norm((B @ f).reshape(-1, 2) + loads, axis=1)
+    out = _truss_output(structure, faces, X, E, f, ell, loads, residual)
+    metrics = _truss_metrics(V, X, E, f, ell, loads, residual, volumes, counts, L_mean, opts)
+    metrics.update(_stage_metrics(polygon, X, E, snap_move, counts, gs_geometry, gs_info, hist))
+    return out, metrics, warnings
+
+
 class TrussLP(Node):
     type_id = "TrussLP"
     version = 9
@@ -953,228 +1308,11 @@ class TrussLP(Node):
                                             "glide along its edges (without it every boundary vertex is fixed)",
                                 required=False)}
     outputs = {"structure": Output("Structure", "the truss with the least-volume member forces (and geometry)")}
-    params = {
-        "add_cell_diagonals": Param("bool", default=False,
-                                    doc="also offer the diagonals of every face as members; the LP keeps those it "
-                                        "needs (a quad net alone is a mechanism: it carries the loads only in the "
-                                        "one geometry Planarize tuned, with no choice of forces)"),
-        "extra_members_radius": Param("float", default=0.0, min=0.0, max=10.0, unit="1",
-                                      doc="after the geometry optimization, also offer every pair of the truss's "
-                                          "vertices closer than this times the mean member length whose segment "
-                                          "lies in the polygon (a local ground structure at the optimized nodes); "
-                                          "the LP keeps those it uses. 0: off"),
-        "far_members": Param("bool", default=True,
-                             doc="with extra_members_radius > 0: then also offer, by the LP's dual check (member "
-                                 "adding), every farther pair of the truss's vertices inside the polygon that lowers "
-                                 "sum |f| l: the ground structure on the truss's own nodes"),
-        "optimize_geometry": Param("bool", default=False,
-                                   doc="also move the nodes to minimize sum |f| l (the paper's direct optimization "
-                                       "of the truss; see optimize_truss_geometry). Off: forces only, at the "
-                                       "input geometry"),
-        "geometry_iterations": Param("int", default=400, min=1,
-                                     doc="budget of step proposals (one LP each, plus one LP per trial) of the geometry "
-                                         "optimization"),
-        "move_limit": Param("float", default=0.1, min=1e-6, max=1.0, unit="1",
-                            doc="largest move of a vertex coordinate per step, in units of the mean member length"),
-        "min_length_ratio": Param("float", default=0.2, min=0.0, max=1.0, unit="1",
-                                  doc="no member gets shorter than this times the mean member length (or half "
-                                      "its start length if it is already shorter)"),
-        "allowable_stress_pa": Param("float", default=235e6, min=1.0, unit="Pa",
-                                     doc="limit stress |sigma_min| = |sigma_max| for the volume sum |f| l / sigma"),
-        "density_kg_per_m3": Param("float", default=7850.0, min=0.0, unit="kg/m^3",
-                                   doc="material density for the mass of the fully stressed truss"),
-    }
+    options = TrussLPOptions
 
-    def run(self, ctx, structure, add_cell_diagonals, optimize_geometry, geometry_iterations, move_limit,
-            min_length_ratio, extra_members_radius, far_members, allowable_stress_pa, density_kg_per_m3,
-            boundary=None):
-        V, E = np.asarray(structure["V"], np.float64), np.asarray(structure["edges"], np.int64)
-        if np.abs(V[:, 2]).max(initial=0.0) > 1e-9 * max(1.0, float(np.ptp(V[:, :2]))):
-            raise NodeError("TrussLP needs a planar truss (z = 0); got a structure with heights", input="structure")
-        loads = np.array(structure["vertex_load"], np.float64)[:, :2]
-        fv, fo = structure.get("face_vertices"), structure.get("face_offsets")
-        ell0 = np.linalg.norm(V[E[:, 1], :2] - V[E[:, 0], :2], axis=1)
-        before = float(np.sum(np.abs(structure["axial_force"]) * ell0))
-        out = dict(structure)
-        n_merged = 0
-        X = V[:, :2].copy()
-        polygon = None if boundary is None else np.asarray(boundary["polygon"], np.float64)[:, :2]
-        has_faces = fv is not None and fo is not None
-        if has_faces:
-            fv, fo = np.asarray(fv, np.int64), np.asarray(fo, np.int64)
-        snap_move = 0.0
-        if polygon is not None:
-            # corners, loads and gliding vertices exactly on the polygon, nothing outside it
-            if has_faces:
-                corner, glide, cv = boundary_glide(X, fv, fo, polygon, return_corner_vertex=True)
-            else:
-                corner, glide = np.zeros(len(X), bool), np.full(len(X), -1, np.int64)
-                cv = np.argmin(np.linalg.norm(X[:, None] - polygon[None], axis=2), axis=0)
-                corner[cv] = True
-            # a loaded polygon corner's vertex is the vertex that carries its force (Planarize may have moved
-            # another vertex nearer to the corner)
-            li = np.flatnonzero(np.linalg.norm(loads, axis=1) > 0)
-            Fk = np.asarray(boundary.get("forces", np.zeros((len(polygon), 2))), np.float64)[:, :2]
-            if len(li) and len(Fk) == len(polygon):
-                kk = np.flatnonzero(np.linalg.norm(Fk, axis=1) > 0)
-                j = li[np.argmin(np.linalg.norm(X[li][None] - polygon[kk][:, None], axis=2), axis=1)]
-                same = np.linalg.norm(loads[j] - Fk[kk], axis=1) <= 1e-9 * np.linalg.norm(Fk[kk], axis=1)
-                corner[cv[kk[same]]] = False
-                cv[kk[same]] = j[same]
-                corner[cv] = True
-                glide[cv] = -1
-            X, snap_move = snap_to_polygon(X, polygon, cv, glide)
-        if optimize_geometry:
-            if not has_faces:
-                raise NodeError("optimize_geometry needs the faces of the net (face_vertices, face_offsets)",
-                                input="structure")
-            if polygon is None:
-                corner, glide = _net_boundary(fv, fo, len(X)), np.full(len(X), -1, np.int64)
-            fixed = corner | (np.linalg.norm(loads, axis=1) > 0)
-            rep, E, fv, fo, kept = merge_coincident_vertices(X, E, fv, fo, keep_first=fixed)
-            moved = rep != np.arange(len(X))
-            n_merged = int(moved.sum())
-            if n_merged:
-                np.add.at(loads, rep[moved], loads[moved])
-                loads[moved] = 0.0
-                X[moved] = X[rep[moved]]
-                np.logical_or.at(fixed, rep[moved], fixed[moved])
-                if "planarity" in out and len(out["planarity"]) == len(structure["face_offsets"]) - 1:
-                    out["planarity"] = np.asarray(out["planarity"])[kept]
-                out["face_vertices"], out["face_offsets"] = fv, fo
-        n_outside_net = n_outside_diag = 0
-        if polygon is not None:  # candidate members: only those in the closed polygon
-            ins = members_inside(X, E, polygon)
-            n_outside_net = int((~ins).sum())
-            E = E[ins]
-        n_net = len(E)
-        if add_cell_diagonals:
-            D = cell_diagonals(fv, fo, E)
-            if len(D):  # no diagonal between coincident corners (left by Planarize or by the snap)
-                lD = np.linalg.norm(X[D[:, 1]] - X[D[:, 0]], axis=1)
-                D = D[lD > 1e-6 * np.linalg.norm(X[E[:, 1]] - X[E[:, 0]], axis=1).mean()]
-            if polygon is not None and len(D):
-                ins = members_inside(X, D, polygon)
-                n_outside_diag = int((~ins).sum())
-                D = D[ins]
-            E = np.r_[E, D]
-        if n_outside_net:
-            ctx.warn(f"{n_outside_net} member(s) of the net leave the polygon and were left out")
-        L_mean = float(np.linalg.norm(X[E[:n_net, 1]] - X[E[:n_net, 0]], axis=1).mean())
-        n_rescue = 0
+    def run(self, ctx, structure, opts, boundary=None):
         try:
-            f, sum_fl, _ = min_volume_forces(X, E, loads)
-        except ValueError as e:
-            # an upstream geometry put back on the polygon can leave a mechanism (vertices projected onto one
-            # boundary point or edge): the near members inside the polygon (2.5 mean member lengths) brace it
-            E2 = E
-            if polygon is not None and add_cell_diagonals:
-                E2, f, sum_fl, _ = add_near_members(X, E, None, np.inf, loads, 2.5 * L_mean, polygon)
-            if E2 is E:
-                raise NodeError(str(e) + ("" if add_cell_diagonals else " (a quad net alone is a mechanism; try "
-                                          "add_cell_diagonals)"), input="structure") from None
-            n_rescue = len(E2) - len(E)
-            E = E2
-        fixed_geometry = sum_fl
-        X_start, f_start = X.copy(), f
-        hist = None
-        if optimize_geometry:
-            try:
-                X, f, hist = optimize_truss_geometry(X, E, loads, fixed, polygon=polygon, glide_edge=glide,
-                                                     face_vertices=fv, face_offsets=fo,
-                                                     iterations=int(geometry_iterations),
-                                                     move_limit=float(move_limit),
-                                                     min_length_ratio=float(min_length_ratio), length_scale=L_mean)
-            except ValueError as e:
-                raise NodeError(f"geometry optimization: {e}", input="structure") from None
-            sum_fl = hist["volume"][-1]
-            if not hist["converged"]:
-                ctx.warn(f"geometry optimization stopped at its budget of {int(geometry_iterations)} step proposals "
-                         f"without converging (last 10 accepted steps gained "
-                         f"{_recent_gain(hist['volume']):.2e} of the volume); raise geometry_iterations")
-        n_extra = 0
-        before_extra = sum_fl
-        gs_info, gs_geometry = None, None
-        if extra_members_radius > 0:
-            n0 = len(E)
-            # the members beyond the net's at the optimized nodes and, with far members, also at the start
-            # nodes (the geometry optimization moves the nodes for the net's topology: a ground structure at
-            # the start nodes can be lighter); the lighter truss is kept
-            starts = [("optimized" if hist is not None else "input", X, f, sum_fl)]
-            if far_members and hist is not None:
-                starts.append(("start", X_start, f_start, fixed_geometry))
-            best = None
-            for name, Xc, fc, vc in starts:
-                Ec, fc, vc, _ = add_near_members(Xc, E, fc, vc, loads, float(extra_members_radius) * L_mean, polygon)
-                info = None
-                if far_members:
-                    Ec, fc, vc, info = add_members_by_duals(Xc, Ec, fc, vc, loads, polygon)
-                if best is None or vc < best[3]:
-                    best = (name, Xc, Ec, vc, fc, info)
-            gs_geometry, X, E2, sum_fl, f, gs_info = best
-            E = E2
-            n_extra = int(np.sum(np.abs(f[n0:]) > 1e-9 * np.abs(f).max(initial=1e-300)))
-        if len(E) > n_net:  # keep the net's members and the other members the LP uses
-            keep = np.r_[np.ones(n_net, bool), np.abs(f[n_net:]) > 1e-9 * np.abs(f).max(initial=1e-300)]
-            E, f = E[keep], f[keep]
-        # nodes at one point (e.g. two vertices snapped onto one polygon corner) are one joint
-        loads0 = loads.copy()
-        E, f, loads, n_welded, rep = weld_coincident_nodes(X, E, f, loads, 1e-9 * max(L_mean, 1e-300),
-                                                           return_rep=True)
-        if n_welded:  # a joint's vertices at one point: that of its most loaded vertex (a polygon corner)
-            X = X.copy()
-            group = np.flatnonzero(np.isin(rep, rep[rep != np.arange(len(X))]))
-            for r in np.unique(rep[group]):  # few joints
-                g = group[rep[group] == r]
-                X[g] = X[g[np.argmax(np.linalg.norm(loads0[g], axis=1))]]
-        # the forces given out balance the loads to rounding on the final members (least-norm correction)
-        B, ell = equilibrium_operator(X, E)
-        f = _polish(B, f, loads.ravel())
-        Vout = np.c_[X, np.zeros(len(X))]
-        out["V"] = Vout
-        out["edges"] = E
-        out["axial_force"] = f
-        out["force_density"] = f / ell
-        out["vertex_load"] = np.c_[loads, np.zeros(len(X))]
-        residual = np.linalg.norm((B @ f).reshape(-1, 2) + loads, axis=1)
-        out["residual"] = residual
-        # a 2D truss from boundary forces is self-equilibrated: no supports, no area load (kept if given)
-        out.setdefault("supported", np.zeros(len(X), bool))
-        out.setdefault("vertex_support", np.full(len(X), -1, np.int8))
-        out.setdefault("planarity", np.zeros(len(out["face_offsets"]) - 1))
-        out.setdefault("area_load_n_per_m2", 0.0)
-        total = float(np.linalg.norm(loads, axis=1).sum())
-        move = np.linalg.norm(X - V[:, :2], axis=1)
-        metrics = {
-            "sum_abs_f_l_n_m": float(np.sum(np.abs(f) * ell)), "sum_abs_f_l_before_n_m": before,
-            "sum_abs_f_l_fixed_geometry_n_m": fixed_geometry,
-            "volume_m3": sum_fl / allowable_stress_pa, "mass_kg": density_kg_per_m3 * sum_fl / allowable_stress_pa,
-            "n_members": len(E), "n_welded_nodes": n_welded,
-            "n_diagonals_used": int(len(E) - n_net),
-            "n_active_members": int(np.sum(np.abs(f) > 1e-9 * max(np.abs(f).max(initial=0.0), 1e-300))),
-            "equilibrium_residual_max_n": float(residual.max(initial=0.0)),
-            "equilibrium_residual_rel_max": float(residual.max(initial=0.0)) / max(total, 1e-300),
-            "equilibrium_residual_rel_max_load": float(residual.max(initial=0.0))
-            / max(float(np.linalg.norm(loads, axis=1).max(initial=0.0)), 1e-300),
-            "n_merged_vertices": n_merged,
-            "n_extra_members_used": int(n_extra), "n_bracing_members_offered": int(n_rescue), "sum_abs_f_l_before_extra_n_m": float(before_extra),
-            "mean_movement_rel": float(move.mean() / L_mean), "max_movement_rel": float(move.max() / L_mean),
-        }
-        if polygon is not None:
-            metrics.update({"snap_to_polygon_max_m": snap_move, "n_net_members_outside": n_outside_net,
-                            "n_diagonals_outside": n_outside_diag,
-                            "max_outside_m": max_outside_distance(X, E, polygon)})
-        if gs_info is not None:
-            metrics.update({"far_members_geometry": gs_geometry,
-                            "far_members_rounds": gs_info["rounds"], "far_members_stopped": gs_info["stopped"],
-                            "far_members_offered": gs_info["n_offered"],
-                            "far_members_candidate_pairs": gs_info["n_candidate_pairs"]})
-        if hist is not None:
-            metrics.update({
-                "geometry_steps": len(hist["volume"]) - 1, "geometry_lp_solves": hist["n_lp"],
-                "geometry_converged": bool(hist["converged"]),
-                "geometry_rejected": hist["n_rejected_geometry"] + hist["n_rejected_volume"],
-                "geometry_final_radius": float(hist["radius_final"]),
-                "geometry_stopped": hist["stopped"], "geometry_proposals": hist["n_proposals"],
-            })
+            out, metrics, _ = truss_lp(structure, boundary, opts, warn=ctx.warn)
+        except TrussInputError as e:
+            raise NodeError(str(e), input="structure") from None
         return {"structure": out}, metrics

@@ -79,7 +79,8 @@ def test_equilibrium_operator_by_finite_work():
 def test_node_replaces_forces_and_reports_volume():
     V = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [1.0, 1.0, 0.0]])
     E = np.array([[0, 1], [1, 2], [2, 0]])
-    s = {"V": V, "edges": E, "axial_force": np.array([1.0, 2.0, 2.0]), "vertex_load": np.array([[-3.0, 0, 0], [3, 0, 0], [0, 0, 0]]),
+    s = {"V": V, "edges": E, "axial_force": np.array([1.0, 2.0, 2.0]),
+         "vertex_load": np.array([[-3.0, 0, 0], [3, 0, 0], [0, 0, 0]]),
          "face_vertices": np.array([0, 1, 2]), "face_offsets": np.array([0, 3]), "supported": np.zeros(3, bool)}
     out, m = run_node(TrussLP, inputs={"structure": s}, params={"allowable_stress_pa": 2.0})
     assert out["structure"]["axial_force"] == pytest.approx([3.0, 0.0, 0.0], abs=1e-9)
@@ -216,7 +217,8 @@ def test_jittered_square_in_shear_reaches_the_michell_optimum(method):
     assert v0 > 2.02
     Y, f, hist = optimize_truss_geometry(X, E, p, fixed, polygon=P, glide_edge=glide, face_vertices=fv,
                                          face_offsets=fo, iterations=150 if method == "slp" else 300, method=method)
-    assert hist["volume"][-1] == pytest.approx(float(np.sum(np.abs(f) * np.linalg.norm(Y[E[:, 1]] - Y[E[:, 0]], axis=1))))
+    ell = np.linalg.norm(Y[E[:, 1]] - Y[E[:, 0]], axis=1)
+    assert hist["volume"][-1] == pytest.approx(float(np.sum(np.abs(f) * ell)))
     assert np.all(np.diff(hist["volume"]) < 0)  # only decreases are accepted
     assert hist["volume"][-1] == pytest.approx(2.0, rel=2e-3 if method == "slp" else 1e-2)
     # equilibrium by independent code (nodes.planarize_check): sum of member forces at every vertex
@@ -341,9 +343,10 @@ def _l_grid(h=0.5):
     X = np.array([(x, y) for y in xs for x in xs if not (x > 1 + 1e-9 and y > 1 + 1e-9)])
     idx = {tuple(np.round(p / h).astype(int)): i for i, p in enumerate(X)}
     faces = []
-    for (i, j), a in idx.items():
+    for i, j in idx:
         q = [(i, j), (i + 1, j), (i + 1, j + 1), (i, j + 1)]
-        if all(c in idx for c in q) and (i + 0.5) * h < 2 and (j + 0.5) * h < 2 and not ((i + 0.5) * h > 1 and (j + 0.5) * h > 1):
+        cx, cy = (i + 0.5) * h, (j + 0.5) * h
+        if all(c in idx for c in q) and cx < 2 and cy < 2 and not (cx > 1 and cy > 1):
             faces.append([idx[c] for c in q])
     fv = np.concatenate(faces)
     fo = np.arange(0, 4 * len(faces) + 1, 4)
@@ -371,8 +374,9 @@ def test_cell_diagonals_across_a_reentrant_corner_are_left_out():
     # between them. Its cell diagonals include (2,1)-(1,2), a straight tie of length sqrt(2) OUTSIDE the
     # domain (sum |f| l = sqrt(2) P); the node must carry the load inside, with a larger volume, and equal
     # the LP over the candidates that lie in the closed domain (the oracle's inside test, independent code)
-    from nodes.oracle.layout import _inside, min_volume_fixed_topology
     import shapely
+
+    from nodes.oracle.layout import _inside, min_volume_fixed_topology
 
     P = 1000.0
     X = np.c_[L_POLY, np.zeros(6)]
