@@ -422,16 +422,54 @@ def optimize_truss_geometry(V2: np.ndarray, edges: np.ndarray, loads: np.ndarray
     X = np.array(V2, dtype=np.float64)[:, :2]
     E = np.asarray(edges, dtype=np.int64)
     p = np.asarray(loads, dtype=np.float64)[:, :2].ravel()
-    n, m = len(X), len(E)
     fixed = np.asarray(fixed_mask, dtype=bool).copy()
-    ge = np.full(n, -1, np.int64) if glide_edge is None else np.asarray(glide_edge, dtype=np.int64)
+    ge = np.full(len(X), -1, np.int64) if glide_edge is None else np.asarray(glide_edge, dtype=np.int64)
     f, vol, lam, ell = _lp(X, E, p)  # ValueError if the start geometry cannot carry the loads
     L = float(length_scale) if length_scale else float(ell.mean())
-    p_scale = max(float(np.abs(p).max(initial=0.0)), 1e-300)
-    # reduced coordinates y, δx = T δy: two per free vertex, one (along the polygon edge) per gliding vertex
+    red = _reduced_coordinates(fixed, ge, polygon)
+    folds = None
+    if face_vertices is not None and face_offsets is not None:
+        folds = _fold_guard(X, face_vertices, face_offsets, L)
+    prob = _GeometryProblem(E=E, p=p, L=L, p_scale=max(float(np.abs(p).max(initial=0.0)), 1e-300), method=method,
+                            move_cost=move_cost, fixed=fixed, X0=X.copy(),
+                            floor=np.minimum(0.5 * ell, min_length_ratio * L), red=red, folds=folds,
+                            domain=_domain_guard(polygon, X, E) if polygon is not None and keep_inside else None)
+    hist = {"volume": [vol], "radius": [float(move_limit)], "n_lp": 1, "n_rejected_geometry": 0,
+            "n_rejected_short": 0, "n_rejected_fold": 0, "n_rejected_outside": 0, "n_rejected_volume": 0,
+            "n_proposals": 0, "converged": False, "stopped": "budget", "method": method}
+    if red.k == 0:
+        hist["converged"], hist["stopped"] = True, "no_free_vertex"
+        hist["radius_final"] = float(move_limit)
+        return X, f, hist
+    X, f = _trust_region(prob, X, (f, vol, lam), hist, int(iterations), float(move_limit), tol)
+    B, ell = equilibrium_operator(X, E)
+    f = _polish(B, f, p)  # the trial LPs are not polished: once, at the end
+    hist["volume"][-1] = float(np.sum(np.abs(f) * ell))
+    return X, f, hist
+
+
+@dataclass
+class _Reduced:
+    """Reduced coordinates y of the movable vertices, δx = T δy: two per free vertex (``fi``), one per gliding
+    vertex (``gi``: along its polygon edge, from ``a`` over ``seg_len`` in the direction ``tan``)."""
+
+    free: np.ndarray
+    fi: np.ndarray
+    gi: np.ndarray
+    a: np.ndarray | None
+    tan: np.ndarray
+    seg_len: np.ndarray | None
+    T: sp.csr_matrix
+    k: int
+
+
+def _reduced_coordinates(fixed: np.ndarray, ge: np.ndarray, polygon: np.ndarray | None) -> _Reduced:
+    """The reduced coordinates of :func:`optimize_truss_geometry` (vertices neither fixed nor gliding are free)."""
+    n = len(fixed)
     glide = (ge >= 0) & ~fixed
     free = ~fixed & ~glide
     tan = np.zeros((n, 2))
+    a = seg_len = None
     if np.any(glide):
         if polygon is None:
             raise ValueError("glide_edge needs the polygon")
@@ -446,140 +484,234 @@ def optimize_truss_geometry(V2: np.ndarray, edges: np.ndarray, loads: np.ndarray
                         np.r_[np.arange(0, 2 * len(fi), 2), np.arange(1, 2 * len(fi), 2),
                               2 * len(fi) + np.arange(len(gi)), 2 * len(fi) + np.arange(len(gi))])),
                       shape=(2 * n, k))
-    has_faces = face_vertices is not None and face_offsets is not None
-    if has_faces:
-        fv, fo = np.asarray(face_vertices, np.int64), np.asarray(face_offsets, np.int64)
-        area0, corner0, prod0 = _face_corner_areas(X, fv, fo)
-        # the net's orientation is that of most of its area; faces already inverted or of zero area at
-        # the start (extraction defects) are not checked, the others must keep their orientation
-        s_ref = 1.0 if area0.sum() >= 0 else -1.0
-        good = area0 * s_ref > 1e-6 * L * L  # zero-area faces (vertices snapped onto one line) are not checked
-        watch = (corner0 * s_ref > np.sin(np.radians(10.0)) * prod0) & np.repeat(good, np.diff(fo))
-    floor = np.minimum(0.5 * ell, min_length_ratio * L)
-    X0 = X.copy()
-    domain = polygon is not None and keep_inside
-    if domain:
+    return _Reduced(free, fi, gi, a, tan, seg_len, T, k)
+
+
+@dataclass
+class _FoldGuard:
+    """The faces' orientation at the start: faces ``good`` keep the sign ``s_ref`` of their area, corners
+    ``watch`` (convex by more than 10° at the start) of their cross product."""
+
+    fv: np.ndarray
+    fo: np.ndarray
+    area0: np.ndarray
+    prod0: np.ndarray
+    s_ref: float
+    good: np.ndarray
+    watch: np.ndarray
+
+
+def _fold_guard(X: np.ndarray, face_vertices, face_offsets, L: float) -> _FoldGuard:
+    """The net's orientation is that of most of its area; faces already inverted or of zero area at the start
+    (extraction defects, vertices snapped onto one line) are not checked, the others must keep their orientation."""
+    fv, fo = np.asarray(face_vertices, np.int64), np.asarray(face_offsets, np.int64)
+    area0, corner0, prod0 = _face_corner_areas(X, fv, fo)
+    s_ref = 1.0 if area0.sum() >= 0 else -1.0
+    good = area0 * s_ref > 1e-6 * L * L
+    watch = (corner0 * s_ref > np.sin(np.radians(10.0)) * prod0) & np.repeat(good, np.diff(fo))
+    return _FoldGuard(fv, fo, area0, prod0, s_ref, good, watch)
+
+
+def _folds(g: _FoldGuard, Y: np.ndarray) -> bool:
+    """Does a checked face or corner change its orientation at the geometry Y?"""
+    area, corner, _ = _face_corner_areas(Y, g.fv, g.fo)
+    return bool(np.any(area[g.good] * g.s_ref <= 0) or np.any(corner[g.watch] * g.s_ref <= 0))
+
+
+def _fold_rows(g: _FoldGuard, X: np.ndarray, T: sp.csr_matrix, rL: float):
+    """No fold-over, linearized (rows G δz <= h in the scaled reduced step δy = rL δz): watched corners keep
+    c + ∇c·δx >= sin(5°) × (their start edge lengths' product), faces keep 2A + ∇(2A)·δx >= 2A_start / 10."""
+    Dc, Da, c_now, a_now = _fold_jacobians(X, g.fv, g.fo)
+    Dc = Dc[g.watch] @ T * rL
+    Da = Da[g.good] @ T * rL
+    G = (-g.s_ref * sp.vstack([Dc, Da])).tocsr()
+    h = np.r_[g.s_ref * c_now[g.watch] - np.sin(np.radians(5.0)) * g.prod0[g.watch],
+              g.s_ref * a_now[g.good] - 0.1 * np.abs(g.area0[g.good])]
+    return G, h
+
+
+@dataclass
+class _DomainGuard:
+    """The closed polygon ``Pd`` (counter-clockwise), its inside tolerance, grown polygon and boundary ring."""
+
+    Pd: np.ndarray
+    tol_in: float
+    grown: object
+    ring: object
+
+
+def _domain_guard(polygon: np.ndarray, X: np.ndarray, E: np.ndarray) -> _DomainGuard:
+    """The domain the truss stays in; ValueError if a member leaves it at the start geometry."""
+    import shapely
+
+    Pd = np.asarray(polygon, dtype=np.float64)[:, :2]
+    if signed_area_2d(Pd) < 0:
+        Pd = Pd[::-1]
+    tol_in = inside_tolerance(Pd)
+    grown = shapely.Polygon(Pd).buffer(tol_in, join_style="mitre", mitre_limit=10.0)
+    shapely.prepare(grown)
+    inside0 = members_inside(X, E, Pd)
+    if not inside0.all():
+        raise ValueError(f"{int((~inside0).sum())} member(s) leave the polygon at the start geometry")
+    return _DomainGuard(Pd, tol_in, grown, shapely.Polygon(Pd).exterior)
+
+
+@dataclass
+class _GeometryProblem:
+    """The fixed data of one :func:`optimize_truss_geometry` run: members, loads p, length scale L, load scale,
+    step method and move cost, fixed vertices at their start ``X0``, member length floors, reduced coordinates,
+    fold and domain guards (None: not checked)."""
+
+    E: np.ndarray
+    p: np.ndarray
+    L: float
+    p_scale: float
+    method: str
+    move_cost: float
+    fixed: np.ndarray
+    X0: np.ndarray
+    floor: np.ndarray
+    red: _Reduced
+    folds: _FoldGuard | None
+    domain: _DomainGuard | None
+
+
+def _place(prob: _GeometryProblem, X: np.ndarray, dx: np.ndarray) -> np.ndarray:
+    """The trial geometry X + δx: gliding vertices on their polygon edge (clamped to its end points), fixed
+    vertices at their start, free vertices outside the domain by rounding put on its boundary."""
+    red = prob.red
+    Y = X + dx
+    if len(red.gi):
+        s = np.clip(np.sum((Y[red.gi] - red.a) * red.tan[red.gi], axis=1), 0.0, red.seg_len)
+        Y[red.gi] = red.a + s[:, None] * red.tan[red.gi]
+    Y[prob.fixed] = prob.X0[prob.fixed]
+    if prob.domain is not None and len(red.fi):
         import shapely
 
-        Pd = np.asarray(polygon, dtype=np.float64)[:, :2]
-        if signed_area_2d(Pd) < 0:
-            Pd = Pd[::-1]
-        tol_in = inside_tolerance(Pd)
-        dom_grown = shapely.Polygon(Pd).buffer(tol_in, join_style="mitre", mitre_limit=10.0)
-        shapely.prepare(dom_grown)
-        ring = shapely.Polygon(Pd).exterior
-        inside0 = members_inside(X, E, Pd)
-        if not inside0.all():
-            raise ValueError(f"{int((~inside0).sum())} member(s) leave the polygon at the start geometry")
+        pts = shapely.points(Y[red.fi])
+        out = ~shapely.covers(prob.domain.grown, pts)
+        if np.any(out):
+            ring = prob.domain.ring
+            Y[red.fi[out]] = shapely.get_coordinates(shapely.line_interpolate_point(
+                ring, shapely.line_locate_point(ring, pts[out])))
+    return Y
 
-    def place(dx):
-        Y = X + dx
-        if len(gi):  # stay on the polygon edge (clamped to its end points)
-            s = np.clip(np.sum((Y[gi] - a) * tan[gi], axis=1), 0.0, seg_len)
-            Y[gi] = a + s[:, None] * tan[gi]
-        Y[fixed] = X0[fixed]
-        if domain and len(fi):  # free vertices outside by rounding go onto the boundary
-            pts = shapely.points(Y[fi])
-            out = ~shapely.covers(dom_grown, pts)
-            if np.any(out):
-                Y[fi[out]] = shapely.get_coordinates(shapely.line_interpolate_point(
-                    ring, shapely.line_locate_point(ring, pts[out])))
-        return Y
 
-    def admissible(Y):
-        """None if the trial geometry is admissible, else the reason ("short" member, "fold", "outside")."""
-        if np.any(np.linalg.norm(Y[E[:, 1]] - Y[E[:, 0]], axis=1) < floor):
-            return "short"
-        if has_faces:
-            area, corner, _ = _face_corner_areas(Y, fv, fo)
-            if np.any(area[good] * s_ref <= 0) or np.any(corner[watch] * s_ref <= 0):
-                return "fold"
-        if domain and not members_inside(Y, E, Pd, tol_in).all():
-            return "outside"
+def _admissible(prob: _GeometryProblem, Y: np.ndarray) -> str | None:
+    """None if the trial geometry is admissible, else the reason ("short" member, "fold", "outside")."""
+    E = prob.E
+    if np.any(np.linalg.norm(Y[E[:, 1]] - Y[E[:, 0]], axis=1) < prob.floor):
+        return "short"
+    if prob.folds is not None and _folds(prob.folds, Y):
+        return "fold"
+    if prob.domain is not None and not members_inside(Y, E, prob.domain.Pd, prob.domain.tol_in).all():
+        return "outside"
+    return None
+
+
+def _propose_gradient(prob: _GeometryProblem, X, f, lam, vol: float, r: float):
+    """Steepest descent along the envelope-theorem gradient (:func:`volume_gradient`) in the reduced coordinates,
+    scaled so that the fastest vertex moves r L: (δx (n,2), predicted V), None at a zero gradient."""
+    T = prob.red.T
+    g = (T @ (T.T @ volume_gradient(X, prob.E, f, lam).ravel())).reshape(len(X), 2)
+    gmax = float(np.abs(g).max())
+    if gmax == 0.0:
         return None
+    dx = -(r * prob.L / gmax) * g
+    return dx, vol + float(np.sum(g * dx))
 
-    def propose(r):
-        """(δx (n,2), predicted V) for trust radius r (in units of L)."""
-        if method == "gradient":
-            g = (T @ (T.T @ volume_gradient(X, E, f, lam).ravel())).reshape(n, 2)
-            gmax = float(np.abs(g).max())
-            if gmax == 0.0:
-                return None
-            dx = -(r * L / gmax) * g
-            return dx, vol + float(np.sum(g * dx))
-        B, ell_x = equilibrium_operator(X, E)
-        d = X[E[:, 1]] - X[E[:, 0]]
-        t = d / ell_x[:, None]
-        gl = np.zeros((n, 2))  # ∇_x Σ|f_e| ℓ_e at fixed f
-        np.add.at(gl, E[:, 1], np.abs(f)[:, None] * t)
-        np.add.at(gl, E[:, 0], -np.abs(f)[:, None] * t)
-        GT = geometric_stiffness(X, E, f) @ T
-        # scaled: f' = p_scale * (u - w), δy = r L z with |z| <= 1; objective in units p_scale * L
-        # δy = r L (z⁺ - z⁻), 0 <= z± <= 1, with a small cost ``move_cost`` p_scale |δy| so that vertices
-        # whose move does not pay stay where they are (the LP would leave them anywhere in the box)
-        Gs = GT * (r * L / p_scale)
-        A = sp.hstack([B, -B, Gs, -Gs]).tocsr()
-        cg = (T.T @ gl.ravel()) * (r / p_scale)
-        c = np.r_[ell_x / L, ell_x / L, cg + move_cost * r, -cg + move_cost * r]
-        up, dn = np.ones(k), np.ones(k)
-        if len(gi):  # a gliding vertex stays between the end points of its polygon edge
-            s_now = np.sum((X[gi] - a) * tan[gi], axis=1)
-            up[2 * len(fi):] = np.clip((seg_len - s_now) / (r * L), 0.0, 1.0)
-            dn[2 * len(fi):] = np.clip(s_now / (r * L), 0.0, 1.0)
-        bounds = [(0, None)] * (2 * m) + [(0.0, u_) for u_ in up] + [(0.0, d_) for d_ in dn]
-        # members near the length floor: ℓ_e + ∇ℓ_e·δx >= floor_e (length is convex: its linearization
-        # from below keeps the true length above the floor)
-        near = np.flatnonzero(ell_x < floor + 3.0 * r * L)  # a member changes by <= 2√2 r L
-        A_ub = b_ub = None
-        if len(near):
-            Dl = sp.csr_matrix((np.r_[t[near, 0], t[near, 1], -t[near, 0], -t[near, 1]],
-                                (np.tile(np.arange(len(near)), 4),
-                                 np.r_[2 * E[near, 1], 2 * E[near, 1] + 1, 2 * E[near, 0], 2 * E[near, 0] + 1])),
-                               shape=(len(near), 2 * n)) @ T * (r * L)
-            A_ub = sp.hstack([sp.csr_matrix((len(near), 2 * m)), -Dl, Dl]).tocsr()
-            b_ub = ell_x[near] - 1.01 * floor[near]  # 1 % above the floor: HiGHS' tolerances
-        if has_faces:
-            # no fold-over, linearized: watched corners keep c + ∇c·δx >= sin(5°) × (their start edge
-            # lengths' product), faces keep 2A + ∇(2A)·δx >= 2A_start / 10
-            Dc, Da, c_now, a_now = _fold_jacobians(X, fv, fo)
-            Dc = Dc[watch] @ T * (r * L)
-            Da = Da[good] @ T * (r * L)
-            G_ub = (-s_ref * sp.vstack([Dc, Da])).tocsr()
-            h_ub = np.r_[s_ref * c_now[watch] - np.sin(np.radians(5.0)) * prod0[watch],
-                         s_ref * a_now[good] - 0.1 * np.abs(area0[good])]
-            A2 = sp.hstack([sp.csr_matrix((G_ub.shape[0], 2 * m)), G_ub, -G_ub]).tocsr()
-            A_ub = A2 if A_ub is None else sp.vstack([A_ub, A2]).tocsr()
-            b_ub = h_ub if b_ub is None else np.r_[b_ub, h_ub]
-        if domain:
-            # inside the closed polygon, linearized (a vertex moves <= √2 r L; a member's quadratic
-            # remainder |δd × δu| <= 4 (r L)²)
-            Gd, hd = domain_rows(X, E, free, Pd, 3.0 * r * L, margin=4.0 * (r * L) ** 2, member_movable=~fixed)
-            if Gd.shape[0]:
-                Gd = Gd @ T * (r * L)
-                A3 = sp.hstack([sp.csr_matrix((Gd.shape[0], 2 * m)), Gd, -Gd]).tocsr()
-                A_ub = A3 if A_ub is None else sp.vstack([A_ub, A3]).tocsr()
-                b_ub = hd if b_ub is None else np.r_[b_ub, hd]
-        res = linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=A, b_eq=-p / p_scale, bounds=bounds, method="highs")
-        if res.status != 0:
-            return None
-        z = res.x[2 * m:2 * m + k] - res.x[2 * m + k:]
-        pred = float(res.fun - move_cost * r * np.abs(res.x[2 * m:]).sum()) * p_scale * L
-        return (T @ (z * (r * L))).reshape(n, 2), pred
 
-    radius = float(move_limit)
-    hist = {"volume": [vol], "radius": [radius], "n_lp": 1, "n_rejected_geometry": 0, "n_rejected_short": 0,
-            "n_rejected_fold": 0, "n_rejected_outside": 0, "n_rejected_volume": 0, "n_proposals": 0,
-            "converged": False, "stopped": "budget", "method": method}
-    if k == 0:
-        hist["converged"], hist["stopped"] = True, "no_free_vertex"
-        hist["radius_final"] = radius
-        return X, f, hist
-    for _ in range(int(iterations)):
+def _step_bounds(prob: _GeometryProblem, X: np.ndarray, r: float) -> list:
+    """Bounds of the step LP's variables (f⁺, f⁻ >= 0; 0 <= z± <= 1): a gliding vertex stays between the end
+    points of its polygon edge."""
+    red, L = prob.red, prob.L
+    up, dn = np.ones(red.k), np.ones(red.k)
+    if len(red.gi):
+        s_now = np.sum((X[red.gi] - red.a) * red.tan[red.gi], axis=1)
+        up[2 * len(red.fi):] = np.clip((red.seg_len - s_now) / (r * L), 0.0, 1.0)
+        dn[2 * len(red.fi):] = np.clip(s_now / (r * L), 0.0, 1.0)
+    return [(0, None)] * (2 * len(prob.E)) + [(0.0, u_) for u_ in up] + [(0.0, d_) for d_ in dn]
+
+
+def _stack_rows(A_ub, b_ub, G, h, m: int):
+    """Append the step rows G δz <= h (on z⁺ - z⁻; no force columns) to the step LP's inequalities."""
+    A = sp.hstack([sp.csr_matrix((G.shape[0], 2 * m)), G, -G]).tocsr()
+    return (A, h) if A_ub is None else (sp.vstack([A_ub, A]).tocsr(), np.r_[b_ub, h])
+
+
+def _step_inequalities(prob: _GeometryProblem, X: np.ndarray, t: np.ndarray, ell_x: np.ndarray, r: float):
+    """The admissibility rules of the step LP, linearized: (A_ub, b_ub) or (None, None)."""
+    E, T, L, red, m = prob.E, prob.red.T, prob.L, prob.red, len(prob.E)
+    n = len(X)
+    A_ub = b_ub = None
+    # members near the length floor: ℓ_e + ∇ℓ_e·δx >= floor_e (length is convex: its linearization from below
+    # keeps the true length above the floor)
+    near = np.flatnonzero(ell_x < prob.floor + 3.0 * r * L)  # a member changes by <= 2√2 r L
+    if len(near):
+        Dl = sp.csr_matrix((np.r_[t[near, 0], t[near, 1], -t[near, 0], -t[near, 1]],
+                            (np.tile(np.arange(len(near)), 4),
+                             np.r_[2 * E[near, 1], 2 * E[near, 1] + 1, 2 * E[near, 0], 2 * E[near, 0] + 1])),
+                           shape=(len(near), 2 * n)) @ T * (r * L)
+        A_ub = sp.hstack([sp.csr_matrix((len(near), 2 * m)), -Dl, Dl]).tocsr()
+        b_ub = ell_x[near] - 1.01 * prob.floor[near]  # 1 % above the floor: HiGHS' tolerances
+    if prob.folds is not None:
+        A_ub, b_ub = _stack_rows(A_ub, b_ub, *_fold_rows(prob.folds, X, T, r * L), m)
+    if prob.domain is not None:
+        # inside the closed polygon, linearized (a vertex moves <= √2 r L; a member's quadratic remainder
+        # |δd × δu| <= 4 (r L)²)
+        Gd, hd = domain_rows(X, E, red.free, prob.domain.Pd, 3.0 * r * L, margin=4.0 * (r * L) ** 2,
+                             member_movable=~prob.fixed)
+        if Gd.shape[0]:
+            A_ub, b_ub = _stack_rows(A_ub, b_ub, Gd @ T * (r * L), hd, m)
+    return A_ub, b_ub
+
+
+def _propose_slp(prob: _GeometryProblem, X: np.ndarray, f: np.ndarray, r: float):
+    """The step LP of sequential linear programming: the joint problem linearized at (x, f) in (f', δx) inside
+    the trust region |δy|_∞ <= r L (see :func:`optimize_truss_geometry`). Returns (δx (n,2), predicted V without
+    the move cost), None if the LP fails."""
+    E, T, L, p_scale, k, m = prob.E, prob.red.T, prob.L, prob.p_scale, prob.red.k, len(prob.E)
+    n = len(X)
+    B, ell_x = equilibrium_operator(X, E)
+    d = X[E[:, 1]] - X[E[:, 0]]
+    t = d / ell_x[:, None]
+    gl = np.zeros((n, 2))  # ∇_x Σ|f_e| ℓ_e at fixed f
+    np.add.at(gl, E[:, 1], np.abs(f)[:, None] * t)
+    np.add.at(gl, E[:, 0], -np.abs(f)[:, None] * t)
+    GT = geometric_stiffness(X, E, f) @ T
+    # scaled: f' = p_scale * (u - w), δy = r L z with |z| <= 1; objective in units p_scale * L
+    # δy = r L (z⁺ - z⁻), 0 <= z± <= 1, with a small cost ``move_cost`` p_scale |δy| so that vertices
+    # whose move does not pay stay where they are (the LP would leave them anywhere in the box)
+    Gs = GT * (r * L / p_scale)
+    A = sp.hstack([B, -B, Gs, -Gs]).tocsr()
+    cg = (T.T @ gl.ravel()) * (r / p_scale)
+    c = np.r_[ell_x / L, ell_x / L, cg + prob.move_cost * r, -cg + prob.move_cost * r]
+    A_ub, b_ub = _step_inequalities(prob, X, t, ell_x, r)
+    res = linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=A, b_eq=-prob.p / p_scale, bounds=_step_bounds(prob, X, r),
+                  method="highs")
+    if res.status != 0:
+        return None
+    z = res.x[2 * m:2 * m + k] - res.x[2 * m + k:]
+    pred = float(res.fun - prob.move_cost * r * np.abs(res.x[2 * m:]).sum()) * p_scale * L
+    return (T @ (z * (r * L))).reshape(n, 2), pred
+
+
+def _trust_region(prob: _GeometryProblem, X: np.ndarray, state: tuple, hist: dict, iterations: int,
+                  move_limit: float, tol: float):
+    """The trust-region iterations of :func:`optimize_truss_geometry` from X and its LP ``state`` (f, V, λ):
+    propose, place, check, solve the LP at the trial, accept if V decreases, adapt the radius, stop (see its
+    stopping rule). Records into ``hist``; returns the last accepted (X, f) (not polished)."""
+    f, vol, lam = state
+    radius = move_limit
+    for _ in range(iterations):
         if radius <= 1e-4 * move_limit:
             hist["converged"], hist["stopped"] = True, "radius"
             break
         hist["n_proposals"] += 1
-        prop = propose(radius)
+        if prob.method == "gradient":
+            prop = _propose_gradient(prob, X, f, lam, vol, radius)
+        else:
+            prop = _propose_slp(prob, X, f, radius)
         if prop is None:
             radius *= 0.5
             continue
@@ -587,22 +719,22 @@ def optimize_truss_geometry(V2: np.ndarray, edges: np.ndarray, loads: np.ndarray
             hist["converged"], hist["stopped"] = True, "stationary"
             break
         dx, pred = prop
-        Y = place(dx)
-        why = admissible(Y)
+        Y = _place(prob, X, dx)
+        why = _admissible(prob, Y)
         if why is not None:
             hist["n_rejected_geometry"] += 1
             hist[f"n_rejected_{why}"] += 1
             radius *= 0.5
             continue
-        trial = _lp_or_none(Y, E, p, polish=False)
+        trial = _lp_or_none(Y, prob.E, prob.p, polish=False)
         hist["n_lp"] += 1
         if trial is None or trial[1] >= vol:
             hist["n_rejected_volume"] += 1
             radius *= 0.5
             continue
         rho = (vol - trial[1]) / (vol - pred)
-        X, (f, vol, lam, ell) = Y, trial
-        radius = min(2.0 * radius, float(move_limit)) if rho > 0.75 else (0.5 * radius if rho < 0.25 else radius)
+        X, (f, vol, lam, _) = Y, trial
+        radius = min(2.0 * radius, move_limit) if rho > 0.75 else (0.5 * radius if rho < 0.25 else radius)
         hist["volume"].append(vol)
         hist["radius"].append(radius)
         v = hist["volume"]
@@ -610,10 +742,7 @@ def optimize_truss_geometry(V2: np.ndarray, edges: np.ndarray, loads: np.ndarray
             hist["converged"], hist["stopped"] = True, "stalled"
             break
     hist["radius_final"] = radius
-    B, ell = equilibrium_operator(X, E)
-    f = _polish(B, f, p)  # the trial LPs are not polished: once, at the end
-    hist["volume"][-1] = float(np.sum(np.abs(f) * ell))
-    return X, f, hist
+    return X, f
 
 
 def add_near_members(X: np.ndarray, edges: np.ndarray, f: np.ndarray, volume: float, loads: np.ndarray,
