@@ -1116,7 +1116,8 @@ class TrussInputError(ValueError):
 
 
 def _planar_truss(structure: dict):
-    """(V (n,3), edges (m,2), loads (n,2) a copy, face_vertices, face_offsets, has_faces) of a planar structure."""
+    """(V (n,3), edges (m,2), loads (n,2) a copy, face_vertices, face_offsets, has_faces, Σ|f|ℓ of the input
+    forces) of a planar structure."""
     V, E = np.asarray(structure["V"], np.float64), np.asarray(structure["edges"], np.int64)
     if np.abs(V[:, 2]).max(initial=0.0) > 1e-9 * max(1.0, float(np.ptp(V[:, :2]))):
         raise TrussInputError("TrussLP needs a planar truss (z = 0); got a structure with heights")
@@ -1125,7 +1126,8 @@ def _planar_truss(structure: dict):
     has_faces = fv is not None and fo is not None
     if has_faces:
         fv, fo = np.asarray(fv, np.int64), np.asarray(fo, np.int64)
-    return V, E, loads, fv, fo, has_faces
+    ell0 = np.linalg.norm(V[E[:, 1], :2] - V[E[:, 0], :2], axis=1)
+    return V, E, loads, fv, fo, has_faces, float(np.sum(np.abs(structure["axial_force"]) * ell0))
 
 
 def _polygon_pins(X: np.ndarray, loads: np.ndarray, polygon: np.ndarray, forces, fv, fo, has_faces: bool):
@@ -1362,16 +1364,14 @@ def truss_lp(structure: dict, boundary: dict | None = None, opts: TrussLPOptions
     member forces (min Σ|f|ℓ subject to nodal equilibrium, Equ. (1), Prop. 2) on the structure's members and,
     with ``opts.optimize_geometry``, node positions (:func:`optimize_truss_geometry`).
 
-    Stages: (1) with ``boundary`` (its ``polygon`` and ``forces``), corners, loads and gliding vertices exactly
-    on the polygon (:func:`_polygon_pins`, :func:`snap_to_polygon`); (2) with the geometry optimization,
-    coincident vertices merged; (3) the candidate members (the net's members and, with ``add_cell_diagonals``,
-    the faces' diagonals, those in the polygon); (4) the force LP, a mechanism braced by near members;
-    (5) the geometry optimization; (6) with ``extra_members_radius``, near and (``far_members``) far members;
-    (7) unused members dropped, coincident nodes welded, forces polished to equilibrium; (8) the metrics.
+    Stages: (1) with ``boundary`` (``polygon``, ``forces``), corners, loads and gliding vertices snapped onto the
+    polygon; (2) with the geometry optimization, coincident vertices merged; (3) the candidate members (the net's
+    and, with ``add_cell_diagonals``, the faces' diagonals, those in the polygon); (4) the force LP, a mechanism
+    braced by near members; (5) the geometry optimization; (6) near and far extra members; (7) unused members
+    dropped, coincident nodes welded, forces polished to equilibrium; (8) the metrics.
 
-    Returns (the output structure, the metrics, the warnings: results that stopped short or members left out);
-    each warning is also passed to ``warn`` as it arises. Raises :class:`TrussInputError` for a structure it
-    cannot work on."""
+    Returns (output structure, metrics, warnings: members left out, results that stopped short); each warning
+    also goes to ``warn`` as it arises. Raises :class:`TrussInputError` for a structure it cannot work on."""
     warnings: list[str] = []
 
     def _warn(msg: str) -> None:
@@ -1379,10 +1379,8 @@ def truss_lp(structure: dict, boundary: dict | None = None, opts: TrussLPOptions
         if warn is not None:
             warn(msg)
 
-    V, E, loads, fv, fo, has_faces = _planar_truss(structure)
-    ell0 = np.linalg.norm(V[E[:, 1], :2] - V[E[:, 0], :2], axis=1)
-    volumes = {"before": float(np.sum(np.abs(structure["axial_force"]) * ell0))}
-    counts = {"n_merged": 0}
+    V, E, loads, fv, fo, has_faces, before = _planar_truss(structure)
+    volumes, counts = {"before": before}, {"n_merged": 0}
     X = V[:, :2].copy()
     polygon = None if boundary is None else np.asarray(boundary["polygon"], np.float64)[:, :2]
     snap_move, faces, fixed, corner, glide = 0.0, {}, None, None, None
@@ -1395,14 +1393,12 @@ def truss_lp(structure: dict, boundary: dict | None = None, opts: TrussLPOptions
                                                                           structure)
     E, n_net, counts["n_outside_net"], counts["n_outside_diag"] = _candidate_members(X, E, fv, fo, polygon,
                                                                                      opts.add_cell_diagonals)
-    counts["n_net"] = n_net
     if counts["n_outside_net"]:
         _warn(f"{counts['n_outside_net']} member(s) of the net leave the polygon and were left out")
     L_mean = float(np.linalg.norm(X[E[:n_net, 1]] - X[E[:n_net, 0]], axis=1).mean())
     E, f, sum_fl, counts["n_rescue"] = _forces_with_rescue(X, E, loads, polygon, opts.add_cell_diagonals, L_mean)
     volumes["fixed_geometry"] = sum_fl
-    X_start, f_start = X.copy(), f
-    hist = None
+    X_start, f_start, hist = X.copy(), f, None
     if opts.optimize_geometry:
         X, f, sum_fl, hist, warning = _geometry_stage(X, E, loads, fixed, polygon, glide, fv, fo, opts, L_mean)
         if warning:
@@ -1419,7 +1415,7 @@ def truss_lp(structure: dict, boundary: dict | None = None, opts: TrussLPOptions
     X, E, f, loads, counts["n_welded"], B, ell = _weld_and_polish(X, E, f, loads, n_net, L_mean)
     residual = np.linalg.norm((B @ f).reshape(-1, 2) + loads, axis=1)
     out = _truss_output(structure, faces, X, E, f, ell, loads, residual)
-    metrics = _truss_metrics(V, X, E, f, ell, loads, residual, volumes, counts, L_mean, opts)
+    metrics = _truss_metrics(V, X, E, f, ell, loads, residual, volumes, dict(counts, n_net=n_net), L_mean, opts)
     metrics.update(_stage_metrics(polygon, X, E, snap_move, counts, gs_geometry, gs_info, hist))
     return out, metrics, warnings
 
