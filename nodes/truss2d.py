@@ -292,82 +292,107 @@ def domain_rows(X: np.ndarray, edges: np.ndarray, movable: np.ndarray, polygon: 
     P = np.asarray(polygon, dtype=np.float64)[:, :2]
     X = np.asarray(X, dtype=np.float64)[:, :2]
     E = np.asarray(edges, dtype=np.int64)
-    n, k = len(X), len(P)
-    A, Bp = P, np.roll(P, -1, axis=0)
-    AB = Bp - A
-    Lk = np.linalg.norm(AB, axis=1)
-    nrm = np.c_[AB[:, 1], -AB[:, 0]] / Lk[:, None]              # outward normal of a ccw polygon
-    reflex = np.zeros(k, bool)
-    reflex[_reflex_corners(P)] = True
+    n = len(X)
+    frame = _polygon_frame(P)
     rows, cols, vals, rhs = [], [], [], []
-    nr = 0
-    mv = np.flatnonzero(movable)
-    if len(mv):
-        R = X[mv, None, :] - A[None]                               # (v, k, 2)
-        t = np.einsum("vkc,kc->vk", R, AB) / Lk ** 2
-        tc = np.clip(t, 0.0, 1.0)
-        near = np.linalg.norm(R - tc[..., None] * AB[None], axis=2)
-        sd = np.einsum("vkc,kc->vk", R, nrm)                       # outward signed distance to the line
-        at_reflex = ((t <= 0) & reflex[None, :]) | ((t >= 1) & reflex[(np.arange(k) + 1) % k][None, :])
-        use = (near < reach) & (sd <= 0) & ~at_reflex
-        vi, ki = np.nonzero(use)
-        rows += [nr + np.arange(len(vi))] * 2
-        cols += [2 * mv[vi], 2 * mv[vi] + 1]
-        vals += [nrm[ki, 0], nrm[ki, 1]]
-        rhs.append(-sd[vi, ki])
-        nr += len(vi)
-        # re-entrant corners: the deeper of the two half-planes
-        rc = np.flatnonzero(reflex)
-        if len(rc):
-            dc = np.linalg.norm(X[mv, None, :] - P[None, rc], axis=2)
-            vi, ci = np.nonzero((dc < reach) & (dc > 0))
-            c = rc[ci]
-            s_in, s_out = sd[vi, (c - 1) % k], sd[vi, c]
-            ke = np.where(s_in <= s_out, (c - 1) % k, c)
-            rows += [nr + np.arange(len(vi))] * 2
-            cols += [2 * mv[vi], 2 * mv[vi] + 1]
-            vals += [nrm[ke, 0], nrm[ke, 1]]
-            rhs.append(np.maximum(-sd[vi, ke], 0.0))
-            nr += len(vi)
-    rc = np.flatnonzero(reflex)
+    nr = _vertex_domain_rows(X, np.flatnonzero(movable), P, frame, reach, (rows, cols, vals, rhs), 0)
     movable = np.asarray(movable if member_movable is None else member_movable, bool)
-    mov_e = movable[E[:, 0]] | movable[E[:, 1]]
-    if len(rc) and np.any(mov_e):
-        ei = np.flatnonzero(mov_e)
-        xi, xj = X[E[ei, 0]], X[E[ei, 1]]
-        d = xj - xi
-        C = P[rc]
-        W = C[None] - xi[:, None]                                   # (e, c, 2)
-        tt = np.clip(np.einsum("ecz,ez->ec", W, d) / np.sum(d * d, axis=1)[:, None], 0.0, 1.0)
-        dist = np.linalg.norm(W - tt[..., None] * d[:, None], axis=2)
-        end = (np.linalg.norm(xi[:, None] - C[None], axis=2) < 1e-9 * reach) | \
-              (np.linalg.norm(xj[:, None] - C[None], axis=2) < 1e-9 * reach)
-        ee, cc = np.nonzero((dist < reach) & ~end)
-        if len(ee):
-            e = ei[ee]
-            dd, w = d[ee], W[ee, cc]
-            cross = dd[:, 0] * w[:, 1] - dd[:, 1] * w[:, 0]
-            kk = rc[cc]
-            o = nrm[(kk - 1) % k] + nrm[kk]
-            side = np.sign(dd[:, 0] * o[:, 1] - dd[:, 1] * o[:, 0])
-            scale = np.linalg.norm(dd, axis=1) * np.linalg.norm(w, axis=1)
-            sig = np.where(np.abs(cross) > 1e-9 * scale, np.sign(cross), side)
-            sig[sig == 0] = 1.0
-            cw = C[cc] - X[E[e, 1]]
-            gj = np.c_[w[:, 1], -w[:, 0]]          # ∂w/∂x_j
-            gi = np.c_[-cw[:, 1], cw[:, 0]]        # ∂w/∂x_i = (d - u)_y, -(d - u)_x with d - u = x_j - c
-            for ends, g in ((E[e, 0], gi), (E[e, 1], gj)):
-                ok = movable[ends]
-                r_ = nr + np.flatnonzero(ok)
-                rows += [r_, r_]
-                cols += [2 * ends[ok], 2 * ends[ok] + 1]
-                vals += [-sig[ok] * g[ok, 0], -sig[ok] * g[ok, 1]]
-            rhs.append(sig * cross - np.minimum(margin, np.maximum(sig * cross, 0.0)))
-            nr += len(e)
+    nr = _member_domain_rows(X, E, movable, P, frame, reach, margin, (rows, cols, vals, rhs), nr)
     if nr == 0:
         return sp.csr_matrix((0, 2 * n)), np.zeros(0)
     G = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(nr, 2 * n))
     return G, np.concatenate(rhs)
+
+
+def _polygon_frame(P: np.ndarray):
+    """(edge vectors AB (k,2), edge lengths (k,), outward normals (k,2), re-entrant corner mask (k,)) of a
+    counter-clockwise polygon (edge k from corner k to corner k + 1)."""
+    AB = np.roll(P, -1, axis=0) - P
+    Lk = np.linalg.norm(AB, axis=1)
+    nrm = np.c_[AB[:, 1], -AB[:, 0]] / Lk[:, None]              # outward normal of a ccw polygon
+    reflex = np.zeros(len(P), bool)
+    reflex[_reflex_corners(P)] = True
+    return AB, Lk, nrm, reflex
+
+
+def _vertex_domain_rows(X, mv, P, frame, reach: float, out: tuple, nr: int) -> int:
+    """The rows of :func:`domain_rows` for the movable vertices ``mv``: the half-plane of each polygon edge
+    within ``reach`` (not at a re-entrant corner), the deeper half-plane at a re-entrant corner within
+    ``reach``. Appends to ``out`` = (rows, cols, vals, rhs) from row ``nr``; returns the next row."""
+    if not len(mv):
+        return nr
+    rows, cols, vals, rhs = out
+    AB, Lk, nrm, reflex = frame
+    k = len(P)
+    R = X[mv, None, :] - P[None]                               # (v, k, 2)
+    t = np.einsum("vkc,kc->vk", R, AB) / Lk ** 2
+    tc = np.clip(t, 0.0, 1.0)
+    near = np.linalg.norm(R - tc[..., None] * AB[None], axis=2)
+    sd = np.einsum("vkc,kc->vk", R, nrm)                       # outward signed distance to the line
+    at_reflex = ((t <= 0) & reflex[None, :]) | ((t >= 1) & reflex[(np.arange(k) + 1) % k][None, :])
+    vi, ki = np.nonzero((near < reach) & (sd <= 0) & ~at_reflex)
+    rows += [nr + np.arange(len(vi))] * 2
+    cols += [2 * mv[vi], 2 * mv[vi] + 1]
+    vals += [nrm[ki, 0], nrm[ki, 1]]
+    rhs.append(-sd[vi, ki])
+    nr += len(vi)
+    rc = np.flatnonzero(reflex)  # re-entrant corners: the deeper of the two half-planes
+    if len(rc):
+        dc = np.linalg.norm(X[mv, None, :] - P[None, rc], axis=2)
+        vi, ci = np.nonzero((dc < reach) & (dc > 0))
+        c = rc[ci]
+        s_in, s_out = sd[vi, (c - 1) % k], sd[vi, c]
+        ke = np.where(s_in <= s_out, (c - 1) % k, c)
+        rows += [nr + np.arange(len(vi))] * 2
+        cols += [2 * mv[vi], 2 * mv[vi] + 1]
+        vals += [nrm[ke, 0], nrm[ke, 1]]
+        rhs.append(np.maximum(-sd[vi, ke], 0.0))
+        nr += len(vi)
+    return nr
+
+
+def _member_domain_rows(X, E, movable, P, frame, reach: float, margin: float, out: tuple, nr: int) -> int:
+    """The rows of :func:`domain_rows` for the members with a ``movable`` end: each keeps every re-entrant
+    corner within ``reach`` (not one of its ends) on its side, linearized. Appends to ``out`` = (rows, cols,
+    vals, rhs) from row ``nr``; returns the next row."""
+    _, _, nrm, reflex = frame
+    rc, k = np.flatnonzero(reflex), len(P)
+    mov_e = movable[E[:, 0]] | movable[E[:, 1]]
+    if not (len(rc) and np.any(mov_e)):
+        return nr
+    rows, cols, vals, rhs = out
+    ei = np.flatnonzero(mov_e)
+    xi, xj = X[E[ei, 0]], X[E[ei, 1]]
+    d = xj - xi
+    C = P[rc]
+    W = C[None] - xi[:, None]                                   # (e, c, 2)
+    tt = np.clip(np.einsum("ecz,ez->ec", W, d) / np.sum(d * d, axis=1)[:, None], 0.0, 1.0)
+    dist = np.linalg.norm(W - tt[..., None] * d[:, None], axis=2)
+    end = (np.linalg.norm(xi[:, None] - C[None], axis=2) < 1e-9 * reach) | \
+          (np.linalg.norm(xj[:, None] - C[None], axis=2) < 1e-9 * reach)
+    ee, cc = np.nonzero((dist < reach) & ~end)
+    if not len(ee):
+        return nr
+    e = ei[ee]
+    dd, w = d[ee], W[ee, cc]
+    cross = dd[:, 0] * w[:, 1] - dd[:, 1] * w[:, 0]
+    kk = rc[cc]
+    o = nrm[(kk - 1) % k] + nrm[kk]
+    side = np.sign(dd[:, 0] * o[:, 1] - dd[:, 1] * o[:, 0])
+    scale = np.linalg.norm(dd, axis=1) * np.linalg.norm(w, axis=1)
+    sig = np.where(np.abs(cross) > 1e-9 * scale, np.sign(cross), side)
+    sig[sig == 0] = 1.0
+    cw = C[cc] - X[E[e, 1]]
+    gj = np.c_[w[:, 1], -w[:, 0]]          # ∂w/∂x_j
+    gi = np.c_[-cw[:, 1], cw[:, 0]]        # ∂w/∂x_i = (d - u)_y, -(d - u)_x with d - u = x_j - c
+    for ends, g in ((E[e, 0], gi), (E[e, 1], gj)):
+        ok = movable[ends]
+        r_ = nr + np.flatnonzero(ok)
+        rows += [r_, r_]
+        cols += [2 * ends[ok], 2 * ends[ok] + 1]
+        vals += [-sig[ok] * g[ok, 0], -sig[ok] * g[ok, 1]]
+    rhs.append(sig * cross - np.minimum(margin, np.maximum(sig * cross, 0.0)))
+    return nr + len(e)
 
 
 def optimize_truss_geometry(V2: np.ndarray, edges: np.ndarray, loads: np.ndarray, fixed_mask: np.ndarray, *,
