@@ -23,15 +23,21 @@ checks this pipeline and must not share its code.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import linprog
 
 from nodegraph.errors import NodeError
-from nodegraph.node import Input, Node, Output, Param
+from nodegraph.node import Input, Node, Output
+from nodegraph.options import option
 
 __all__ = [
+    "TrussInputError",
     "TrussLP",
+    "TrussLPOptions",
     "boundary_glide",
     "add_members_by_duals",
     "add_near_members",
@@ -47,6 +53,7 @@ __all__ = [
     "min_volume_forces",
     "optimize_truss_geometry",
     "snap_to_polygon",
+    "truss_lp",
     "volume_gradient",
 ]
 
@@ -285,82 +292,107 @@ def domain_rows(X: np.ndarray, edges: np.ndarray, movable: np.ndarray, polygon: 
     P = np.asarray(polygon, dtype=np.float64)[:, :2]
     X = np.asarray(X, dtype=np.float64)[:, :2]
     E = np.asarray(edges, dtype=np.int64)
-    n, k = len(X), len(P)
-    A, Bp = P, np.roll(P, -1, axis=0)
-    AB = Bp - A
-    Lk = np.linalg.norm(AB, axis=1)
-    nrm = np.c_[AB[:, 1], -AB[:, 0]] / Lk[:, None]              # outward normal of a ccw polygon
-    reflex = np.zeros(k, bool)
-    reflex[_reflex_corners(P)] = True
+    n = len(X)
+    frame = _polygon_frame(P)
     rows, cols, vals, rhs = [], [], [], []
-    nr = 0
-    mv = np.flatnonzero(movable)
-    if len(mv):
-        R = X[mv, None, :] - A[None]                               # (v, k, 2)
-        t = np.einsum("vkc,kc->vk", R, AB) / Lk ** 2
-        tc = np.clip(t, 0.0, 1.0)
-        near = np.linalg.norm(R - tc[..., None] * AB[None], axis=2)
-        sd = np.einsum("vkc,kc->vk", R, nrm)                       # outward signed distance to the line
-        at_reflex = ((t <= 0) & reflex[None, :]) | ((t >= 1) & reflex[(np.arange(k) + 1) % k][None, :])
-        use = (near < reach) & (sd <= 0) & ~at_reflex
-        vi, ki = np.nonzero(use)
-        rows += [nr + np.arange(len(vi))] * 2
-        cols += [2 * mv[vi], 2 * mv[vi] + 1]
-        vals += [nrm[ki, 0], nrm[ki, 1]]
-        rhs.append(-sd[vi, ki])
-        nr += len(vi)
-        # re-entrant corners: the deeper of the two half-planes
-        rc = np.flatnonzero(reflex)
-        if len(rc):
-            dc = np.linalg.norm(X[mv, None, :] - P[None, rc], axis=2)
-            vi, ci = np.nonzero((dc < reach) & (dc > 0))
-            c = rc[ci]
-            s_in, s_out = sd[vi, (c - 1) % k], sd[vi, c]
-            ke = np.where(s_in <= s_out, (c - 1) % k, c)
-            rows += [nr + np.arange(len(vi))] * 2
-            cols += [2 * mv[vi], 2 * mv[vi] + 1]
-            vals += [nrm[ke, 0], nrm[ke, 1]]
-            rhs.append(np.maximum(-sd[vi, ke], 0.0))
-            nr += len(vi)
-    rc = np.flatnonzero(reflex)
+    nr = _vertex_domain_rows(X, np.flatnonzero(movable), P, frame, reach, (rows, cols, vals, rhs), 0)
     movable = np.asarray(movable if member_movable is None else member_movable, bool)
-    mov_e = movable[E[:, 0]] | movable[E[:, 1]]
-    if len(rc) and np.any(mov_e):
-        ei = np.flatnonzero(mov_e)
-        xi, xj = X[E[ei, 0]], X[E[ei, 1]]
-        d = xj - xi
-        C = P[rc]
-        W = C[None] - xi[:, None]                                   # (e, c, 2)
-        tt = np.clip(np.einsum("ecz,ez->ec", W, d) / np.sum(d * d, axis=1)[:, None], 0.0, 1.0)
-        dist = np.linalg.norm(W - tt[..., None] * d[:, None], axis=2)
-        end = (np.linalg.norm(xi[:, None] - C[None], axis=2) < 1e-9 * reach) | \
-              (np.linalg.norm(xj[:, None] - C[None], axis=2) < 1e-9 * reach)
-        ee, cc = np.nonzero((dist < reach) & ~end)
-        if len(ee):
-            e = ei[ee]
-            dd, w = d[ee], W[ee, cc]
-            cross = dd[:, 0] * w[:, 1] - dd[:, 1] * w[:, 0]
-            kk = rc[cc]
-            o = nrm[(kk - 1) % k] + nrm[kk]
-            side = np.sign(dd[:, 0] * o[:, 1] - dd[:, 1] * o[:, 0])
-            scale = np.linalg.norm(dd, axis=1) * np.linalg.norm(w, axis=1)
-            sig = np.where(np.abs(cross) > 1e-9 * scale, np.sign(cross), side)
-            sig[sig == 0] = 1.0
-            cw = C[cc] - X[E[e, 1]]
-            gj = np.c_[w[:, 1], -w[:, 0]]          # ∂w/∂x_j
-            gi = np.c_[-cw[:, 1], cw[:, 0]]        # ∂w/∂x_i = (d - u)_y, -(d - u)_x with d - u = x_j - c
-            for ends, g in ((E[e, 0], gi), (E[e, 1], gj)):
-                ok = movable[ends]
-                r_ = nr + np.flatnonzero(ok)
-                rows += [r_, r_]
-                cols += [2 * ends[ok], 2 * ends[ok] + 1]
-                vals += [-sig[ok] * g[ok, 0], -sig[ok] * g[ok, 1]]
-            rhs.append(sig * cross - np.minimum(margin, np.maximum(sig * cross, 0.0)))
-            nr += len(e)
+    nr = _member_domain_rows(X, E, movable, P, frame, reach, margin, (rows, cols, vals, rhs), nr)
     if nr == 0:
         return sp.csr_matrix((0, 2 * n)), np.zeros(0)
     G = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(nr, 2 * n))
     return G, np.concatenate(rhs)
+
+
+def _polygon_frame(P: np.ndarray):
+    """(edge vectors AB (k,2), edge lengths (k,), outward normals (k,2), re-entrant corner mask (k,)) of a
+    counter-clockwise polygon (edge k from corner k to corner k + 1)."""
+    AB = np.roll(P, -1, axis=0) - P
+    Lk = np.linalg.norm(AB, axis=1)
+    nrm = np.c_[AB[:, 1], -AB[:, 0]] / Lk[:, None]              # outward normal of a ccw polygon
+    reflex = np.zeros(len(P), bool)
+    reflex[_reflex_corners(P)] = True
+    return AB, Lk, nrm, reflex
+
+
+def _vertex_domain_rows(X, mv, P, frame, reach: float, out: tuple, nr: int) -> int:
+    """The rows of :func:`domain_rows` for the movable vertices ``mv``: the half-plane of each polygon edge
+    within ``reach`` (not at a re-entrant corner), the deeper half-plane at a re-entrant corner within
+    ``reach``. Appends to ``out`` = (rows, cols, vals, rhs) from row ``nr``; returns the next row."""
+    if not len(mv):
+        return nr
+    rows, cols, vals, rhs = out
+    AB, Lk, nrm, reflex = frame
+    k = len(P)
+    R = X[mv, None, :] - P[None]                               # (v, k, 2)
+    t = np.einsum("vkc,kc->vk", R, AB) / Lk ** 2
+    tc = np.clip(t, 0.0, 1.0)
+    near = np.linalg.norm(R - tc[..., None] * AB[None], axis=2)
+    sd = np.einsum("vkc,kc->vk", R, nrm)                       # outward signed distance to the line
+    at_reflex = ((t <= 0) & reflex[None, :]) | ((t >= 1) & reflex[(np.arange(k) + 1) % k][None, :])
+    vi, ki = np.nonzero((near < reach) & (sd <= 0) & ~at_reflex)
+    rows += [nr + np.arange(len(vi))] * 2
+    cols += [2 * mv[vi], 2 * mv[vi] + 1]
+    vals += [nrm[ki, 0], nrm[ki, 1]]
+    rhs.append(-sd[vi, ki])
+    nr += len(vi)
+    rc = np.flatnonzero(reflex)  # re-entrant corners: the deeper of the two half-planes
+    if len(rc):
+        dc = np.linalg.norm(X[mv, None, :] - P[None, rc], axis=2)
+        vi, ci = np.nonzero((dc < reach) & (dc > 0))
+        c = rc[ci]
+        s_in, s_out = sd[vi, (c - 1) % k], sd[vi, c]
+        ke = np.where(s_in <= s_out, (c - 1) % k, c)
+        rows += [nr + np.arange(len(vi))] * 2
+        cols += [2 * mv[vi], 2 * mv[vi] + 1]
+        vals += [nrm[ke, 0], nrm[ke, 1]]
+        rhs.append(np.maximum(-sd[vi, ke], 0.0))
+        nr += len(vi)
+    return nr
+
+
+def _member_domain_rows(X, E, movable, P, frame, reach: float, margin: float, out: tuple, nr: int) -> int:
+    """The rows of :func:`domain_rows` for the members with a ``movable`` end: each keeps every re-entrant
+    corner within ``reach`` (not one of its ends) on its side, linearized. Appends to ``out`` = (rows, cols,
+    vals, rhs) from row ``nr``; returns the next row."""
+    _, _, nrm, reflex = frame
+    rc, k = np.flatnonzero(reflex), len(P)
+    mov_e = movable[E[:, 0]] | movable[E[:, 1]]
+    if not (len(rc) and np.any(mov_e)):
+        return nr
+    rows, cols, vals, rhs = out
+    ei = np.flatnonzero(mov_e)
+    xi, xj = X[E[ei, 0]], X[E[ei, 1]]
+    d = xj - xi
+    C = P[rc]
+    W = C[None] - xi[:, None]                                   # (e, c, 2)
+    tt = np.clip(np.einsum("ecz,ez->ec", W, d) / np.sum(d * d, axis=1)[:, None], 0.0, 1.0)
+    dist = np.linalg.norm(W - tt[..., None] * d[:, None], axis=2)
+    end = (np.linalg.norm(xi[:, None] - C[None], axis=2) < 1e-9 * reach) | \
+          (np.linalg.norm(xj[:, None] - C[None], axis=2) < 1e-9 * reach)
+    ee, cc = np.nonzero((dist < reach) & ~end)
+    if not len(ee):
+        return nr
+    e = ei[ee]
+    dd, w = d[ee], W[ee, cc]
+    cross = dd[:, 0] * w[:, 1] - dd[:, 1] * w[:, 0]
+    kk = rc[cc]
+    o = nrm[(kk - 1) % k] + nrm[kk]
+    side = np.sign(dd[:, 0] * o[:, 1] - dd[:, 1] * o[:, 0])
+    scale = np.linalg.norm(dd, axis=1) * np.linalg.norm(w, axis=1)
+    sig = np.where(np.abs(cross) > 1e-9 * scale, np.sign(cross), side)
+    sig[sig == 0] = 1.0
+    cw = C[cc] - X[E[e, 1]]
+    gj = np.c_[w[:, 1], -w[:, 0]]          # ∂w/∂x_j
+    gi = np.c_[-cw[:, 1], cw[:, 0]]        # ∂w/∂x_i = (d - u)_y, -(d - u)_x with d - u = x_j - c
+    for ends, g in ((E[e, 0], gi), (E[e, 1], gj)):
+        ok = movable[ends]
+        r_ = nr + np.flatnonzero(ok)
+        rows += [r_, r_]
+        cols += [2 * ends[ok], 2 * ends[ok] + 1]
+        vals += [-sig[ok] * g[ok, 0], -sig[ok] * g[ok, 1]]
+    rhs.append(sig * cross - np.minimum(margin, np.maximum(sig * cross, 0.0)))
+    return nr + len(e)
 
 
 def optimize_truss_geometry(V2: np.ndarray, edges: np.ndarray, loads: np.ndarray, fixed_mask: np.ndarray, *,
@@ -415,16 +447,54 @@ def optimize_truss_geometry(V2: np.ndarray, edges: np.ndarray, loads: np.ndarray
     X = np.array(V2, dtype=np.float64)[:, :2]
     E = np.asarray(edges, dtype=np.int64)
     p = np.asarray(loads, dtype=np.float64)[:, :2].ravel()
-    n, m = len(X), len(E)
     fixed = np.asarray(fixed_mask, dtype=bool).copy()
-    ge = np.full(n, -1, np.int64) if glide_edge is None else np.asarray(glide_edge, dtype=np.int64)
+    ge = np.full(len(X), -1, np.int64) if glide_edge is None else np.asarray(glide_edge, dtype=np.int64)
     f, vol, lam, ell = _lp(X, E, p)  # ValueError if the start geometry cannot carry the loads
     L = float(length_scale) if length_scale else float(ell.mean())
-    p_scale = max(float(np.abs(p).max(initial=0.0)), 1e-300)
-    # reduced coordinates y, δx = T δy: two per free vertex, one (along the polygon edge) per gliding vertex
+    red = _reduced_coordinates(fixed, ge, polygon)
+    folds = None
+    if face_vertices is not None and face_offsets is not None:
+        folds = _fold_guard(X, face_vertices, face_offsets, L)
+    prob = _GeometryProblem(E=E, p=p, L=L, p_scale=max(float(np.abs(p).max(initial=0.0)), 1e-300), method=method,
+                            move_cost=move_cost, fixed=fixed, X0=X.copy(),
+                            floor=np.minimum(0.5 * ell, min_length_ratio * L), red=red, folds=folds,
+                            domain=_domain_guard(polygon, X, E) if polygon is not None and keep_inside else None)
+    hist = {"volume": [vol], "radius": [float(move_limit)], "n_lp": 1, "n_rejected_geometry": 0,
+            "n_rejected_short": 0, "n_rejected_fold": 0, "n_rejected_outside": 0, "n_rejected_volume": 0,
+            "n_proposals": 0, "converged": False, "stopped": "budget", "method": method}
+    if red.k == 0:
+        hist["converged"], hist["stopped"] = True, "no_free_vertex"
+        hist["radius_final"] = float(move_limit)
+        return X, f, hist
+    X, f = _trust_region(prob, X, (f, vol, lam), hist, int(iterations), float(move_limit), tol)
+    B, ell = equilibrium_operator(X, E)
+    f = _polish(B, f, p)  # the trial LPs are not polished: once, at the end
+    hist["volume"][-1] = float(np.sum(np.abs(f) * ell))
+    return X, f, hist
+
+
+@dataclass
+class _Reduced:
+    """Reduced coordinates y of the movable vertices, δx = T δy: two per free vertex (``fi``), one per gliding
+    vertex (``gi``: along its polygon edge, from ``a`` over ``seg_len`` in the direction ``tan``)."""
+
+    free: np.ndarray
+    fi: np.ndarray
+    gi: np.ndarray
+    a: np.ndarray | None
+    tan: np.ndarray
+    seg_len: np.ndarray | None
+    T: sp.csr_matrix
+    k: int
+
+
+def _reduced_coordinates(fixed: np.ndarray, ge: np.ndarray, polygon: np.ndarray | None) -> _Reduced:
+    """The reduced coordinates of :func:`optimize_truss_geometry` (vertices neither fixed nor gliding are free)."""
+    n = len(fixed)
     glide = (ge >= 0) & ~fixed
     free = ~fixed & ~glide
     tan = np.zeros((n, 2))
+    a = seg_len = None
     if np.any(glide):
         if polygon is None:
             raise ValueError("glide_edge needs the polygon")
@@ -439,140 +509,234 @@ def optimize_truss_geometry(V2: np.ndarray, edges: np.ndarray, loads: np.ndarray
                         np.r_[np.arange(0, 2 * len(fi), 2), np.arange(1, 2 * len(fi), 2),
                               2 * len(fi) + np.arange(len(gi)), 2 * len(fi) + np.arange(len(gi))])),
                       shape=(2 * n, k))
-    has_faces = face_vertices is not None and face_offsets is not None
-    if has_faces:
-        fv, fo = np.asarray(face_vertices, np.int64), np.asarray(face_offsets, np.int64)
-        area0, corner0, prod0 = _face_corner_areas(X, fv, fo)
-        # the net's orientation is that of most of its area; faces already inverted or of zero area at
-        # the start (extraction defects) are not checked, the others must keep their orientation
-        s_ref = 1.0 if area0.sum() >= 0 else -1.0
-        good = area0 * s_ref > 1e-6 * L * L  # zero-area faces (vertices snapped onto one line) are not checked
-        watch = (corner0 * s_ref > np.sin(np.radians(10.0)) * prod0) & np.repeat(good, np.diff(fo))
-    floor = np.minimum(0.5 * ell, min_length_ratio * L)
-    X0 = X.copy()
-    domain = polygon is not None and keep_inside
-    if domain:
+    return _Reduced(free, fi, gi, a, tan, seg_len, T, k)
+
+
+@dataclass
+class _FoldGuard:
+    """The faces' orientation at the start: faces ``good`` keep the sign ``s_ref`` of their area, corners
+    ``watch`` (convex by more than 10° at the start) of their cross product."""
+
+    fv: np.ndarray
+    fo: np.ndarray
+    area0: np.ndarray
+    prod0: np.ndarray
+    s_ref: float
+    good: np.ndarray
+    watch: np.ndarray
+
+
+def _fold_guard(X: np.ndarray, face_vertices, face_offsets, L: float) -> _FoldGuard:
+    """The net's orientation is that of most of its area; faces already inverted or of zero area at the start
+    (extraction defects, vertices snapped onto one line) are not checked, the others must keep their orientation."""
+    fv, fo = np.asarray(face_vertices, np.int64), np.asarray(face_offsets, np.int64)
+    area0, corner0, prod0 = _face_corner_areas(X, fv, fo)
+    s_ref = 1.0 if area0.sum() >= 0 else -1.0
+    good = area0 * s_ref > 1e-6 * L * L
+    watch = (corner0 * s_ref > np.sin(np.radians(10.0)) * prod0) & np.repeat(good, np.diff(fo))
+    return _FoldGuard(fv, fo, area0, prod0, s_ref, good, watch)
+
+
+def _folds(g: _FoldGuard, Y: np.ndarray) -> bool:
+    """Does a checked face or corner change its orientation at the geometry Y?"""
+    area, corner, _ = _face_corner_areas(Y, g.fv, g.fo)
+    return bool(np.any(area[g.good] * g.s_ref <= 0) or np.any(corner[g.watch] * g.s_ref <= 0))
+
+
+def _fold_rows(g: _FoldGuard, X: np.ndarray, T: sp.csr_matrix, rL: float):
+    """No fold-over, linearized (rows G δz <= h in the scaled reduced step δy = rL δz): watched corners keep
+    c + ∇c·δx >= sin(5°) × (their start edge lengths' product), faces keep 2A + ∇(2A)·δx >= 2A_start / 10."""
+    Dc, Da, c_now, a_now = _fold_jacobians(X, g.fv, g.fo)
+    Dc = Dc[g.watch] @ T * rL
+    Da = Da[g.good] @ T * rL
+    G = (-g.s_ref * sp.vstack([Dc, Da])).tocsr()
+    h = np.r_[g.s_ref * c_now[g.watch] - np.sin(np.radians(5.0)) * g.prod0[g.watch],
+              g.s_ref * a_now[g.good] - 0.1 * np.abs(g.area0[g.good])]
+    return G, h
+
+
+@dataclass
+class _DomainGuard:
+    """The closed polygon ``Pd`` (counter-clockwise), its inside tolerance, grown polygon and boundary ring."""
+
+    Pd: np.ndarray
+    tol_in: float
+    grown: object
+    ring: object
+
+
+def _domain_guard(polygon: np.ndarray, X: np.ndarray, E: np.ndarray) -> _DomainGuard:
+    """The domain the truss stays in; ValueError if a member leaves it at the start geometry."""
+    import shapely
+
+    Pd = np.asarray(polygon, dtype=np.float64)[:, :2]
+    if signed_area_2d(Pd) < 0:
+        Pd = Pd[::-1]
+    tol_in = inside_tolerance(Pd)
+    grown = shapely.Polygon(Pd).buffer(tol_in, join_style="mitre", mitre_limit=10.0)
+    shapely.prepare(grown)
+    inside0 = members_inside(X, E, Pd)
+    if not inside0.all():
+        raise ValueError(f"{int((~inside0).sum())} member(s) leave the polygon at the start geometry")
+    return _DomainGuard(Pd, tol_in, grown, shapely.Polygon(Pd).exterior)
+
+
+@dataclass
+class _GeometryProblem:
+    """The fixed data of one :func:`optimize_truss_geometry` run: members, loads p, length scale L, load scale,
+    step method and move cost, fixed vertices at their start ``X0``, member length floors, reduced coordinates,
+    fold and domain guards (None: not checked)."""
+
+    E: np.ndarray
+    p: np.ndarray
+    L: float
+    p_scale: float
+    method: str
+    move_cost: float
+    fixed: np.ndarray
+    X0: np.ndarray
+    floor: np.ndarray
+    red: _Reduced
+    folds: _FoldGuard | None
+    domain: _DomainGuard | None
+
+
+def _place(prob: _GeometryProblem, X: np.ndarray, dx: np.ndarray) -> np.ndarray:
+    """The trial geometry X + δx: gliding vertices on their polygon edge (clamped to its end points), fixed
+    vertices at their start, free vertices outside the domain by rounding put on its boundary."""
+    red = prob.red
+    Y = X + dx
+    if len(red.gi):
+        s = np.clip(np.sum((Y[red.gi] - red.a) * red.tan[red.gi], axis=1), 0.0, red.seg_len)
+        Y[red.gi] = red.a + s[:, None] * red.tan[red.gi]
+    Y[prob.fixed] = prob.X0[prob.fixed]
+    if prob.domain is not None and len(red.fi):
         import shapely
 
-        Pd = np.asarray(polygon, dtype=np.float64)[:, :2]
-        if signed_area_2d(Pd) < 0:
-            Pd = Pd[::-1]
-        tol_in = inside_tolerance(Pd)
-        dom_grown = shapely.Polygon(Pd).buffer(tol_in, join_style="mitre", mitre_limit=10.0)
-        shapely.prepare(dom_grown)
-        ring = shapely.Polygon(Pd).exterior
-        inside0 = members_inside(X, E, Pd)
-        if not inside0.all():
-            raise ValueError(f"{int((~inside0).sum())} member(s) leave the polygon at the start geometry")
+        pts = shapely.points(Y[red.fi])
+        out = ~shapely.covers(prob.domain.grown, pts)
+        if np.any(out):
+            ring = prob.domain.ring
+            Y[red.fi[out]] = shapely.get_coordinates(shapely.line_interpolate_point(
+                ring, shapely.line_locate_point(ring, pts[out])))
+    return Y
 
-    def place(dx):
-        Y = X + dx
-        if len(gi):  # stay on the polygon edge (clamped to its end points)
-            s = np.clip(np.sum((Y[gi] - a) * tan[gi], axis=1), 0.0, seg_len)
-            Y[gi] = a + s[:, None] * tan[gi]
-        Y[fixed] = X0[fixed]
-        if domain and len(fi):  # free vertices outside by rounding go onto the boundary
-            pts = shapely.points(Y[fi])
-            out = ~shapely.covers(dom_grown, pts)
-            if np.any(out):
-                Y[fi[out]] = shapely.get_coordinates(shapely.line_interpolate_point(
-                    ring, shapely.line_locate_point(ring, pts[out])))
-        return Y
 
-    def admissible(Y):
-        """None if the trial geometry is admissible, else the reason ("short" member, "fold", "outside")."""
-        if np.any(np.linalg.norm(Y[E[:, 1]] - Y[E[:, 0]], axis=1) < floor):
-            return "short"
-        if has_faces:
-            area, corner, _ = _face_corner_areas(Y, fv, fo)
-            if np.any(area[good] * s_ref <= 0) or np.any(corner[watch] * s_ref <= 0):
-                return "fold"
-        if domain and not members_inside(Y, E, Pd, tol_in).all():
-            return "outside"
+def _admissible(prob: _GeometryProblem, Y: np.ndarray) -> str | None:
+    """None if the trial geometry is admissible, else the reason ("short" member, "fold", "outside")."""
+    E = prob.E
+    if np.any(np.linalg.norm(Y[E[:, 1]] - Y[E[:, 0]], axis=1) < prob.floor):
+        return "short"
+    if prob.folds is not None and _folds(prob.folds, Y):
+        return "fold"
+    if prob.domain is not None and not members_inside(Y, E, prob.domain.Pd, prob.domain.tol_in).all():
+        return "outside"
+    return None
+
+
+def _propose_gradient(prob: _GeometryProblem, X, f, lam, vol: float, r: float):
+    """Steepest descent along the envelope-theorem gradient (:func:`volume_gradient`) in the reduced coordinates,
+    scaled so that the fastest vertex moves r L: (δx (n,2), predicted V), None at a zero gradient."""
+    T = prob.red.T
+    g = (T @ (T.T @ volume_gradient(X, prob.E, f, lam).ravel())).reshape(len(X), 2)
+    gmax = float(np.abs(g).max())
+    if gmax == 0.0:
         return None
+    dx = -(r * prob.L / gmax) * g
+    return dx, vol + float(np.sum(g * dx))
 
-    def propose(r):
-        """(δx (n,2), predicted V) for trust radius r (in units of L)."""
-        if method == "gradient":
-            g = (T @ (T.T @ volume_gradient(X, E, f, lam).ravel())).reshape(n, 2)
-            gmax = float(np.abs(g).max())
-            if gmax == 0.0:
-                return None
-            dx = -(r * L / gmax) * g
-            return dx, vol + float(np.sum(g * dx))
-        B, ell_x = equilibrium_operator(X, E)
-        d = X[E[:, 1]] - X[E[:, 0]]
-        t = d / ell_x[:, None]
-        gl = np.zeros((n, 2))  # ∇_x Σ|f_e| ℓ_e at fixed f
-        np.add.at(gl, E[:, 1], np.abs(f)[:, None] * t)
-        np.add.at(gl, E[:, 0], -np.abs(f)[:, None] * t)
-        GT = geometric_stiffness(X, E, f) @ T
-        # scaled: f' = p_scale * (u - w), δy = r L z with |z| <= 1; objective in units p_scale * L
-        # δy = r L (z⁺ - z⁻), 0 <= z± <= 1, with a small cost ``move_cost`` p_scale |δy| so that vertices
-        # whose move does not pay stay where they are (the LP would leave them anywhere in the box)
-        Gs = GT * (r * L / p_scale)
-        A = sp.hstack([B, -B, Gs, -Gs]).tocsr()
-        cg = (T.T @ gl.ravel()) * (r / p_scale)
-        c = np.r_[ell_x / L, ell_x / L, cg + move_cost * r, -cg + move_cost * r]
-        up, dn = np.ones(k), np.ones(k)
-        if len(gi):  # a gliding vertex stays between the end points of its polygon edge
-            s_now = np.sum((X[gi] - a) * tan[gi], axis=1)
-            up[2 * len(fi):] = np.clip((seg_len - s_now) / (r * L), 0.0, 1.0)
-            dn[2 * len(fi):] = np.clip(s_now / (r * L), 0.0, 1.0)
-        bounds = [(0, None)] * (2 * m) + [(0.0, u_) for u_ in up] + [(0.0, d_) for d_ in dn]
-        # members near the length floor: ℓ_e + ∇ℓ_e·δx >= floor_e (length is convex: its linearization
-        # from below keeps the true length above the floor)
-        near = np.flatnonzero(ell_x < floor + 3.0 * r * L)  # a member changes by <= 2√2 r L
-        A_ub = b_ub = None
-        if len(near):
-            Dl = sp.csr_matrix((np.r_[t[near, 0], t[near, 1], -t[near, 0], -t[near, 1]],
-                                (np.tile(np.arange(len(near)), 4),
-                                 np.r_[2 * E[near, 1], 2 * E[near, 1] + 1, 2 * E[near, 0], 2 * E[near, 0] + 1])),
-                               shape=(len(near), 2 * n)) @ T * (r * L)
-            A_ub = sp.hstack([sp.csr_matrix((len(near), 2 * m)), -Dl, Dl]).tocsr()
-            b_ub = ell_x[near] - 1.01 * floor[near]  # 1 % above the floor: HiGHS' tolerances
-        if has_faces:
-            # no fold-over, linearized: watched corners keep c + ∇c·δx >= sin(5°) × (their start edge
-            # lengths' product), faces keep 2A + ∇(2A)·δx >= 2A_start / 10
-            Dc, Da, c_now, a_now = _fold_jacobians(X, fv, fo)
-            Dc = Dc[watch] @ T * (r * L)
-            Da = Da[good] @ T * (r * L)
-            G_ub = (-s_ref * sp.vstack([Dc, Da])).tocsr()
-            h_ub = np.r_[s_ref * c_now[watch] - np.sin(np.radians(5.0)) * prod0[watch],
-                         s_ref * a_now[good] - 0.1 * np.abs(area0[good])]
-            A2 = sp.hstack([sp.csr_matrix((G_ub.shape[0], 2 * m)), G_ub, -G_ub]).tocsr()
-            A_ub = A2 if A_ub is None else sp.vstack([A_ub, A2]).tocsr()
-            b_ub = h_ub if b_ub is None else np.r_[b_ub, h_ub]
-        if domain:
-            # inside the closed polygon, linearized (a vertex moves <= √2 r L; a member's quadratic
-            # remainder |δd × δu| <= 4 (r L)²)
-            Gd, hd = domain_rows(X, E, free, Pd, 3.0 * r * L, margin=4.0 * (r * L) ** 2, member_movable=~fixed)
-            if Gd.shape[0]:
-                Gd = Gd @ T * (r * L)
-                A3 = sp.hstack([sp.csr_matrix((Gd.shape[0], 2 * m)), Gd, -Gd]).tocsr()
-                A_ub = A3 if A_ub is None else sp.vstack([A_ub, A3]).tocsr()
-                b_ub = hd if b_ub is None else np.r_[b_ub, hd]
-        res = linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=A, b_eq=-p / p_scale, bounds=bounds, method="highs")
-        if res.status != 0:
-            return None
-        z = res.x[2 * m:2 * m + k] - res.x[2 * m + k:]
-        pred = float(res.fun - move_cost * r * np.abs(res.x[2 * m:]).sum()) * p_scale * L
-        return (T @ (z * (r * L))).reshape(n, 2), pred
 
-    radius = float(move_limit)
-    hist = {"volume": [vol], "radius": [radius], "n_lp": 1, "n_rejected_geometry": 0, "n_rejected_short": 0,
-            "n_rejected_fold": 0, "n_rejected_outside": 0, "n_rejected_volume": 0, "n_proposals": 0,
-            "converged": False, "stopped": "budget", "method": method}
-    if k == 0:
-        hist["converged"], hist["stopped"] = True, "no_free_vertex"
-        hist["radius_final"] = radius
-        return X, f, hist
-    for _ in range(int(iterations)):
+def _step_bounds(prob: _GeometryProblem, X: np.ndarray, r: float) -> list:
+    """Bounds of the step LP's variables (f⁺, f⁻ >= 0; 0 <= z± <= 1): a gliding vertex stays between the end
+    points of its polygon edge."""
+    red, L = prob.red, prob.L
+    up, dn = np.ones(red.k), np.ones(red.k)
+    if len(red.gi):
+        s_now = np.sum((X[red.gi] - red.a) * red.tan[red.gi], axis=1)
+        up[2 * len(red.fi):] = np.clip((red.seg_len - s_now) / (r * L), 0.0, 1.0)
+        dn[2 * len(red.fi):] = np.clip(s_now / (r * L), 0.0, 1.0)
+    return [(0, None)] * (2 * len(prob.E)) + [(0.0, u_) for u_ in up] + [(0.0, d_) for d_ in dn]
+
+
+def _stack_rows(A_ub, b_ub, G, h, m: int):
+    """Append the step rows G δz <= h (on z⁺ - z⁻; no force columns) to the step LP's inequalities."""
+    A = sp.hstack([sp.csr_matrix((G.shape[0], 2 * m)), G, -G]).tocsr()
+    return (A, h) if A_ub is None else (sp.vstack([A_ub, A]).tocsr(), np.r_[b_ub, h])
+
+
+def _step_inequalities(prob: _GeometryProblem, X: np.ndarray, t: np.ndarray, ell_x: np.ndarray, r: float):
+    """The admissibility rules of the step LP, linearized: (A_ub, b_ub) or (None, None)."""
+    E, T, L, red, m = prob.E, prob.red.T, prob.L, prob.red, len(prob.E)
+    n = len(X)
+    A_ub = b_ub = None
+    # members near the length floor: ℓ_e + ∇ℓ_e·δx >= floor_e (length is convex: its linearization from below
+    # keeps the true length above the floor)
+    near = np.flatnonzero(ell_x < prob.floor + 3.0 * r * L)  # a member changes by <= 2√2 r L
+    if len(near):
+        Dl = sp.csr_matrix((np.r_[t[near, 0], t[near, 1], -t[near, 0], -t[near, 1]],
+                            (np.tile(np.arange(len(near)), 4),
+                             np.r_[2 * E[near, 1], 2 * E[near, 1] + 1, 2 * E[near, 0], 2 * E[near, 0] + 1])),
+                           shape=(len(near), 2 * n)) @ T * (r * L)
+        A_ub = sp.hstack([sp.csr_matrix((len(near), 2 * m)), -Dl, Dl]).tocsr()
+        b_ub = ell_x[near] - 1.01 * prob.floor[near]  # 1 % above the floor: HiGHS' tolerances
+    if prob.folds is not None:
+        A_ub, b_ub = _stack_rows(A_ub, b_ub, *_fold_rows(prob.folds, X, T, r * L), m)
+    if prob.domain is not None:
+        # inside the closed polygon, linearized (a vertex moves <= √2 r L; a member's quadratic remainder
+        # |δd × δu| <= 4 (r L)²)
+        Gd, hd = domain_rows(X, E, red.free, prob.domain.Pd, 3.0 * r * L, margin=4.0 * (r * L) ** 2,
+                             member_movable=~prob.fixed)
+        if Gd.shape[0]:
+            A_ub, b_ub = _stack_rows(A_ub, b_ub, Gd @ T * (r * L), hd, m)
+    return A_ub, b_ub
+
+
+def _propose_slp(prob: _GeometryProblem, X: np.ndarray, f: np.ndarray, r: float):
+    """The step LP of sequential linear programming: the joint problem linearized at (x, f) in (f', δx) inside
+    the trust region |δy|_∞ <= r L (see :func:`optimize_truss_geometry`). Returns (δx (n,2), predicted V without
+    the move cost), None if the LP fails."""
+    E, T, L, p_scale, k, m = prob.E, prob.red.T, prob.L, prob.p_scale, prob.red.k, len(prob.E)
+    n = len(X)
+    B, ell_x = equilibrium_operator(X, E)
+    d = X[E[:, 1]] - X[E[:, 0]]
+    t = d / ell_x[:, None]
+    gl = np.zeros((n, 2))  # ∇_x Σ|f_e| ℓ_e at fixed f
+    np.add.at(gl, E[:, 1], np.abs(f)[:, None] * t)
+    np.add.at(gl, E[:, 0], -np.abs(f)[:, None] * t)
+    GT = geometric_stiffness(X, E, f) @ T
+    # scaled: f' = p_scale * (u - w), δy = r L z with |z| <= 1; objective in units p_scale * L
+    # δy = r L (z⁺ - z⁻), 0 <= z± <= 1, with a small cost ``move_cost`` p_scale |δy| so that vertices
+    # whose move does not pay stay where they are (the LP would leave them anywhere in the box)
+    Gs = GT * (r * L / p_scale)
+    A = sp.hstack([B, -B, Gs, -Gs]).tocsr()
+    cg = (T.T @ gl.ravel()) * (r / p_scale)
+    c = np.r_[ell_x / L, ell_x / L, cg + prob.move_cost * r, -cg + prob.move_cost * r]
+    A_ub, b_ub = _step_inequalities(prob, X, t, ell_x, r)
+    res = linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=A, b_eq=-prob.p / p_scale, bounds=_step_bounds(prob, X, r),
+                  method="highs")
+    if res.status != 0:
+        return None
+    z = res.x[2 * m:2 * m + k] - res.x[2 * m + k:]
+    pred = float(res.fun - prob.move_cost * r * np.abs(res.x[2 * m:]).sum()) * p_scale * L
+    return (T @ (z * (r * L))).reshape(n, 2), pred
+
+
+def _trust_region(prob: _GeometryProblem, X: np.ndarray, state: tuple, hist: dict, iterations: int,
+                  move_limit: float, tol: float):
+    """The trust-region iterations of :func:`optimize_truss_geometry` from X and its LP ``state`` (f, V, λ):
+    propose, place, check, solve the LP at the trial, accept if V decreases, adapt the radius, stop (see its
+    stopping rule). Records into ``hist``; returns the last accepted (X, f) (not polished)."""
+    f, vol, lam = state
+    radius = move_limit
+    for _ in range(iterations):
         if radius <= 1e-4 * move_limit:
             hist["converged"], hist["stopped"] = True, "radius"
             break
         hist["n_proposals"] += 1
-        prop = propose(radius)
+        if prob.method == "gradient":
+            prop = _propose_gradient(prob, X, f, lam, vol, radius)
+        else:
+            prop = _propose_slp(prob, X, f, radius)
         if prop is None:
             radius *= 0.5
             continue
@@ -580,22 +744,22 @@ def optimize_truss_geometry(V2: np.ndarray, edges: np.ndarray, loads: np.ndarray
             hist["converged"], hist["stopped"] = True, "stationary"
             break
         dx, pred = prop
-        Y = place(dx)
-        why = admissible(Y)
+        Y = _place(prob, X, dx)
+        why = _admissible(prob, Y)
         if why is not None:
             hist["n_rejected_geometry"] += 1
             hist[f"n_rejected_{why}"] += 1
             radius *= 0.5
             continue
-        trial = _lp_or_none(Y, E, p, polish=False)
+        trial = _lp_or_none(Y, prob.E, prob.p, polish=False)
         hist["n_lp"] += 1
         if trial is None or trial[1] >= vol:
             hist["n_rejected_volume"] += 1
             radius *= 0.5
             continue
         rho = (vol - trial[1]) / (vol - pred)
-        X, (f, vol, lam, ell) = Y, trial
-        radius = min(2.0 * radius, float(move_limit)) if rho > 0.75 else (0.5 * radius if rho < 0.25 else radius)
+        X, (f, vol, lam, _) = Y, trial
+        radius = min(2.0 * radius, move_limit) if rho > 0.75 else (0.5 * radius if rho < 0.25 else radius)
         hist["volume"].append(vol)
         hist["radius"].append(radius)
         v = hist["volume"]
@@ -603,10 +767,7 @@ def optimize_truss_geometry(V2: np.ndarray, edges: np.ndarray, loads: np.ndarray
             hist["converged"], hist["stopped"] = True, "stalled"
             break
     hist["radius_final"] = radius
-    B, ell = equilibrium_operator(X, E)
-    f = _polish(B, f, p)  # the trial LPs are not polished: once, at the end
-    hist["volume"][-1] = float(np.sum(np.abs(f) * ell))
-    return X, f, hist
+    return X, f
 
 
 def add_near_members(X: np.ndarray, edges: np.ndarray, f: np.ndarray, volume: float, loads: np.ndarray,
@@ -646,7 +807,8 @@ def add_near_members(X: np.ndarray, edges: np.ndarray, f: np.ndarray, volume: fl
 
 def add_members_by_duals(X: np.ndarray, edges: np.ndarray, f: np.ndarray, volume: float, loads: np.ndarray,
                          polygon: np.ndarray | None = None, tol: float = 1e-3, max_rounds: int = 30,
-                         max_pairs: int = 3_000_000, stall_rtol: float = 1e-7) -> tuple[np.ndarray, np.ndarray, float, dict]:
+                         max_pairs: int = 3_000_000, stall_rtol: float = 1e-7
+                         ) -> tuple[np.ndarray, np.ndarray, float, dict]:
     """The ground structure on the truss's own nodes: the least Σ|f|ℓ over ``edges`` plus every pair of the
     vertices they use whose segment lies in the closed ``polygon``, by adding members where the LP's dual
     bound is violated. The duals λ of B f = -p (:func:`_lp`) are a virtual displacement with
@@ -838,7 +1000,8 @@ def snap_to_polygon(V2: np.ndarray, polygon: np.ndarray, corner_vertex: np.ndarr
     out = ~shapely.covers(poly.buffer(tol, join_style="mitre", mitre_limit=10.0), pts)
     if np.any(out):
         ring = poly.exterior
-        X[out] = shapely.get_coordinates(shapely.line_interpolate_point(ring, shapely.line_locate_point(ring, pts[out])))
+        X[out] = shapely.get_coordinates(shapely.line_interpolate_point(ring,
+                                                                        shapely.line_locate_point(ring, pts[out])))
     return X, float(np.linalg.norm(X - X0, axis=1).max(initial=0.0))
 
 
@@ -940,6 +1103,348 @@ def mechanism_report(V2: np.ndarray, edges: np.ndarray, loads: np.ndarray, rel_t
             "min_singular_value": float(S[rank - 1]) if rank else 0.0}
 
 
+@dataclass(frozen=True)
+class TrussLPOptions:
+    """Settings of :func:`truss_lp` (the TrussLP node's parameters)."""
+
+    add_cell_diagonals: bool = option(False, doc="also offer the diagonals of every face as members; the LP keeps "
+                                                 "those it needs (a quad net alone is a mechanism: it carries the "
+                                                 "loads only in the one geometry Planarize tuned, with no choice of "
+                                                 "forces)")
+    extra_members_radius: float = option(0.0, min=0.0, max=10.0, unit="1",
+                                         doc="after the geometry optimization, also offer every pair of the truss's "
+                                             "vertices closer than this times the mean member length whose segment "
+                                             "lies in the polygon (a local ground structure at the optimized nodes); "
+                                             "the LP keeps those it uses. 0: off")
+    far_members: bool = option(True, doc="with extra_members_radius > 0: then also offer, by the LP's dual check "
+                                         "(member adding), every farther pair of the truss's vertices inside the "
+                                         "polygon that lowers sum |f| l: the ground structure on the truss's own nodes")
+    optimize_geometry: bool = option(False, doc="also move the nodes to minimize sum |f| l (the paper's direct "
+                                                "optimization of the truss; see optimize_truss_geometry). Off: forces "
+                                                "only, at the input geometry")
+    geometry_iterations: int = option(400, min=1, doc="budget of step proposals (one LP each, plus one LP per trial) "
+                                                      "of the geometry optimization")
+    move_limit: float = option(0.1, min=1e-6, max=1.0, unit="1",
+                               doc="largest move of a vertex coordinate per step, in units of the mean member length")
+    min_length_ratio: float = option(0.2, min=0.0, max=1.0, unit="1",
+                                     doc="no member gets shorter than this times the mean member length (or half "
+                                         "its start length if it is already shorter)")
+    allowable_stress_pa: float = option(235e6, min=1.0, unit="Pa",
+                                        doc="limit stress |sigma_min| = |sigma_max| for the volume sum |f| l / sigma")
+    density_kg_per_m3: float = option(7850.0, min=0.0, unit="kg/m^3",
+                                      doc="material density for the mass of the fully stressed truss")
+
+
+class TrussInputError(ValueError):
+    """A structure :func:`truss_lp` cannot work on: not planar, no faces for the geometry optimization, loads no
+    member forces balance (the TrussLP node reports it on its ``structure`` input)."""
+
+
+def _planar_truss(structure: dict):
+    """(V (n,3), edges (m,2), loads (n,2) a copy, face_vertices, face_offsets, has_faces, Σ|f|ℓ of the input
+    forces) of a planar structure."""
+    V, E = np.asarray(structure["V"], np.float64), np.asarray(structure["edges"], np.int64)
+    if np.abs(V[:, 2]).max(initial=0.0) > 1e-9 * max(1.0, float(np.ptp(V[:, :2]))):
+        raise TrussInputError("TrussLP needs a planar truss (z = 0); got a structure with heights")
+    loads = np.array(structure["vertex_load"], np.float64)[:, :2]
+    fv, fo = structure.get("face_vertices"), structure.get("face_offsets")
+    has_faces = fv is not None and fo is not None
+    if has_faces:
+        fv, fo = np.asarray(fv, np.int64), np.asarray(fo, np.int64)
+    ell0 = np.linalg.norm(V[E[:, 1], :2] - V[E[:, 0], :2], axis=1)
+    return V, E, loads, fv, fo, has_faces, float(np.sum(np.abs(structure["axial_force"]) * ell0))
+
+
+def _polygon_pins(X: np.ndarray, loads: np.ndarray, polygon: np.ndarray, forces, fv, fo, has_faces: bool):
+    """Which vertices sit on the polygon: (corner mask (n,), glide edge per vertex (n,) or -1, the vertex of each
+    polygon corner (N,)). With faces the net's boundary vertices glide (:func:`boundary_glide`); without, each
+    corner takes its nearest vertex. A loaded polygon corner's vertex is the vertex that carries its force
+    (Planarize may have moved another vertex nearer to the corner)."""
+    if has_faces:
+        corner, glide, cv = boundary_glide(X, fv, fo, polygon, return_corner_vertex=True)
+    else:
+        corner, glide = np.zeros(len(X), bool), np.full(len(X), -1, np.int64)
+        cv = np.argmin(np.linalg.norm(X[:, None] - polygon[None], axis=2), axis=0)
+        corner[cv] = True
+    li = np.flatnonzero(np.linalg.norm(loads, axis=1) > 0)
+    Fk = np.asarray(np.zeros((len(polygon), 2)) if forces is None else forces, np.float64)[:, :2]
+    if len(li) and len(Fk) == len(polygon):
+        kk = np.flatnonzero(np.linalg.norm(Fk, axis=1) > 0)
+        j = li[np.argmin(np.linalg.norm(X[li][None] - polygon[kk][:, None], axis=2), axis=1)]
+        same = np.linalg.norm(loads[j] - Fk[kk], axis=1) <= 1e-9 * np.linalg.norm(Fk[kk], axis=1)
+        corner[cv[kk[same]]] = False
+        cv[kk[same]] = j[same]
+        corner[cv] = True
+        glide[cv] = -1
+    return corner, glide, cv
+
+
+def _snap_stage(X, loads, polygon, forces, fv, fo, has_faces: bool):
+    """Corners, loads and gliding vertices exactly on the polygon, nothing outside it (:func:`_polygon_pins`,
+    :func:`snap_to_polygon`). Returns (X, largest snap move (m), corner mask, glide edge per vertex)."""
+    corner, glide, cv = _polygon_pins(X, loads, polygon, forces, fv, fo, has_faces)
+    X, snap_move = snap_to_polygon(X, polygon, cv, glide)
+    return X, snap_move, corner, glide
+
+
+def _merge_stage(X, E, fv, fo, loads, corner, glide, structure: dict):
+    """Before the geometry optimization: the fixed vertices (polygon corners, or without a polygon (``corner``
+    None) the net's boundary, and the loaded vertices) and coincident vertices merged
+    (:func:`merge_coincident_vertices`): a merged vertex's load and fixing go to its representative. Updates X
+    and loads in place; returns (E, fv, fo, fixed mask, glide edge per vertex, n_merged, the structure's updated
+    face arrays)."""
+    if corner is None:
+        corner, glide = _net_boundary(fv, fo, len(X)), np.full(len(X), -1, np.int64)
+    fixed = corner | (np.linalg.norm(loads, axis=1) > 0)
+    rep, E, fv, fo, kept = merge_coincident_vertices(X, E, fv, fo, keep_first=fixed)
+    moved = rep != np.arange(len(X))
+    n_merged = int(moved.sum())
+    faces = {}
+    if n_merged:
+        np.add.at(loads, rep[moved], loads[moved])
+        loads[moved] = 0.0
+        X[moved] = X[rep[moved]]
+        np.logical_or.at(fixed, rep[moved], fixed[moved])
+        if "planarity" in structure and len(structure["planarity"]) == len(structure["face_offsets"]) - 1:
+            faces["planarity"] = np.asarray(structure["planarity"])[kept]
+        faces["face_vertices"], faces["face_offsets"] = fv, fo
+    return E, fv, fo, fixed, glide, n_merged, faces
+
+
+def _candidate_members(X, E, fv, fo, polygon, add_cell_diagonals: bool):
+    """The members offered to the LP: the net's members in the closed polygon, then (``add_cell_diagonals``) the
+    faces' diagonals of non-zero length in the polygon. Returns (edges, n_net, n_outside_net, n_outside_diag)."""
+    n_outside_net = n_outside_diag = 0
+    if polygon is not None:
+        ins = members_inside(X, E, polygon)
+        n_outside_net = int((~ins).sum())
+        E = E[ins]
+    n_net = len(E)
+    if add_cell_diagonals:
+        D = cell_diagonals(fv, fo, E)
+        if len(D):  # no diagonal between coincident corners (left by Planarize or by the snap)
+            lD = np.linalg.norm(X[D[:, 1]] - X[D[:, 0]], axis=1)
+            D = D[lD > 1e-6 * np.linalg.norm(X[E[:, 1]] - X[E[:, 0]], axis=1).mean()]
+        if polygon is not None and len(D):
+            ins = members_inside(X, D, polygon)
+            n_outside_diag = int((~ins).sum())
+            D = D[ins]
+        E = np.r_[E, D]
+    return E, n_net, n_outside_net, n_outside_diag
+
+
+def _forces_with_rescue(X, E, loads, polygon, add_cell_diagonals: bool, L_mean: float):
+    """The least-volume forces on the candidate members (Equ. (1), :func:`min_volume_forces`). An upstream
+    geometry put back on the polygon can leave a mechanism (vertices projected onto one boundary point or edge):
+    then, with the diagonals offered, the near members inside the polygon (2.5 mean member lengths) brace it.
+    Returns (edges, f, Σ|f|ℓ, n_bracing_members_offered)."""
+    try:
+        f, sum_fl, _ = min_volume_forces(X, E, loads)
+        return E, f, sum_fl, 0
+    except ValueError as e:
+        E2 = E
+        if polygon is not None and add_cell_diagonals:
+            E2, f, sum_fl, _ = add_near_members(X, E, None, np.inf, loads, 2.5 * L_mean, polygon)
+        if E2 is E:
+            raise TrussInputError(str(e) + ("" if add_cell_diagonals else " (a quad net alone is a mechanism; try "
+                                            "add_cell_diagonals)")) from None
+        return E2, f, sum_fl, len(E2) - len(E)
+
+
+def _geometry_stage(X, E, loads, fixed, polygon, glide, fv, fo, opts: TrussLPOptions, L_mean: float):
+    """The paper's direct optimization of the node positions (:func:`optimize_truss_geometry`). Returns (X, f,
+    Σ|f|ℓ, history, a warning or None when it stopped at its budget)."""
+    try:
+        X, f, hist = optimize_truss_geometry(X, E, loads, fixed, polygon=polygon, glide_edge=glide,
+                                             face_vertices=fv, face_offsets=fo,
+                                             iterations=int(opts.geometry_iterations),
+                                             move_limit=float(opts.move_limit),
+                                             min_length_ratio=float(opts.min_length_ratio), length_scale=L_mean)
+    except ValueError as e:
+        raise TrussInputError(f"geometry optimization: {e}") from None
+    warning = None
+    if not hist["converged"]:
+        warning = (f"geometry optimization stopped at its budget of {int(opts.geometry_iterations)} step proposals "
+                   f"without converging (last 10 accepted steps gained {_recent_gain(hist['volume']):.2e} of the "
+                   "volume); raise geometry_iterations")
+    return X, f, hist["volume"][-1], hist, warning
+
+
+def _extra_members(starts: list, E, loads, polygon, radius: float, far_members: bool):
+    """The members beyond the net's (:func:`add_near_members` within ``radius``, then with ``far_members``
+    :func:`add_members_by_duals`) at each start geometry (name, X, f, Σ|f|ℓ): the optimized (or input) nodes and,
+    with far members after the geometry optimization, also the start nodes (the geometry optimization moves the
+    nodes for the net's topology: a ground structure at the start nodes can be lighter); the lighter truss is
+    kept. Returns (name, X, edges, Σ|f|ℓ, f, dual-check info or None, number of extra members used)."""
+    best = None
+    for name, Xc, fc, vc in starts:
+        Ec, fc, vc, _ = add_near_members(Xc, E, fc, vc, loads, radius, polygon)
+        info = None
+        if far_members:
+            Ec, fc, vc, info = add_members_by_duals(Xc, Ec, fc, vc, loads, polygon)
+        if best is None or vc < best[3]:
+            best = (name, Xc, Ec, vc, fc, info)
+    return (*best, int(np.sum(_used(best[4])[len(E):])))
+
+
+def _used(f: np.ndarray) -> np.ndarray:
+    """Members that carry a force (|f| above 1e-9 of the largest)."""
+    return np.abs(f) > 1e-9 * np.abs(f).max(initial=1e-300)
+
+
+def _weld_and_polish(X, E, f, loads, n_net: int, L_mean: float):
+    """The final truss: the net's members and the other members the LP uses; nodes at one point (e.g. two
+    vertices snapped onto one polygon corner) welded into one joint at its most loaded vertex (a polygon corner);
+    forces that balance the loads to rounding on the final members (least-norm correction, :func:`_polish`).
+    Returns (X, edges, f, loads, n_welded, B, ℓ)."""
+    if len(E) > n_net:
+        keep = _used(f)
+        keep[:n_net] = True
+        E, f = E[keep], f[keep]
+    loads0 = loads.copy()
+    E, f, loads, n_welded, rep = weld_coincident_nodes(X, E, f, loads, 1e-9 * max(L_mean, 1e-300), return_rep=True)
+    if n_welded:
+        X = X.copy()
+        group = np.flatnonzero(np.isin(rep, rep[rep != np.arange(len(X))]))
+        for r in np.unique(rep[group]):  # few joints
+            g = group[rep[group] == r]
+            X[g] = X[g[np.argmax(np.linalg.norm(loads0[g], axis=1))]]
+    B, ell = equilibrium_operator(X, E)
+    f = _polish(B, f, loads.ravel())
+    return X, E, f, loads, n_welded, B, ell
+
+
+def _truss_output(structure: dict, faces: dict, X, E, f, ell, loads, residual) -> dict:
+    """The output structure: the input's fields, the merged faces, the final geometry, members and forces."""
+    out = dict(structure)
+    out.update(faces)
+    out["V"] = np.c_[X, np.zeros(len(X))]
+    out["edges"] = E
+    out["axial_force"] = f
+    out["force_density"] = f / ell
+    out["vertex_load"] = np.c_[loads, np.zeros(len(X))]
+    out["residual"] = residual
+    # a 2D truss from boundary forces is self-equilibrated: no supports, no area load (kept if given)
+    out.setdefault("supported", np.zeros(len(X), bool))
+    out.setdefault("vertex_support", np.full(len(X), -1, np.int8))
+    out.setdefault("planarity", np.zeros(len(out["face_offsets"]) - 1))
+    out.setdefault("area_load_n_per_m2", 0.0)
+    return out
+
+
+def _truss_metrics(V, X, E, f, ell, loads, residual, volumes: dict, counts: dict, L_mean: float,
+                   opts: TrussLPOptions) -> dict:
+    """The node's metrics of the final truss: Σ|f|ℓ at each stage (``volumes``: before, fixed_geometry, final
+    LP value, before_extra), volume and mass (Prop. 2: Σ|f|ℓ / σ), member counts, equilibrium residuals, node
+    movements from the input ``V``."""
+    sum_fl = volumes["final"]
+    res_max = float(residual.max(initial=0.0))
+    move = np.linalg.norm(X - V[:, :2], axis=1)
+    return {
+        "sum_abs_f_l_n_m": float(np.sum(np.abs(f) * ell)), "sum_abs_f_l_before_n_m": volumes["before"],
+        "sum_abs_f_l_fixed_geometry_n_m": volumes["fixed_geometry"],
+        "volume_m3": sum_fl / opts.allowable_stress_pa,
+        "mass_kg": opts.density_kg_per_m3 * sum_fl / opts.allowable_stress_pa,
+        "n_members": len(E), "n_welded_nodes": counts["n_welded"],
+        "n_diagonals_used": int(len(E) - counts["n_net"]),
+        "n_active_members": int(np.sum(_used(f))),
+        "equilibrium_residual_max_n": res_max,
+        "equilibrium_residual_rel_max": res_max / max(float(np.linalg.norm(loads, axis=1).sum()), 1e-300),
+        "equilibrium_residual_rel_max_load": res_max / max(float(np.linalg.norm(loads, axis=1).max(initial=0.0)),
+                                                           1e-300),
+        "n_merged_vertices": counts["n_merged"],
+        "n_extra_members_used": int(counts["n_extra"]), "n_bracing_members_offered": int(counts["n_rescue"]),
+        "sum_abs_f_l_before_extra_n_m": float(volumes["before_extra"]),
+        "mean_movement_rel": float(move.mean() / L_mean), "max_movement_rel": float(move.max() / L_mean),
+    }
+
+
+def _stage_metrics(polygon, X, E, snap_move: float, counts: dict, gs_geometry, gs_info, hist) -> dict:
+    """The metrics of the optional stages: the polygon (snap, members left out, max distance outside), the far
+    members' dual check, the geometry optimization."""
+    metrics = {}
+    if polygon is not None:
+        metrics.update({"snap_to_polygon_max_m": snap_move, "n_net_members_outside": counts["n_outside_net"],
+                        "n_diagonals_outside": counts["n_outside_diag"],
+                        "max_outside_m": max_outside_distance(X, E, polygon)})
+    if gs_info is not None:
+        metrics.update({"far_members_geometry": gs_geometry,
+                        "far_members_rounds": gs_info["rounds"], "far_members_stopped": gs_info["stopped"],
+                        "far_members_offered": gs_info["n_offered"],
+                        "far_members_candidate_pairs": gs_info["n_candidate_pairs"]})
+    if hist is not None:
+        metrics.update({
+            "geometry_steps": len(hist["volume"]) - 1, "geometry_lp_solves": hist["n_lp"],
+            "geometry_converged": bool(hist["converged"]),
+            "geometry_rejected": hist["n_rejected_geometry"] + hist["n_rejected_volume"],
+            "geometry_final_radius": float(hist["radius_final"]),
+            "geometry_stopped": hist["stopped"], "geometry_proposals": hist["n_proposals"],
+        })
+    return metrics
+
+
+def truss_lp(structure: dict, boundary: dict | None = None, opts: TrussLPOptions = TrussLPOptions(),
+             warn: Callable[[str], None] | None = None) -> tuple[dict, dict, list[str]]:
+    """The paper's final round of direct optimization of a 2D truss (section 2.3, step 4): the least-volume
+    member forces (min Σ|f|ℓ subject to nodal equilibrium, Equ. (1), Prop. 2) on the structure's members and,
+    with ``opts.optimize_geometry``, node positions (:func:`optimize_truss_geometry`).
+
+    Stages: (1) with ``boundary`` (``polygon``, ``forces``), corners, loads and gliding vertices snapped onto the
+    polygon; (2) with the geometry optimization, coincident vertices merged; (3) the candidate members (the net's
+    and, with ``add_cell_diagonals``, the faces' diagonals, those in the polygon); (4) the force LP, a mechanism
+    braced by near members; (5) the geometry optimization; (6) near and far extra members; (7) unused members
+    dropped, coincident nodes welded, forces polished to equilibrium; (8) the metrics.
+
+    Returns (output structure, metrics, warnings: members left out, results that stopped short); each warning
+    also goes to ``warn`` as it arises. Raises :class:`TrussInputError` for a structure it cannot work on."""
+    warnings: list[str] = []
+
+    def _warn(msg: str) -> None:
+        warnings.append(msg)
+        if warn is not None:
+            warn(msg)
+
+    V, E, loads, fv, fo, has_faces, before = _planar_truss(structure)
+    volumes, counts = {"before": before}, {"n_merged": 0}
+    X = V[:, :2].copy()
+    polygon = None if boundary is None else np.asarray(boundary["polygon"], np.float64)[:, :2]
+    snap_move, faces, fixed, corner, glide = 0.0, {}, None, None, None
+    if polygon is not None:
+        X, snap_move, corner, glide = _snap_stage(X, loads, polygon, boundary.get("forces"), fv, fo, has_faces)
+    if opts.optimize_geometry:
+        if not has_faces:
+            raise TrussInputError("optimize_geometry needs the faces of the net (face_vertices, face_offsets)")
+        E, fv, fo, fixed, glide, counts["n_merged"], faces = _merge_stage(X, E, fv, fo, loads, corner, glide,
+                                                                          structure)
+    E, n_net, counts["n_outside_net"], counts["n_outside_diag"] = _candidate_members(X, E, fv, fo, polygon,
+                                                                                     opts.add_cell_diagonals)
+    if counts["n_outside_net"]:
+        _warn(f"{counts['n_outside_net']} member(s) of the net leave the polygon and were left out")
+    L_mean = float(np.linalg.norm(X[E[:n_net, 1]] - X[E[:n_net, 0]], axis=1).mean())
+    E, f, sum_fl, counts["n_rescue"] = _forces_with_rescue(X, E, loads, polygon, opts.add_cell_diagonals, L_mean)
+    volumes["fixed_geometry"] = sum_fl
+    X_start, f_start, hist = X.copy(), f, None
+    if opts.optimize_geometry:
+        X, f, sum_fl, hist, warning = _geometry_stage(X, E, loads, fixed, polygon, glide, fv, fo, opts, L_mean)
+        if warning:
+            _warn(warning)
+    volumes["before_extra"] = sum_fl
+    counts["n_extra"], gs_geometry, gs_info = 0, None, None
+    if opts.extra_members_radius > 0:
+        starts = [("optimized" if hist is not None else "input", X, f, sum_fl)]
+        if opts.far_members and hist is not None:
+            starts.append(("start", X_start, f_start, volumes["fixed_geometry"]))
+        gs_geometry, X, E, sum_fl, f, gs_info, counts["n_extra"] = _extra_members(
+            starts, E, loads, polygon, float(opts.extra_members_radius) * L_mean, opts.far_members)
+    volumes["final"] = sum_fl
+    X, E, f, loads, counts["n_welded"], B, ell = _weld_and_polish(X, E, f, loads, n_net, L_mean)
+    residual = np.linalg.norm((B @ f).reshape(-1, 2) + loads, axis=1)
+    out = _truss_output(structure, faces, X, E, f, ell, loads, residual)
+    metrics = _truss_metrics(V, X, E, f, ell, loads, residual, volumes, dict(counts, n_net=n_net), L_mean, opts)
+    metrics.update(_stage_metrics(polygon, X, E, snap_move, counts, gs_geometry, gs_info, hist))
+    return out, metrics, warnings
+
+
 class TrussLP(Node):
     type_id = "TrussLP"
     version = 9
@@ -953,228 +1458,11 @@ class TrussLP(Node):
                                             "glide along its edges (without it every boundary vertex is fixed)",
                                 required=False)}
     outputs = {"structure": Output("Structure", "the truss with the least-volume member forces (and geometry)")}
-    params = {
-        "add_cell_diagonals": Param("bool", default=False,
-                                    doc="also offer the diagonals of every face as members; the LP keeps those it "
-                                        "needs (a quad net alone is a mechanism: it carries the loads only in the "
-                                        "one geometry Planarize tuned, with no choice of forces)"),
-        "extra_members_radius": Param("float", default=0.0, min=0.0, max=10.0, unit="1",
-                                      doc="after the geometry optimization, also offer every pair of the truss's "
-                                          "vertices closer than this times the mean member length whose segment "
-                                          "lies in the polygon (a local ground structure at the optimized nodes); "
-                                          "the LP keeps those it uses. 0: off"),
-        "far_members": Param("bool", default=True,
-                             doc="with extra_members_radius > 0: then also offer, by the LP's dual check (member "
-                                 "adding), every farther pair of the truss's vertices inside the polygon that lowers "
-                                 "sum |f| l: the ground structure on the truss's own nodes"),
-        "optimize_geometry": Param("bool", default=False,
-                                   doc="also move the nodes to minimize sum |f| l (the paper's direct optimization "
-                                       "of the truss; see optimize_truss_geometry). Off: forces only, at the "
-                                       "input geometry"),
-        "geometry_iterations": Param("int", default=400, min=1,
-                                     doc="budget of step proposals (one LP each, plus one LP per trial) of the geometry "
-                                         "optimization"),
-        "move_limit": Param("float", default=0.1, min=1e-6, max=1.0, unit="1",
-                            doc="largest move of a vertex coordinate per step, in units of the mean member length"),
-        "min_length_ratio": Param("float", default=0.2, min=0.0, max=1.0, unit="1",
-                                  doc="no member gets shorter than this times the mean member length (or half "
-                                      "its start length if it is already shorter)"),
-        "allowable_stress_pa": Param("float", default=235e6, min=1.0, unit="Pa",
-                                     doc="limit stress |sigma_min| = |sigma_max| for the volume sum |f| l / sigma"),
-        "density_kg_per_m3": Param("float", default=7850.0, min=0.0, unit="kg/m^3",
-                                   doc="material density for the mass of the fully stressed truss"),
-    }
+    options = TrussLPOptions
 
-    def run(self, ctx, structure, add_cell_diagonals, optimize_geometry, geometry_iterations, move_limit,
-            min_length_ratio, extra_members_radius, far_members, allowable_stress_pa, density_kg_per_m3,
-            boundary=None):
-        V, E = np.asarray(structure["V"], np.float64), np.asarray(structure["edges"], np.int64)
-        if np.abs(V[:, 2]).max(initial=0.0) > 1e-9 * max(1.0, float(np.ptp(V[:, :2]))):
-            raise NodeError("TrussLP needs a planar truss (z = 0); got a structure with heights", input="structure")
-        loads = np.array(structure["vertex_load"], np.float64)[:, :2]
-        fv, fo = structure.get("face_vertices"), structure.get("face_offsets")
-        ell0 = np.linalg.norm(V[E[:, 1], :2] - V[E[:, 0], :2], axis=1)
-        before = float(np.sum(np.abs(structure["axial_force"]) * ell0))
-        out = dict(structure)
-        n_merged = 0
-        X = V[:, :2].copy()
-        polygon = None if boundary is None else np.asarray(boundary["polygon"], np.float64)[:, :2]
-        has_faces = fv is not None and fo is not None
-        if has_faces:
-            fv, fo = np.asarray(fv, np.int64), np.asarray(fo, np.int64)
-        snap_move = 0.0
-        if polygon is not None:
-            # corners, loads and gliding vertices exactly on the polygon, nothing outside it
-            if has_faces:
-                corner, glide, cv = boundary_glide(X, fv, fo, polygon, return_corner_vertex=True)
-            else:
-                corner, glide = np.zeros(len(X), bool), np.full(len(X), -1, np.int64)
-                cv = np.argmin(np.linalg.norm(X[:, None] - polygon[None], axis=2), axis=0)
-                corner[cv] = True
-            # a loaded polygon corner's vertex is the vertex that carries its force (Planarize may have moved
-            # another vertex nearer to the corner)
-            li = np.flatnonzero(np.linalg.norm(loads, axis=1) > 0)
-            Fk = np.asarray(boundary.get("forces", np.zeros((len(polygon), 2))), np.float64)[:, :2]
-            if len(li) and len(Fk) == len(polygon):
-                kk = np.flatnonzero(np.linalg.norm(Fk, axis=1) > 0)
-                j = li[np.argmin(np.linalg.norm(X[li][None] - polygon[kk][:, None], axis=2), axis=1)]
-                same = np.linalg.norm(loads[j] - Fk[kk], axis=1) <= 1e-9 * np.linalg.norm(Fk[kk], axis=1)
-                corner[cv[kk[same]]] = False
-                cv[kk[same]] = j[same]
-                corner[cv] = True
-                glide[cv] = -1
-            X, snap_move = snap_to_polygon(X, polygon, cv, glide)
-        if optimize_geometry:
-            if not has_faces:
-                raise NodeError("optimize_geometry needs the faces of the net (face_vertices, face_offsets)",
-                                input="structure")
-            if polygon is None:
-                corner, glide = _net_boundary(fv, fo, len(X)), np.full(len(X), -1, np.int64)
-            fixed = corner | (np.linalg.norm(loads, axis=1) > 0)
-            rep, E, fv, fo, kept = merge_coincident_vertices(X, E, fv, fo, keep_first=fixed)
-            moved = rep != np.arange(len(X))
-            n_merged = int(moved.sum())
-            if n_merged:
-                np.add.at(loads, rep[moved], loads[moved])
-                loads[moved] = 0.0
-                X[moved] = X[rep[moved]]
-                np.logical_or.at(fixed, rep[moved], fixed[moved])
-                if "planarity" in out and len(out["planarity"]) == len(structure["face_offsets"]) - 1:
-                    out["planarity"] = np.asarray(out["planarity"])[kept]
-                out["face_vertices"], out["face_offsets"] = fv, fo
-        n_outside_net = n_outside_diag = 0
-        if polygon is not None:  # candidate members: only those in the closed polygon
-            ins = members_inside(X, E, polygon)
-            n_outside_net = int((~ins).sum())
-            E = E[ins]
-        n_net = len(E)
-        if add_cell_diagonals:
-            D = cell_diagonals(fv, fo, E)
-            if len(D):  # no diagonal between coincident corners (left by Planarize or by the snap)
-                lD = np.linalg.norm(X[D[:, 1]] - X[D[:, 0]], axis=1)
-                D = D[lD > 1e-6 * np.linalg.norm(X[E[:, 1]] - X[E[:, 0]], axis=1).mean()]
-            if polygon is not None and len(D):
-                ins = members_inside(X, D, polygon)
-                n_outside_diag = int((~ins).sum())
-                D = D[ins]
-            E = np.r_[E, D]
-        if n_outside_net:
-            ctx.warn(f"{n_outside_net} member(s) of the net leave the polygon and were left out")
-        L_mean = float(np.linalg.norm(X[E[:n_net, 1]] - X[E[:n_net, 0]], axis=1).mean())
-        n_rescue = 0
+    def run(self, ctx, structure, opts, boundary=None):
         try:
-            f, sum_fl, _ = min_volume_forces(X, E, loads)
-        except ValueError as e:
-            # an upstream geometry put back on the polygon can leave a mechanism (vertices projected onto one
-            # boundary point or edge): the near members inside the polygon (2.5 mean member lengths) brace it
-            E2 = E
-            if polygon is not None and add_cell_diagonals:
-                E2, f, sum_fl, _ = add_near_members(X, E, None, np.inf, loads, 2.5 * L_mean, polygon)
-            if E2 is E:
-                raise NodeError(str(e) + ("" if add_cell_diagonals else " (a quad net alone is a mechanism; try "
-                                          "add_cell_diagonals)"), input="structure") from None
-            n_rescue = len(E2) - len(E)
-            E = E2
-        fixed_geometry = sum_fl
-        X_start, f_start = X.copy(), f
-        hist = None
-        if optimize_geometry:
-            try:
-                X, f, hist = optimize_truss_geometry(X, E, loads, fixed, polygon=polygon, glide_edge=glide,
-                                                     face_vertices=fv, face_offsets=fo,
-                                                     iterations=int(geometry_iterations),
-                                                     move_limit=float(move_limit),
-                                                     min_length_ratio=float(min_length_ratio), length_scale=L_mean)
-            except ValueError as e:
-                raise NodeError(f"geometry optimization: {e}", input="structure") from None
-            sum_fl = hist["volume"][-1]
-            if not hist["converged"]:
-                ctx.warn(f"geometry optimization stopped at its budget of {int(geometry_iterations)} step proposals "
-                         f"without converging (last 10 accepted steps gained "
-                         f"{_recent_gain(hist['volume']):.2e} of the volume); raise geometry_iterations")
-        n_extra = 0
-        before_extra = sum_fl
-        gs_info, gs_geometry = None, None
-        if extra_members_radius > 0:
-            n0 = len(E)
-            # the members beyond the net's at the optimized nodes and, with far members, also at the start
-            # nodes (the geometry optimization moves the nodes for the net's topology: a ground structure at
-            # the start nodes can be lighter); the lighter truss is kept
-            starts = [("optimized" if hist is not None else "input", X, f, sum_fl)]
-            if far_members and hist is not None:
-                starts.append(("start", X_start, f_start, fixed_geometry))
-            best = None
-            for name, Xc, fc, vc in starts:
-                Ec, fc, vc, _ = add_near_members(Xc, E, fc, vc, loads, float(extra_members_radius) * L_mean, polygon)
-                info = None
-                if far_members:
-                    Ec, fc, vc, info = add_members_by_duals(Xc, Ec, fc, vc, loads, polygon)
-                if best is None or vc < best[3]:
-                    best = (name, Xc, Ec, vc, fc, info)
-            gs_geometry, X, E2, sum_fl, f, gs_info = best
-            E = E2
-            n_extra = int(np.sum(np.abs(f[n0:]) > 1e-9 * np.abs(f).max(initial=1e-300)))
-        if len(E) > n_net:  # keep the net's members and the other members the LP uses
-            keep = np.r_[np.ones(n_net, bool), np.abs(f[n_net:]) > 1e-9 * np.abs(f).max(initial=1e-300)]
-            E, f = E[keep], f[keep]
-        # nodes at one point (e.g. two vertices snapped onto one polygon corner) are one joint
-        loads0 = loads.copy()
-        E, f, loads, n_welded, rep = weld_coincident_nodes(X, E, f, loads, 1e-9 * max(L_mean, 1e-300),
-                                                           return_rep=True)
-        if n_welded:  # a joint's vertices at one point: that of its most loaded vertex (a polygon corner)
-            X = X.copy()
-            group = np.flatnonzero(np.isin(rep, rep[rep != np.arange(len(X))]))
-            for r in np.unique(rep[group]):  # few joints
-                g = group[rep[group] == r]
-                X[g] = X[g[np.argmax(np.linalg.norm(loads0[g], axis=1))]]
-        # the forces given out balance the loads to rounding on the final members (least-norm correction)
-        B, ell = equilibrium_operator(X, E)
-        f = _polish(B, f, loads.ravel())
-        Vout = np.c_[X, np.zeros(len(X))]
-        out["V"] = Vout
-        out["edges"] = E
-        out["axial_force"] = f
-        out["force_density"] = f / ell
-        out["vertex_load"] = np.c_[loads, np.zeros(len(X))]
-        residual = np.linalg.norm((B @ f).reshape(-1, 2) + loads, axis=1)
-        out["residual"] = residual
-        # a 2D truss from boundary forces is self-equilibrated: no supports, no area load (kept if given)
-        out.setdefault("supported", np.zeros(len(X), bool))
-        out.setdefault("vertex_support", np.full(len(X), -1, np.int8))
-        out.setdefault("planarity", np.zeros(len(out["face_offsets"]) - 1))
-        out.setdefault("area_load_n_per_m2", 0.0)
-        total = float(np.linalg.norm(loads, axis=1).sum())
-        move = np.linalg.norm(X - V[:, :2], axis=1)
-        metrics = {
-            "sum_abs_f_l_n_m": float(np.sum(np.abs(f) * ell)), "sum_abs_f_l_before_n_m": before,
-            "sum_abs_f_l_fixed_geometry_n_m": fixed_geometry,
-            "volume_m3": sum_fl / allowable_stress_pa, "mass_kg": density_kg_per_m3 * sum_fl / allowable_stress_pa,
-            "n_members": len(E), "n_welded_nodes": n_welded,
-            "n_diagonals_used": int(len(E) - n_net),
-            "n_active_members": int(np.sum(np.abs(f) > 1e-9 * max(np.abs(f).max(initial=0.0), 1e-300))),
-            "equilibrium_residual_max_n": float(residual.max(initial=0.0)),
-            "equilibrium_residual_rel_max": float(residual.max(initial=0.0)) / max(total, 1e-300),
-            "equilibrium_residual_rel_max_load": float(residual.max(initial=0.0))
-            / max(float(np.linalg.norm(loads, axis=1).max(initial=0.0)), 1e-300),
-            "n_merged_vertices": n_merged,
-            "n_extra_members_used": int(n_extra), "n_bracing_members_offered": int(n_rescue), "sum_abs_f_l_before_extra_n_m": float(before_extra),
-            "mean_movement_rel": float(move.mean() / L_mean), "max_movement_rel": float(move.max() / L_mean),
-        }
-        if polygon is not None:
-            metrics.update({"snap_to_polygon_max_m": snap_move, "n_net_members_outside": n_outside_net,
-                            "n_diagonals_outside": n_outside_diag,
-                            "max_outside_m": max_outside_distance(X, E, polygon)})
-        if gs_info is not None:
-            metrics.update({"far_members_geometry": gs_geometry,
-                            "far_members_rounds": gs_info["rounds"], "far_members_stopped": gs_info["stopped"],
-                            "far_members_offered": gs_info["n_offered"],
-                            "far_members_candidate_pairs": gs_info["n_candidate_pairs"]})
-        if hist is not None:
-            metrics.update({
-                "geometry_steps": len(hist["volume"]) - 1, "geometry_lp_solves": hist["n_lp"],
-                "geometry_converged": bool(hist["converged"]),
-                "geometry_rejected": hist["n_rejected_geometry"] + hist["n_rejected_volume"],
-                "geometry_final_radius": float(hist["radius_final"]),
-                "geometry_stopped": hist["stopped"], "geometry_proposals": hist["n_proposals"],
-            })
+            out, metrics, _ = truss_lp(structure, boundary, opts, warn=ctx.warn)
+        except TrussInputError as e:
+            raise NodeError(str(e), input="structure") from None
         return {"structure": out}, metrics
