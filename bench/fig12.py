@@ -77,7 +77,7 @@ import numpy as np
 
 from nodes.boundary import make_boundary, triangulate_domain
 from nodes.fem import frame_check, vertex_area_loads
-from nodes.formstress.shell import optimize_shell
+from nodes.formstress.shell import ShellOptions, optimize_shell
 from nodes.geometry.mesh import vertex_areas
 from nodes.oracle.baseline import (
     curvature_quad_mesh,
@@ -280,9 +280,9 @@ def run_case(name, angles, out, failed, remesh=True, curvature=True):
     t0 = time.perf_counter()
     b, m = load_case(name)
     edge = EDGE.get(name, 1.5)
-    field, met, _ = optimize_shell(m, b, panel_load_n_per_m2=PANEL, area_load_n_per_m2=AREA,
-                                   area_load_reference="surface", include_member_weight=True,
-                                   max_iterations=SHELL_ITERATIONS.get(name, 150))
+    field, met, _ = optimize_shell(m, b, ShellOptions(panel_load_n_per_m2=PANEL, area_load_n_per_m2=AREA,
+                                                      area_load_reference="surface", include_member_weight=True,
+                                                      max_iterations=SHELL_ITERATIONS.get(name, 150)))
     cr = cross_field(field["V"], field["F"], field["dir1"], field.get("sigma1"), field.get("sigma2"),
                      field.get("boundary_vertex"))
     meshA, _ = quad_extract(cr, b, QuadExtractOptions(edge_length=edge))

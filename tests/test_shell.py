@@ -12,6 +12,7 @@ from nodes.formstress.node import FormStressOptimize
 from nodes.formstress.shell import (
     NAMES,
     G,
+    ShellOptions,
     ShellProblem,
     optimize_shell,
     principal_frames,
@@ -109,7 +110,7 @@ def test_equilibrium_expansion_and_sign():
 def small_problem():
     b = make_boundary([[0, 0], [10, 0], [10, 6], [0, 6]], z=0.0, support=["none", "fixed", "free_z", "fixed"])
     m = triangulate_domain(b, target_vertices=60)
-    prob = ShellProblem(m, b, align_boundary=True, handles=[[5.0, 3.0, 2.0]])
+    prob = ShellProblem(m, b, ShellOptions(align_boundary=True, handles=[[5.0, 3.0, 2.0]]))
     var = prob.variables()
     return prob, var
 
@@ -127,12 +128,14 @@ def test_family_jacobians(small_problem, family):
 
 def test_panel_load_from_density_and_thickness():
     b, m = square(60, size=10.0)
-    glass = ShellProblem(m, b, panel_density_kg_per_m3=2500.0, panel_thickness_m=0.02, area_load_n_per_m2=0.0)
+    glass = ShellProblem(m, b, ShellOptions(panel_density_kg_per_m3=2500.0, panel_thickness_m=0.02,
+                                            area_load_n_per_m2=0.0))
     assert np.isclose(glass.p_surf_si, 2500.0 * 0.02 * G) and glass.q_plan_si == 0.0
-    surf = ShellProblem(m, b, panel_load_n_per_m2=0.0, area_load_n_per_m2=800.0, area_load_reference="surface")
+    surf = ShellProblem(m, b, ShellOptions(panel_load_n_per_m2=0.0, area_load_n_per_m2=800.0,
+                                           area_load_reference="surface"))
     assert surf.p_surf_si == 800.0 and surf.q_plan_si == 0.0
     with pytest.raises(ValueError):
-        ShellProblem(m, b, panel_density_kg_per_m3=2500.0)
+        ShellProblem(m, b, ShellOptions(panel_density_kg_per_m3=2500.0))
 
 
 def test_energy_target_irls(small_problem):
@@ -154,8 +157,8 @@ def test_paraboloid_known_answer():
     """s = k (x^2 + y^2) under a uniform plan load q, phi = c (x^2 + y^2) with c = q / (8 k) satisfies (10)
     exactly; k < 0 (a dome) gives c < 0: compression in every direction."""
     b, m = circle(400)
-    prob = ShellProblem(m, b, panel_load_n_per_m2=0.0, area_load_n_per_m2=1000.0, include_member_weight=False,
-                        initial_rise_m=0.0)
+    prob = ShellProblem(m, b, ShellOptions(panel_load_n_per_m2=0.0, area_load_n_per_m2=1000.0,
+                                           include_member_weight=False, initial_rise_m=0.0))
     x, y = prob.V2.T  # dimensionless, centred
     k = -0.4  # dimensionless curvature: rise 0.1 L over the radius 0.5 L
     c = prob.q_hat / (8 * k)
@@ -200,7 +203,7 @@ def assert_converged(metrics, field, params, boundary, tol=0.01, eq_tol=0.01):
 def test_circle_supported_all_round_is_compression_only():
     b, m = circle(300)
     params = {"max_iterations": 60}
-    field, metrics, hist = optimize_shell(m, b, **params)
+    field, metrics, hist = optimize_shell(m, b, ShellOptions(**params))
     # 300 vertices: the P1 weak form differs from the fitted derivatives by ~1% of the load (1.2% measured with
     # exact rim heights and s-smoothness 0.01); the 1% criterion is checked at ~1100 vertices (docs/shell.md)
     assert_converged(metrics, field, params, b, eq_tol=0.015)
@@ -222,7 +225,7 @@ def test_circle_supported_all_round_is_compression_only():
 def test_square_alignment():
     b, m = square(600)
     params = {"max_iterations": 60}
-    field, metrics, _ = optimize_shell(m, b, **params)
+    field, metrics, _ = optimize_shell(m, b, ShellOptions(**params))
     # 600 vertices: the P1 weak form and the fitted derivatives differ by ~1% of the load near the boundary
     # (0.5% at 1100 vertices, bench/fig13.py); the 1% criterion is checked on the example graphs
     assert_converged(metrics, field, params, b, eq_tol=0.02)
@@ -237,7 +240,7 @@ def test_rectangle_two_free_edges():
     b = make_boundary([[0, 0], [24, 0], [24, 12], [0, 12]], z=0.0, support=["none", "fixed", "none", "fixed"])
     m = triangulate_domain(b, target_vertices=300)
     params = {"max_iterations": 60}
-    field, metrics, _ = optimize_shell(m, b, **params)
+    field, metrics, _ = optimize_shell(m, b, ShellOptions(**params))
     assert_converged(metrics, field, params, b)
     # free edges carry no in-plane traction: Hess(phi) t = 0 there, relative to the stress scale
     free = field["vertex_support"] == 0
@@ -248,11 +251,11 @@ def test_rectangle_two_free_edges():
 
 def test_alignment_off_removes_C7_and_handles_pull():
     b, m = square(200, size=16.0)
-    f0, m0, h0 = optimize_shell(m, b, max_iterations=40, align_curvature=False)
+    f0, m0, h0 = optimize_shell(m, b, ShellOptions(max_iterations=40, align_curvature=False))
     assert m0["rms"]["C7"] is None and "C7" not in h0
     json.dumps(m0, allow_nan=False)  # metrics are strict JSON
-    f1, _, _ = optimize_shell(m, b, max_iterations=40, align_curvature=False, handles=[[8.0, 8.0, 4.0]],
-                               handle_weight=10.0)
+    f1, _, _ = optimize_shell(m, b, ShellOptions(max_iterations=40, align_curvature=False,
+                                                 handles=[[8.0, 8.0, 4.0]], handle_weight=10.0))
     i = np.argmin(np.linalg.norm(f1["V"][:, :2] - 8.0, axis=1))
     assert abs(f1["V"][i, 2] - 4.0) < abs(f0["V"][i, 2] - 4.0)
     assert abs(f1["V"][i, 2] - 4.0) < 0.2

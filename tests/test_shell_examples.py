@@ -56,12 +56,13 @@ def test_freeform_1100_converges_with_traction_free_edge():
 def test_step_control_halves_the_step_after_a_merit_increase():
     """The step length alpha of the guided projection starts at 1, is halved after a step that increased the
     weighted constraint merit, and returns towards 1 after RECOVER decreasing steps; the run converges."""
-    from nodes.formstress.shell import ALPHA_MIN, optimize_shell
+    from nodes.formstress.shell import ALPHA_MIN, ShellOptions, optimize_shell
     from nodes.formstress.shell_examples import load_example
 
     b, m, params = load_example("shell_freeform", 700)
     alphas = []
-    _, metrics, hist = optimize_shell(m, b, progress=lambda k, info: alphas.append(info["alpha"]), **params)
+    _, metrics, hist = optimize_shell(m, b, ShellOptions(**params),
+                                      progress=lambda k, info: alphas.append(info["alpha"]))
     assert alphas[0] == 1.0 and min(alphas) >= ALPHA_MIN
     assert len(alphas) == metrics["iterations"]
     for k, v in metrics["rms"].items():

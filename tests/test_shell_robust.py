@@ -9,7 +9,7 @@ from nodegraph.errors import NodeError
 from nodegraph.testing import run_node
 from nodes.boundary import make_boundary, triangulate_domain
 from nodes.formstress.node import FormStressOptimize
-from nodes.formstress.shell import ShellProblem, _StepSolver, member_load, optimize_shell
+from nodes.formstress.shell import ShellOptions, ShellProblem, _StepSolver, member_load, optimize_shell
 
 DEMO = {"mode": "shell", "area_load_reference": "surface", "include_member_weight": True, "align_curvature": True}
 
@@ -73,8 +73,8 @@ def test_fixed_heights_exact_on_sloped_mixed_supports():
     30 steps: docs/shell.md 'Limitations'), and the free_z / unsupported vertices move."""
     P = [[0, 0], [16, 0], [18, 10], [6, 14], [-2, 8]]
     b, m = shell(P, z=[0.0, 1.0, 2.5, 2.0, 0.5], support=["fixed", "fixed", "free_z", "none", "fixed"], n=180)
-    field, met, _ = optimize_shell(m, b, max_iterations=30, soft_support_iterations=10,
-                                   **{k: v for k, v in DEMO.items() if k != "mode"})
+    field, met, _ = optimize_shell(m, b, ShellOptions(max_iterations=30, soft_support_iterations=10,
+                                                      **{k: v for k, v in DEMO.items() if k != "mode"}))
     fixed = field["vertex_support"] == 2
     assert fixed.sum() > 20
     assert np.abs(field["V"][fixed, 2] - m["V"][fixed, 2]).max() < 1e-9
@@ -87,7 +87,7 @@ def test_sloped_square_converges_with_exact_heights():
     """Two sloped supported edges (heights 0 and 3 m): converged (every family below tol, target settled) with the
     fixed heights exact; the soft first phase had them off by millimetres."""
     b, m = shell([[0, 0], [16, 0], [16, 16], [0, 16]], z=[0.0, 0.0, 3.0, 3.0], n=160)
-    field, met, _ = optimize_shell(m, b, **{k: v for k, v in DEMO.items() if k != "mode"})
+    field, met, _ = optimize_shell(m, b, ShellOptions(**{k: v for k, v in DEMO.items() if k != "mode"}))
     assert met["converged"] and within_bounds(met), met["rms"]
     fixed = field["vertex_support"] == 2
     assert np.abs(field["V"][fixed, 2] - m["V"][fixed, 2]).max() < 1e-9

@@ -1,10 +1,13 @@
 """The FormStressOptimize node: 2D (plane) mode here, shell mode from :mod:`nodes.formstress.shell`."""
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from nodegraph.errors import NodeError
 from nodegraph.node import Input, Node, Output, Param
+from nodegraph.options import declare_params, option
 from nodes.solver import BACKENDS
 
 from .plane import (
@@ -13,54 +16,69 @@ from .plane import (
     plane_stress_field,
     solve_plane_gp,
 )
+from .shell import ShellInputError, ShellOptions, optimize_shell
 
-from .shell import SHELL_PARAMS, ShellInputError, optimize_shell
-
-__all__ = ["PLANE_PARAMS", "FormStressOptimize", "optimize_plane"]
-
-PLANE_PARAMS: dict[str, Param] = {
-    "mode": Param("str", default="auto", choices=("auto", "plane", "shell"),
-                  doc="plane: 2D truss from boundary forces (needs the AiryStrip); shell: section 4.1; "
-                      "auto: plane if the Boundary has forces, else shell"),
-    "solver": Param("str", default="guided_projection", choices=("guided_projection", "convex"),
-                    doc="(plane mode) guided_projection: IRLS of Equ. (15)/(16) with s = 0 on the guided "
-                        "projection solver; convex: the exact optimum of the same discretization (SOCP, Clarabel)"),
-    "discretization": Param("str", default="local_fit", choices=("local_fit", "p2"),
-                            doc="(plane mode) local_fit: nodal phi, Hessian per vertex from local polynomial fits "
-                                "(section 4.1; both solvers); p2: continuous piecewise-quadratic phi with exact face "
-                                "Hessians and edge creases, an upper bound of the continuum optimum (solver convex "
-                                "only; per-vertex Hessian = area-weighted average of the face Hessians)"),
-    "plane_iterations": Param("int", default=20, min=1, max=10_000, unit="1",
-                              doc="(plane mode) guided projection rounds (the paper's Fig. 14 uses 10)"),
-    "plane_formulation": Param("str", default="nuclear", choices=PLANE_FORMULATIONS,
-                               doc="(plane mode) nuclear: eigenvalues eliminated, energy tr(H W H) (default, "
-                                   "faster); eigen: the paper's variables lambda_1, lambda_2 with constraints C5"),
-    "plane_irls_eps": Param("float", default=1e-2, min=1e-16, unit="1",
-                            doc="(plane mode) epsilon of Equ. (15) in units of (max|f| / span)^2, at the first IRLS iteration"),
-    "plane_irls_eps_decay": Param("float", default=0.5, min=0.0, max=1.0, unit="1",
-                                  doc="(plane mode) factor applied to epsilon every round (down to 1e-8)"),
-    "plane_fit_degree": Param("int", default=3, min=2, max=3, unit="1",
-                              doc="(plane mode) degree of the local polynomial fits giving the Hessian (section 4.1)"),
-    "plane_fit_rings": Param("int", default=2, min=1, max=4, unit="1",
-                             doc="(plane mode) k-ring of the local fits (enlarged where under-determined)"),
-    "boundary_members": Param("bool", default=True,
-                              doc="(plane mode) allow a normal-derivative jump of phi along boundary edges: a "
-                                  "boundary member, counted as |jump| x length in the target; false: the jumps are "
-                                  "a constraint family held at 0 (guided_projection only; what remains is still "
-                                  "counted in the target)"),
-    "linear_solver": Param("str", default="auto", choices=BACKENDS,
-                           doc="(plane mode) SPD backend of the guided projection steps: 'auto' = 'banded' (LAPACK "
-                               "banded Cholesky in RCM order, the sparse default where the band is too wide), "
-                               "'cholmod', 'splu' (docs/solver.md)"),
-}
+__all__ = ["PLANE_PARAMS", "FormStressOptimize", "FormStressOptions", "PlaneOptions", "optimize_plane"]
 
 
-def optimize_plane(mesh: dict, boundary: dict, strip: dict, *, solver="guided_projection", plane_iterations=20,
-                   plane_formulation="nuclear", plane_irls_eps=1e-2, plane_irls_eps_decay=0.5, plane_fit_degree=3,
-                   plane_fit_rings=2, boundary_members=True, linear_solver="auto", discretization="local_fit",
-                   progress=None):
-    """2D mode: (StressField record, metrics, history). See :mod:`nodes.formstress.plane` (local_fit) and
-    :mod:`nodes.formstress.p2` (p2)."""
+@dataclass(frozen=True)
+class PlaneOptions:
+    """FormStressOptimize's mode and its plane-mode parameters (section 2.3)."""
+
+    mode: str = option("auto", choices=("auto", "plane", "shell"),
+                       doc="plane: 2D truss from boundary forces (needs the AiryStrip); shell: section 4.1; auto: "
+                           "plane if the Boundary has forces, else shell")
+    solver: str = option("guided_projection", choices=("guided_projection", "convex"),
+                         doc="(plane mode) guided_projection: IRLS of Equ. (15)/(16) with s = 0 on the guided "
+                             "projection solver; convex: the exact optimum of the same discretization (SOCP, "
+                             "Clarabel)")
+    discretization: str = option("local_fit", choices=("local_fit", "p2"),
+                                 doc="(plane mode) local_fit: nodal phi, Hessian per vertex from local polynomial "
+                                     "fits (section 4.1; both solvers); p2: continuous piecewise-quadratic phi with "
+                                     "exact face Hessians and edge creases, an upper bound of the continuum optimum "
+                                     "(solver convex only; per-vertex Hessian = area-weighted average of the face "
+                                     "Hessians)")
+    plane_iterations: int = option(20, unit="1", min=1, max=10000,
+                                   doc="(plane mode) guided projection rounds (the paper's Fig. 14 uses 10)")
+    plane_formulation: str = option("nuclear", choices=PLANE_FORMULATIONS,
+                                    doc="(plane mode) nuclear: eigenvalues eliminated, energy tr(H W H) (default, "
+                                        "faster); eigen: the paper's variables lambda_1, lambda_2 with constraints "
+                                        "C5")
+    plane_irls_eps: float = option(0.01, unit="1", min=1e-16,
+                                   doc="(plane mode) epsilon of Equ. (15) in units of (max|f| / span)^2, at the "
+                                       "first IRLS iteration")
+    plane_irls_eps_decay: float = option(0.5, unit="1", min=0.0, max=1.0,
+                                         doc="(plane mode) factor applied to epsilon every round (down to 1e-8)")
+    plane_fit_degree: int = option(3, unit="1", min=2, max=3,
+                                   doc="(plane mode) degree of the local polynomial fits giving the Hessian "
+                                       "(section 4.1)")
+    plane_fit_rings: int = option(2, unit="1", min=1, max=4,
+                                  doc="(plane mode) k-ring of the local fits (enlarged where under-determined)")
+    boundary_members: bool = option(True,
+                                    doc="(plane mode) allow a normal-derivative jump of phi along boundary edges: a "
+                                        "boundary member, counted as |jump| x length in the target; false: the "
+                                        "jumps are a constraint family held at 0 (guided_projection only; what "
+                                        "remains is still counted in the target)")
+    linear_solver: str = option("auto", choices=BACKENDS,
+                                doc="(plane mode) SPD backend of the guided projection steps: 'auto' = 'banded' "
+                                    "(LAPACK banded Cholesky in RCM order, the sparse default where the band is too "
+                                    "wide), 'cholmod', 'splu' (docs/solver.md)")
+
+
+#: mode and plane-mode parameters as node parameter declarations (generated from :class:`PlaneOptions`)
+PLANE_PARAMS: dict[str, Param] = declare_params(PlaneOptions)
+
+
+@dataclass(frozen=True)
+class FormStressOptions(ShellOptions, PlaneOptions):
+    """All of FormStressOptimize's parameters: :class:`PlaneOptions` (mode, plane mode) then
+    :class:`ShellOptions` (shell mode); each mode's function reads its own fields."""
+
+
+def optimize_plane(mesh: dict, boundary: dict, strip: dict, opts: PlaneOptions = PlaneOptions(), *, progress=None):
+    """2D mode: (StressField record, metrics, history), settings from the plane fields of ``opts``
+    (:class:`PlaneOptions`). See :mod:`nodes.formstress.plane` (local_fit) and :mod:`nodes.formstress.p2` (p2)."""
+    solver, discretization, boundary_members = opts.solver, opts.discretization, opts.boundary_members
     if discretization == "p2":
         if solver != "convex":
             raise ValueError("discretization 'p2' is solved by the convex solver only (set solver to 'convex')")
@@ -72,7 +90,8 @@ def optimize_plane(mesh: dict, boundary: dict, strip: dict, *, solver="guided_pr
                          "normal derivatives at every boundary incidence over-constrain phi (set solver to "
                          "'guided_projection' or boundary_members to true)")
     pb = build_plane_problem(mesh["V"], mesh["F"], mesh["boundary_vertex"], mesh["vertex_edge"], strip,
-                             fit_degree=plane_fit_degree, rings=plane_fit_rings, boundary_jumps=boundary_members)
+                             fit_degree=opts.plane_fit_degree, rings=opts.plane_fit_rings,
+                             boundary_jumps=boundary_members)
     scale = pb.Fs * pb.L
     metrics = {"n_vertices": int(pb.n), "n_unknowns": len(pb.interior), "solver": solver, "discretization": "local_fit"}
     if solver == "convex":
@@ -82,18 +101,19 @@ def optimize_plane(mesh: dict, boundary: dict, strip: dict, *, solver="guided_pr
         history = {"target": [info["target"] * scale]}
         metrics.update({"status": info["status"], "time_s": info["time_s"], "iterations": info["iterations"]})
     else:
-        u, res, info = solve_plane_gp(pb, iterations=plane_iterations, formulation=plane_formulation,
-                                      irls_eps=plane_irls_eps, irls_eps_decay=plane_irls_eps_decay,
-                                      backend=linear_solver, progress=progress)
+        u, res, info = solve_plane_gp(pb, iterations=opts.plane_iterations, formulation=opts.plane_formulation,
+                                      irls_eps=opts.plane_irls_eps, irls_eps_decay=opts.plane_irls_eps_decay,
+                                      backend=opts.linear_solver, progress=progress)
         history = {k: [float(x) for x in v] for k, v in res.history.items()}
         history["target_N_m"] = [float(t) * scale for t in info["targets"]]
         metrics.update({"iterations": res.iterations, "time_s": res.time_s, "backend": res.backend,
-                        "formulation": plane_formulation, "rms": res.rms})
+                        "formulation": opts.plane_formulation, "rms": res.rms})
     field = plane_stress_field(mesh, pb, u)
     inner = ~np.asarray(mesh["boundary_vertex"], bool)
     metrics.update({"target_N_m": field["target"], "area_term_N_m": field["area_term"],
                     "boundary_term_N_m": field["boundary_term"],
-                    "max_abs_sigma_N_per_m": float(np.max(np.abs(np.r_[field["sigma1"][inner], field["sigma2"][inner]]))),
+                    "max_abs_sigma_N_per_m": float(np.abs(np.r_[field["sigma1"][inner],
+                                                                field["sigma2"][inner]]).max()),
                     "tension_fraction": float(np.sum(pb.area * np.maximum(field["sigma1"], 0) + pb.area *
                                                      np.maximum(field["sigma2"], 0)) /
                                               max(np.sum(pb.area * (np.abs(field["sigma1"]) + np.abs(field["sigma2"]))),
@@ -154,41 +174,39 @@ class FormStressOptimize(Node):
         "strip": Input("AiryStrip", "boundary Airy potential from the loads; required in plane mode", required=False),
     }
     outputs = {
-        "field": Output("StressField", "phi, Hessian, principal stresses sigma1 >= sigma2 (N/m) and directions, target"),
+        "field": Output("StressField",
+                        "phi, Hessian, principal stresses sigma1 >= sigma2 (N/m) and directions, target"),
         "history": Output("json", "{family: [RMS residual per iteration]} (Fig. 13), plus the target per round"),
     }
-    params = {**PLANE_PARAMS, **SHELL_PARAMS}
+    options = FormStressOptions
 
-    def run(self, ctx, mesh, boundary, strip=None, **params):
-        mode = params.pop("mode")
+    def run(self, ctx, mesh, boundary, strip=None, opts=None):
+        mode = opts.mode
         if mode == "auto":
             mode = "plane" if boundary.get("has_forces", False) else "shell"
-        plane_keys = set(PLANE_PARAMS) - {"mode"}
         if mode == "plane":
             if strip is None:
                 raise NodeError("plane mode needs the 'strip' input (connect AiryStrip.strip)", input="strip")
             if not boundary.get("has_forces", False):
                 raise NodeError("plane mode needs boundary forces (BoundaryInput 'forces')", input="boundary")
-            kw = {k: params[k] for k in plane_keys}
 
             def progress(k, info):
                 ctx.progress(f"iteration {k}", step=info.get("step"))
                 ctx.check_cancelled()
 
             try:
-                field, metrics, history = optimize_plane(mesh, boundary, strip, progress=progress, **kw)
+                field, metrics, history = optimize_plane(mesh, boundary, strip, opts, progress=progress)
             except (ValueError, RuntimeError, FloatingPointError) as e:
                 raise NodeError(f"plane optimization failed: {e}") from None
             metrics["mode"] = "plane"
             return {"field": field, "history": history}, metrics
-        shell_kw = {k: v for k, v in params.items() if k in SHELL_PARAMS}
 
         def sprogress(k, info):
             ctx.progress(f"iteration {k}", alpha=info.get("alpha"))
             ctx.check_cancelled()
 
         try:
-            field, metrics, history = optimize_shell(mesh, boundary, progress=sprogress, **shell_kw)
+            field, metrics, history = optimize_shell(mesh, boundary, opts, progress=sprogress)
         except ShellInputError as e:
             raise NodeError(str(e), param=e.param, input=e.input) from None
         except (ValueError, RuntimeError, FloatingPointError, np.linalg.LinAlgError) as e:

@@ -41,104 +41,126 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 
 from nodegraph.node import Param
+from nodegraph.options import declare_params, option
 from nodes.geometry.derivatives import fit_operators
 from nodes.geometry.mesh import edges as mesh_edges
 from nodes.geometry.mesh import vertex_areas
 from nodes.records import SUPPORT_FIXED, SUPPORT_NONE
 from nodes.solver import Constraint, Energy, Variables
 
-__all__ = ["PAPER_SETS", "SHELL_PARAMS", "G", "ShellInputError", "ShellProblem", "member_load", "optimize_shell",
-           "principal_frames"]
+__all__ = ["PAPER_SETS", "SHELL_PARAMS", "G", "ShellInputError", "ShellOptions", "ShellProblem", "member_load",
+           "optimize_shell", "principal_frames"]
 
 G = 9.81  #: gravity, m/s^2
 
 #: paper constraint sets, in the order of the residual table
 PAPER_SETS = ("C1", "C2", "C3", "C4", "C5", "C6", "C7", "C8")
 
-SHELL_PARAMS: dict[str, Param] = {
-    "panel_load_n_per_m2": Param("float", default=500.0, unit="N/m^2", min=0.0,
-                                 doc="panel weight per SURFACE area (the paper's rho*h*g; 0.5 kN/m^2 is a glass "
-                                     "roof); enters (10) as p*delta per plan area"),
-    "panel_density_kg_per_m3": Param("float", default=None, unit="kg/m^3", min=0.0,
-                                     doc="alternative to panel_load_n_per_m2: panel density rho (with "
-                                         "panel_thickness_m h, the load is rho h g per surface area)"),
-    "panel_thickness_m": Param("float", default=None, unit="m", min=0.0, doc="panel thickness h (see above)"),
-    "area_load_n_per_m2": Param("float", default=1000.0, unit="N/m^2", min=0.0,
-                                doc="further area load (maintenance, snow), per PLAN area unless "
-                                    "area_load_reference='surface'"),
-    "area_load_reference": Param("str", default="plan", choices=("plan", "surface"), unit="",
-                                 doc="whether area_load_n_per_m2 is per plan area (snow) or per surface area"),
-    "include_member_weight": Param("bool", default=True, unit="",
-                                   doc="add the fully stressed members' own weight mu(|l1|+|l2|)Delta to the load "
-                                       "(section 4.1 'constants')"),
-    "steel_density_kg_per_m3": Param("float", default=7850.0, unit="kg/m^3", min=0.0, doc="member density"),
-    "allowable_stress_pa": Param("float", default=235e6, unit="Pa", min=1.0,
-                                 doc="allowable member stress (|sigma_max| = |sigma_min|, Equ. (12))"),
-    "min_member_weight_n_per_m": Param("float", default=15.0, unit="N/m", min=0.0,
-                                       doc="with include_member_weight: weight per metre of the lightest member; the "
-                                           "members' weight per surface area in each principal direction is at least "
-                                           "min_member_weight_n_per_m / member_spacing_m (self-weight-only shells "
-                                           "get a real load)"),
-    "member_spacing_m": Param("float", default=1.25, unit="m", min=1e-3,
-                              doc="expected member spacing (the quad mesh's edge length, QuadExtract edge_length)"),
-    "align_curvature": Param("bool", default=True, unit="",
-                             doc="principal stress directions conjugate on the design surface (Equ. (9), C7)"),
-    "alignment_ramp_iterations": Param("int", default=20, unit="1", min=0, max=10000,
-                                       doc="continuation of the alignment weight: C7's weight grows geometrically from "
-                                           "1/100 of its value to its value over the first this many steps (0: off)"),
-    "alignment_continuation": Param("bool", default=False, unit="",
-                                    doc="with align_curvature: first optimize without (9), then switch (9) on from "
-                                        "that form (both within the max_iterations budget)"),
-    "align_boundary": Param("bool", default=False, unit="",
-                            doc="augmented C7: one principal stress direction tangent to the boundary"),
-    "handles": Param("array", default=None, unit="m",
-                     doc="[[x, y, z_target], ...]: pull the nearest vertex to height z_target (Fig. 8)"),
-    "handle_weight": Param("float", default=1.0, unit="1", min=0.0, doc="weight of the handle family"),
-    "reference_weight": Param("float", default=1e-4, unit="1", min=0.0,
-                              doc="weight of closeness of s to the initial (reference) surface"),
-    "target_weight": Param("float", default=1e-3, unit="1", min=0.0,
-                           doc="weight of the target functional (16) (Fig. 13: 1e-8 ... 1e-2)"),
-    "smoothness_weight": Param("float", default=1e-1, unit="1", min=0.0,
-                               doc="weight of the Taylor-fit residual (14) of phi on 1-ring edges (suppresses nodal "
-                                   "oscillations of phi that the fitted derivatives do not see)"),
-    "smoothness_s_weight": Param("float", default=1e-2, unit="1", min=0.0,
-                                 doc="weight of the Taylor-fit residual (14) of s on 1-ring edges (with 0.1 the form "
-                                     "flattened once the support heights were exact: ellipse 14.4 -> 40.4 MN m)"),
-    "weights": Param("json", default=None, unit="1",
-                     doc="optional per-family weights, e.g. {\"C7\": 1.0, \"C8\": 1.0, \"fixed_z\": 10.0} (defaults: 1, "
-                         "boundary families 10, C7 and C7_boundary 0.1: C7's stopping bound is alignment_tol)"),
-    "initial_rise_m": Param("float", default=None, unit="m",
-                            doc="rise added to the mesh's initial z as a Poisson bump vanishing on the supported "
-                                "boundary (default 0.15 x the smaller planform side; 0 keeps the mesh's z)"),
-    "irls_eps": Param("float", default=1e-4, unit="1", min=0.0,
-                      doc="IRLS regularizer epsilon of Equ. (15), in dimensionless stress^2"),
-    "max_iterations": Param("int", default=150, unit="1", min=0, max=10000,
-                            doc="budget of guided projection steps over all phases; the run stops earlier when the "
-                                "stopping rule holds (docs/shell.md 'Stopping rule') and warns when it did not"),
-    "soft_support_iterations": Param("int", default=40, unit="1", min=0, max=10000,
-                                     doc="at most this many first steps hold the fixed support heights softly (family "
-                                         "fixed_z, weight 10), then the heights are set exactly and eliminated from "
-                                         "the unknowns for the rest of the run; 0 holds them exactly from the start"),
-    "tol": Param("float", default=1e-3, unit="1", min=0.0,
-                 doc="stopping rule: every constraint family's RMS residual (dimensionless units, docs/shell.md) "
-                     "below tol ..."),
-    "alignment_tol": Param("float", default=1e-2, unit="1", min=0.0,
-                           doc="stopping rule: the RMS bound for the direction families C6 (eigenvectors), C7 and "
-                               "C7_boundary (alignment (9)) instead of tol; they only define the principal directions "
-                               "a_i, not the equilibrium or the target (C7 = 0.01 is about 1 deg of misalignment where "
-                               "the principal curvatures differ by 0.5/L; the metrics report the angles)"),
-    "target_rtol": Param("float", default=1e-3, unit="1", min=0.0,
-                         doc="... and the target (13) changed by less than target_rtol (relative, per unit step "
-                             "length) in each of the last two steps"),
-    "damping": Param("float", default=1e-3, unit="1", min=1e-8,
-                     doc="guided projection damping epsilon (the step minimizes ... + eps^2 |X - X_n|^2)"),
-    "fit_rings": Param("int", default=2, unit="1", min=1, max=4, doc="ring size of the derivative fits (14)"),
-}
+@dataclass(frozen=True)
+class ShellOptions:
+    """Settings of the shell problem (section 4.1): loads, alignment, energies and the stopping rule
+    (FormStressOptimize's shell-mode parameters)."""
+
+    panel_load_n_per_m2: float = option(500.0, unit="N/m^2", min=0.0,
+                                        doc="panel weight per SURFACE area (the paper's rho*h*g; 0.5 kN/m^2 is a "
+                                            "glass roof); enters (10) as p*delta per plan area")
+    panel_density_kg_per_m3: float | None = option(None, unit="kg/m^3", min=0.0,
+                                                   doc="alternative to panel_load_n_per_m2: panel density rho (with "
+                                                       "panel_thickness_m h, the load is rho h g per surface area)")
+    panel_thickness_m: float | None = option(None, unit="m", min=0.0,
+                                             doc="panel thickness h (see above)")
+    area_load_n_per_m2: float = option(1000.0, unit="N/m^2", min=0.0,
+                                       doc="further area load (maintenance, snow), per PLAN area unless "
+                                           "area_load_reference='surface'")
+    area_load_reference: str = option("plan", choices=("plan", "surface"),
+                                      doc="whether area_load_n_per_m2 is per plan area (snow) or per surface area")
+    include_member_weight: bool = option(True,
+                                         doc="add the fully stressed members' own weight mu(|l1|+|l2|)Delta to the "
+                                             "load (section 4.1 'constants')")
+    steel_density_kg_per_m3: float = option(7850.0, unit="kg/m^3", min=0.0,
+                                            doc="member density")
+    allowable_stress_pa: float = option(235000000.0, unit="Pa", min=1.0,
+                                        doc="allowable member stress (|sigma_max| = |sigma_min|, Equ. (12))")
+    min_member_weight_n_per_m: float = option(15.0, unit="N/m", min=0.0,
+                                              doc="with include_member_weight: weight per metre of the lightest "
+                                                  "member; the members' weight per surface area in each principal "
+                                                  "direction is at least min_member_weight_n_per_m / "
+                                                  "member_spacing_m (self-weight-only shells get a real load)")
+    member_spacing_m: float = option(1.25, unit="m", min=0.001,
+                                     doc="expected member spacing (the quad mesh's edge length, QuadExtract "
+                                         "edge_length)")
+    align_curvature: bool = option(True,
+                                   doc="principal stress directions conjugate on the design surface (Equ. (9), C7)")
+    alignment_ramp_iterations: int = option(20, unit="1", min=0, max=10000,
+                                            doc="continuation of the alignment weight: C7's weight grows "
+                                                "geometrically from 1/100 of its value to its value over the first "
+                                                "this many steps (0: off)")
+    alignment_continuation: bool = option(False,
+                                          doc="with align_curvature: first optimize without (9), then switch (9) on "
+                                              "from that form (both within the max_iterations budget)")
+    align_boundary: bool = option(False,
+                                  doc="augmented C7: one principal stress direction tangent to the boundary")
+    handles: list | None = option(None, type="array", unit="m",
+                                  doc="[[x, y, z_target], ...]: pull the nearest vertex to height z_target (Fig. 8)")
+    handle_weight: float = option(1.0, unit="1", min=0.0,
+                                  doc="weight of the handle family")
+    reference_weight: float = option(0.0001, unit="1", min=0.0,
+                                     doc="weight of closeness of s to the initial (reference) surface")
+    target_weight: float = option(0.001, unit="1", min=0.0,
+                                  doc="weight of the target functional (16) (Fig. 13: 1e-8 ... 1e-2)")
+    smoothness_weight: float = option(0.1, unit="1", min=0.0,
+                                      doc="weight of the Taylor-fit residual (14) of phi on 1-ring edges "
+                                          "(suppresses nodal oscillations of phi that the fitted derivatives do not "
+                                          "see)")
+    smoothness_s_weight: float = option(0.01, unit="1", min=0.0,
+                                        doc="weight of the Taylor-fit residual (14) of s on 1-ring edges (with 0.1 "
+                                            "the form flattened once the support heights were exact: ellipse 14.4 "
+                                            "-> 40.4 MN m)")
+    weights: dict | None = option(None, type="json", unit="1",
+                                  doc="optional per-family weights, e.g. {\"C7\": 1.0, \"C8\": 1.0, \"fixed_z\": "
+                                      "10.0} (defaults: 1, boundary families 10, C7 and C7_boundary 0.1: C7's "
+                                      "stopping bound is alignment_tol)")
+    initial_rise_m: float | None = option(None, unit="m",
+                                          doc="rise added to the mesh's initial z as a Poisson bump vanishing on "
+                                              "the supported boundary (default 0.15 x the smaller planform side; 0 "
+                                              "keeps the mesh's z)")
+    irls_eps: float = option(0.0001, unit="1", min=0.0,
+                             doc="IRLS regularizer epsilon of Equ. (15), in dimensionless stress^2")
+    max_iterations: int = option(150, unit="1", min=0, max=10000,
+                                 doc="budget of guided projection steps over all phases; the run stops earlier when "
+                                     "the stopping rule holds (docs/shell.md 'Stopping rule') and warns when it did "
+                                     "not")
+    soft_support_iterations: int = option(40, unit="1", min=0, max=10000,
+                                          doc="at most this many first steps hold the fixed support heights softly "
+                                              "(family fixed_z, weight 10), then the heights are set exactly and "
+                                              "eliminated from the unknowns for the rest of the run; 0 holds them "
+                                              "exactly from the start")
+    tol: float = option(0.001, unit="1", min=0.0,
+                        doc="stopping rule: every constraint family's RMS residual (dimensionless units, "
+                            "docs/shell.md) below tol ...")
+    alignment_tol: float = option(0.01, unit="1", min=0.0,
+                                  doc="stopping rule: the RMS bound for the direction families C6 (eigenvectors), "
+                                      "C7 and C7_boundary (alignment (9)) instead of tol; they only define the "
+                                      "principal directions a_i, not the equilibrium or the target (C7 = 0.01 is "
+                                      "about 1 deg of misalignment where the principal curvatures differ by 0.5/L; "
+                                      "the metrics report the angles)")
+    target_rtol: float = option(0.001, unit="1", min=0.0,
+                                doc="... and the target (13) changed by less than target_rtol (relative, per unit "
+                                    "step length) in each of the last two steps")
+    damping: float = option(0.001, unit="1", min=1e-08,
+                            doc="guided projection damping epsilon (the step minimizes ... + eps^2 |X - X_n|^2)")
+    fit_rings: int = option(2, unit="1", min=1, max=4,
+                            doc="ring size of the derivative fits (14)")
+
+
+#: the shell-mode parameters as node parameter declarations (generated from :class:`ShellOptions`)
+SHELL_PARAMS: dict[str, Param] = declare_params(ShellOptions)
 
 DEFAULT_WEIGHTS = {"C1": 1.0, "C2": 1.0, "C4": 1.0, "C5": 1.0, "C6": 1.0, "C7": 0.1, "C7_boundary": 0.1,
                    "C8": 1.0, "fixed_z": 10.0, "free_edge": 10.0, "pin_phi": 10.0}
@@ -245,16 +267,7 @@ def member_load(sigma1, sigma2, mu, w_min, eps):
 class ShellProblem:
     """The dimensionless shell problem on one mesh: operators, index sets, loads, variables and families."""
 
-    def __init__(self, mesh: dict, boundary: dict, *, panel_load_n_per_m2=500.0, panel_density_kg_per_m3=None,
-                 panel_thickness_m=None, area_load_n_per_m2=1000.0, area_load_reference="plan",
-                 include_member_weight=True, steel_density_kg_per_m3=7850.0, allowable_stress_pa=235e6,
-                 min_member_weight_n_per_m=15.0, member_spacing_m=1.25, align_curvature=True,
-                 alignment_ramp_iterations=20,
-                 alignment_continuation=False, align_boundary=False, handles=None, handle_weight=1.0,
-                 reference_weight=1e-4, target_weight=1e-3, smoothness_weight=1e-1, smoothness_s_weight=1e-2,
-                 weights=None,
-                 initial_rise_m=None, irls_eps=1e-4, max_iterations=150, soft_support_iterations=40, tol=1e-3,
-                 alignment_tol=1e-2, target_rtol=1e-3, damping=1e-3, fit_rings=2):
+    def __init__(self, mesh: dict, boundary: dict, opts: ShellOptions = ShellOptions()):
         V = np.asarray(mesh["V"], dtype=np.float64)
         F = np.asarray(mesh["F"], dtype=np.int64)
         self.n = len(V)
@@ -272,40 +285,44 @@ class ShellProblem:
             raise ShellInputError("the shell has no supported boundary edge (BoundaryInput support 'fixed' or "
                                   "'free_z' on at least one edge): vertical loads cannot be carried", input="boundary")
         # --- loads (Equ. (10)): Fbar = q_plan + p_surf delta + mu delta (|sigma1| + |sigma2|), N/m^2
-        if (panel_density_kg_per_m3 is None) != (panel_thickness_m is None):
+        if (opts.panel_density_kg_per_m3 is None) != (opts.panel_thickness_m is None):
             raise ShellInputError("give both panel_density_kg_per_m3 and panel_thickness_m, or neither",
-                                  param="panel_density_kg_per_m3" if panel_density_kg_per_m3 is None else
+                                  param="panel_density_kg_per_m3" if opts.panel_density_kg_per_m3 is None else
                                   "panel_thickness_m")
-        if panel_density_kg_per_m3 is not None:
-            panel_load_n_per_m2 = float(panel_density_kg_per_m3) * float(panel_thickness_m) * G
-        q_plan = float(area_load_n_per_m2) if area_load_reference == "plan" else 0.0
-        p_surf = float(panel_load_n_per_m2) + (float(area_load_n_per_m2) if area_load_reference == "surface"
-                                               else 0.0)
+        panel_load = float(opts.panel_load_n_per_m2)
+        if opts.panel_density_kg_per_m3 is not None:
+            panel_load = float(opts.panel_density_kg_per_m3) * float(opts.panel_thickness_m) * G
+        area_load = float(opts.area_load_n_per_m2)
+        q_plan = area_load if opts.area_load_reference == "plan" else 0.0
+        p_surf = panel_load + (area_load if opts.area_load_reference == "surface" else 0.0)
         self.q_plan_si, self.p_surf_si = q_plan, p_surf
-        self.mu_si = G * float(steel_density_kg_per_m3) / float(allowable_stress_pa) if include_member_weight else 0.0
+        weigh = bool(opts.include_member_weight)
+        self.mu_si = G * float(opts.steel_density_kg_per_m3) / float(opts.allowable_stress_pa) if weigh else 0.0
         # the lightest members' weight per surface area and principal direction (N/m^2)
-        self.w_min_si = float(min_member_weight_n_per_m) / float(member_spacing_m) if include_member_weight else 0.0
+        self.w_min_si = float(opts.min_member_weight_n_per_m) / float(opts.member_spacing_m) if weigh else 0.0
         self.q_ref = q_plan + p_surf + 2.0 * self.w_min_si
         if not (math.isfinite(self.q_ref) and self.q_ref > 0.0):
             raise ShellInputError(
                 "the shell carries no load: panel_load_n_per_m2, area_load_n_per_m2 and the members' minimum weight "
                 "(include_member_weight with min_member_weight_n_per_m > 0) are all zero", param="area_load_n_per_m2")
         self.sigma_ref = self.q_ref * self.L  # N/m
-        self.rho_steel, self.f_allow = float(steel_density_kg_per_m3), float(allowable_stress_pa)
+        self.rho_steel, self.f_allow = float(opts.steel_density_kg_per_m3), float(opts.allowable_stress_pa)
         self.q_hat, self.p_hat = q_plan / self.q_ref, p_surf / self.q_ref
         self.mu_hat = self.mu_si * self.L
         self.w_min_hat = self.w_min_si / self.q_ref
-        self.align_curvature, self.align_boundary = bool(align_curvature), bool(align_boundary)
-        self.alignment_continuation = bool(alignment_continuation)
-        self.damping = float(damping)
-        self.alignment_ramp_iterations = int(alignment_ramp_iterations)
-        self.max_iterations, self.soft_support_iterations = int(max_iterations), int(soft_support_iterations)
-        self.reference_weight, self.target_weight = float(reference_weight), float(target_weight)
-        self.smoothness_weight, self.handle_weight = float(smoothness_weight), float(handle_weight)
-        self.irls_eps = float(irls_eps)
-        self.tol, self.target_rtol, self.alignment_tol = float(tol), float(target_rtol), float(alignment_tol)
+        self.align_curvature, self.align_boundary = bool(opts.align_curvature), bool(opts.align_boundary)
+        self.alignment_continuation = bool(opts.alignment_continuation)
+        self.damping = float(opts.damping)
+        self.alignment_ramp_iterations = int(opts.alignment_ramp_iterations)
+        self.max_iterations = int(opts.max_iterations)
+        self.soft_support_iterations = int(opts.soft_support_iterations)
+        self.reference_weight, self.target_weight = float(opts.reference_weight), float(opts.target_weight)
+        self.smoothness_weight, self.handle_weight = float(opts.smoothness_weight), float(opts.handle_weight)
+        self.irls_eps = float(opts.irls_eps)
+        self.tol, self.target_rtol = float(opts.tol), float(opts.target_rtol)
+        self.alignment_tol = float(opts.alignment_tol)
         self.w = dict(DEFAULT_WEIGHTS)
-        for k, v in (weights or {}).items():
+        for k, v in (opts.weights or {}).items():
             if k not in DEFAULT_WEIGHTS and k not in ("target", "reference", "smoothness", "smoothness_s",
                                                       "smoothness_phi", "handles"):
                 raise ShellInputError(f"unknown weight key {k!r}; known: {sorted(DEFAULT_WEIGHTS)} + target, "
@@ -315,18 +332,19 @@ class ShellProblem:
         self.reference_weight = float(self.w.pop("reference", self.reference_weight))
         sm = self.w.pop("smoothness", None)  # both fields; smoothness_s / smoothness_phi one of them
         self.smoothness_weight = float(sm) if sm is not None else self.smoothness_weight
-        self.smoothness_s_weight = float(self.w.pop("smoothness_s", sm if sm is not None else smoothness_s_weight))
+        s_default = sm if sm is not None else opts.smoothness_s_weight
+        self.smoothness_s_weight = float(self.w.pop("smoothness_s", s_default))
         self.smoothness_phi_weight = float(self.w.pop("smoothness_phi", self.smoothness_weight))
         self.handle_weight = float(self.w.pop("handles", self.handle_weight))
         # --- geometry
         self.A = vertex_areas(self.V2, F)  # dimensionless plan areas of influence (Equ. (16))
-        self.D = fit_operators(self.V2, F, degree=2, rings=int(fit_rings))
+        self.D = fit_operators(self.V2, F, degree=2, rings=int(opts.fit_rings))
         self.eq_idx = np.flatnonzero(support <= SUPPORT_NONE)  # interior (-1) and unsupported boundary (0)
         self.fixed_idx = np.flatnonzero(support == SUPPORT_FIXED)
         self.c7_idx = np.arange(self.n)
         self._boundary_tangents(mesh, boundary)
-        self.handle_idx, self.handle_z = self._handles(handles)
-        self.s_ref = self._initial_surface(initial_rise_m)
+        self.handle_idx, self.handle_z = self._handles(opts.handles)
+        self.s_ref = self._initial_surface(opts.initial_rise_m)
 
     def family_tol(self, name: str) -> float:
         """RMS bound of a family in the stopping rule: alignment_tol for the direction families, tol otherwise."""
@@ -746,10 +764,10 @@ class ShellProblem:
         return table
 
 
-def optimize_shell(mesh: dict, boundary: dict, *, progress=None, **shell_params):
+def optimize_shell(mesh: dict, boundary: dict, opts: ShellOptions = ShellOptions(), *, progress=None):
     """Section 4.1 form + stress optimization. Returns (StressField dict, metrics dict, history dict).
 
-    ``mesh``: TriMesh record; ``boundary``: Boundary record; ``shell_params``: see :data:`SHELL_PARAMS`.
+    ``mesh``: TriMesh record; ``boundary``: Boundary record; ``opts``: :class:`ShellOptions`.
     ``progress(k, info)`` is called after each guided projection step. History: {family: [rms per iteration]}.
 
     Phases (all within ``max_iterations`` steps; docs/shell.md 'Stopping rule and step control'):
@@ -761,13 +779,8 @@ def optimize_shell(mesh: dict, boundary: dict, *, progress=None, **shell_params)
 
     With ``alignment_continuation`` a first phase without (9) comes before these.
     """
-    params = {k: p.default for k, p in SHELL_PARAMS.items()}
-    unknown = set(shell_params) - set(SHELL_PARAMS)
-    if unknown:
-        raise ShellInputError(f"unknown shell parameters {sorted(unknown)}")
-    params.update(shell_params)
     t0 = time.perf_counter()
-    prob = ShellProblem(mesh, boundary, **params)
+    prob = ShellProblem(mesh, boundary, opts)
     var = prob.variables()
     cons, en = prob.families()
     t_setup = time.perf_counter() - t0
@@ -932,7 +945,7 @@ class _StepSolver:
     def _analyze_pattern(self, A):
         """Masks and target positions of A's stored entries (CSR, canonical) in the blocks A_aa, A_uu, A_ua; kept
         while A's sparsity pattern stays the same (it does within a phase)."""
-        n, na = self.n, self.na
+        na = self.na
         i = np.repeat(np.arange(A.shape[0]), np.diff(A.indptr))
         j = A.indices
         ai, aj = self.aux[i], self.aux[j]

@@ -11,7 +11,7 @@ import numpy as np
 from nodes.boundary import make_boundary, triangulate_domain
 
 from .check import lumped_loads, weak_equilibrium
-from .shell import SHELL_PARAMS, G, member_load, optimize_shell
+from .shell import SHELL_PARAMS, G, ShellOptions, member_load, optimize_shell
 
 __all__ = ["CASES", "EXAMPLES", "GRAPHS_DIR", "field_loads", "load_example", "run_case", "run_example"]
 
@@ -53,7 +53,7 @@ def run_example(name: str, target_vertices: int | None = None, **overrides):
     """Optimize an example; returns (field, metrics, history, weak-equilibrium check dict)."""
     b, m, params = load_example(name, target_vertices)
     params.update(overrides)
-    field, metrics, hist = optimize_shell(m, b, **params)
+    field, metrics, hist = optimize_shell(m, b, ShellOptions(**params))
     chk = weak_equilibrium(field["V"], field["F"], field["phi"], field_loads(field, params), field["boundary_vertex"],
                            b["polygon"])
     return field, metrics, hist, chk
@@ -87,7 +87,7 @@ def run_case(name: str, target_vertices: int = 1000, **overrides):
     m = triangulate_domain(b, target_vertices=target_vertices)
     params = dict(CASE_PARAMS)
     params.update(overrides)
-    field, metrics, _ = optimize_shell(m, b, **params)
+    field, metrics, _ = optimize_shell(m, b, ShellOptions(**params))
     return field, metrics, b, m
 
 

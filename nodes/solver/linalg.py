@@ -30,6 +30,7 @@ from contextlib import contextmanager
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+
 from nodegraph.fingerprint import register_environment
 
 __all__ = ["Backend", "BandedBackend", "CholmodBackend", "SpluBackend", "cholmod_available",
