@@ -392,7 +392,8 @@ def main(argv=None):
         rs, _ = ratio(r, "mass_stress")
         rf, _ = ratio(r, "sum_fl")
         follows = r["misalignment_deg"] <= MISALIGNED_DEG
-        use = r["valid"] and a["valid"] and r["near"] and a["near"] and not follows and r["design_ok"] and a["design_ok"]
+        use = (r["valid"] and a["valid"] and r["near"] and a["near"] and not follows
+               and r["design_ok"] and a["design_ok"])
         why = "counted" if use else ("not counted: " + ", ".join(
             t for t, c in ((f"B misses planarity < 0.5 %/0.1 % or residual < {MAX_RESIDUAL_COUNTED:g}", not r["valid"]),
                            ("A misses the planarity/residual gate or its shell optimization max RMS >= 0.01",

@@ -426,7 +426,8 @@ def failure_kinds(shells: list[dict], trusses: list[dict]) -> str:
         if not d["converged"]:
             sh["not converged"] += 1
             sh["  of which warned"] += bool(d["warnings"])
-            sh["  of which a family above its bound"] += bool(d.get("feasible_excess") is None or d["feasible_excess"] > 1.0)
+            excess = d.get("feasible_excess")
+            sh["  of which a family above its bound"] += bool(excess is None or excess > 1.0)
         if d["z_error_m"] is not None and d["z_error_m"] > 1e-3:
             sh["support height error > 1 mm"] += 1
         if r.get("long") and r.get("ratio") is None:
