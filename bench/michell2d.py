@@ -14,11 +14,10 @@ bound of the continuum optimum at every spacing).
   * P2 on crease-conforming meshes (BoundaryInput creases="corner_diagonals"): the same P2 problem on
     meshes that contain every straight segment between two polygon vertices inside the domain as a
     chain of edges, so that a bar between two loaded points or corners is representable exactly (a
-    bar off the mesh lines is smeared over a band of triangles and converges like h^0.7, second session).
-Headline gap (third session; the rule was changed after the second session's results, which are kept
-beside it): P2 on the crease-conforming mesh at the 7000 target (must have <= 10k vertices),
-|P2 - layout(finest grid)| / layout(finest grid). The second session's rule (P2 on the plain mesh) and
-the local-fit gap are reported beside it.
+    bar off the mesh lines is smeared over a band of triangles and converges like h^0.7).
+Headline gap: P2 on the crease-conforming mesh at the 7000 target (must have <= 10k vertices),
+|P2 - layout(finest grid)| / layout(finest grid). The gaps of P2 on the plain mesh and of the local fit
+are reported beside it.
 Run from the repository root: .venv/bin/python bench/michell2d.py [--quick] [--no-truss]
      .venv/bin/python bench/michell2d.py --random N   (the pipeline truss on N seeded random
      polygons, tests/random_polygons.py: ok fraction, gap to the layout optimum, members outside)

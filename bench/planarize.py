@@ -18,9 +18,9 @@ the optimized pipeline"): graphs/demo.json (= shell_square), shell_freeform, she
 shell_rect_two_edges run up to Planarize (sizing, FEM, USD dropped; the engine's cache), Planarize's
 ``mean_movement_rel`` reported in three variants: ``graph`` = the Planarize parameters as the graphs set
 them (the headline: first row and the faces around the singular vertices triangulated, distance on the
-vertices only with the proximal step; docs/planarize.md "Mesh movement, third round"); ``node defaults`` =
+vertices only with the proximal step; docs/planarize.md "Mesh movement"); ``node defaults`` =
 those five parameters removed (quad panels everywhere, the default projection); ``first row split`` = node
-defaults + ``split_boundary_cells="supported"`` (the second round's figure). ``PLANARIZE_BENCH_NO_GRAPHS=1``
+defaults + ``split_boundary_cells="supported"``. ``PLANARIZE_BENCH_NO_GRAPHS=1``
 skips them.
 
 Planarity (ours and igl's, same metric: distance between the diagonal lines / mean edge length, over
