@@ -43,15 +43,21 @@ def results():
     return out
 
 
-@pytest.mark.parametrize("name", list(CASES))
-def test_quality_targets(results, name):
-    mesh, m = results[name][3:]
+def assert_quality_targets(m: dict) -> None:
+    """QuadExtract's quality goals on its metrics: quads, no flips, regular away from singularities, right
+    angles, aligned with the field, edge length on target."""
     assert m["interior_quad_fraction"] >= 0.98
     assert m["n_flipped"] == 0 and m["n_degenerate"] == 0
     assert m["n_irregular_away_from_singularities"] == 0
     assert m["mean_corner_deviation_deg"] < 4.0
     assert m["mean_misalignment_deg"] < 2.0
     assert abs(m["median_edge_length_over_target"] - 1) < 0.10
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_quality_targets(results, name):
+    mesh, m = results[name][3:]
+    assert_quality_targets(m)
     # faces counter-clockwise seen from +z
     assert np.all(M.signed_areas_xy(mesh["V"], mesh["face_vertices"], mesh["face_offsets"]) > 0)
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_quad import assert_quality_targets
 
 from nodegraph.testing import run_node
 from nodes.formstress import shell_examples
@@ -24,12 +25,7 @@ def test_shell_square_quad_mesh(shell_square):
     ell = 1.5  # m, on a 20 m square
     out2, m = run_node(QuadExtract, inputs={"cross": out["cross"], "boundary": boundary}, params={"edge_length": ell})
     mesh = out2["mesh"]
-    assert m["interior_quad_fraction"] >= 0.98
-    assert m["n_flipped"] == 0 and m["n_degenerate"] == 0
-    assert m["n_irregular_away_from_singularities"] == 0
-    assert m["mean_corner_deviation_deg"] < 4.0
-    assert m["mean_misalignment_deg"] < 2.0
-    assert abs(m["median_edge_length_over_target"] - 1) < 0.10
+    assert_quality_targets(m)
     # the optimized surface aligns stress and curvature directions: quads are nearly planar
     assert m["planarity_mean"] < 0.01
     # vertices lie on the design surface: z interpolated from the triangle mesh, within its own range
