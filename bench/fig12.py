@@ -94,7 +94,7 @@ from nodes.quad.crossfield import cross_field
 from nodes.quad.extract import lift_to_surface
 from nodes.quad.quadmesh import QuadExtractOptions, quad_extract
 from nodes.sections import buckling_reduction, chs_properties
-from nodes.sizing import catalogue_for, size_iterative
+from nodes.sizing import MemberSizingOptions, catalogue_for, size_iterative
 
 G = 9.81
 PANEL, AREA = 500.0, 1000.0          # N/m^2 per surface area
@@ -194,7 +194,8 @@ def evaluate(label, mesh, boundary, design, cross):
     for attempt in range(2):
         p, s = build_structure(mesh, boundary, design, w, label)
         chk = independent_checks(p, w)
-        st = size_iterative(s, displacement_limit_ratio=1e-9)       # limit = 1e9 span: stress (+ stability) only
+        # limit = 1e9 span: stress (+ stability) only
+        st = size_iterative(s, MemberSizingOptions(displacement_limit_ratio=1e-9))
         sd = size_iterative(s)                                       # + displacement <= span / 300
         w_sized = sd["total_mass_kg"] * G / chk["length"]
         if attempt == 1 or abs(w_sized - w) <= 0.1 * w:
@@ -203,8 +204,8 @@ def evaluate(label, mesh, boundary, design, cross):
     r_st, r_sd = frame_check(s, st), frame_check(s, sd)
     # diagnostic (not in the headline): the same loops without flexural buckling (L_cr = 1 um gives chi = 1),
     # the literal reading of "maximum allowable stresses", to measure how much buckling compresses the ratio
-    nb_st = size_iterative(s, displacement_limit_ratio=1e-9, buckling_length=1e-6, stability=False)
-    nb_sd = size_iterative(s, buckling_length=1e-6, stability=False)
+    nb_st = size_iterative(s, MemberSizingOptions(displacement_limit_ratio=1e-9, buckling_length=1e-6, stability=False))
+    nb_sd = size_iterative(s, MemberSizingOptions(buckling_length=1e-6, stability=False))
     info = p["info"]
     E = s["edges"]
     inner = ~np.asarray(mesh["boundary_vertex"], bool)[E].all(axis=1)

@@ -35,13 +35,15 @@ found by inverse iteration on the regularized matrix and named in :class:`Mechan
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from nodegraph.errors import NodeError
-from nodegraph.node import Input, Node, Output, Param
+from nodegraph.node import Input, Node, Output
+from nodegraph.options import option
 from nodes.geometry.mesh import polygon_areas as face_areas
 
 from . import records  # noqa: F401  (registers the record port types)
@@ -65,7 +67,10 @@ __all__ = [
     "member_axes",
     "plan_area",
     "solve_frame",
-    "stability_params",
+    "DESIGN_OPTION_SPECS",
+    "FEMCheckOptions",
+    "design_kwargs",
+    "design_option",
     "structure_load_cases",
     "support_dofs",
     "vertex_area_loads",
@@ -245,8 +250,8 @@ def assemble_frame(V, edges, sections: dict) -> dict:
         m = len(L)
         sec = {x: np.broadcast_to(np.asarray(sections[x], dtype=np.float64), (m,))[stub]
                for x in ("A", "Iy", "Iz", "J", "E", "G")}
-        k[stub] = stub_stiffness(L[stub], 0.1 * STUB_REL * float(np.median(L)), sec["A"], sec["Iy"], sec["Iz"], sec["J"],
-                                 sec["E"], sec["G"])
+        k[stub] = stub_stiffness(L[stub], 0.1 * STUB_REL * float(np.median(L)), sec["A"], sec["Iy"], sec["Iz"],
+                                 sec["J"], sec["E"], sec["G"])
     T = _transform(R)
     Ke = np.einsum("eji,ejk,ekl->eil", T, k, T, optimize=True)
     dofs = (6 * edges[:, :, None] + np.arange(6)[None, None, :]).reshape(-1, 12)
@@ -429,7 +434,6 @@ def solve_frame(V, edges, sections: dict, supports, loads, member_loads=None, so
     nc = P.shape[0]
     q = np.zeros((nc, m, 3)) if member_loads is None else np.broadcast_to(
         np.asarray(member_loads, dtype=np.float64).reshape(-1, m, 3), (nc, m, 3))
-    supports = np.asarray(supports, dtype=bool).reshape(nv, 6)
 
     asm = assemble_frame(V, edges, sections)
     L, R, T, k, dofs = asm["L"], asm["R"], asm["T"], asm["k_local"], asm["dofs"]
@@ -439,15 +443,7 @@ def solve_frame(V, edges, sections: dict, supports, loads, member_loads=None, so
         f_eq_loc = f_eq_loc + prestress_loads_local(initial_axial_force, nc, m)
     f_eq_glob = np.einsum("eji,cej->cei", T, f_eq_loc)                 # T^T f
     F = P.reshape(nc, -1) + _scatter(dofs, f_eq_glob, 6 * nv)
-
-    used = np.zeros(nv, dtype=bool)
-    used[edges.ravel()] = True
-    if np.any(~used):
-        loaded = np.flatnonzero(~used & np.any(P != 0, axis=(0, 2)))
-        if loaded.size:
-            raise MechanismError(f"loaded vertices not connected to any member: {loaded[:20].tolist()}", loaded)
-    restrained = supports.copy()
-    restrained[~used] = True
+    restrained = _restrained_dofs(edges, supports, P)
     free = np.flatnonzero(~restrained.ravel())
     t1 = time.perf_counter()
     solve_loads, used_solver = factor_free(asm["K"], free, solver)
@@ -460,7 +456,41 @@ def solve_frame(V, edges, sections: dict, supports, loads, member_loads=None, so
     reactions = (_scatter(dofs, f_glob, 6 * nv) - P.reshape(nc, -1)).reshape(nc, nv, 6)
     reactions[np.broadcast_to(~restrained[None], reactions.shape)] = 0.0
 
-    # energy split (exact, see module docstring)
+    energy, frac, work = _energy_split(sections, k, ul, q_loc, L, P.reshape(nc, -1), U, f_eq_loc)
+    t3 = time.perf_counter()
+    out = {
+        "u": U.reshape(nc, nv, 6), "end_forces": f_loc, "end_forces_global": f_glob, "reactions": reactions,
+        "axial_force": 0.5 * (N_i + N_j), "axial_force_end": N_end, "moment_max": M_max,
+        "energy": energy, "axial_energy_fraction": frac, "work": work, "L": L, "stub": asm["stub"], "R": R,
+        "n_free_dof": len(free), "solver": used_solver, "solve_loads": solve_loads, "k_local": k, "T": T,
+        "dofs": dofs, "K": asm["K"], "free": free, "F": F, "q_local": q_loc, "f_eq_local": f_eq_loc,
+        "time_assemble_s": t1 - t0, "time_solve_s": t2 - t1, "time_post_s": t3 - t2,
+    }
+    out["single_case"] = single
+    return out
+
+
+def _restrained_dofs(edges, supports, P) -> np.ndarray:
+    """(nv,6) bool: the supported DOFs and every DOF of the vertices no member uses (which must carry no
+    load ``P`` (nc,nv,6): else :class:`MechanismError`)."""
+    nv = P.shape[1]
+    supports = np.asarray(supports, dtype=bool).reshape(nv, 6)
+    used = np.zeros(nv, dtype=bool)
+    used[edges.ravel()] = True
+    if np.any(~used):
+        loaded = np.flatnonzero(~used & np.any(P != 0, axis=(0, 2)))
+        if loaded.size:
+            raise MechanismError(f"loaded vertices not connected to any member: {loaded[:20].tolist()}", loaded)
+    restrained = supports.copy()
+    restrained[~used] = True
+    return restrained
+
+
+def _energy_split(sections: dict, k, ul, q_loc, L, P, U, f_eq_loc):
+    """Exact energy split (module docstring): ``energy`` (nc,m,3) axial, bending, torsion (J) from the local
+    matrices ``k``, local displacements ``ul`` and local uniform loads ``q_loc``; the axial fraction (nc,)
+    and 1/2 the external work (nc,) of the nodal loads ``P`` (nc, 6 nv) and the distributed loads."""
+    m = L.shape[0]
     E = np.broadcast_to(np.asarray(sections["E"], dtype=np.float64), (m,))
     A = np.asarray(sections["A"], dtype=np.float64)
     Iy = np.asarray(sections["Iy"], dtype=np.float64)
@@ -476,20 +506,9 @@ def solve_frame(V, edges, sections: dict, supports, loads, member_loads=None, so
     tot = energy.sum(axis=(1, 2))
     frac = np.where(tot > 0, energy[..., 0].sum(axis=1) / np.where(tot > 0, tot, 1.0), np.nan)
     # 1/2 external work: nodal loads, consistent loads, and the local part of the distributed loads
-    work = 0.5 * np.einsum("cd,cd->c", P.reshape(nc, -1), U) + 0.5 * np.einsum("cei,cei->c", f_eq_loc, ul) \
+    work = 0.5 * np.einsum("cd,cd->c", P, U) + 0.5 * np.einsum("cei,cei->c", f_eq_loc, ul) \
         + (q_loc[..., 0] ** 2 * L**3 / (24 * E * A)).sum(axis=1) + e_bq.sum(axis=1)
-
-    t3 = time.perf_counter()
-    out = {
-        "u": U.reshape(nc, nv, 6), "end_forces": f_loc, "end_forces_global": f_glob, "reactions": reactions,
-        "axial_force": 0.5 * (N_i + N_j), "axial_force_end": N_end, "moment_max": M_max,
-        "energy": energy, "axial_energy_fraction": frac, "work": work, "L": L, "stub": asm["stub"], "R": R,
-        "n_free_dof": len(free), "solver": used_solver, "solve_loads": solve_loads, "k_local": k, "T": T,
-        "dofs": dofs, "K": asm["K"], "free": free, "F": F, "q_local": q_loc, "f_eq_local": f_eq_loc,
-        "time_assemble_s": t1 - t0, "time_solve_s": t2 - t1, "time_post_s": t3 - t2,
-    }
-    out["single_case"] = single
-    return out
+    return energy, frac, work
 
 
 # ------------------------------------------------------------------------------------------------
@@ -534,7 +553,8 @@ def frame_sections(sizing: dict, lengths: np.ndarray) -> dict:
     f_y = float(sizing["f_y"])
     cls = section_class(p["d_over_t"], f_y)
     bl = sizing.get("buckling_length")
-    L_cr = np.asarray(lengths, dtype=np.float64) if bl is None else np.broadcast_to(np.asarray(bl, dtype=np.float64), (m,))
+    L_cr = (np.asarray(lengths, dtype=np.float64) if bl is None
+            else np.broadcast_to(np.asarray(bl, dtype=np.float64), (m,)))
     alpha = np.broadcast_to(np.asarray(sizing.get("imperfection_alpha", 0.21), dtype=np.float64), (m,))
     return {"A": p["A"], "Iy": p["I"], "Iz": p["I"], "J": p["I_t"], "E": float(sizing["E"]), "G": float(sizing["G"]),
             "W": bending_modulus(p["W_pl"], p["W_el"], cls), "i": p["i"], "class": cls, "L_cr": L_cr,
@@ -644,49 +664,96 @@ def frame_check(structure: dict, sizing: dict, *, support_condition: str = "pinn
 # ------------------------------------------------------------------------------------------------
 LOAD_CASES_DOC = ("list of load cases, each a dict with optional keys name, self_weight (factor, default 1), "
                   "area_load (factor on the structure's area load, default 1), extra_area_load_n_per_m2 (N/m^2), "
-                  "vertex_load (factor on the structure's vertex_load, default 0), point_loads ([[vertex, fx, fy, fz], ...] N); "
+                  "vertex_load (factor on the structure's vertex_load, default 0), "
+                  "point_loads ([[vertex, fx, fy, fz], ...] N); "
                   "default: one case 'dead' = self-weight + area load. Case 0 is the 'standard load case' whose "
                   "displacements, forces and energy split are reported.")
 
 
-STABILITY_PARAMS_DOC = {
-    "combinations": "list of load combinations {name, type: 'ULS'|'SLS', factors: {case: factor}}; the basic cases "
-                    "are G (member self-weight + panels), Q (variable area load), Q_x_low, Q_x_high, Q_y_low, "
-                    "Q_y_high (Q on one half of the plan) and the load_cases; default: EN 1990 6.10 "
-                    "gamma_G G + gamma_Q Q on the full plan and on each half, and SLS G + Q",
+#: the design parameters FEMCheck and MemberSizing share (load combinations, stability design): the
+#: arguments of :func:`nodegraph.options.option` per field name, declared once for both nodes' options
+DESIGN_OPTION_SPECS = {
+    "combinations": {"default": None, "type": "json", "unit": "",
+                     "doc": "list of load combinations {name, type: 'ULS'|'SLS', factors: {case: factor}}; the basic "
+                            "cases are G (member self-weight + panels), Q (variable area load), Q_x_low, Q_x_high, "
+                            "Q_y_low, Q_y_high (Q on one half of the plan) and the load_cases; default: EN 1990 6.10 "
+                            "gamma_G G + gamma_Q Q on the full plan and on each half, and SLS G + Q"},
+    "gamma_g": {"default": 1.35, "min": 0.0, "max": 3.0, "unit": "1",
+                "doc": "partial factor of the permanent actions G (EN 1990 Table A1.2(B))"},
+    "gamma_q": {"default": 1.5, "min": 0.0, "max": 3.0, "unit": "1",
+                "doc": "partial factor of the variable action Q (EN 1990 Table A1.2(B))"},
+    "pattern_loads": {"default": True, "doc": "also the variable load on each half of the plan (x and y)"},
+    "permanent_area_load_n_per_m2": {"default": None, "min": 0.0, "unit": "N/m^2",
+                                     "doc": "permanent part (panels) of the structure's area load; default: the "
+                                            "structure's panel_load_n_per_m2 field, else 0 (all variable: safe side)"},
+    "stability": {"default": True, "doc": "linear buckling per ULS combination and second-order forces with an "
+                                          "equivalent imperfection where alpha_cr < 10 (EN 1993-1-1 5.2, 5.3)"},
+    "min_alpha_cr": {"default": 3.0, "min": 1.0, "unit": "1",
+                     "doc": "lowest acceptable elastic critical load factor of the ULS combinations"},
+    "elements_per_member": {"default": 2, "min": 1, "max": 16, "unit": "1",
+                            "doc": "elements per member in the buckling and second-order analyses"},
+    "imperfection_ratio": {"default": 300.0, "min": 10.0, "unit": "1",
+                           "doc": "amplitude of the equivalent imperfection in the first buckling mode: "
+                                  "span / ratio (m), at the mode's peak translation"},
+    "imperfection_rule": {"default": "span_ratio", "choices": ("span_ratio", "en1993"), "unit": "",
+                          "doc": "'span_ratio': the amplitude span / imperfection_ratio; 'en1993': the unique "
+                                 "global and local imperfection of EN 1993-1-1 5.3.2(11) (amplitude from the "
+                                 "critical cross-section's slenderness, buckling curve and the mode's curvature "
+                                 "there; span / imperfection_ratio where it gives none; not with bracing cables)"},
+    "first_order_limit": {"default": 10.0, "min": 1.0, "unit": "1",
+                          "doc": "alpha_cr at or above which first-order forces are used (EN 1993-1-1 5.2.1(3))"},
 }
 
 
-def stability_params() -> dict:
-    """The design parameters FEMCheck and MemberSizing share (load combinations, stability design)."""
-    return {
-        "combinations": Param("json", default=None, unit="", doc=STABILITY_PARAMS_DOC["combinations"]),
-        "gamma_g": Param("float", default=1.35, min=0.0, max=3.0, unit="1",
-                         doc="partial factor of the permanent actions G (EN 1990 Table A1.2(B))"),
-        "gamma_q": Param("float", default=1.5, min=0.0, max=3.0, unit="1",
-                         doc="partial factor of the variable action Q (EN 1990 Table A1.2(B))"),
-        "pattern_loads": Param("bool", default=True, doc="also the variable load on each half of the plan (x and y)"),
-        "permanent_area_load_n_per_m2": Param("float", default=None, min=0.0, unit="N/m^2",
-                                              doc="permanent part (panels) of the structure's area load; default: the "
-                                                  "structure's panel_load_n_per_m2 field, else 0 (all variable: safe side)"),
-        "stability": Param("bool", default=True, doc="linear buckling per ULS combination and second-order forces "
-                                                     "with an equivalent imperfection where alpha_cr < 10 "
-                                                     "(EN 1993-1-1 5.2, 5.3)"),
-        "min_alpha_cr": Param("float", default=3.0, min=1.0, unit="1",
-                              doc="lowest acceptable elastic critical load factor of the ULS combinations"),
-        "elements_per_member": Param("int", default=2, min=1, max=16, unit="1",
-                                     doc="elements per member in the buckling and second-order analyses"),
-        "imperfection_ratio": Param("float", default=300.0, min=10.0, unit="1",
-                                    doc="amplitude of the equivalent imperfection in the first buckling mode: "
-                                        "span / ratio (m), at the mode's peak translation"),
-        "imperfection_rule": Param("str", default="span_ratio", choices=("span_ratio", "en1993"), unit="",
-                                   doc="'span_ratio': the amplitude span / imperfection_ratio; 'en1993': the unique "
-                                       "global and local imperfection of EN 1993-1-1 5.3.2(11) (amplitude from the "
-                                       "critical cross-section's slenderness, buckling curve and the mode's curvature "
-                                       "there; span / imperfection_ratio where it gives none; not with bracing cables)"),
-        "first_order_limit": Param("float", default=10.0, min=1.0, unit="1",
-                                   doc="alpha_cr at or above which first-order forces are used (EN 1993-1-1 5.2.1(3))"),
-    }
+def design_option(name: str, doc_prefix: str = ""):
+    """The options field of the shared design parameter ``name`` (:data:`DESIGN_OPTION_SPECS`)."""
+    spec = dict(DESIGN_OPTION_SPECS[name])
+    default = spec.pop("default")
+    spec["doc"] = doc_prefix + spec["doc"]
+    return option(default, **spec)
+
+
+def design_kwargs(opts) -> dict:
+    """The keyword arguments of :func:`nodes.stability.design_check` (and of :func:`frame_check`: the first
+    five) from an options instance with the shared fields (:class:`FEMCheckOptions`, MemberSizingOptions)."""
+    return {"support_condition": opts.support_condition, "load_cases": opts.load_cases,
+            "panel_load_source": opts.panel_load_source, "displacement_limit_ratio": opts.displacement_limit_ratio,
+            "span": opts.span, "combinations": opts.combinations, "gamma_g": opts.gamma_g, "gamma_q": opts.gamma_q,
+            "patterns": opts.pattern_loads, "permanent_area_load": opts.permanent_area_load_n_per_m2,
+            "n_sub": opts.elements_per_member, "imperfection_ratio": opts.imperfection_ratio,
+            "imperfection_rule": opts.imperfection_rule, "first_order_limit": opts.first_order_limit}
+
+
+FRAME_CHECK_KEYS = ("support_condition", "load_cases", "panel_load_source", "displacement_limit_ratio", "span")
+
+
+@dataclass(frozen=True)
+class FEMCheckOptions:
+    """The FEMCheck node's parameters."""
+
+    support_condition: str = option("pinned", choices=("pinned", "fixed"), unit="",
+                                    doc="supported vertices: 'pinned' (translations fixed) or 'fixed' (all six DOFs)")
+    load_cases: list | None = option(None, type="json", unit="", doc=LOAD_CASES_DOC)
+    panel_load_source: str = option("area_load", choices=("area_load", "vertex_load"), unit="",
+                                    doc="'area_load': face area x structure.area_load_n_per_m2 (member weight from "
+                                        "the sections, no double counting); 'vertex_load': the structure's vertex_load")
+    displacement_limit_ratio: float = option(300.0, min=1.0, unit="1",
+                                             doc="limit = span / ratio (span: the shorter side of the xy bounding box)")
+    span: float | None = option(None, min=0.0, unit="m", doc="span for the displacement limit and the "
+                                "imperfection (default: shorter side of the xy bounding box)")
+    solver: str = option("auto", choices=("auto", "cholmod", "splu"), unit="",
+                         doc="sparse Cholesky (CHOLMOD, scikit-sparse) or SuperLU")
+    combinations: list | None = design_option("combinations")
+    gamma_g: float = design_option("gamma_g")
+    gamma_q: float = design_option("gamma_q")
+    pattern_loads: bool = design_option("pattern_loads")
+    permanent_area_load_n_per_m2: float | None = design_option("permanent_area_load_n_per_m2")
+    stability: bool = design_option("stability")
+    min_alpha_cr: float = design_option("min_alpha_cr")
+    elements_per_member: int = design_option("elements_per_member")
+    imperfection_ratio: float = design_option("imperfection_ratio")
+    imperfection_rule: str = design_option("imperfection_rule")
+    first_order_limit: float = design_option("first_order_limit")
 
 
 class FEMCheck(Node):
@@ -709,130 +776,139 @@ class FEMCheck(Node):
     inputs = {"structure": Input("Structure", doc="vertices, members, faces, supports, area load"),
               "sizing": Input("Sizing", doc="sections per member (CHS D, t), steel grade")}
     outputs = {"result": Output("FEMResult", doc="displacements, end forces, utilization, energy split, alpha_cr")}
-    params = {
-        "support_condition": Param("str", default="pinned", choices=("pinned", "fixed"), unit="",
-                                   doc="supported vertices: 'pinned' (translations fixed) or 'fixed' (all six DOFs)"),
-        "load_cases": Param("json", default=None, unit="", doc=LOAD_CASES_DOC),
-        "panel_load_source": Param("str", default="area_load", choices=("area_load", "vertex_load"), unit="",
-                                   doc="'area_load': face area x structure.area_load_n_per_m2 (member weight from the "
-                                       "sections, no double counting); 'vertex_load': the structure's vertex_load"),
-        "displacement_limit_ratio": Param("float", default=300.0, min=1.0, unit="1",
-                                          doc="limit = span / ratio (span: the shorter side of the xy bounding box)"),
-        "span": Param("float", default=None, min=0.0, unit="m", doc="span for the displacement limit and the "
-                      "imperfection (default: shorter side of the xy bounding box)"),
-        "solver": Param("str", default="auto", choices=("auto", "cholmod", "splu"), unit="",
-                        doc="sparse Cholesky (CHOLMOD, scikit-sparse) or SuperLU"),
-        **stability_params(),
-    }
+    options = FEMCheckOptions
 
-    def run(self, ctx, structure, sizing, support_condition, load_cases, panel_load_source,
-            displacement_limit_ratio, span, solver, combinations, gamma_g, gamma_q, pattern_loads,
-            permanent_area_load_n_per_m2, stability, min_alpha_cr, elements_per_member, imperfection_ratio,
-            imperfection_rule, first_order_limit):
-        from .stability import design_check
-
+    def run(self, ctx, structure, sizing, opts):
         if len(sizing["outer_diameter"]) != len(structure["edges"]):
             raise NodeError(f"sizing has {len(sizing['outer_diameter'])} members, structure {len(structure['edges'])}",
                             input="sizing")
         t0 = time.perf_counter()
-        try:
-            r = frame_check(structure, sizing, support_condition=support_condition, load_cases=None,
-                            panel_load_source=panel_load_source, displacement_limit_ratio=displacement_limit_ratio,
-                            span=span, solver=solver)
-            d = design_check(structure, sizing, support_condition=support_condition, combinations=combinations,
-                             load_cases=load_cases, gamma_g=gamma_g, gamma_q=gamma_q, patterns=pattern_loads,
-                             permanent_area_load=permanent_area_load_n_per_m2, panel_load_source=panel_load_source,
-                             displacement_limit_ratio=displacement_limit_ratio, span=span, stability=stability,
-                             n_sub=elements_per_member, imperfection_ratio=imperfection_ratio,
-                             imperfection_rule=imperfection_rule, first_order_limit=first_order_limit, solver=solver)
-        except MechanismError as e:
-            raise NodeError(str(e), input="structure",
-                            hint="check the supports (BoundaryInput) or use support_condition='fixed'") from None
-        except LoadCaseError as e:
-            msg = str(e)
-            raise NodeError(msg, param="combinations" if "combination" in msg else "load_cases") from None
-        except ValueError as e:
-            raise NodeError(str(e), input="structure") from None
-        s = r["solve"]
-        result = {k: r[k] for k in ("displacement", "rotation", "end_forces", "axial_force", "axial_energy_fraction",
-                                    "case_names", "utilization_cases", "case_max_displacement",
-                                    "case_axial_energy_fraction", "member_energy", "reactions")}
-        result["moment_max"] = r["moment_max"][0].copy()
-        names = d["combination_names"]
-        uls = d["uls"]
-        result.update({
-            "utilization": d["utilization"], "max_displacement": d["max_displacement"],
-            "displacement_limit": d["displacement_limit"], "combination_names": list(names),
-            "combination_types": list(d["combination_types"]),
-            "alpha_cr": [float(a) for a in d["alpha_cr"][uls, 0]],
-            "governing_combination": d["governing_combination"].astype(np.int64),
-            "axial_force_governing": np.asarray(d["axial_force_governing"], dtype=np.float64),
-            "buckling_mode": np.asarray(d["buckling_mode"], dtype=np.float64),
-            "buckling_alpha_cr": float(d["buckling_alpha_cr"]),
-            "utilization_combinations": d["utilization_combinations"],
-            "utilization_first_order": d["utilization_first_order"],
-            "combination_max_displacement": d["combination_max_displacement"].tolist(),
-            "second_order": d["second_order"].tolist(),
-        })
-        e = r["member_energy"].sum(axis=0)
-        mass = float(np.sum(r["sections"]["mass_per_m"] * r["member_length"]))
-        cable_metrics = {}
-        if d.get("cable_axial_force") is not None:
-            result["cable_axial_force"] = d["cable_axial_force"]
-            result["cable_active"] = d["cable_active"]
-            cable_metrics = {"cable_mass_kg": float(sizing["cable_mass_kg"]), "tube_mass_kg": mass,
-                             "cable_max_utilization": float(np.max(d["cable_utilization"])),
-                             "cable_slack_fraction": {n: float(1 - a.mean()) for n, a in zip(names, d["cable_active"])}}
-            mass += float(sizing["cable_mass_kg"])
-        plan = plan_area(structure)
-        util_max = float(np.max(d["utilization"]))
-        a_min = float(d["buckling_alpha_cr"])
-        gov_name = names[int(np.bincount(d["governing_combination"], minlength=len(names)).argmax())]
-        per_comb = {n: {"alpha_cr": (float(d["alpha_cr"][c, 0]) if uls[c] else None),
-                        "max_utilization": (float(np.max(d["utilization_combinations"][c])) if uls[c] else None),
-                        "max_displacement_m": float(d["combination_max_displacement"][c])}
-                    for c, n in enumerate(names)}
-        metrics = {
-            "total_mass_kg": mass, "kg_per_m2": mass / plan if plan > 0 else float("nan"),
-            "continuous_mass_kg": float(sizing.get("continuous_mass_kg", float("nan"))),
-            "max_utilization": util_max,
-            "max_utilization_first_order": float(np.max(d["utilization_first_order"])),
-            "alpha_cr_min": a_min, "alpha_cr_combination": names[d["buckling_combination"]] if d["buckling_combination"] >= 0 else None,
-            "governing_combination": gov_name, "combinations": per_comb,
-            "sls_ratio": float(d["sls_ratio"]),
-            "axial_energy_fraction": r["axial_energy_fraction"],
-            "bending_energy_fraction": float(e[1] / e.sum()) if e.sum() > 0 else float("nan"),
-            "torsion_energy_fraction": float(e[2] / e.sum()) if e.sum() > 0 else float("nan"),
-            "max_displacement_m": d["max_displacement"], "displacement_limit_m": d["displacement_limit"],
-            "displacement_ratio": float(d["sls_ratio"]), "imperfection_m": d["imperfection_m"],
-            "load_split": d["split_source"], "n_members": len(structure["edges"]), "n_free_dof": s["n_free_dof"],
-            "n_dof_stability": d["n_dof"], "solver": s["solver"],
-            "buckling_time_s": float(d["time_buckling_s"]), "second_order_time_s": float(d["time_second_order_s"]),
-            "solve_time_s": float(time.perf_counter() - t0),
-        }
-        metrics.update(cable_metrics)
-        if cable_metrics and not cable_metrics["cable_max_utilization"] <= 1.0:
-            ctx.warn(f"cable utilization {cable_metrics['cable_max_utilization']:.3g} > 1")
-        if stability and not a_min >= min_alpha_cr:
-            ctx.warn(f"alpha_cr = {a_min:.3g} < min_alpha_cr = {min_alpha_cr:g} ({metrics['alpha_cr_combination']}): "
-                     "the structure is too flexible for a reliable second-order design")
-        if not util_max <= 1.0:
-            ctx.warn(f"max utilization {util_max:.3g} > 1 ({int(np.sum(d['utilization'] > 1))} members)")
-        if not d["sls_ratio"] <= 1.0:
-            ctx.warn(f"SLS displacement {d['max_displacement']:.4g} m exceeds the limit {d['displacement_limit']:.4g} m")
-        if stability and not np.all(d["second_order_converged"]):
-            failed = [n for n, ok in zip(names, d["second_order_converged"]) if not ok]
-            if not np.all(np.isfinite(result["axial_force_governing"])):
-                # no finite second-order state (alpha_cr <= 1, or K + K_G of the imperfect structure not
-                # positive definite): the forces and utilizations of those members are inf, the design fails
-                ctx.warn("the second-order analysis with the equivalent imperfection "
-                         f"({metrics.get('imperfection_m', float('nan')):.3g} m in the first buckling mode) found "
-                         "no equilibrium for: " + ", ".join(failed) + f" (lowest alpha_cr {a_min:.3g}): the "
-                         "structure does not carry the design load (utilization inf); stiffen it (MemberSizing "
-                         "mode 'iterative'), brace it (bracing='both') or use shorter members")
-            else:
-                ctx.warn("the second-order analysis did not converge for: " + ", ".join(failed))
+        r, d = _fem_analyses(structure, sizing, opts)
+        result = _fem_result(r, d)
+        metrics = _fem_metrics(structure, sizing, r, d, t0)
+        _fem_warnings(ctx, opts, d, metrics, result)
         return {"result": result}, metrics
+
+
+def _fem_analyses(structure: dict, sizing: dict, opts: FEMCheckOptions) -> tuple[dict, dict]:
+    """FEMCheck's two analyses: the standard load case (:func:`frame_check`) and the design checks
+    (:func:`nodes.stability.design_check`); analysis errors become NodeErrors naming the input or parameter."""
+    from .stability import design_check
+
+    kw = design_kwargs(opts)
+    try:
+        r = frame_check(structure, sizing, **dict({k: kw[k] for k in FRAME_CHECK_KEYS}, load_cases=None),
+                        solver=opts.solver)
+        d = design_check(structure, sizing, **kw, stability=opts.stability, solver=opts.solver)
+    except MechanismError as e:
+        raise NodeError(str(e), input="structure",
+                        hint="check the supports (BoundaryInput) or use support_condition='fixed'") from None
+    except LoadCaseError as e:
+        msg = str(e)
+        raise NodeError(msg, param="combinations" if "combination" in msg else "load_cases") from None
+    except ValueError as e:
+        raise NodeError(str(e), input="structure") from None
+    return r, d
+
+
+def _fem_result(r: dict, d: dict) -> dict:
+    """The FEMResult record from the standard load case ``r`` and the design checks ``d``."""
+    result = {k: r[k] for k in ("displacement", "rotation", "end_forces", "axial_force", "axial_energy_fraction",
+                                "case_names", "utilization_cases", "case_max_displacement",
+                                "case_axial_energy_fraction", "member_energy", "reactions")}
+    result["moment_max"] = r["moment_max"][0].copy()
+    names = d["combination_names"]
+    uls = d["uls"]
+    result.update({
+        "utilization": d["utilization"], "max_displacement": d["max_displacement"],
+        "displacement_limit": d["displacement_limit"], "combination_names": list(names),
+        "combination_types": list(d["combination_types"]),
+        "alpha_cr": [float(a) for a in d["alpha_cr"][uls, 0]],
+        "governing_combination": d["governing_combination"].astype(np.int64),
+        "axial_force_governing": np.asarray(d["axial_force_governing"], dtype=np.float64),
+        "buckling_mode": np.asarray(d["buckling_mode"], dtype=np.float64),
+        "buckling_alpha_cr": float(d["buckling_alpha_cr"]),
+        "utilization_combinations": d["utilization_combinations"],
+        "utilization_first_order": d["utilization_first_order"],
+        "combination_max_displacement": d["combination_max_displacement"].tolist(),
+        "second_order": d["second_order"].tolist(),
+    })
+    if d.get("cable_axial_force") is not None:
+        result["cable_axial_force"] = d["cable_axial_force"]
+        result["cable_active"] = d["cable_active"]
+    return result
+
+
+def _fem_metrics(structure: dict, sizing: dict, r: dict, d: dict, t0: float) -> dict:
+    """FEMCheck's metrics (masses, utilization, alpha_cr per combination, energy split, displacements)."""
+    s = r["solve"]
+    names = d["combination_names"]
+    uls = d["uls"]
+    e = r["member_energy"].sum(axis=0)
+    mass = float(np.sum(r["sections"]["mass_per_m"] * r["member_length"]))
+    cable_metrics = {}
+    if d.get("cable_axial_force") is not None:
+        cable_metrics = {"cable_mass_kg": float(sizing["cable_mass_kg"]), "tube_mass_kg": mass,
+                         "cable_max_utilization": float(np.max(d["cable_utilization"])),
+                         "cable_slack_fraction": {n: float(1 - a.mean()) for n, a in zip(names, d["cable_active"])}}
+        mass += float(sizing["cable_mass_kg"])
+    plan = plan_area(structure)
+    util_max = float(np.max(d["utilization"]))
+    a_min = float(d["buckling_alpha_cr"])
+    gov_name = names[int(np.bincount(d["governing_combination"], minlength=len(names)).argmax())]
+    per_comb = {n: {"alpha_cr": (float(d["alpha_cr"][c, 0]) if uls[c] else None),
+                    "max_utilization": (float(np.max(d["utilization_combinations"][c])) if uls[c] else None),
+                    "max_displacement_m": float(d["combination_max_displacement"][c])}
+                for c, n in enumerate(names)}
+    metrics = {
+        "total_mass_kg": mass, "kg_per_m2": mass / plan if plan > 0 else float("nan"),
+        "continuous_mass_kg": float(sizing.get("continuous_mass_kg", float("nan"))),
+        "max_utilization": util_max,
+        "max_utilization_first_order": float(np.max(d["utilization_first_order"])),
+        "alpha_cr_min": a_min,
+        "alpha_cr_combination": names[d["buckling_combination"]] if d["buckling_combination"] >= 0 else None,
+        "governing_combination": gov_name, "combinations": per_comb,
+        "sls_ratio": float(d["sls_ratio"]),
+        "axial_energy_fraction": r["axial_energy_fraction"],
+        "bending_energy_fraction": float(e[1] / e.sum()) if e.sum() > 0 else float("nan"),
+        "torsion_energy_fraction": float(e[2] / e.sum()) if e.sum() > 0 else float("nan"),
+        "max_displacement_m": d["max_displacement"], "displacement_limit_m": d["displacement_limit"],
+        "displacement_ratio": float(d["sls_ratio"]), "imperfection_m": d["imperfection_m"],
+        "load_split": d["split_source"], "n_members": len(structure["edges"]), "n_free_dof": s["n_free_dof"],
+        "n_dof_stability": d["n_dof"], "solver": s["solver"],
+        "buckling_time_s": float(d["time_buckling_s"]), "second_order_time_s": float(d["time_second_order_s"]),
+        "solve_time_s": float(time.perf_counter() - t0),
+    }
+    metrics.update(cable_metrics)
+    return metrics
+
+
+def _fem_warnings(ctx, opts: FEMCheckOptions, d: dict, metrics: dict, result: dict) -> None:
+    """FEMCheck's warnings: a failed check (utilization, displacement, alpha_cr, cables) or second-order analysis."""
+    names = d["combination_names"]
+    util_max, a_min = metrics["max_utilization"], metrics["alpha_cr_min"]
+    cable_max = metrics.get("cable_max_utilization")
+    if cable_max is not None and not cable_max <= 1.0:
+        ctx.warn(f"cable utilization {cable_max:.3g} > 1")
+    if opts.stability and not a_min >= opts.min_alpha_cr:
+        ctx.warn(f"alpha_cr = {a_min:.3g} < min_alpha_cr = {opts.min_alpha_cr:g} ({metrics['alpha_cr_combination']}): "
+                 "the structure is too flexible for a reliable second-order design")
+    if not util_max <= 1.0:
+        ctx.warn(f"max utilization {util_max:.3g} > 1 ({int(np.sum(d['utilization'] > 1))} members)")
+    if not d["sls_ratio"] <= 1.0:
+        ctx.warn(f"SLS displacement {d['max_displacement']:.4g} m exceeds the limit {d['displacement_limit']:.4g} m")
+    if opts.stability and not np.all(d["second_order_converged"]):
+        failed = [n for n, ok in zip(names, d["second_order_converged"]) if not ok]
+        if not np.all(np.isfinite(result["axial_force_governing"])):
+            # no finite second-order state (alpha_cr <= 1, or K + K_G of the imperfect structure not
+            # positive definite): the forces and utilizations of those members are inf, the design fails
+            ctx.warn("the second-order analysis with the equivalent imperfection "
+                     f"({metrics.get('imperfection_m', float('nan')):.3g} m in the first buckling mode) found "
+                     "no equilibrium for: " + ", ".join(failed) + f" (lowest alpha_cr {a_min:.3g}): the "
+                     "structure does not carry the design load (utilization inf); stiffen it (MemberSizing "
+                     "mode 'iterative'), brace it (bracing='both') or use shorter members")
+        else:
+            ctx.warn("the second-order analysis did not converge for: " + ", ".join(failed))
 
 
 def plan_area(structure: dict) -> float:

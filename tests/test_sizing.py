@@ -9,7 +9,7 @@ from nodegraph.errors import NodeError
 from nodegraph.testing import run_node
 from nodes.fem import frame_check
 from nodes.sections import chs_properties, grade_properties
-from nodes.sizing import MemberSizing, catalogue_for, size_iterative, size_members
+from nodes.sizing import MemberSizing, MemberSizingOptions, catalogue_for, size_iterative, size_members
 
 
 def resistance(N, L_cr, D, t, grade="S355", alpha=0.21, gamma_m0=1.0, gamma_m1=1.0):
@@ -28,7 +28,7 @@ def test_axial_sizing_is_lightest_sufficient(grade, gm1):
     s = funicular_gridshell()
     s = dict(s, axial_force=s["axial_force"] * 8.0)  # heavier forces: many different sections
     s["axial_force"][:5] = np.abs(s["axial_force"][:5])   # a few tension members
-    rec = size_members(s, grade=grade, gamma_m1=gm1)
+    rec = size_members(s, MemberSizingOptions(grade=grade, gamma_m1=gm1))
     L = rec["length"]
     N = s["axial_force"]
     R = resistance(N, L, rec["outer_diameter"], rec["wall_thickness"], grade, gamma_m1=gm1)
@@ -49,17 +49,17 @@ def test_axial_sizing_is_lightest_sufficient(grade, gm1):
 def test_buckling_length_and_restrictions():
     s = vault()
     a = size_members(s)
-    b = size_members(s, buckling_length_factor=2.0)
+    b = size_members(s, MemberSizingOptions(buckling_length_factor=2.0))
     assert b["total_mass_kg"] > a["total_mass_kg"]
-    c = size_members(s, buckling_length=2.0 * a["length"])
+    c = size_members(s, MemberSizingOptions(buckling_length=2.0 * a["length"]))
     assert np.array_equal(b["section"], c["section"])
-    d = size_members(s, min_section="CHS 60.3x3.2")
+    d = size_members(s, MemberSizingOptions(min_section="CHS 60.3x3.2"))
     assert np.all(d["mass_per_m"] >= chs_properties(0.0603, 0.0032)["mass_per_m"] - 1e-12)
     allowed = ["CHS 48.3x3.2", "CHS 88.9x4", "CHS 168.3x8"]
-    e = size_members(s, allowed_sections=allowed)
+    e = size_members(s, MemberSizingOptions(allowed_sections=allowed))
     assert set(e["section"].tolist()) <= set(allowed)
     assert np.all(e["utilization"] <= 1.0)
-    f = size_members(s, section_kind="cold_formed")
+    f = size_members(s, MemberSizingOptions(section_kind="cold_formed"))
     assert f["total_mass_kg"] >= a["total_mass_kg"]
 
 
@@ -84,7 +84,7 @@ def test_iterative_sizing_meets_strength_and_displacement():
     assert np.isclose(r["displacement_limit"], 16.0 / 300)
     assert r["axial_energy_fraction"] > 0.9  # the paper's check on the sized optimized shell
     # a strict displacement limit needs the displacement rounds and more steel
-    st = size_iterative(s, displacement_limit_ratio=2000.0, design="load_cases")
+    st = size_iterative(s, MemberSizingOptions(displacement_limit_ratio=2000.0), design="load_cases")
     assert st["displacement_rounds"] > 0 and st["converged"]
     rs = frame_check(s, st, displacement_limit_ratio=2000.0)
     assert rs["max_displacement"] <= 16.0 / 2000
@@ -95,7 +95,7 @@ def test_iterative_sizing_meets_strength_and_displacement():
 def test_iterative_sizing_with_load_cases():
     s = vault()
     cases = [{"name": "dead"}, {"name": "snow", "extra_area_load_n_per_m2": 1000.0}]
-    it = size_iterative(s, load_cases=cases, design="load_cases")
+    it = size_iterative(s, MemberSizingOptions(load_cases=cases), design="load_cases")
     one = size_iterative(s, design="load_cases")
     r = frame_check(s, it, load_cases=cases)
     assert r["utilization"].max() <= 1.0
@@ -127,7 +127,7 @@ def test_stability_design_sizing():
 
     s = funicular_gridshell()
     s = dict(s, panel_load_n_per_m2=0.4 * s["area_load_n_per_m2"])
-    rec = size_iterative(s, min_alpha_cr=3.0)
+    rec = size_iterative(s, MemberSizingOptions(min_alpha_cr=3.0))
     assert rec["converged"] and rec["alpha_cr_min"] >= 3.0
     d = design_check(s, rec, n_sub=4)
     assert d["buckling_alpha_cr"] >= 3.0 * 0.99
@@ -135,7 +135,7 @@ def test_stability_design_sizing():
     assert d["max_displacement"] <= d["displacement_limit"]
     assert rec["total_mass_kg"] >= rec["mass_first_order_kg"] > 0
     # the first-order design alone does not reach alpha_cr >= 3 here, so the stability rounds did work
-    first = size_iterative(s, stability=False)
+    first = size_iterative(s, MemberSizingOptions(stability=False))
     d1 = design_check(s, first)
     assert rec["stability_rounds"] > 0 or d1["buckling_alpha_cr"] >= 3.0
 
