@@ -520,12 +520,29 @@ def _stability_growth(s: _IterativeSizing, idx, d, ok: dict, util_limit: float):
     return new, None, util_limit
 
 
+def _stability_check(s: _IterativeSizing, idx, k: int, a_only: bool, few, v0):
+    """Round ``k`` of the stability loop: the design check of the sections ``idx`` (buckling only with ``a_only``,
+    for the combinations ``few`` if given; start vectors ``v0``), growing the cables for its forces, the history
+    entry. Returns (analysis, ok: which of alpha_cr, utilization and displacement hold)."""
+    d = s.check(idx, stability=True, v0=v0, forces=not a_only, buckling_for=few)
+    a_min = d["buckling_alpha_cr"]
+    ok = {"alpha": bool(a_min >= s.opts.min_alpha_cr),
+          "util": bool(d["utilization"].max() <= s.opts.max_utilization + 1e-12),
+          "disp": bool(d["max_displacement"] <= d["displacement_limit"])}
+    if not a_only and s.resize_cables(d):
+        ok["util"] = False  # the cables grew: analyse again
+    s.history.append({"phase": "stability", "mass_kg": s.mass(idx), "alpha_cr": a_min,
+                      "max_utilization": float(d["utilization"].max()) if not a_only else None,
+                      "max_displacement": d["max_displacement"] if not a_only else None})
+    s.report(f"stability round {k + 1}", alpha_cr=a_min)
+    return d, ok
+
+
 def _stability_rounds(s: _IterativeSizing, idx, util_limit: float):
     """The stability loop (:func:`size_iterative`): buckling-only rounds while alpha_cr < min_alpha_cr (with
     one bisection of an overshooting growth, :func:`_partial_growth`), then full rounds with the second-order
     forces. Returns (idx, final analysis, alpha_ok, stability rounds)."""
-    opts = s.opts
-    min_alpha_cr, n_rounds = opts.min_alpha_cr, opts.stability_iterations
+    min_alpha_cr, n_rounds = s.opts.min_alpha_cr, s.opts.stability_iterations
     v0 = prev = a_vec = None
     partial_done = False
     stab_rounds = 0
@@ -533,24 +550,13 @@ def _stability_rounds(s: _IterativeSizing, idx, util_limit: float):
         a_only = k < n_rounds and s.history and s.history[-1].get("alpha_cr", np.inf) < min_alpha_cr
         # buckling-only rounds analyse the combinations whose alpha_cr was within 25 % of the lowest
         # (the full round after them analyses every one)
-        few = None
-        if a_only and a_vec is not None:
-            few = np.isfinite(a_vec) & (a_vec <= 1.25 * np.nanmin(a_vec))
-        d = s.check(idx, stability=True, v0=v0, forces=not a_only, buckling_for=few)
+        few = np.isfinite(a_vec) & (a_vec <= 1.25 * np.nanmin(a_vec)) if a_only and a_vec is not None else None
+        d, ok = _stability_check(s, idx, k, a_only, few, v0)
         if few is None:
             a_vec = np.where(d["uls"], d["alpha_cr"][:, 0], np.nan)
         v0 = {**(v0 or {}), **d["modes_full"]}
-        a_min = d["buckling_alpha_cr"]
-        ok = {"alpha": bool(a_min >= min_alpha_cr),
-              "util": bool(d["utilization"].max() <= opts.max_utilization + 1e-12),
-              "disp": bool(d["max_displacement"] <= d["displacement_limit"])}
-        if not a_only and s.resize_cables(d):
-            ok["util"] = False  # the cables grew: analyse again
-        s.history.append({"phase": "stability", "mass_kg": s.mass(idx), "alpha_cr": a_min,
-                          "max_utilization": float(d["utilization"].max()) if not a_only else None,
-                          "max_displacement": d["max_displacement"] if not a_only else None})
-        s.report(f"stability round {k + 1}", alpha_cr=a_min)
-        if a_only and ok["alpha"] and prev is not None and a_min > 1.1 * min_alpha_cr and not partial_done:
+        if (a_only and ok["alpha"] and prev is not None and d["buckling_alpha_cr"] > 1.1 * min_alpha_cr
+                and not partial_done):
             partial_done = True
             # the last growth overshot: take only its most effective part (bisection on the count)
             idx, d = _partial_growth(prev, idx, s.cat, s.L, min_alpha_cr, lambda j, few=few, v0=v0: s.check(
