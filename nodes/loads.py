@@ -177,7 +177,8 @@ def load_combinations(structure: dict, mass_per_m, *, combinations=None, load_ca
                       panel_load_source: str = "area_load") -> dict:
     """Basic cases and combinations in one call: the EN 1990 defaults (:func:`en1990_combinations`),
     or ``combinations`` if given; with ``load_cases`` but no ``combinations`` each user case alone
-    (factor 1) as a ULS and an SLS combination (``"ULS <name>"``, ``"SLS <name>"``). Returns :func:`combine`'s dict plus ``basic`` (the basic cases)."""
+    (factor 1) as a ULS and an SLS combination (``"ULS <name>"``, ``"SLS <name>"``). Returns :func:`combine`'s
+    dict plus ``basic`` (the basic cases)."""
     basic = basic_load_cases(structure, mass_per_m, permanent_area_load=permanent_area_load, patterns=patterns,
                              user_cases=load_cases, panel_load_source=panel_load_source)
     if combinations is None and load_cases:

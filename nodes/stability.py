@@ -158,9 +158,10 @@ def unique_imperfection_scale(phi, k_local, T, dofs, N, alpha_cr, A, W, f_y, alp
     ``alpha_ult,k = N_Rk / N_Ed`` (no buckling) of the critical cross-section, ``N_Rk = A f_y``. The
     critical cross-section (EN 1993-1-1 leaves its choice open): the compressed element with the largest
     ``N_Ed / N_Rk x M_e``, ``M_e`` the mode's bending moment there (an element the mode does not bend is not
-    critical for it; for a uniform column: mid-span), ``M_Rk = W f_y``, ``chi`` the buckling curve's reduction at ``lambda``
-    (imperfection factor ``alpha``), ``N_cr = alpha_cr N_Ed`` there and ``E I eta_cr''`` the bending moment of
-    the mode at that element (the larger end value of ``k_local T phi``, which is exact for the cubic element).
+    critical for it; for a uniform column: mid-span), ``M_Rk = W f_y``, ``chi`` the buckling curve's reduction
+    at ``lambda`` (imperfection factor ``alpha``), ``N_cr = alpha_cr N_Ed`` there and ``E I eta_cr''`` the bending
+    moment of the mode at that element (the larger end value of ``k_local T phi``, which is exact for the cubic
+    element).
     ``N`` (ms,) element axial forces of the combination (tension positive), the section arrays (ms,) per
     element. Returns ``(s, e0, element)``; ``s`` nan without compression or where the mode does not bend the
     critical cross-section."""
@@ -268,7 +269,7 @@ def _second_order_consistent(asm, F, f_q, q_loc, free, EA, P0, g, *, tol, max_it
     symmetric tangent ``k_b + EA/L (b + g q)(b + g q)^T + N g``. Load stepping: the full load first; if
     Newton fails there, increments of ``steps[1]``, then ``steps[2]`` of it."""
     L, T, k, dofs, stub = asm["L"], asm["T"], asm["k_local"], asm["dofs"], asm["stub"]
-    m, n = len(L), asm["K"].shape[0]
+    n = asm["K"].shape[0]
     kb = k.copy()
     kb[~stub, 0, 0] = kb[~stub, 6, 6] = kb[~stub, 0, 6] = kb[~stub, 6, 0] = 0.0   # stubs (rigid links) stay linear
     EA = np.where(stub, 0.0, EA)
@@ -497,12 +498,7 @@ def frame_stability(V, edges, sections, supports, P, q, *, uls, n_sub: int = 4, 
             phi = phis[0] / _translations_max_norm(phis[0], nv)
             modes_full[int(c)] = phi
             out["mode"][c] = phi.reshape(ns, 6)[:nv, :3]
-            shares = []
-            for j in np.flatnonzero(np.isfinite(a)):
-                pe = phis[j][lin["dofs"]]
-                e_el = np.einsum("ei,eij,ej->e", pe, Ke, pe)
-                shares.append(_per_member(e_el, parent, m, "sum") / max(e_el.sum(), 1e-300))
-            out["mode_energy"][c] = np.max(shares, axis=0)
+            out["mode_energy"][c] = _mode_energy_share(phis, a, lin["dofs"], Ke, parent, m)
     t2 = time.perf_counter()
     for c in np.flatnonzero(do_buck if second_order_forces else np.zeros(nc, bool)):
         a = out["alpha_cr"][c, 0]
@@ -516,18 +512,8 @@ def frame_stability(V, edges, sections, supports, P, q, *, uls, n_sub: int = 4, 
             continue
         peak = max(float(np.linalg.norm(modes_full[c].reshape(ns, 6)[:, :3], axis=1).max()), 1e-300)
         phi = modes_full[c].reshape(ns, 6)[:, :3] / peak                     # amplitude e0 at the peak, any node
-        amp = imperfection
-        if imperfection_rule == "en1993":
-            sc, _, _ = unique_imperfection_scale(
-                modes_full[c], lin["k_local"], lin["T"], lin["dofs"], N_el[c], a, sec_s["A"],
-                np.asarray(sections["W"], dtype=np.float64)[parent] if np.ndim(sections["W"]) else sections["W"],
-                float(sections["f_y"]), np.broadcast_to(np.asarray(sections.get("alpha", 0.21), dtype=np.float64),
-                                                        (m,))[parent],
-                float(sections.get("gamma_m1", 1.0)), lin["stub"])
-            if np.isfinite(sc):
-                amp = sc * peak
-        elif imperfection_rule != "amplitude":
-            raise ValueError(f"imperfection_rule must be 'amplitude' or 'en1993', got {imperfection_rule!r}")
+        amp = _imperfection_amplitude(imperfection_rule, imperfection, peak, modes_full[c], lin, N_el[c], a, sec_s,
+                                      sections, parent, m)
         out["imperfection_m"][c] = amp
         # sign: the imperfection points the way the first-order displacements go (the unfavourable side)
         sgn = 1.0 if np.sum(phi * lin["u"][c][:, :3]) >= 0 else -1.0
@@ -545,6 +531,55 @@ def frame_stability(V, edges, sections, supports, P, q, *, uls, n_sub: int = 4, 
     return out
 
 
+def _sls_second_order(r, V, edges, sec, sup, lc, n_sub, solver) -> None:
+    """The SLS combinations' displacements by second-order analysis of the perfect frame (members split into
+    ``n_sub`` elements), written into ``r`` (``u``, ``second_order``, ``converged``; u inf where it fails)."""
+    nv, m = V.shape[0], edges.shape[0]
+    Vs, es, parent = subdivide_frame(V, edges, element_counts(V, edges, n_sub))
+    ns = Vs.shape[0]
+    sec_s = {k: (np.asarray(v)[parent] if np.ndim(v) == 1 and len(v) == m else v) for k, v in sec.items()
+             if k in ("A", "Iy", "Iz", "J", "E", "G")}
+    sup_s = np.zeros((ns, 6), bool)
+    sup_s[:nv] = sup
+    for c in np.flatnonzero(lc["sls"]):
+        Ps = np.zeros((ns, 6))
+        Ps[:nv] = lc["P"][c]
+        qs = lc["q"][c][parent]
+        lin = solve_frame(Vs, es, sec_s, sup_s, Ps, qs, solver=solver)
+        so = second_order(Vs, es, sec_s, sup_s, Ps, qs, lin["axial_force"][0], solver=solver, max_iter=15)
+        ok = so["converged"] and np.isfinite(so["u"]).all()
+        r["u"][c] = so["u"][:nv] if ok else np.inf
+        r["second_order"][c] = True
+        r["converged"][c] = ok
+
+
+def _mode_energy_share(phis, alpha, dofs, Ke, parent, m):
+    """Each member's share of the strain energy phi^T K phi of the buckling modes (largest over the modes with a
+    finite alpha_cr): the sensitivity of alpha_cr to the member's stiffness, up to a factor."""
+    shares = []
+    for j in np.flatnonzero(np.isfinite(alpha)):
+        pe = phis[j][dofs]
+        e_el = np.einsum("ei,eij,ej->e", pe, Ke, pe)
+        shares.append(_per_member(e_el, parent, m, "sum") / max(e_el.sum(), 1e-300))
+    return np.max(shares, axis=0)
+
+
+def _imperfection_amplitude(rule, imperfection, peak, mode_full, lin, N_el, alpha_cr, sec_s, sections, parent, m):
+    """The peak translation (m) of the equivalent geometric imperfection in the shape of the mode:
+    ``imperfection`` (rule "amplitude"), or EN 1993-1-1 5.3.2(11) (rule "en1993",
+    :func:`unique_imperfection_scale`; ``imperfection`` where it gives none)."""
+    if rule == "amplitude":
+        return imperfection
+    if rule != "en1993":
+        raise ValueError(f"imperfection_rule must be 'amplitude' or 'en1993', got {rule!r}")
+    W = np.asarray(sections["W"], dtype=np.float64)[parent] if np.ndim(sections["W"]) else sections["W"]
+    alpha_curve = np.broadcast_to(np.asarray(sections.get("alpha", 0.21), dtype=np.float64), (m,))[parent]
+    sc, _, _ = unique_imperfection_scale(mode_full, lin["k_local"], lin["T"], lin["dofs"], N_el, alpha_cr,
+                                         sec_s["A"], W, float(sections["f_y"]), alpha_curve,
+                                         float(sections.get("gamma_m1", 1.0)), lin["stub"])
+    return sc * peak if np.isfinite(sc) else imperfection
+
+
 def _design_with_cables(V, edges, sec, sup, lc, sizing, cable_edges, *, stability, n_sub, n_modes, e0,
                         first_order_limit, solver, forces, max_slack_rounds: int = 10):
     """Per combination: the frame with the Sizing's tension-only pretensioned cables (``cable_edges``,
@@ -555,7 +590,7 @@ def _design_with_cables(V, edges, sec, sup, lc, sizing, cable_edges, *, stabilit
 
     nv, m, k = V.shape[0], edges.shape[0], cable_edges.shape[0]
     nc = len(lc["names"])
-    uls, sls = lc["uls"], lc["sls"]
+    uls = lc["uls"]
     A_c = np.broadcast_to(np.asarray(sizing["cable_area"], dtype=np.float64), (k,))
     E_c = float(sizing["cable_E"])
     P0 = np.broadcast_to(np.asarray(sizing["cable_pretension_n"], dtype=np.float64), (k,))
@@ -629,8 +664,9 @@ def _design_with_cables(V, edges, sec, sup, lc, sizing, cable_edges, *, stabilit
 
 def design_check(structure: dict, sizing: dict, *, support_condition: str = "pinned", combinations=None,
                  load_cases=None, gamma_g: float = 1.35, gamma_q: float = 1.5, patterns: bool = True,
-                 permanent_area_load=None, panel_load_source: str = "area_load", displacement_limit_ratio: float = 300.0,
-                 span=None, stability: bool = True, n_sub: int = 2, n_modes: int = 3,
+                 permanent_area_load=None, panel_load_source: str = "area_load",
+                 displacement_limit_ratio: float = 300.0, span=None, stability: bool = True, n_sub: int = 2,
+                 n_modes: int = 3,
                  imperfection_ratio: float = 300.0, first_order_limit: float = 10.0, solver: str = "auto",
                  v0=None, forces: bool = True, buckling_for=None, imperfection_rule: str = "span_ratio") -> dict:
     """EN 1990 combinations, linear buckling, second-order forces and EC3 member checks of a sized
@@ -693,22 +729,7 @@ def design_check(structure: dict, sizing: dict, *, support_condition: str = "pin
                             buckling_for=(None if forces or buckling_for is None else buckling_for) if stability
                             else np.zeros(nc, bool), v0=v0, second_order_forces=forces)
         if stability and forces and sls.any():
-            Vs, es, parent = subdivide_frame(V, edges, element_counts(V, edges, n_sub))
-            ns = Vs.shape[0]
-            sec_s = {k: (np.asarray(v)[parent] if np.ndim(v) == 1 and len(v) == m else v) for k, v in sec.items()
-                     if k in ("A", "Iy", "Iz", "J", "E", "G")}
-            sup_s = np.zeros((ns, 6), bool)
-            sup_s[:nv] = sup
-            for c in np.flatnonzero(sls):
-                Ps = np.zeros((ns, 6))
-                Ps[:nv] = lc["P"][c]
-                qs = lc["q"][c][parent]
-                lin = solve_frame(Vs, es, sec_s, sup_s, Ps, qs, solver=solver)
-                so = second_order(Vs, es, sec_s, sup_s, Ps, qs, lin["axial_force"][0], solver=solver, max_iter=15)
-                ok = so["converged"] and np.isfinite(so["u"]).all()
-                r["u"][c] = so["u"][:nv] if ok else np.inf
-                r["second_order"][c] = True
-                r["converged"][c] = ok
+            _sls_second_order(r, V, edges, sec, sup, lc, n_sub, solver)
     kw = {"E": sec["E"], "f_y": sec["f_y"], "alpha": sec["alpha"][None], "gamma_m0": sec["gamma_m0"],
           "gamma_m1": sec["gamma_m1"], "c_m": sec["c_m"]}
     args = (sec["A"][None], sec["W"][None], sec["i"][None], sec["L_cr"][None], sec["class"][None])
@@ -743,8 +764,9 @@ def design_check(structure: dict, sizing: dict, *, support_condition: str = "pin
         "buckling_combination": cb, "mode_energy": energy, "mode_energy_combinations": r["mode_energy"],
         "second_order": r["second_order"],
         "second_order_converged": r["converged"],
-        "imperfection_m": (float(np.nanmax(r["imperfection_m"])) if np.isfinite(r.get("imperfection_m", [np.nan])).any()
-                           else e0), "imperfection_combinations": r.get("imperfection_m"), "split_source": lc["basic"]["split_source"],
+        "imperfection_m": (float(np.nanmax(r["imperfection_m"]))
+                           if np.isfinite(r.get("imperfection_m", [np.nan])).any() else e0),
+        "imperfection_combinations": r.get("imperfection_m"), "split_source": lc["basic"]["split_source"],
         "sections": sec, "member_length": L, "n_dof": r["n_dof"], "combinations": lc["combinations"],
         "time_linear_s": r["time_linear_s"], "time_buckling_s": r["time_buckling_s"],
         "time_second_order_s": r["time_second_order_s"], "modes_full": r["modes_full"],

@@ -28,7 +28,8 @@ P114 = chs_properties(0.1143, 0.0063)
 
 
 def sections(m, p=P114):
-    return {"A": np.full(m, p["A"]), "Iy": np.full(m, p["I"]), "Iz": np.full(m, p["I"]), "J": np.full(m, p["I_t"]), "E": E, "G": G}
+    return {"A": np.full(m, p["A"]), "Iy": np.full(m, p["I"]), "Iz": np.full(m, p["I"]), "J": np.full(m, p["I_t"]),
+            "E": E, "G": G}
 
 
 def chain(direction, L=3.0, n=4):
@@ -186,7 +187,8 @@ def test_panel_load_source_and_point_loads():
     b = frame_check(s, sz, panel_load_source="vertex_load")
     assert np.allclose(a["displacement"], b["displacement"], rtol=1e-12, atol=1e-16)
     v = 30
-    c = frame_check(s, sz, load_cases=[{"name": "p", "self_weight": 0, "area_load": 0, "point_loads": [[v, 0, 0, -1e4]]}])
+    point = {"name": "p", "self_weight": 0, "area_load": 0, "point_loads": [[v, 0, 0, -1e4]]}
+    c = frame_check(s, sz, load_cases=[point])
     p = np.zeros_like(s["vertex_load"])
     p[v, 2] = -1e4
     d = frame_check(dict(s, vertex_load=p), sz, load_cases=[{"self_weight": 0, "area_load": 0, "vertex_load": 1}])

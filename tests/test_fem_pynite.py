@@ -85,8 +85,8 @@ def space_frame():
     edges = np.array(cols + rings + braces)
     m = len(edges)
     A = rng.uniform(2e-3, 6e-3, m)
-    sections = {"A": A, "Iy": rng.uniform(4e-6, 2e-5, m), "Iz": rng.uniform(4e-6, 2e-5, m), "J": rng.uniform(2e-6, 1e-5, m),
-                    "E": 210e9, "G": 81e9}
+    sections = {"A": A, "Iy": rng.uniform(4e-6, 2e-5, m), "Iz": rng.uniform(4e-6, 2e-5, m),
+                "J": rng.uniform(2e-6, 1e-5, m), "E": 210e9, "G": 81e9}
     supports = np.zeros((len(V), 6), bool)
     supports[:4, :] = True
     loads = np.zeros((len(V), 6))
@@ -287,7 +287,7 @@ def test_second_order_sway_frame_against_pynite_pdelta():
     f_p = np.array([model.members[f"M{e}"].T().T @ np.asarray(model.members[f"M{e}"].f("C")).ravel()
                     for e in range(m)])
     # ours in global axes
-    from nodes.fem import member_axes, _transform
+    from nodes.fem import _transform, member_axes
     _, R = member_axes(V, edges)
     f_o = np.einsum("eji,ej->ei", _transform(R), so["end_forces"])
     fi, mi = np.r_[0:3, 6:9], np.r_[3:6, 9:12]
