@@ -1,5 +1,6 @@
 """The shell example graphs (graphs/shell_*.json): well-formed, and on coarse meshes they converge, balance
 their loads (independent weak-form check) and align stresses with curvatures."""
+import dataclasses
 import json
 
 import numpy as np
@@ -8,7 +9,7 @@ import pytest
 from nodegraph.model import graph_from_doc
 from nodegraph.params import resolve_params
 from nodes.boundary import BoundaryInput
-from nodes.formstress.shell import SHELL_PARAMS
+from nodes.formstress.shell import ShellOptions
 from nodes.formstress.shell_examples import EXAMPLES, GRAPHS_DIR, run_example
 
 
@@ -20,7 +21,7 @@ def test_graph_files_are_well_formed(name):
     resolve_params(BoundaryInput, g.nodes["boundary"].params, node_id="boundary")
     opt = g.nodes["opt"].params
     assert opt["mode"] == "shell"
-    assert set(opt) - {"mode"} <= set(SHELL_PARAMS)
+    assert set(opt) - {"mode"} <= {f.name for f in dataclasses.fields(ShellOptions)}
     assert {k: str(v) for k, v in g.outputs.items()} and "field" in g.outputs
 
 

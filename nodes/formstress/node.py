@@ -6,8 +6,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from nodegraph.errors import NodeError
-from nodegraph.node import Input, Node, Output, Param
-from nodegraph.options import declare_params, option
+from nodegraph.node import Input, Node, Output
+from nodegraph.options import option
 from nodes.solver import BACKENDS
 
 from .plane import (
@@ -18,7 +18,7 @@ from .plane import (
 )
 from .shell import ShellInputError, ShellOptions, optimize_shell
 
-__all__ = ["PLANE_PARAMS", "FormStressOptimize", "FormStressOptions", "PlaneOptions", "optimize_plane"]
+__all__ = ["FormStressOptimize", "FormStressOptions", "PlaneOptions", "optimize_plane"]
 
 
 @dataclass(frozen=True)
@@ -63,10 +63,6 @@ class PlaneOptions:
                                 doc="(plane mode) SPD backend of the guided projection steps: 'auto' = 'banded' "
                                     "(LAPACK banded Cholesky in RCM order, the sparse default where the band is too "
                                     "wide), 'cholmod', 'splu' (docs/solver.md)")
-
-
-#: mode and plane-mode parameters as node parameter declarations (generated from :class:`PlaneOptions`)
-PLANE_PARAMS: dict[str, Param] = declare_params(PlaneOptions)
 
 
 @dataclass(frozen=True)

@@ -46,15 +46,14 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from nodegraph.node import Param
-from nodegraph.options import declare_params, option
+from nodegraph.options import option
 from nodes.geometry.derivatives import fit_operators
 from nodes.geometry.mesh import edges as mesh_edges
 from nodes.geometry.mesh import vertex_areas
 from nodes.records import SUPPORT_FIXED, SUPPORT_NONE
 from nodes.solver import Constraint, Energy, Variables
 
-__all__ = ["PAPER_SETS", "SHELL_PARAMS", "G", "ShellInputError", "ShellOptions", "ShellProblem", "member_load",
+__all__ = ["PAPER_SETS", "G", "ShellInputError", "ShellOptions", "ShellProblem", "member_load",
            "optimize_shell", "principal_frames"]
 
 G = 9.81  #: gravity, m/s^2
@@ -157,10 +156,6 @@ class ShellOptions:
                             doc="guided projection damping epsilon (the step minimizes ... + eps^2 |X - X_n|^2)")
     fit_rings: int = option(2, unit="1", min=1, max=4,
                             doc="ring size of the derivative fits (14)")
-
-
-#: the shell-mode parameters as node parameter declarations (generated from :class:`ShellOptions`)
-SHELL_PARAMS: dict[str, Param] = declare_params(ShellOptions)
 
 DEFAULT_WEIGHTS = {"C1": 1.0, "C2": 1.0, "C4": 1.0, "C5": 1.0, "C6": 1.0, "C7": 0.1, "C7_boundary": 0.1,
                    "C8": 1.0, "fixed_z": 10.0, "free_edge": 10.0, "pin_phi": 10.0}

@@ -11,7 +11,7 @@ import numpy as np
 from nodes.boundary import make_boundary, triangulate_domain
 
 from .check import lumped_loads, weak_equilibrium
-from .shell import SHELL_PARAMS, G, ShellOptions, member_load, optimize_shell
+from .shell import G, ShellOptions, member_load, optimize_shell
 
 __all__ = ["CASES", "EXAMPLES", "GRAPHS_DIR", "field_loads", "load_example", "run_case", "run_example"]
 
@@ -33,18 +33,17 @@ def load_example(name: str, target_vertices: int | None = None):
 
 def field_loads(field: dict, params: dict) -> np.ndarray:
     """Downward vertex loads (N) of a shell StressField, recomputed on the lifted triangles from the parameters."""
-    p = {k: v.default for k, v in SHELL_PARAMS.items()}
-    p.update(params)
-    plan = p["area_load_n_per_m2"] if p["area_load_reference"] == "plan" else 0.0
-    panel = (p["panel_load_n_per_m2"] if p.get("panel_density_kg_per_m3") is None
-             else p["panel_density_kg_per_m3"] * p["panel_thickness_m"] * G)
-    surf = panel + (p["area_load_n_per_m2"] if p["area_load_reference"] == "surface" else 0.0)
-    if not p["include_member_weight"]:
+    p = ShellOptions(**params)
+    plan = p.area_load_n_per_m2 if p.area_load_reference == "plan" else 0.0
+    panel = (p.panel_load_n_per_m2 if p.panel_density_kg_per_m3 is None
+             else p.panel_density_kg_per_m3 * p.panel_thickness_m * G)
+    surf = panel + (p.area_load_n_per_m2 if p.area_load_reference == "surface" else 0.0)
+    if not p.include_member_weight:
         return lumped_loads(field["V"], field["F"], plan_load=plan, surface_load=surf)
     # members' weight per surface area: fully stressed mu |sigma_i|, at least the lightest members' (shell.member_load;
     # the smoothing eps of |sigma| is dropped: the check uses the exact absolute value)
-    mu = G * p["steel_density_kg_per_m3"] / p["allowable_stress_pa"]
-    w_min = p["min_member_weight_n_per_m"] / p["member_spacing_m"]
+    mu = G * p.steel_density_kg_per_m3 / p.allowable_stress_pa
+    w_min = p.min_member_weight_n_per_m / p.member_spacing_m
     mem, _, _ = member_load(field["sigma1"], field["sigma2"], mu, w_min, 1e-12)
     return lumped_loads(field["V"], field["F"], plan_load=plan, surface_load=surf, member_load=mem)
 
