@@ -27,7 +27,9 @@ def test_graph_files_are_well_formed(name):
 
 @pytest.mark.parametrize("name, nv", [("shell_rect_two_edges", 400), ("shell_freeform", 700)])
 def test_examples_converge_coarse(name, nv):
-    field, metrics, hist, chk = run_example(name, nv)
+    # (9) everywhere (corner_alignment_rings=0): at 700 vertices the default's C7-free corner rings are coarse and the
+    # weak-form check is 5.1% there (docs/shell.md 'Limitations'); the default is checked at 1100 below
+    field, metrics, hist, chk = run_example(name, nv, corner_alignment_rings=0)
     for k, v in metrics["rms"].items():
         if v is not None:
             assert v < 0.01, (k, v)
@@ -43,15 +45,13 @@ def test_examples_converge_coarse(name, nv):
 
 
 def test_freeform_1100_converges_with_traction_free_edge():
-    """The free-form example at the bench size: every set below 0.01 (the stopping rule's 1e-3 is not reached within
-    150 steps), the free edge carries (almost) no traction (2.5e-4 measured), and the weak-form equilibrium holds to
-    3% of the load (2.3% measured: docs/shell.md 'Limitations')."""
+    """The free-form example at the bench size with the defaults: converged (131 steps measured; with (9) imposed at
+    the free/supported corners too it is not, C8 2.3e-3 after 150), the free edge carries (almost) no traction, and
+    the weak-form equilibrium holds to 2% of the load (1.4% measured: docs/shell.md 'Limitations')."""
     _, metrics, _, chk = run_example("shell_freeform", 1100)
-    for k, v in metrics["rms"].items():
-        if v is not None:
-            assert v < 0.01, (k, v)
+    assert metrics["converged"] and not metrics["above_tol"], metrics["above_tol"]
     assert metrics["rms"]["free_edge"] < 1e-3
-    assert chk["max_relative"] < 0.03, chk
+    assert chk["max_relative"] < 0.02, chk
 
 
 def test_step_control_halves_the_step_after_a_merit_increase():

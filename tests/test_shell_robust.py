@@ -141,3 +141,42 @@ def test_user_errors_are_node_errors():
         run_node(FormStressOptimize, inputs={"mesh": m, "boundary": b},
                  params={"mode": "shell", "handles": [[1.0, 2.0]]})
     assert e.value.param == "handles"
+
+
+def test_free_corner_conflict_and_corner_exemptions():
+    """At a corner between two unsupported edges the free-edge rows Hphi t = 0 for both tangents leave only
+    Hphi = 0, so (10) would read 0 = Fbar > 0 there: the corner is not in C8's vertex set. C7 is left out within
+    corner_alignment_rings rings of a corner where an unsupported edge meets a supported one, and nowhere else."""
+    P = [[0, 0], [14, 0], [14, 10], [0, 10]]
+    b, m = shell(P, support=["fixed", "fixed", "none", "none"], n=160)
+    prob = ShellProblem(m, b, ShellOptions())
+    vc = np.asarray(m["vertex_corner"])
+    free_corner = int(np.flatnonzero(vc == 3)[0])  # between edges 2 and 3, both unsupported
+    mixed = np.flatnonzero((vc == 2) | (vc == 0))  # unsupported edge against a fixed one
+    assert prob.free_corner_idx.tolist() == [free_corner]
+    assert sorted(prob.mixed_corner_idx.tolist()) == sorted(mixed.tolist())
+    assert free_corner not in prob.eq_idx and np.all(np.isin(np.flatnonzero(m["vertex_support"] <= 0),
+                                                             np.r_[prob.eq_idx, free_corner]))
+    # the free-edge rows at the corner, as a linear map of (phi_xx, phi_xy, phi_yy): full rank 3, so Hphi = 0
+    rows = np.flatnonzero(prob.free_idx == free_corner)
+    assert len(rows) == 2
+    t = prob.free_t[rows]
+    n_ = np.c_[t[:, 1], -t[:, 0]]
+    M = np.r_[np.c_[t[:, 0] ** 2, 2 * t[:, 0] * t[:, 1], t[:, 1] ** 2],
+              np.c_[n_[:, 0] * t[:, 0], n_[:, 0] * t[:, 1] + n_[:, 1] * t[:, 0], n_[:, 1] * t[:, 1]]]
+    assert np.linalg.matrix_rank(M, tol=1e-9) == 3
+    # ... with Hphi = 0 the residual of (10) at the corner is -Fbar, whatever the surface: the rows conflict
+    var = prob.variables()
+    X = var.x0.copy()
+    for d in ("phi_xx", "phi_xy", "phi_yy"):
+        X[prob.off[d] + free_corner] = 0.0
+    prob.eq_idx = np.r_[prob.eq_idx, free_corner]
+    r, _ = prob.fn_C8(X)
+    assert r[-1] < -0.5 * prob.q_hat - 1e-3
+    # C7's vertex set: everything but the 1-ring of the two mixed corners (and with 0 rings: everything)
+    E = np.r_[m["F"][:, [0, 1]], m["F"][:, [1, 2]], m["F"][:, [2, 0]]]
+    ring = set(mixed.tolist())
+    ring |= {int(j) for i, j in E if i in mixed} | {int(i) for i, j in E if j in mixed}
+    assert set(range(prob.n)) - set(prob.c7_idx.tolist()) == ring
+    prob0 = ShellProblem(m, b, ShellOptions(corner_alignment_rings=0))
+    assert len(prob0.c7_idx) == prob0.n and prob0.free_corner_idx.tolist() == [free_corner]

@@ -103,6 +103,10 @@ class ShellOptions:
     alignment_continuation: bool = option(False,
                                           doc="with align_curvature: first optimize without (9), then switch (9) on "
                                               "from that form (both within the max_iterations budget)")
+    corner_alignment_rings: int = option(1, unit="1", min=0, max=10,
+                                         doc="C7 (Equ. (9)) is not imposed within this many vertex rings of a "
+                                             "corner where an unsupported edge meets a supported one (docs/shell.md "
+                                             "'Corners'; 0: imposed everywhere)")
     align_boundary: bool = option(False,
                                   doc="augmented C7: one principal stress direction tangent to the boundary")
     handles: list | None = option(None, type="array", unit="m",
@@ -337,6 +341,7 @@ class ShellProblem:
         self.eq_idx = np.flatnonzero(support <= SUPPORT_NONE)  # interior (-1) and unsupported boundary (0)
         self.fixed_idx = np.flatnonzero(support == SUPPORT_FIXED)
         self.c7_idx = np.arange(self.n)
+        self._corner_exemptions(mesh, boundary, int(opts.corner_alignment_rings))
         self._boundary_tangents(mesh, boundary)
         self.handle_idx, self.handle_z = self._handles(opts.handles)
         self.s_ref = self._initial_surface(opts.initial_rise_m)
@@ -346,6 +351,34 @@ class ShellProblem:
         return self.alignment_tol if name in ALIGNMENT_FAMILIES else self.tol
 
     # ------------------------------------------------------------------ setup helpers
+    def _corner_exemptions(self, mesh, boundary, rings):
+        """Pointwise conditions left out at polygon corners (docs/shell.md 'Corners').
+
+        * A corner between two unsupported edges carries the free-edge rows Hphi t = 0 for both tangents, hence
+          Hphi = 0 there (no stress at a free corner), and (10) would read 0 = Fbar > 0: it is not imposed at such a
+          corner (its plan area of influence is a few percent of one mesh cell).
+        * C7 (Equ. (9)) is left out within ``rings`` rings of a corner where an unsupported edge meets a supported
+          one: there the one-sided fits of Hess s and the principal directions, uniaxial along the free edge, meet
+          the support's straight height profile, and the run did not reach the alignment bound with them."""
+        vc = np.asarray(mesh["vertex_corner"], dtype=np.int64)
+        kind = np.broadcast_to(np.asarray(boundary["support"], dtype=np.int64), (len(boundary["polygon"]),))
+        cv = np.flatnonzero(vc >= 0)
+        k_in, k_out = kind[(vc[cv] - 1) % len(kind)], kind[vc[cv] % len(kind)]
+        self.free_corner_idx = cv[(k_in == SUPPORT_NONE) & (k_out == SUPPORT_NONE)]
+        self.mixed_corner_idx = cv[(k_in == SUPPORT_NONE) != (k_out == SUPPORT_NONE)]
+        self.eq_idx = np.setdiff1d(self.eq_idx, self.free_corner_idx)
+        near = np.zeros(self.n, bool)
+        near[self.mixed_corner_idx] = True
+        if rings > 0 and self.mixed_corner_idx.size:
+            E = mesh_edges(self.F)
+            adj = sp.csr_matrix((np.ones(2 * len(E)), (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])),
+                                shape=(self.n, self.n))
+            for _ in range(rings):
+                near |= (adj @ near.astype(np.float64)) > 0
+        elif rings == 0:
+            near[:] = False
+        self.c7_idx = np.flatnonzero(~near)
+
     def _boundary_tangents(self, mesh, boundary):
         P = np.asarray(boundary["polygon"], dtype=np.float64)
         npoly = len(P)
