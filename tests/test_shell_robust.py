@@ -180,3 +180,17 @@ def test_free_corner_conflict_and_corner_exemptions():
     assert set(range(prob.n)) - set(prob.c7_idx.tolist()) == ring
     prob0 = ShellProblem(m, b, ShellOptions(corner_alignment_rings=0))
     assert len(prob0.c7_idx) == prob0.n and prob0.free_corner_idx.tolist() == [free_corner]
+
+
+def test_stopping_rule_waits_for_the_alignment_ramp():
+    """The stopping rule does not hold while C7's weight is still ramped up (random shell 14 of bench/robustness.py
+    stopped after 16 steps, at 40 % of C7's weight, 28 % above its long runs' target). With bounds loose enough for
+    the rule to hold at once, the run stops after 2 steps without the ramp and after exactly
+    alignment_ramp_iterations steps (over both phases) with it."""
+    b, m = shell([[0, 0], [14, 0], [14, 14], [0, 14]], n=120)
+    opts = {k: v for k, v in DEMO.items() if k != "mode"} | {"tol": 10.0, "alignment_tol": 10.0, "target_rtol": 10.0}
+    _, fast, _ = optimize_shell(m, b, ShellOptions(alignment_ramp_iterations=0, soft_support_iterations=0, **opts))
+    assert fast["converged"] and fast["iterations"] == 2
+    _, ramp, _ = optimize_shell(m, b, ShellOptions(alignment_ramp_iterations=13, soft_support_iterations=5, **opts))
+    assert ramp["converged"] and ramp["iterations"] == 13
+    assert [p["iterations"] for p in ramp["phases"]] == [5, 8]

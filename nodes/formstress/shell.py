@@ -1012,7 +1012,8 @@ def _run_phase(prob, solver, cons, en, X0, held, progress, k0, max_iter):
     steps); after RECOVER steps in a row that decrease m it grows again by ALPHA_UP.
 
     Stopping rule: every constraint family's RMS below ``tol`` and the relative change of the target (13),
-    divided by alpha, below ``target_rtol`` in each of the last two steps."""
+    divided by alpha, below ``target_rtol`` in each of the last two steps; never while C7's weight is still ramped up
+    (step < ``alignment_ramp_iterations``, counted over all phases)."""
     from types import SimpleNamespace
 
     sys_ = _NormalEquations(prob, cons, en)
@@ -1048,7 +1049,8 @@ def _run_phase(prob, solver, cons, en, X0, held, progress, k0, max_iter):
         if progress is not None:
             progress(k0 + k, {"rms": {name: h[-1] for name, h in hist.items() if h}, "step": step,
                               "time_s": time.perf_counter() - t0, "alpha": a_used, "target": targets[-1]})
-        if (all(hist[c][-1] < prob.family_tol(c) for c in cnames) and len(changes) >= 2
+        ramping = "C7" in cnames and k0 + k < prob.alignment_ramp_iterations  # C7's weight still growing
+        if (not ramping and all(hist[c][-1] < prob.family_tol(c) for c in cnames) and len(changes) >= 2
                 and max(changes[-2:]) <= prob.target_rtol):
             reason, converged = "converged", True
             break
