@@ -49,7 +49,7 @@ import scipy.sparse as sp
 from nodegraph.options import option
 from nodes.geometry.derivatives import fit_operators
 from nodes.geometry.mesh import edges as mesh_edges
-from nodes.geometry.mesh import vertex_areas
+from nodes.geometry.mesh import ring_matrix, vertex_areas
 from nodes.records import SUPPORT_FIXED, SUPPORT_NONE
 from nodes.solver import Constraint, Energy, Variables
 
@@ -367,17 +367,9 @@ class ShellProblem:
         self.free_corner_idx = cv[(k_in == SUPPORT_NONE) & (k_out == SUPPORT_NONE)]
         self.mixed_corner_idx = cv[(k_in == SUPPORT_NONE) != (k_out == SUPPORT_NONE)]
         self.eq_idx = np.setdiff1d(self.eq_idx, self.free_corner_idx)
-        near = np.zeros(self.n, bool)
-        near[self.mixed_corner_idx] = True
         if rings > 0 and self.mixed_corner_idx.size:
-            E = mesh_edges(self.F)
-            adj = sp.csr_matrix((np.ones(2 * len(E)), (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])),
-                                shape=(self.n, self.n))
-            for _ in range(rings):
-                near |= (adj @ near.astype(np.float64)) > 0
-        elif rings == 0:
-            near[:] = False
-        self.c7_idx = np.flatnonzero(~near)
+            near = ring_matrix(self.F, rings, self.n)[self.mixed_corner_idx].sum(axis=0)
+            self.c7_idx = np.flatnonzero(np.asarray(near).ravel() == 0)
 
     def _boundary_tangents(self, mesh, boundary):
         P = np.asarray(boundary["polygon"], dtype=np.float64)
