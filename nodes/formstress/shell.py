@@ -882,7 +882,10 @@ class _StepSolver:
     a = A_aa^-1 (b_a - A_au u) and the Schur complement S = A_uu - A_ua A_aa^-1 A_au (2n x 2n, sparse) gives
     S u = b_u - A_ua A_aa^-1 b_a: the same step as the full solve, with one small banded Cholesky factorization
     (nodes.solver.linalg.BandedBackend, RCM ordering; S has a narrow band) and
-    batched 17 x 17 inverses instead of a factorization of the full 19n system. Held variables (nodal only) are
+    batched 17 x 17 inverses instead of a factorization of the full 19n system. A_ua couples vertex v's auxiliaries
+    only to the nodal unknowns of its fit stencil (C1, C2), so S = A_uu - sum_v G_v P_v G_v^T with G_v the dense
+    (stencil rows x coupled components) block of A_ua and P_v the matching part of A_aa^-1: batched small products
+    and one scatter into S's fixed pattern (:meth:`_analyze_pattern`). Held variables (nodal only) are
     eliminated: their columns move to the right-hand side. If A_aa is not block diagonal (a family coupling
     auxiliaries of different vertices) the full system (without the held columns) is factorized instead."""
 
@@ -928,23 +931,32 @@ class _StepSolver:
         return x
 
     def _solve_block(self, A, b, X, held):
-        n, na = self.n, self.na
+        n = self.n
         A = sp.csr_matrix(A)
         A.sum_duplicates()
         pat = self._pattern
         if pat is None or not (np.array_equal(pat["indptr"], A.indptr) and np.array_equal(pat["indices"], A.indices)):
             pat = self._analyze_pattern(A)
         v = A.data
+        na, r, k = self.na, pat["r_max"], pat["used"]
         B = np.bincount(pat["b_pos"], weights=v[pat["aa"]], minlength=n * na * na).reshape(n, na, na)
-        Auu = sp.csr_matrix((v[pat["uu"]], pat["uu_ij"]), shape=(2 * n, 2 * n))
-        Aua = sp.csr_matrix((v[pat["ua"]], pat["ua_ij"]), shape=(2 * n, n * na))
         Binv = np.linalg.inv(B)
         Binv = 0.5 * (Binv + np.swapaxes(Binv, 1, 2))
-        P = sp.csr_matrix((Binv.ravel(), (self._bd_r, self._bd_c)), shape=(n * na, n * na))
-        W = (Aua @ P).tocsr()
-        S = (Auu - W @ Aua.T).tocsr()
-        ba = b[self.a_idx].ravel()
-        rhs = b[self.u_idx] - W @ ba
+        # A_ua per vertex as a dense (r_max, |used|) block G_v: rows = the nodal unknowns coupled to vertex v's
+        # auxiliaries, columns = the auxiliary components that couple at all (C1, C2: the derivative variables)
+        G = np.zeros(n * r * len(k))
+        G[pat["ua_pos"]] = v[pat["ua"]]
+        G = G.reshape(n, r, len(k))
+        Pk = Binv[:, k][:, :, k]
+        W = G @ Pk  # (n, r, |used|): the blocks of A_ua A_aa^-1 restricted to the used columns
+        T = W @ np.swapaxes(G, 1, 2)  # (n, r, r): per-vertex terms of A_ua A_aa^-1 A_au
+        S_data = np.bincount(pat["s_pos"], weights=np.concatenate([v[pat["uu"]], -T.ravel()[pat["t_valid"]]]),
+                             minlength=pat["s_nnz"])
+        S = sp.csr_matrix((S_data, pat["s_indices"], pat["s_indptr"]), shape=(2 * n, 2 * n))
+        ba = b[self.a_idx]  # (n, na)
+        # rhs = b_u - A_ua A_aa^-1 b_a: each vertex adds G_v Pk (Binv b_a restricted) to its rows
+        wb = np.einsum("vrk,vk->vr", G, np.einsum("vkl,vl->vk", Binv[:, k, :], ba))
+        rhs = b[self.u_idx] - np.bincount(pat["rows"], weights=wb.ravel(), minlength=2 * n + 1)[:2 * n]
         u = X[self.u_idx].copy()
         hpos = self.upos[held]
         if np.any(hpos < 0):
@@ -955,17 +967,19 @@ class _StepSolver:
             rhs = rhs - S[:, hpos] @ u[hpos]
         self.be.factorize(S[free][:, free].tocsc())
         u[free] = self.be.solve(rhs[free])
-        a = (Binv @ (ba - Aua.T @ u).reshape(n, na, 1)).reshape(n, na)
+        # a = A_aa^-1 (b_a - A_au u), A_au u = G_v^T u[rows_v] in the used components
+        gu = np.einsum("vrk,vr->vk", G, np.r_[u, 0.0][pat["rows"].reshape(n, r)])
+        a = np.einsum("vkl,vl->vk", Binv, ba) - np.einsum("vkl,vl->vk", Binv[:, :, k], gu)
         x = np.empty(self.N)
         x[self.u_idx] = u
         x[self.a_idx] = a
         return x
 
-
     def _analyze_pattern(self, A):
-        """Masks and target positions of A's stored entries (CSR, canonical) in the blocks A_aa, A_uu, A_ua; kept
+        """Index maps of A's stored entries (CSR, canonical) into the blocks A_aa (n dense na x na blocks), A_ua (n
+        dense r_max x |used| blocks G_v) and A_uu, and of the Schur complement's entries into its CSR data; kept
         while A's sparsity pattern stays the same (it does within a phase)."""
-        na = self.na
+        n, na = self.n, self.na
         i = np.repeat(np.arange(A.shape[0]), np.diff(A.indptr))
         j = A.indices
         ai, aj = self.aux[i], self.aux[j]
@@ -974,11 +988,33 @@ class _StepSolver:
             raise _NotBlockDiagonal
         uu = np.flatnonzero(~ai & ~aj)
         ua = np.flatnonzero(~ai & aj)
+        ur, vv, comp = self.upos[i[ua]], self.vtx[j[ua]], self.acomp[j[ua]]
+        used = np.unique(comp)
+        cpos = np.full(na, -1, np.int64)
+        cpos[used] = np.arange(len(used))
+        # local row index of each (vertex, nodal row) pair; rows_v padded with the dummy row 2n
+        key, inv = np.unique(vv * (2 * n) + ur, return_inverse=True)
+        kv = key // (2 * n)
+        start = np.searchsorted(kv, np.arange(n))
+        loc = np.arange(len(key)) - start[kv]
+        r_max = int(loc.max(initial=-1)) + 1
+        rows = np.full((n, max(r_max, 1)), 2 * n, np.int64)
+        rows[kv, loc] = key % (2 * n)
+        r_max = rows.shape[1]
+        ua_pos = (vv * r_max + loc[inv]) * len(used) + cpos[comp]
+        # Schur complement pattern: A_uu entries and the per-vertex r_max x r_max products
+        valid = rows < 2 * n
+        pv, pr, pc = np.nonzero(valid[:, :, None] & valid[:, None, :])
+        t_valid = (pv * r_max + pr) * r_max + pc
+        srow = np.r_[self.upos[i[uu]], rows[pv, pr]]
+        scol = np.r_[self.upos[j[uu]], rows[pv, pc]]
+        skey, s_pos = np.unique(srow * (2 * n) + scol, return_inverse=True)
         self._pattern = pat = {
             "indptr": A.indptr.copy(), "indices": A.indices.copy(), "aa": aa,
             "b_pos": (self.vtx[i[aa]] * na + self.acomp[i[aa]]) * na + self.acomp[j[aa]],
-            "uu": uu, "uu_ij": (self.upos[i[uu]], self.upos[j[uu]]),
-            "ua": ua, "ua_ij": (self.upos[i[ua]], self.apos[j[ua]])}
+            "uu": uu, "ua": ua, "ua_pos": ua_pos, "used": used, "r_max": r_max, "rows": rows.ravel(),
+            "t_valid": t_valid, "s_pos": s_pos, "s_nnz": len(skey), "s_indices": skey % (2 * n),
+            "s_indptr": np.r_[0, np.cumsum(np.bincount(skey // (2 * n), minlength=2 * n))]}
         return pat
 
 
