@@ -156,6 +156,12 @@ class ShellOptions:
     target_rtol: float = option(0.001, unit="1", min=0.0,
                                 doc="... and the target (13) changed by less than target_rtol (relative, per unit "
                                     "step length) in each of the last two steps")
+    continuation_interval: int = option(10, unit="1", min=0, max=10000,
+                                        doc="weight continuation: every this many steps, each constraint family "
+                                            "above its stopping bound whose RMS fell by less than 10 % over them gets "
+                                            "twice its weight (per phase; docs/shell.md 'Weight continuation'; 0: off)")
+    continuation_max_factor: float = option(100.0, unit="1", min=1.0,
+                                            doc="weight continuation: at most this multiple of a family's weight")
     damping: float = option(0.001, unit="1", min=1e-08,
                             doc="guided projection damping epsilon (the step minimizes ... + eps^2 |X - X_n|^2)")
     fit_rings: int = option(2, unit="1", min=1, max=4,
@@ -320,6 +326,8 @@ class ShellProblem:
         self.irls_eps = float(opts.irls_eps)
         self.tol, self.target_rtol = float(opts.tol), float(opts.target_rtol)
         self.alignment_tol = float(opts.alignment_tol)
+        self.continuation_interval = int(opts.continuation_interval)
+        self.continuation_max_factor = float(opts.continuation_max_factor)
         self.w = dict(DEFAULT_WEIGHTS)
         for k, v in (opts.weights or {}).items():
             if k not in DEFAULT_WEIGHTS and k not in ("target", "reference", "smoothness", "smoothness_s",
@@ -838,7 +846,7 @@ def optimize_shell(mesh: dict, boundary: dict, opts: ShellOptions = ShellOptions
         last_change = res.target_change
         X, iters, solve_time = res.X, iters + res.iterations, solve_time + res.time_s
         phase_log.append({"phase": pname, "iterations": res.iterations, "converged": res.converged,
-                          "target_n_m": float(prob.target_value(X))})
+                          "target_n_m": float(prob.target_value(X)), "weight_factors": res.weight_factors})
     field, extra = shell_field(prob, X)
     table = prob.residual_table(X, cons)
     fixed_err = (float(np.abs(field["V"][prob.fixed_idx, 2] - prob.z_mesh[prob.fixed_idx]).max())
@@ -1027,6 +1035,10 @@ class _NotBlockDiagonal(Exception):
 #: consecutive steps that decreased it
 ALPHA_MIN, GROWTH, ALPHA_UP, RECOVER = 0.25, 1.0, 1.5, 3
 
+#: weight continuation of :func:`_run_phase`: a family above its bound whose RMS is still above STALL times its value
+#: ``continuation_interval`` steps before has its weight multiplied by BUMP
+STALL, BUMP = 0.9, 2.0
+
 
 def _run_phase(prob, solver, cons, en, X0, held, progress, k0, max_iter):
     """Guided projection steps with the stacked families, some variables held exactly, a step-length control and
@@ -1038,6 +1050,11 @@ def _run_phase(prob, solver, cons, en, X0, held, progress, k0, max_iter):
     weighted constraint merit m = sum_c w_c |phi_c|^2 grows by more than GROWTH in a step (the full Gauss-Newton
     steps of the plain iteration 2-cycled on free-edge corners: trapezoid with one free edge, C8 4e-2 after 150
     steps); after RECOVER steps in a row that decrease m it grows again by ALPHA_UP.
+
+    Weight continuation (penalty continuation): every ``continuation_interval`` steps (not while C7's weight is
+    ramped up), each family above its stopping bound whose RMS did not fall below STALL times its value of that many
+    steps before has its weight multiplied by BUMP, up to ``continuation_max_factor`` times its value (the user's
+    ``handles`` excepted). The factors start at 1 in every phase and are returned as ``weight_factors``.
 
     Stopping rule: every constraint family's RMS below ``tol`` and the relative change of the target (13),
     divided by alpha, below ``target_rtol`` in each of the last two steps; never while C7's weight is still ramped up
@@ -1054,7 +1071,8 @@ def _run_phase(prob, solver, cons, en, X0, held, progress, k0, max_iter):
     targets = [prob.target_value(X)]
     changes = []
     alpha, good = 1.0, 0
-    reason, converged, k = "max_iterations", False, 0
+    reason, converged, k, bumped_at = "max_iterations", False, 0, 0
+    K, fmax = prob.continuation_interval, prob.continuation_max_factor
     for k in range(1, max_iter + 1):
         A, b = sys_.normal_equations(X, k)
         Xs = solver.solve(A, b, X, held)
@@ -1078,13 +1096,20 @@ def _run_phase(prob, solver, cons, en, X0, held, progress, k0, max_iter):
             progress(k0 + k, {"rms": {name: h[-1] for name, h in hist.items() if h}, "step": step,
                               "time_s": time.perf_counter() - t0, "alpha": a_used, "target": targets[-1]})
         ramping = "C7" in cnames and k0 + k < prob.alignment_ramp_iterations  # C7's weight still growing
+        if K > 0 and not ramping and k - bumped_at >= K:
+            stalled = [c for c in cnames if c != "handles" and len(hist[c]) > K and hist[c][-1] >= prob.family_tol(c)
+                       and hist[c][-1] > STALL * hist[c][-1 - K] and sys_.scale[c] < fmax]
+            if stalled:
+                sys_.rescale({c: min(fmax, BUMP * sys_.scale[c]) for c in stalled})
+                m0, bumped_at = sys_.merit(k0 + k), k
         if (not ramping and all(hist[c][-1] < prob.family_tol(c) for c in cnames) and len(changes) >= 2
                 and max(changes[-2:]) <= prob.target_rtol):
             reason, converged = "converged", True
             break
     sys_.energies(X, max_iter + 1)  # record the energies at the final iterate
     res = SimpleNamespace(X=X, iterations=k if max_iter else 0, reason=reason, converged=converged,
-                          time_s=time.perf_counter() - t0, target_change=changes[-1] if changes else float("nan"))
+                          time_s=time.perf_counter() - t0, target_change=changes[-1] if changes else float("nan"),
+                          weight_factors={c: f for c, f in sys_.scale.items() if f != 1.0})
     return res, hist
 
 
@@ -1093,7 +1118,8 @@ class _NormalEquations:
     eps^2 X_n of one guided projection step (:mod:`nodes.solver.gp`), with the parts of the linear families (C1, C2,
     fixed_z, free_edge, pin_phi, handles: constant H and r) and of the linear energies (fit smoothness, reference)
     summed once; only the nonlinear families and the target's IRLS rows are rebuilt per step. ``hist`` holds the
-    unweighted RMS of every family and energy per evaluation (the form of Fig. 13)."""
+    unweighted RMS of every family and energy per evaluation (the form of Fig. 13). ``scale`` holds the weight
+    continuation's factor of every family (:meth:`rescale`)."""
 
     def __init__(self, prob: ShellProblem, cons, energies):
         self.prob, self.N = prob, prob.N
@@ -1103,13 +1129,15 @@ class _NormalEquations:
         self.en_const = [e for e in energies if e.name != "target"]
         self.hist = {c.name: [] for c in cons}
         self.hist.update({e.name: [] for e in energies})
+        self.scale = {c.name: 1.0 for c in cons}
+        self._sq = {}
         A = sp.csr_matrix((self.N, self.N))
         b = np.zeros(self.N)
-        self._lin_var = []  # linear families with a weight that changes with the step: (weight fn, J^T J, J^T b)
+        self._lin_var = []  # linear families with a weight that changes with the step: (family, J^T J, J^T b)
         for c in self.lin:
             Jc, bc = prob._linear[c.name]
             if callable(c.weight):
-                self._lin_var.append((c.weight, (Jc.T @ Jc).tocsr(), Jc.T @ bc))
+                self._lin_var.append((c, (Jc.T @ Jc).tocsr(), Jc.T @ bc))
                 continue
             w = _w(c.weight)
             A = A + w * (Jc.T @ Jc)
@@ -1127,24 +1155,43 @@ class _NormalEquations:
         self.rows = sum(prob._linear[c.name][0].shape[0] for c in self.lin)
         self._nl = None
 
+    def weight(self, c, k):
+        """Weight of family c at step k, with its continuation factor."""
+        return _w(c.weight, k) * self.scale[c.name]
+
+    def rescale(self, factors):
+        """Set the continuation factors {family: factor}; the constant linear families' parts of A0, b0 follow."""
+        for c in self.lin:
+            f = factors.get(c.name)
+            if f is None or callable(c.weight):
+                continue
+            Jc, bc = self.prob._linear[c.name]
+            dw = _w(c.weight) * (f - self.scale[c.name])
+            self.A0 = (self.A0 + dw * (Jc.T @ Jc)).tocsr()
+            self.b0 = self.b0 + dw * (Jc.T @ bc)
+        self.scale.update(factors)
+
+    def merit(self, k):
+        """Weighted constraint merit sum_c w_c |phi_c|^2 at the iterate of the last :meth:`constraints` call."""
+        return sum(self.weight(c, k) * self._sq[c.name] for c in self.lin + self.nonlin)
+
     def constraints(self, X, k=0):
-        """Weighted constraint merit sum_c w_c |phi_c(X)|^2; records the RMS per family; keeps the nonlinear
-        Jacobians for the next step."""
-        m, nl, rows = 0.0, [], self.rows
+        """Weighted constraint merit sum_c w_c |phi_c(X)|^2 at step k; records the RMS per family; keeps the
+        nonlinear residuals and Jacobians, and k, for the next step."""
+        nl, rows = [], self.rows
         for c in self.lin:
             Jc, bc = self.prob._linear[c.name]
             r = Jc @ X - bc
             self.hist[c.name].append(float(np.sqrt(np.mean(r * r))) if r.size else 0.0)
-            m += _w(c.weight, k) * float(r @ r)
+            self._sq[c.name] = float(r @ r)
         for c in self.nonlin:
             r, Jc = c.fn(X)
             self.hist[c.name].append(float(np.sqrt(np.mean(r * r))) if r.size else 0.0)
-            w = _w(c.weight, k)
-            m += w * float(r @ r)
-            nl.append((w, r, sp.csr_matrix(Jc)))
+            self._sq[c.name] = float(r @ r)
+            nl.append((c, r, sp.csr_matrix(Jc)))
             rows += r.size
-        self._nl, self._rows_all = nl, rows
-        return m
+        self._nl, self._rows_all, self._k = nl, rows, k
+        return self.merit(k)
 
     def energies(self, X, k):
         out = []
@@ -1162,13 +1209,14 @@ class _NormalEquations:
     def normal_equations(self, X, k):
         """(A, b) of the step from X (after :meth:`constraints` was called at X)."""
         A, b = self.A0, self.b0 + self.prob.damping ** 2 * X
-        for wfn, JtJ, Jtb in self._lin_var:
-            w = _w(wfn, k)
+        for c, JtJ, Jtb in self._lin_var:
+            w = self.weight(c, k)
             A = A + w * JtJ
             b = b + w * Jtb
         # the nonlinear families and the target's rows stacked with sqrt(weight): one product J^T J per step
         rows, rhs = [], []
-        for w, r, Jc in self._nl:
+        for c, r, Jc in self._nl:
+            w = self.weight(c, self._k)  # the weights of the constraints() call (its step count spans the phases)
             if w > 0 and r.size:
                 rows.append(math.sqrt(w) * Jc)
                 rhs.append(math.sqrt(w) * (Jc @ X - r))
