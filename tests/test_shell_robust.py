@@ -194,3 +194,47 @@ def test_stopping_rule_waits_for_the_alignment_ramp():
     _, ramp, _ = optimize_shell(m, b, ShellOptions(alignment_ramp_iterations=13, soft_support_iterations=5, **opts))
     assert ramp["converged"] and ramp["iterations"] == 13
     assert [p["iterations"] for p in ramp["phases"]] == [5, 8]
+
+
+def test_weight_continuation_factors_equal_scaled_weights():
+    """rescale({family: f}) gives the same merit, A and b as families built with f times their weights (the constant
+    linear families' parts of A0, b0 are updated, the others weighted per step)."""
+    from nodes.formstress.shell import _NormalEquations
+    from nodes.solver import Constraint
+
+    b, m = shell([[0, 0], [12, 0], [12, 8], [0, 8]], support=["fixed", "none", "free_z", "fixed"], n=80)
+    prob = ShellProblem(m, b)
+    var = prob.variables()
+    cons, en = prob.families()
+    factors = {"C2": 4.0, "C8": 2.0, "free_edge": 3.0, "C7": 8.0}
+    X = var.x0 + 0.05 * np.random.default_rng(4).normal(size=var.size)
+    ne = _NormalEquations(prob, cons, en)
+    ne.rescale(factors)
+    scaled = [Constraint(c.name, c.fn, (lambda k, c=c: factors[c.name] * (c.weight(k) if callable(c.weight) else
+                                                                         c.weight)) if c.name in factors else c.weight)
+              for c in cons]
+    ref = _NormalEquations(prob, scaled, en)
+    for k in (1, 7):  # C7's weight is ramped (callable): checked at two steps
+        m1, m2 = ne.constraints(X, k), ref.constraints(X, k)
+        assert np.isclose(m1, m2, rtol=1e-12)
+        A1, b1 = ne.normal_equations(X, k)
+        A2, b2 = ref.normal_equations(X, k)
+        assert abs(A1 - A2).max() <= 1e-10 * abs(A2).max()
+        assert np.abs(b1 - b2).max() <= 1e-10 * np.abs(b2).max()
+    assert ne.merit(7) == pytest.approx(m2, rel=1e-12)
+
+
+def test_weight_continuation_converges_where_fixed_weights_stall():
+    """Sloped mixed supports at 200 vertices: with fixed weights the guided projection settles with C7 above
+    its bound; the continuation doubles the stalled families' weights and the run converges, heights exact."""
+    P = [[0, 0], [16, 0], [18, 10], [6, 14], [-2, 8]]
+    b, m = shell(P, z=[0.0, 1.0, 2.5, 2.0, 0.5], support=["fixed", "fixed", "free_z", "none", "fixed"], n=200)
+    opts = {k: v for k, v in DEMO.items() if k != "mode"}
+    _, fixed_w, _ = optimize_shell(m, b, ShellOptions(continuation_interval=0, max_iterations=150, **opts))
+    assert not fixed_w["converged"] and "C7" in fixed_w["above_tol"]
+    assert all(p["weight_factors"] == {} for p in fixed_w["phases"])
+    field, met, _ = optimize_shell(m, b, ShellOptions(**opts))
+    assert met["converged"] and within_bounds(met), met["rms"]
+    factors = met["phases"][-1]["weight_factors"]
+    assert factors.get("C7", 1.0) > 1.0 and max(factors.values()) <= 100.0
+    assert met["support_height_error_m"] < 1e-9

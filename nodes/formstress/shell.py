@@ -135,7 +135,7 @@ class ShellOptions:
                                               "keeps the mesh's z)")
     irls_eps: float = option(0.0001, unit="1", min=0.0,
                              doc="IRLS regularizer epsilon of Equ. (15), in dimensionless stress^2")
-    max_iterations: int = option(150, unit="1", min=0, max=10000,
+    max_iterations: int = option(300, unit="1", min=0, max=10000,
                                  doc="budget of guided projection steps over all phases; the run stops earlier when "
                                      "the stopping rule holds (docs/shell.md 'Stopping rule') and warns when it did "
                                      "not")
