@@ -238,3 +238,18 @@ def test_weight_continuation_converges_where_fixed_weights_stall():
     factors = met["phases"][-1]["weight_factors"]
     assert factors.get("C7", 1.0) > 1.0 and max(factors.values()) <= 100.0
     assert met["support_height_error_m"] < 1e-9
+
+
+def test_a_handle_is_a_pull_not_a_stopping_condition():
+    """A handle pulled below the form the loads want is met only partly; the run still converges (every family but
+    the handle within its bound, target settled), does not list the handle above tol, and ends nearer the handle's
+    height than the same run without it."""
+    b, m = shell([[0, 0], [14, 0], [14, 14], [0, 14]], n=150)
+    opts = {k: v for k, v in DEMO.items() if k != "mode"}
+    f0, free, _ = optimize_shell(m, b, ShellOptions(**opts))
+    i = np.argmin(np.linalg.norm(f0["V"][:, :2] - 7.0, axis=1))
+    z_low = 0.5 * f0["V"][i, 2]
+    f1, met, _ = optimize_shell(m, b, ShellOptions(handles=[[7.0, 7.0, z_low]], **opts))
+    assert met["rms"]["handles"] > met["tol"]  # not reached: a conflict with equilibrium and the target
+    assert met["converged"] and met["iterations"] < met["max_iterations"] and "handles" not in met["above_tol"]
+    assert abs(f1["V"][i, 2] - z_low) < abs(f0["V"][i, 2] - z_low)

@@ -862,7 +862,8 @@ def optimize_shell(mesh: dict, boundary: dict, opts: ShellOptions = ShellOptions
         "rms": table, "max_rms_residual": float(worst[1]), "worst_family": worst[0],
         "target_last_change_rel": res.target_change, "tol": prob.tol, "alignment_tol": prob.alignment_tol,
         "target_rtol": prob.target_rtol,
-        "above_tol": {k: v for k, v in table.items() if k in hist and np.isfinite(v) and v >= prob.family_tol(k)},
+        "above_tol": {k: v for k, v in table.items()
+                      if k in hist and k != "handles" and np.isfinite(v) and v >= prob.family_tol(k)},
         "support_height_error_m": fixed_err, "phases": phase_log,
     }
     metrics.update(extra)
@@ -1056,7 +1057,8 @@ def _run_phase(prob, solver, cons, en, X0, held, progress, k0, max_iter):
     steps before has its weight multiplied by BUMP, up to ``continuation_max_factor`` times its value (the user's
     ``handles`` excepted). The factors start at 1 in every phase and are returned as ``weight_factors``.
 
-    Stopping rule: every constraint family's RMS below ``tol`` and the relative change of the target (13),
+    Stopping rule: every constraint family's RMS (the user's ``handles`` excepted: a pull, met as far as the other
+    families allow) below ``tol`` and the relative change of the target (13),
     divided by alpha, below ``target_rtol`` in each of the last two steps; never while C7's weight is still ramped up
     (step < ``alignment_ramp_iterations``, counted over all phases)."""
     from types import SimpleNamespace
@@ -1073,6 +1075,7 @@ def _run_phase(prob, solver, cons, en, X0, held, progress, k0, max_iter):
     alpha, good = 1.0, 0
     reason, converged, k, bumped_at = "max_iterations", False, 0, 0
     K, fmax = prob.continuation_interval, prob.continuation_max_factor
+    bounded = [c for c in cnames if c != "handles"]  # a handle is the user's pull, not a condition to meet
     for k in range(1, max_iter + 1):
         A, b = sys_.normal_equations(X, k)
         Xs = solver.solve(A, b, X, held)
@@ -1097,12 +1100,12 @@ def _run_phase(prob, solver, cons, en, X0, held, progress, k0, max_iter):
                               "time_s": time.perf_counter() - t0, "alpha": a_used, "target": targets[-1]})
         ramping = "C7" in cnames and k0 + k < prob.alignment_ramp_iterations  # C7's weight still growing
         if K > 0 and not ramping and k - bumped_at >= K:
-            stalled = [c for c in cnames if c != "handles" and len(hist[c]) > K and hist[c][-1] >= prob.family_tol(c)
+            stalled = [c for c in bounded if len(hist[c]) > K and hist[c][-1] >= prob.family_tol(c)
                        and hist[c][-1] > STALL * hist[c][-1 - K] and sys_.scale[c] < fmax]
             if stalled:
                 sys_.rescale({c: min(fmax, BUMP * sys_.scale[c]) for c in stalled})
                 m0, bumped_at = sys_.merit(k0 + k), k
-        if (not ramping and all(hist[c][-1] < prob.family_tol(c) for c in cnames) and len(changes) >= 2
+        if (not ramping and all(hist[c][-1] < prob.family_tol(c) for c in bounded) and len(changes) >= 2
                 and max(changes[-2:]) <= prob.target_rtol):
             reason, converged = "converged", True
             break
