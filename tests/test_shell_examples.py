@@ -45,7 +45,7 @@ def test_examples_converge_coarse(name, nv):
 
 
 def test_freeform_1100_converges_with_traction_free_edge():
-    """The free-form example at the bench size with the defaults: converged (131 steps measured; with (9) imposed at
+    """The free-form example at the bench size with the defaults: converged (181 steps measured; with (9) imposed at
     the free/supported corners too it is not, C8 2.3e-3 after 150), the free edge carries (almost) no traction, and
     the weak-form equilibrium holds to 2% of the load (1.4% measured: docs/shell.md 'Limitations')."""
     _, metrics, _, chk = run_example("shell_freeform", 1100)
