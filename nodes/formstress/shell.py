@@ -1041,6 +1041,17 @@ ALPHA_MIN, GROWTH, ALPHA_UP, RECOVER = 0.25, 1.0, 1.5, 3
 STALL, BUMP = 0.9, 2.0
 
 
+def _continue_weights(prob, sys_, families, K, fmax):
+    """Weight continuation: doubles (BUMP) the weight of each family above its stopping bound whose RMS is above
+    STALL times its value K evaluations before, up to fmax times its weight; True when a weight changed."""
+    hist = sys_.hist
+    stalled = [c for c in families if len(hist[c]) > K and hist[c][-1] >= prob.family_tol(c)
+               and hist[c][-1] > STALL * hist[c][-1 - K] and sys_.scale[c] < fmax]
+    if stalled:
+        sys_.rescale({c: min(fmax, BUMP * sys_.scale[c]) for c in stalled})
+    return bool(stalled)
+
+
 def _run_phase(prob, solver, cons, en, X0, held, progress, k0, max_iter):
     """Guided projection steps with the stacked families, some variables held exactly, a step-length control and
     the stopping rule.
@@ -1099,12 +1110,8 @@ def _run_phase(prob, solver, cons, en, X0, held, progress, k0, max_iter):
             progress(k0 + k, {"rms": {name: h[-1] for name, h in hist.items() if h}, "step": step,
                               "time_s": time.perf_counter() - t0, "alpha": a_used, "target": targets[-1]})
         ramping = "C7" in cnames and k0 + k < prob.alignment_ramp_iterations  # C7's weight still growing
-        if K > 0 and not ramping and k - bumped_at >= K:
-            stalled = [c for c in bounded if len(hist[c]) > K and hist[c][-1] >= prob.family_tol(c)
-                       and hist[c][-1] > STALL * hist[c][-1 - K] and sys_.scale[c] < fmax]
-            if stalled:
-                sys_.rescale({c: min(fmax, BUMP * sys_.scale[c]) for c in stalled})
-                m0, bumped_at = sys_.merit(k0 + k), k
+        if K > 0 and not ramping and k - bumped_at >= K and _continue_weights(prob, sys_, bounded, K, fmax):
+            m0, bumped_at = sys_.merit(k0 + k), k
         if (not ramping and all(hist[c][-1] < prob.family_tol(c) for c in bounded) and len(changes) >= 2
                 and max(changes[-2:]) <= prob.target_rtol):
             reason, converged = "converged", True
