@@ -173,6 +173,10 @@ DEFAULT_WEIGHTS = {"C1": 1.0, "C2": 1.0, "C4": 1.0, "C5": 1.0, "C6": 1.0, "C7": 
 #: families that only define the principal directions a_i (stopping bound alignment_tol)
 ALIGNMENT_FAMILIES = ("C6", "C7", "C7_boundary")
 
+#: families that are the user's pulls, met as far as the others allow: not in the stopping rule, `above_tol`,
+#: `worst_family` or the weight continuation
+PULL_FAMILIES = ("handles",)
+
 NAMES = ("s", "phi", "s_x", "s_y", "s_xx", "s_xy", "s_yy", "phi_xx", "phi_xy", "phi_yy", "delta",
          "lambda1", "lambda2", "sigma1", "sigma2", "a1_x", "a1_y", "a2_x", "a2_y")
 
@@ -851,7 +855,7 @@ def optimize_shell(mesh: dict, boundary: dict, opts: ShellOptions = ShellOptions
     table = prob.residual_table(X, cons)
     fixed_err = (float(np.abs(field["V"][prob.fixed_idx, 2] - prob.z_mesh[prob.fixed_idx]).max())
                  if prob.fixed_idx.size else 0.0)
-    worst = max(((k, v) for k, v in table.items() if k != "handles" and np.isfinite(v)), key=lambda kv: kv[1])
+    worst = max(((k, v) for k, v in table.items() if k not in PULL_FAMILIES and np.isfinite(v)), key=lambda kv: kv[1])
     metrics = {
         "vertices": int(prob.n), "faces": len(prob.F), "variables": int(prob.N),
         "constraints": int(sum(c.fn(X)[0].size for c in cons)), "iterations": int(iters),
@@ -863,7 +867,7 @@ def optimize_shell(mesh: dict, boundary: dict, opts: ShellOptions = ShellOptions
         "target_last_change_rel": res.target_change, "tol": prob.tol, "alignment_tol": prob.alignment_tol,
         "target_rtol": prob.target_rtol,
         "above_tol": {k: v for k, v in table.items()
-                      if k in hist and k != "handles" and np.isfinite(v) and v >= prob.family_tol(k)},
+                      if k in hist and k not in PULL_FAMILIES and np.isfinite(v) and v >= prob.family_tol(k)},
         "support_height_error_m": fixed_err, "phases": phase_log,
     }
     metrics.update(extra)
@@ -914,10 +918,6 @@ class _StepSolver:
         self.upos = np.full(N, -1, np.int64)
         self.upos[self.u_idx] = np.arange(2 * n)
         self.a_idx = np.stack([prob.off[name] + np.arange(n) for name in NAMES[2:]], 1)  # (n, na)
-        self.apos = vtx * self.na + self.acomp  # flat position of an auxiliary, vertex-major
-        na = self.na
-        self._bd_r = (np.arange(n)[:, None, None] * na + np.arange(na)[None, :, None]).repeat(na, 2).ravel()
-        self._bd_c = (np.arange(n)[:, None, None] * na + np.arange(na)[None, None, :]).repeat(na, 1).ravel()
         self.be = make_backend("banded")
         self.name = "schur+" + self.be.name
         self.block = True
@@ -1086,7 +1086,7 @@ def _run_phase(prob, solver, cons, en, X0, held, progress, k0, max_iter):
     alpha, good = 1.0, 0
     reason, converged, k, bumped_at = "max_iterations", False, 0, 0
     K, fmax = prob.continuation_interval, prob.continuation_max_factor
-    bounded = [c for c in cnames if c != "handles"]  # a handle is the user's pull, not a condition to meet
+    bounded = [c for c in cnames if c not in PULL_FAMILIES]
     for k in range(1, max_iter + 1):
         A, b = sys_.normal_equations(X, k)
         Xs = solver.solve(A, b, X, held)
