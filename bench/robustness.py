@@ -19,7 +19,10 @@ smaller side of the planform's bounding box; the rise also moves the reference s
   z error     max |z - given z| over the output vertices lying on a "fixed" edge of the given polygon
               (found geometrically from the BoundaryInput params, given z interpolated linearly along the
               edge), independent of the node's support markers;
-  time        FormStressOptimize's compute time of the default run (s).
+  time        FormStressOptimize's compute time of the default run (s);
+  weak eq     the default run's largest weak-form equilibrium error (nodes.formstress.check.weak_equilibrium,
+              loads recomputed on the output surface; a fraction of the load each test function weighs); the
+              JSON line adds its median and max over the shells as shell_weak_equilibrium_median/_max.
 2D trusses: graphs/truss2d_square_shear.json with its BoundaryInput params replaced and QuadExtract's
 edge_length = bounding-box size / 20, run to TrussLP. Per case, computed here from TrussLP's output
 structure (V, edges, axial_force) and the case's own polygon and forces:
@@ -161,6 +164,24 @@ def _excess(rms: dict | None, tol: float | None, alignment_tol: float | None) ->
     return worst
 
 
+def weak_equilibrium_error(graph: dict, field: dict, polygon) -> float:
+    """Largest weak-form equilibrium error of a shell StressField (nodes.formstress.check.weak_equilibrium: smooth
+    test functions vanishing on the boundary, each error relative to the load it weighs), with the vertex loads
+    recomputed on the output surface from FormStressOptimize's parameters in the graph (references to graph
+    parameters take their defaults)."""
+    from nodegraph.model import is_param_ref
+    from nodes.formstress.check import weak_equilibrium
+    from nodes.formstress.shell import ShellOptions
+    from nodes.formstress.shell_examples import field_loads
+
+    names = set(ShellOptions.__dataclass_fields__)
+    params = {k: (graph["params"][v["param"]]["default"] if is_param_ref(v) else v)
+              for k, v in graph["nodes"]["opt"]["params"].items() if k in names}
+    chk = weak_equilibrium(field["V"], field["F"], field["phi"], field_loads(field, params),
+                           field["boundary_vertex"], np.asarray(polygon, dtype=np.float64))
+    return chk["max_relative"]
+
+
 def _classify(e: BaseException) -> tuple[str, str]:
     from nodegraph.errors import UserError
 
@@ -210,6 +231,8 @@ def shell_worker(case: dict, cache: str, long_runs: bool = True) -> dict:
              "time_s": float(rep.get("compute_s") or m.get("time_s") or wall),
              "z_error_m": support_height_error(field["V"], b["polygon"], b["z"], b["support"]),
              "rise_m": float(np.ptp(np.asarray(field["V"])[:, 2]))}
+        if label == "default":
+            d["weak_equilibrium"] = weak_equilibrium_error(g, field, b["polygon"])
         d["alignment_tol"] = m.get("alignment_tol")
         d["feasible_excess"] = _excess(d["rms"], tol, atol)
         d["converged"] = bool(not d["warnings"] and d["feasible_excess"] is not None and d["feasible_excess"] <= 1.0
@@ -374,7 +397,7 @@ def shell_row(r: dict) -> str:
     return (f"{head}  conv {'yes' if d['converged'] else 'NO '} it {d['iterations']} "
             f"res {_fmt(d['max_rms_residual'], '.1e')} "
             f"target {d['target_n_m']:.4g} long {lg} ratio {_fmt(r.get('ratio'), '.3f')} "
-            f"z_err {_fmt(d['z_error_m'], '.1e')} m t {d['time_s']:.1f} s"
+            f"z_err {_fmt(d['z_error_m'], '.1e')} m weak {_fmt(d.get('weak_equilibrium'), '.3f')} t {d['time_s']:.1f} s"
             + (f"  warn: {d['warnings'][0][:80]}" if d["warnings"] else ""))
 
 
@@ -399,6 +422,7 @@ def summarize(shells: list[dict], trusses: list[dict]) -> dict:
     zerr = [r["default"]["z_error_m"] for r in ok_sh if r["default"]["z_error_m"] is not None]
     gaps = [r["gap"] for r in trusses if r.get("gap") is not None]
     outs = [r["outside_m"] for r in trusses if r["status"] == "ok"]
+    weak = [r["default"]["weak_equilibrium"] for r in ok_sh if r["default"].get("weak_equilibrium") is not None]
     return {"bench": "robustness",
             "shell_converged_fraction": ((sum(r["default"]["converged"] for r in ok_sh) / len(shells))
                                          if shells else None),
@@ -408,7 +432,8 @@ def summarize(shells: list[dict], trusses: list[dict]) -> dict:
             "truss_ok_fraction": (sum(bool(r.get("ok")) for r in trusses) / len(trusses)) if trusses else None,
             "truss_gap_median": q(gaps, 50), "truss_gap_max": max(gaps) if gaps else None,
             "max_outside_m": max(outs) if outs else None,
-            "crashes": sum(r["status"] == "crash" for r in shells + trusses)}
+            "crashes": sum(r["status"] == "crash" for r in shells + trusses),
+            "shell_weak_equilibrium_median": q(weak, 50), "shell_weak_equilibrium_max": max(weak) if weak else None}
 
 
 def failure_kinds(shells: list[dict], trusses: list[dict]) -> str:

@@ -240,6 +240,60 @@ def test_weight_continuation_converges_where_fixed_weights_stall():
     assert met["support_height_error_m"] < 1e-9
 
 
+def test_continuation_doubles_stalled_weights_and_reports_when_it_is_spent():
+    """_continue_weights: a family above its bound that fell by less than 10 % over K evaluations gets twice its
+    weight, capped at fmax; a family that fell, or is within its bound, keeps its weight; a stalled family already at
+    fmax is not changed and marks the continuation spent (the step floor's cue)."""
+    from types import SimpleNamespace
+
+    from nodes.formstress.shell import _continue_weights
+
+    class Sys:
+        def __init__(self, hist, scale):
+            self.hist, self.scale = hist, dict(scale)
+
+        def rescale(self, factors):
+            self.scale.update(factors)
+
+    prob = SimpleNamespace(family_tol=lambda c: 1e-2 if c == "C7" else 1e-3)
+    K = 3
+    hist = {"C4": [5e-3, 5e-3, 5e-3, 4.8e-3],   # stalled, factor 1 -> 2
+            "C5": [5e-3, 5e-3, 5e-3, 4.9e-3],   # stalled, factor 80 -> capped at 100
+            "C8": [5e-3, 4e-3, 3e-3, 4.0e-3],   # fell by 20 %: unchanged
+            "C7": [9e-3, 9e-3, 9e-3, 9e-3],     # within its bound (alignment_tol): unchanged
+            "C1": [2e-3, 2e-3, 2e-3, 2e-3]}     # stalled at fmax: spent
+    sys_ = Sys(hist, {"C4": 1.0, "C5": 80.0, "C8": 1.0, "C7": 1.0, "C1": 100.0})
+    changed, spent = _continue_weights(prob, sys_, list(hist), K, 100.0)
+    assert changed and spent
+    assert sys_.scale == {"C4": 2.0, "C5": 100.0, "C8": 1.0, "C7": 1.0, "C1": 100.0}
+    # without a family at fmax the continuation is not spent; with nothing stalled nothing changes
+    sys_ = Sys({k: v for k, v in hist.items() if k != "C1"}, {"C4": 1.0, "C5": 1.0, "C8": 1.0, "C7": 1.0})
+    assert _continue_weights(prob, sys_, ["C4", "C5", "C8", "C7"], K, 100.0) == (True, False)
+    assert _continue_weights(prob, sys_, ["C8", "C7"], K, 100.0) == (False, False)
+
+
+def test_a_spent_continuation_lowers_the_step_floor_and_the_2_cycle_converges(monkeypatch):
+    """Random shell 8 of bench/robustness.py (seed 17: a quadrilateral with one free edge, 1100 vertices): C4 and C5
+    reach the largest weight factor and C5 2-cycles at alpha = ALPHA_MIN; without the lowered floor the run ends
+    at its budget above tol, with it the run converges, fixed heights exact."""
+    import nodes.formstress.shell as shell_mod
+    from nodes.oracle.random_boundaries import shell_case
+
+    c = shell_case(17, 8)["boundary"]
+    b = make_boundary(c["polygon"], z=c["z"], support=c["support"])
+    m = triangulate_domain(b, target_vertices=c["target_vertices"])
+    opts = ShellOptions(**{k: v for k, v in DEMO.items() if k != "mode"})
+    _, met, _ = optimize_shell(m, b, opts)
+    ph = met["phases"][-1]
+    assert met["converged"] and within_bounds(met), met["rms"]
+    assert ph["alpha_floor"] == shell_mod.ALPHA_MIN_SPENT < shell_mod.ALPHA_MIN and ph["alpha_floor_step"] is not None
+    assert max(ph["weight_factors"].values()) == opts.continuation_max_factor
+    assert met["support_height_error_m"] < 1e-9
+    monkeypatch.setattr(shell_mod, "ALPHA_MIN_SPENT", shell_mod.ALPHA_MIN)  # the floor never lowered
+    _, off, _ = optimize_shell(m, b, opts)
+    assert not off["converged"] and off["iterations"] == opts.max_iterations and {"C4", "C5"} <= set(off["above_tol"])
+
+
 def test_a_handle_is_a_pull_not_a_stopping_condition():
     """A handle pulled below the form the loads want is met only partly; the run still converges (every family but
     the handle within its bound, target settled), does not list the handle above tol, and ends nearer the handle's

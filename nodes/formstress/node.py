@@ -158,7 +158,7 @@ def _optimize_plane_p2(mesh: dict, strip: dict):
 
 class FormStressOptimize(Node):
     type_id = "FormStressOptimize"
-    version = 11
+    version = 12
     allow_nonfinite = ("history",)  # nan where a residual family is not evaluated (C7 without alignment)
     doc = """Optimal Airy stress potential phi (and, in shell mode, design surface s) on the triangulated
     planform. Plane mode (2D trusses, paper sections 2.3 and 4.2): phi minimizing the total absolute

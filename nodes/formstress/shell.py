@@ -850,7 +850,8 @@ def optimize_shell(mesh: dict, boundary: dict, opts: ShellOptions = ShellOptions
         last_change = res.target_change
         X, iters, solve_time = res.X, iters + res.iterations, solve_time + res.time_s
         phase_log.append({"phase": pname, "iterations": res.iterations, "converged": res.converged,
-                          "target_n_m": float(prob.target_value(X)), "weight_factors": res.weight_factors})
+                          "target_n_m": float(prob.target_value(X)), "weight_factors": res.weight_factors,
+                          "alpha_floor": res.alpha_floor, "alpha_floor_step": res.alpha_floor_step})
     field, extra = shell_field(prob, X)
     table = prob.residual_table(X, cons)
     fixed_err = (float(np.abs(field["V"][prob.fixed_idx, 2] - prob.z_mesh[prob.fixed_idx]).max())
@@ -1040,16 +1041,23 @@ ALPHA_MIN, GROWTH, ALPHA_UP, RECOVER = 0.25, 1.0, 1.5, 3
 #: ``continuation_interval`` steps before has its weight multiplied by BUMP
 STALL, BUMP = 0.9, 2.0
 
+#: step floor of :func:`_run_phase` once the continuation is spent (a stalled family at its largest factor): the
+#: stall is then the step's 2-cycle, not a weak weight, and the floor ALPHA_MIN is halved once, to ALPHA_MIN_SPENT
+ALPHA_MIN_SPENT = 0.125
+
 
 def _continue_weights(prob, sys_, families, K, fmax):
     """Weight continuation: doubles (BUMP) the weight of each family above its stopping bound whose RMS is above
-    STALL times its value K evaluations before, up to fmax times its weight; True when a weight changed."""
+    STALL times its value K evaluations before, up to fmax times its weight.
+
+    Returns (changed, spent): whether a weight changed, and whether a stalled family is already at fmax."""
     hist = sys_.hist
     stalled = [c for c in families if len(hist[c]) > K and hist[c][-1] >= prob.family_tol(c)
-               and hist[c][-1] > STALL * hist[c][-1 - K] and sys_.scale[c] < fmax]
-    if stalled:
-        sys_.rescale({c: min(fmax, BUMP * sys_.scale[c]) for c in stalled})
-    return bool(stalled)
+               and hist[c][-1] > STALL * hist[c][-1 - K]]
+    bump = [c for c in stalled if sys_.scale[c] < fmax]
+    if bump:
+        sys_.rescale({c: min(fmax, BUMP * sys_.scale[c]) for c in bump})
+    return bool(bump), len(bump) < len(stalled)
 
 
 def _run_phase(prob, solver, cons, en, X0, held, progress, k0, max_iter):
@@ -1068,6 +1076,12 @@ def _run_phase(prob, solver, cons, en, X0, held, progress, k0, max_iter):
     steps before has its weight multiplied by BUMP, up to ``continuation_max_factor`` times its value (the user's
     ``handles`` excepted). The factors start at 1 in every phase and are returned as ``weight_factors``.
 
+    Step floor: once a stalled family is already at ``continuation_max_factor`` (the continuation is spent; on
+    random shells with a free edge C5 then 2-cycled at alpha = ALPHA_MIN, its RMS alternating between 6e-3 and 1e-2),
+    the floor of alpha is lowered once from ALPHA_MIN to ALPHA_MIN_SPENT for the rest of the phase (returned as
+    ``alpha_floor`` and ``alpha_floor_step``; a floor of 1/16 from the start left 8 of 40 random shells unconverged
+    instead of 3).
+
     Stopping rule: every constraint family's RMS (the user's ``handles`` excepted: a pull, met as far as the other
     families allow) below ``tol`` and the relative change of the target (13),
     divided by alpha, below ``target_rtol`` in each of the last two steps; never while C7's weight is still ramped up
@@ -1083,7 +1097,7 @@ def _run_phase(prob, solver, cons, en, X0, held, progress, k0, max_iter):
     m0 = sys_.constraints(X, k0)
     targets = [prob.target_value(X)]
     changes = []
-    alpha, good = 1.0, 0
+    alpha, good, floor, floor_at = 1.0, 0, ALPHA_MIN, None
     reason, converged, k, bumped_at = "max_iterations", False, 0, 0
     K, fmax = prob.continuation_interval, prob.continuation_max_factor
     bounded = [c for c in cnames if c not in PULL_FAMILIES]
@@ -1098,7 +1112,7 @@ def _run_phase(prob, solver, cons, en, X0, held, progress, k0, max_iter):
         X = Xn
         m1 = sys_.constraints(X, k0 + k)
         if m1 > GROWTH * m0 and m1 > prob.tol ** 2 * sys_._rows_all:
-            alpha, good = max(ALPHA_MIN, 0.5 * alpha), 0
+            alpha, good = max(floor, 0.5 * alpha), 0
         else:
             good += 1
             if good >= RECOVER and alpha < 1.0:
@@ -1110,8 +1124,13 @@ def _run_phase(prob, solver, cons, en, X0, held, progress, k0, max_iter):
             progress(k0 + k, {"rms": {name: h[-1] for name, h in hist.items() if h}, "step": step,
                               "time_s": time.perf_counter() - t0, "alpha": a_used, "target": targets[-1]})
         ramping = "C7" in cnames and k0 + k < prob.alignment_ramp_iterations  # C7's weight still growing
-        if K > 0 and not ramping and k - bumped_at >= K and _continue_weights(prob, sys_, bounded, K, fmax):
-            m0, bumped_at = sys_.merit(k0 + k), k
+        if K > 0 and not ramping and k - bumped_at >= K:
+            changed, spent = _continue_weights(prob, sys_, bounded, K, fmax)
+            if spent and floor > ALPHA_MIN_SPENT:
+                floor = ALPHA_MIN_SPENT
+                alpha, floor_at = min(alpha, floor), k0 + k
+            if changed:
+                m0, bumped_at = sys_.merit(k0 + k), k
         if (not ramping and all(hist[c][-1] < prob.family_tol(c) for c in bounded) and len(changes) >= 2
                 and max(changes[-2:]) <= prob.target_rtol):
             reason, converged = "converged", True
@@ -1119,7 +1138,8 @@ def _run_phase(prob, solver, cons, en, X0, held, progress, k0, max_iter):
     sys_.energies(X, max_iter + 1)  # record the energies at the final iterate
     res = SimpleNamespace(X=X, iterations=k if max_iter else 0, reason=reason, converged=converged,
                           time_s=time.perf_counter() - t0, target_change=changes[-1] if changes else float("nan"),
-                          weight_factors={c: f for c, f in sys_.scale.items() if f != 1.0})
+                          weight_factors={c: f for c, f in sys_.scale.items() if f != 1.0}, alpha_floor=floor,
+                          alpha_floor_step=floor_at)
     return res, hist
 
 
