@@ -167,16 +167,15 @@ def _excess(rms: dict | None, tol: float | None, alignment_tol: float | None) ->
 def weak_equilibrium_error(graph: dict, field: dict, polygon) -> float:
     """Largest weak-form equilibrium error of a shell StressField (nodes.formstress.check.weak_equilibrium: smooth
     test functions vanishing on the boundary, each error relative to the load it weighs), with the vertex loads
-    recomputed on the output surface from FormStressOptimize's parameters in the graph (references to graph
-    parameters take their defaults)."""
-    from nodegraph.model import is_param_ref
+    recomputed on the output surface from FormStressOptimize's resolved parameters in the graph (nodegraph.api.prepare:
+    graph parameters and node defaults filled in)."""
+    from nodegraph.api import prepare
     from nodes.formstress.check import weak_equilibrium
     from nodes.formstress.shell import ShellOptions
     from nodes.formstress.shell_examples import field_loads
 
     names = set(ShellOptions.__dataclass_fields__)
-    params = {k: (graph["params"][v["param"]]["default"] if is_param_ref(v) else v)
-              for k, v in graph["nodes"]["opt"]["params"].items() if k in names}
+    params = {k: v for k, v in prepare(graph).params["opt"].items() if k in names}
     chk = weak_equilibrium(field["V"], field["F"], field["phi"], field_loads(field, params),
                            field["boundary_vertex"], np.asarray(polygon, dtype=np.float64))
     return chk["max_relative"]
